@@ -40,7 +40,7 @@ _Z_UP_TO_Y_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 # weights of the children (spine, left, right) in the pelvis and chest fits; equal
 # weights gave the smallest worst-case bone error on the CMU and endorphin clips
 _SPINE_WEIGHTS = np.array([1.0, 1.0, 1.0])
-HYPEREXTENSION_MAX_DEG = 20.0
+HYPEREXTENSION_MAX_DEG = 10.0  # matches the hinge limits of the skeleton
 _J = sk.JOINT_INDEX
 
 
@@ -110,7 +110,7 @@ def _hinge_chain(
     reverse_closer = np.sum(-n_anat * n_ref, axis=-1) > np.sum(n_anat * n_ref, axis=-1)
     use_reverse = reverse_closer & (bend < math.radians(HYPEREXTENSION_MAX_DEG))
     n = np.where(use_reverse[:, None], -n_anat, n_anat)
-    degenerate = s < 1e-4
+    degenerate = s < 1e-9  # straight limb: no plane, keep the reference twist
     n_ref_perp = normalize(n_ref - np.sum(n_ref * d1, axis=-1, keepdims=True) * d1)
     n = np.where(degenerate[:, None], n_ref_perp, n)
     # frames: local (x, o, x*o) -> world (n, d1, n*d1)

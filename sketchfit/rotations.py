@@ -128,3 +128,22 @@ def kabsch(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) 
     fix = np.ones(h.shape[:-2] + (3,))
     fix[..., 2] = d
     return (u * fix[..., None, :]) @ vt
+
+
+def rotvec_to_euler_xyz(rotvec: np.ndarray, order: str = "XZY") -> np.ndarray:
+    """Axis-angle ``(*, 3)`` to intrinsic Euler angles in radians, indexed by axis (x, y, z).
+
+    The inverse of :func:`euler_to_matrix` (numpy, through scipy). Near gimbal lock the
+    split between the first and last angle is arbitrary but the rotation is exact.
+    """
+    import warnings
+
+    from scipy.spatial.transform import Rotation
+
+    order = _check_order(order)
+    flat = np.asarray(rotvec, dtype=np.float64).reshape(-1, 3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # scipy's "Gimbal lock detected"
+        seq = Rotation.from_rotvec(flat).as_euler(order)
+    by_axis = seq[:, [order.index(a) for a in "XYZ"]]
+    return by_axis.reshape(np.shape(rotvec))

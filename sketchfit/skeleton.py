@@ -30,7 +30,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
+
+from .rotations import rotvec_to_euler_xyz
 
 JOINT_NAMES: tuple[str, ...] = (
     "pelvis", "chest", "neck", "head",
@@ -106,10 +109,10 @@ _LIMITS_LEFT: dict[str, tuple[tuple[float, float], ...]] = {
     "chest": ((-60.0, 95.0), (-70.0, 70.0), (-60.0, 60.0)),
     "neck": ((-70.0, 90.0), (-90.0, 90.0), (-60.0, 60.0)),
     "head": (_ZERO, _ZERO, _ZERO),
-    "shoulder_l": (_FREE, (-120.0, 120.0), (-60.0, 180.0)),
+    "shoulder_l": (_FREE, _FREE, (-60.0, 180.0)),
     "elbow_l": ((-170.0, 10.0), _ZERO, _ZERO),
     "wrist_l": (_ZERO, _ZERO, _ZERO),
-    "hip_l": ((-160.0, 60.0), (-80.0, 80.0), (-50.0, 120.0)),
+    "hip_l": ((-160.0, 60.0), (-90.0, 90.0), (-50.0, 120.0)),
     "knee_l": ((-10.0, 170.0), _ZERO, _ZERO),
     "ankle_l": (_ZERO, _ZERO, _ZERO),
 }
@@ -203,10 +206,24 @@ def limits_tensor(dtype: torch.dtype = torch.float64, device: torch.device | str
     return torch.tensor(LIMITS_DEG, dtype=dtype, device=device) * (math.pi / 180.0)
 
 
+def limit_violations(local_rotations_aa: np.ndarray, tol_deg: float = 1e-6) -> np.ndarray:
+    """Which joint angles lie outside :data:`LIMITS_DEG`.
+
+    Args:
+        local_rotations_aa: ``(T, 16, 3)`` axis-angle local rotations.
+
+    Returns:
+        ``(T, 16, 3)`` booleans per Euler axis (x, y, z).
+    """
+    euler = np.degrees(rotvec_to_euler_xyz(local_rotations_aa, EULER_ORDER))
+    lim = np.asarray(LIMITS_DEG)
+    return (euler < lim[None, :, :, 0] - tol_deg) | (euler > lim[None, :, :, 1] + tol_deg)
+
+
 def part_segments() -> tuple[tuple[int, int, int], ...]:
     """Every line segment of the stick figure: ``(part index, joint a, joint b)``.
 
-    The seven parts' polylines, broken into their 13 segments, in part order.
+    The seven parts' polylines, broken into their 15 segments, in part order.
     """
     segs = []
     for k, (_, chain) in enumerate(PARTS):

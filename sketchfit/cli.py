@@ -1,0 +1,92 @@
+"""The ``sketchfit`` command line.
+
+Exit codes: 0 success; 1 some inputs failed (each named on stderr); 2 usage, config or
+input error (one line on stderr, no traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .errors import SketchfitError
+
+
+def _add_motion_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--asf", help="skeleton of an .amc (default: the .asf beside it)")
+    p.add_argument("--map", dest="joint_map", help="YAML joint map (default: the built-in map that fits)")
+    p.add_argument("--unit-m", type=float, help="metres per file unit (default: inferred)")
+    p.add_argument("--fps", type=float, help="frame rate of an .amc (default 120)")
+
+
+def cmd_inspect(args: argparse.Namespace) -> int:
+    from . import skeleton as sk
+    from .io import load_motion
+    from .jointmap import builtin_map_for, load_joint_map
+    from .retarget import retarget, retarget_report
+
+    motion = load_motion(args.file, asf=args.asf, unit_m=args.unit_m, fps=args.fps)
+    jm = load_joint_map(args.joint_map) if args.joint_map else builtin_map_for(motion.skeleton)
+    skel = motion.skeleton
+    out = sys.stdout
+    print(f"file:      {motion.path}", file=out)
+    if "asf" in motion.info:
+        print(f"skeleton:  {motion.info['asf']}", file=out)
+    print(f"format:    {motion.source_format}", file=out)
+    print(f"units:     {motion.unit_name} ({motion.unit_m:g} m per unit)", file=out)
+    print(f"joints:    {skel.num_joints}: {', '.join(skel.joint_names)}", file=out)
+    print(f"frames:    {motion.num_frames} at {motion.fps:.2f} fps ({motion.duration_s:.2f} s)", file=out)
+    print(f"map:       {jm.name}" + (f" ({jm.description})" if jm.description else ""), file=out)
+    idx = jm.resolve(skel)
+    for cname, src in zip(sk.JOINT_NAMES, idx):
+        names = [skel.joint_names[i] for i in src]
+        where = names[0] if len(names) == 1 else "mean(" + ", ".join(names) + ")"
+        print(f"  {cname:<11s} <- {where}", file=out)
+    used = {i for s in idx for i in s}
+    unmapped = [n for i, n in enumerate(skel.joint_names) if i not in used]
+    print(f"unmapped:  {len(unmapped)} source joints: {', '.join(unmapped) if unmapped else '-'}", file=out)
+    cm = retarget(motion, jm)
+    rep = retarget_report(cm)
+    print(f"retarget:  bone-direction error mean {rep['mean_deg']:.2f} deg, max {rep['max_deg']:.2f} deg", file=out)
+    outside = sk.limit_violations(cm.local_rotations_aa)
+    frac = outside.any(axis=2).any(axis=1).mean()
+    print(f"limits:    {100 * frac:.1f}% of frames have a joint outside the skeleton's limits", file=out)
+    if args.sheet:
+        from .preview import contact_sheet
+
+        path = contact_sheet(cm, args.sheet, count=args.frames)
+        print(f"sheet:     {path}", file=out)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sketchfit", description="Sketch-based character posing.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("inspect", help="summary of a mocap file (+ contact sheet)")
+    p.add_argument("file", help="a .bvh, .amc or DeepMimic .txt motion file")
+    p.add_argument("--sheet", metavar="OUT.png", help="write a contact sheet of a few frames")
+    p.add_argument("--frames", type=int, default=6, help="frames on the contact sheet (default 6)")
+    _add_motion_args(p)
+    p.set_defaults(func=cmd_inspect)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except SketchfitError as e:
+        print(f"sketchfit: error: {e}", file=sys.stderr)
+        return 2
+    except (OSError, ValueError) as e:
+        print(f"sketchfit: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("sketchfit: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
