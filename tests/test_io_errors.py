@@ -474,3 +474,56 @@ def test_user_map_retargets_a_renamed_skeleton(tmp_path: Path) -> None:
     # the motion is not trivial: the pelvis moves and the joints turn
     assert np.ptp(cm.root_translation_m[:, 0]) > 0.01
     assert np.abs(cm.local_rotations_aa[:, 1:]).max() > 0.1
+
+
+# --------------------------------------------------------------------------- regressions
+
+def test_bvh_absurd_frame_count_is_truncation_not_memory_error(tmp_path: Path) -> None:
+    p = _write(tmp_path, "huge.bvh", _replace_once(SMALL_BVH, "Frames: 3", "Frames: 100000000000"))
+    err = _load_error(p, line=len(SMALL_BVH.splitlines()), reason="truncated")
+    assert "100000000000" in err.reason
+
+
+def test_byte_order_mark_is_accepted(tmp_path: Path) -> None:
+    plain = load_motion(_write(tmp_path, "plain.bvh", SMALL_BVH))
+    p = tmp_path / "bom.bvh"
+    p.write_text("\ufeff" + SMALL_BVH, encoding="utf-8")
+    bom = load_motion(p)
+    assert bom.skeleton == plain.skeleton and bom.num_frames == plain.num_frames
+    dm = tmp_path / "bom_dm.txt"
+    dm.write_text("\ufeff" + _deepmimic_text([_deepmimic_frame()] * 2), encoding="utf-8")
+    assert load_motion(dm).num_frames == 2
+
+
+def test_form_feed_does_not_shift_line_numbers(tmp_path: Path) -> None:
+    text = _replace_once(SMALL_BVH, "JOINT Spine", "\x0cJOINT Spine")
+    needle = "OFFSET 0 10 0"
+    text = text.replace(needle, "OFFSET 0 ten 0", 1)
+    line = [i + 1 for i, ln in enumerate(text.split("\n")) if "OFFSET 0 ten 0" in ln][0]
+    _load_error(_write(tmp_path, "ff.bvh", text), line=line, reason="not a number")
+
+
+def test_empty_bvh_has_no_line_zero(tmp_path: Path) -> None:
+    _load_error(_write(tmp_path, "empty.bvh", ""), line=None, reason="empty")
+
+
+def test_negative_frame_count_is_reported_as_given(tmp_path: Path) -> None:
+    p = _write(tmp_path, "neg.bvh", _replace_once(SMALL_BVH, "Frames: 3", "Frames: -2"))
+    err = _load_error(p, line=_line_of(SMALL_BVH, "Frames:"), reason="no frames")
+    assert "-2" in err.reason
+
+
+def test_asf_infinite_length_unit(tmp_path: Path) -> None:
+    asf = _write(tmp_path, "m.asf", _replace_once(SMALL_ASF, "length 0.45", "length inf"))
+    amc = _write(tmp_path, "m.amc", SMALL_AMC)
+    with pytest.raises(MotionFormatError, match="length unit") as info:
+        load_motion(amc)
+    assert info.value.path == str(asf)
+
+
+@pytest.mark.parametrize("kw", [{"fps": 0.0}, {"unit_m": -1.0}, {"unit_m": float("nan")}])
+def test_amc_bad_options_are_value_errors(tmp_path: Path, kw) -> None:
+    _write(tmp_path, "m.asf", SMALL_ASF)
+    amc = _write(tmp_path, "m.amc", SMALL_AMC)
+    with pytest.raises(ValueError, match="must be a positive number"):
+        load_motion(amc, **kw)

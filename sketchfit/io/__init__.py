@@ -65,7 +65,7 @@ def load_motion(path: str | Path, *, asf: str | Path | None = None, unit_m: floa
     if suffix == ".bvh":
         return read_bvh(p, unit_m=unit_m)
     if suffix == ".amc":
-        return read_amc(p, find_asf(p, asf), fps=fps or 120.0, unit_m=unit_m)
+        return read_amc(p, find_asf(p, asf), fps=120.0 if fps is None else fps, unit_m=unit_m)
     if suffix == ".asf":
         raise MotionFormatError("an .asf holds a skeleton only: give its .amc motion file", p)
     if suffix in (".txt", ".json") and is_deepmimic_file(p):

@@ -23,6 +23,7 @@ from scipy.spatial.transform import Rotation
 from ..errors import MotionFormatError
 from ..motion import Motion, infer_unit_m, rest_positions
 from ..skeleton import Skeleton
+from ._text import read_lines
 
 _ROT_DOFS = ("rx", "ry", "rz")
 _TRANS_DOFS = ("tx", "ty", "tz")
@@ -83,12 +84,7 @@ def _order(tok: str, path: str, line: int) -> str:
 def read_asf(path: str | Path) -> AsfSkeleton:
     """Parse an ASF skeleton file."""
     p = Path(path)
-    try:
-        lines = p.read_text(encoding="utf-8", errors="replace").splitlines()
-    except FileNotFoundError:
-        raise MotionFormatError("no such ASF file", p) from None
-    except OSError as e:
-        raise MotionFormatError(f"cannot read: {e.strerror}", p) from None
+    lines = read_lines(p, "ASF file")
     sp = str(p)
     asf = AsfSkeleton(path=sp)
     section = None
@@ -117,8 +113,8 @@ def read_asf(path: str | Path) -> AsfSkeleton:
         if section == ":units":
             if key == "length":
                 asf.length_unit = _num(toks[1] if len(toks) > 1 else "", sp, ln, "length unit")
-                if not asf.length_unit > 0:
-                    raise MotionFormatError("length unit must be positive", sp, ln)
+                if not (math.isfinite(asf.length_unit) and asf.length_unit > 0):
+                    raise MotionFormatError("length unit must be a positive finite number", sp, ln)
             elif key == "angle":
                 unit = toks[1].lower() if len(toks) > 1 else ""
                 if unit not in ("deg", "rad"):
@@ -209,13 +205,12 @@ def read_amc(amc_path: str | Path, asf: AsfSkeleton | str | Path, *, fps: float 
     """
     if not isinstance(asf, AsfSkeleton):
         asf = read_asf(asf)
+    if not (math.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be a positive number, got {fps}")
+    if unit_m is not None and not (math.isfinite(unit_m) and unit_m > 0):
+        raise ValueError(f"unit_m must be a positive number, got {unit_m}")
     p = Path(amc_path)
-    try:
-        lines = p.read_text(encoding="utf-8", errors="replace").splitlines()
-    except FileNotFoundError:
-        raise MotionFormatError("no such AMC file", p) from None
-    except OSError as e:
-        raise MotionFormatError(f"cannot read: {e.strerror}", p) from None
+    lines = read_lines(p, "AMC file")
     sp = str(p)
 
     # the node tree: root, the bones parents-first (breadth-first), an end joint per leaf bone

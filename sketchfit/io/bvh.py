@@ -20,6 +20,7 @@ from scipy.spatial.transform import Rotation
 from ..errors import MotionFormatError
 from ..motion import Motion, infer_unit_m, rest_positions
 from ..skeleton import Skeleton
+from ._text import read_lines
 
 _CHANNELS = {
     f"{axis}{kind}": (kind, axis)
@@ -169,14 +170,10 @@ def read_bvh(path: str | Path, *, unit_m: float | None = None, name: str | None 
         MotionFormatError: with the file and line, for anything malformed.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8", errors="replace")
-    except FileNotFoundError:
-        raise MotionFormatError("no such file", p) from None
-    except OSError as e:
-        raise MotionFormatError(f"cannot read: {e.strerror}", p) from None
-    lines = text.splitlines()  # handles CRLF and mixed endings
+    lines = read_lines(p)
     spath = str(p)
+    if not any(line.strip() for line in lines):
+        raise MotionFormatError("the file is empty", p)
     nodes, mline = _parse_hierarchy(lines, spath)
 
     # skip blank lines between MOTION and the headers
@@ -189,13 +186,17 @@ def read_bvh(path: str | Path, *, unit_m: float | None = None, name: str | None 
     except ValueError:
         raise MotionFormatError(f"Frames: {frames_txt!r} is not a whole number", spath, i + 1) from None
     if n_frames <= 0:
-        raise MotionFormatError("the motion has no frames (Frames: 0)", spath, i + 1)
+        raise MotionFormatError(f"the motion has no frames (Frames: {n_frames})", spath, i + 1)
     i += 1
     ft_txt = _header_value(lines, i, "Frame Time:", spath)
     ft = _floats([ft_txt], spath, i + 1, "Frame Time")[0] if ft_txt else float("nan")
-    if not ft > 0:
-        raise MotionFormatError(f"Frame Time must be positive, got {ft_txt!r}", spath, i + 1)
+    if not (ft > 0 and math.isfinite(1.0 / ft)):
+        raise MotionFormatError(f"Frame Time must be a positive number of seconds, got {ft_txt!r}", spath, i + 1)
     i += 1
+    available = sum(1 for line in lines[i:] if line.strip())
+    if available < n_frames:  # check before allocating: a corrupt count must not exhaust memory
+        raise MotionFormatError(
+            f"truncated: Frames says {n_frames} but the file holds {available} frame lines", spath, len(lines))
 
     n_ch = sum(len(n.channels) for n in nodes)
     data = np.empty((n_frames, n_ch))

@@ -107,9 +107,11 @@ def read_deepmimic(path: str | Path, *, name: str | None = None) -> Motion:
     """Read a DeepMimic humanoid clip (``humanoid3d_*.txt``)."""
     p = Path(path)
     try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
+        doc = json.loads(p.read_text(encoding="utf-8-sig"))
     except FileNotFoundError:
         raise MotionFormatError("no such file", p) from None
+    except IsADirectoryError:
+        raise MotionFormatError("is a folder, not a motion file", p) from None
     except json.JSONDecodeError as e:
         raise MotionFormatError(f"not valid JSON: {e.msg}", p, e.lineno) from None
     except (OSError, UnicodeDecodeError) as e:
@@ -164,7 +166,7 @@ def read_deepmimic(path: str | Path, *, name: str | None = None) -> Motion:
 def is_deepmimic_file(path: str | Path) -> bool:
     """Cheap sniff: a JSON object with a 'Frames' key near the start."""
     try:
-        with open(path, encoding="utf-8", errors="replace") as fh:
+        with open(path, encoding="utf-8-sig", errors="replace") as fh:
             head = fh.read(4096)
     except OSError:
         return False
