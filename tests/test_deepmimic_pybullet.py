@@ -59,9 +59,17 @@ def sim():
 
 
 def pybullet_joints(sim, frame: np.ndarray) -> np.ndarray:
-    """Set one DeepMimic frame in pybullet, return canonical joints (16, 3) in pybullet's world."""
+    """Set one DeepMimic frame in pybullet, return canonical joints (16, 3) in pybullet's world.
+
+    Quaternions are normalised first: a few clips (backflip, roll) store some of norm
+    0.81-1.06, which pybullet would apply as a scaled, non-rigid transform.
+    """
     cid, body, names = sim
-    wxyz = lambda q: [q[1], q[2], q[3], q[0]]  # noqa: E731 - pybullet wants x, y, z, w
+
+    def wxyz(q: np.ndarray) -> list[float]:  # pybullet wants x, y, z, w
+        q = q / np.linalg.norm(q)
+        return [q[1], q[2], q[3], q[0]]
+
     pybullet.resetBasePositionAndOrientation(body, frame[1:4].tolist(), wxyz(frame[4:8]), physicsClientId=cid)
     col = 8
     for node, kind, width in FRAME_LAYOUT[1:]:
@@ -81,11 +89,10 @@ def pybullet_joints(sim, frame: np.ndarray) -> np.ndarray:
     return out
 
 
-@pytest.mark.parametrize("clip", ["walk", "cartwheel", "backflip", "dance_a"])
-def test_fk_matches_pybullet(sim, clip):
-    path = next(p for p in default_clip_paths() if p.stem.endswith(clip))
-    raw = read_deepmimic(path).info["raw_frames"]
-    frames = raw[np.linspace(0, len(raw) - 1, 5).astype(int)]
+@pytest.mark.parametrize("path", default_clip_paths(), ids=lambda p: p.stem)
+def test_fk_matches_pybullet(sim, path):
+    """Every frame of every default clip."""
+    frames = read_deepmimic(path).info["raw_frames"]
     rot = torch.from_numpy(canonical_rotations(frames))
     c = np.array(sk.DEEPMIMIC_TO_CANONICAL)
     root = torch.from_numpy(frames[:, 1:4] @ c.T)

@@ -119,8 +119,13 @@ def test_gradcheck_float64():
     rot = (torch.randn(2, 16, 3, dtype=torch.float64, generator=g) * 0.5).requires_grad_()
     root = torch.randn(2, 3, dtype=torch.float64, generator=g).requires_grad_()
     scale = (1 + 0.1 * torch.randn(2, 16, dtype=torch.float64, generator=g)).requires_grad_()
+    offsets = torch.tensor(sk.REST_OFFSETS_M, dtype=torch.float64).requires_grad_()
+    trans = torch.randn(2, 3, dtype=torch.float64, generator=g).requires_grad_()
     assert torch.autograd.gradcheck(
-        lambda r, o, s: forward_kinematics(r, o, bone_scale=s), (rot, root, scale), eps=1e-6, atol=1e-6)
+        lambda r, o, s, off, t: forward_kinematics(r, o, bone_scale=s, offsets=off, root_translation=t),
+        (rot, root, scale, offsets, trans), eps=1e-6, atol=1e-6)
+    e = (torch.randn(2, 16, 3, dtype=torch.float64, generator=g) * 0.5).requires_grad_()
+    assert torch.autograd.gradcheck(forward_kinematics_euler, (e,), eps=1e-6, atol=1e-6)
 
 
 def test_gradient_is_finite_at_the_rest_pose():
