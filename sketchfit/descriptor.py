@@ -1,0 +1,370 @@
+"""The angular-radial partition (ARP) descriptor with Gaussian soft binning.
+
+M radial x N angular sectors around a centre, out to the radius R of the outermost
+circle (Chalechale et al. 2005); ring i spans ``[i R/M, (i+1) R/M)``, sector j spans the
+angles ``[2 pi j/N, 2 pi (j+1)/N)`` counter-clockwise from the image's +x axis (as seen,
+i.e. with y up). Each sector sums the ink of a stick drawing after a Gaussian blur,
+which is the paper's soft binning: a window of 17 taps (the paper's 16x16, made odd to
+stay centred) and sigma 8 at R = 240 px (a 480 px image), both scaled with R, so a
+720 px canvas with R = 360 uses sigma 12.
+
+Two ways to compute it, which agree (tests):
+
+* :func:`arp_from_image`: blur a raster (hard or soft) with ``kornia.filters.gaussian_blur2d``
+  and add up each sector's pixels;
+* :func:`arp_from_segments` / :func:`arp_from_polylines`: no raster at all. Ink is sampled
+  densely along the segments (``max(|cos|, |sin|)`` ink per unit length, as a one-pixel
+  line has) and each sample's blur by the window is split between the bins in polar
+  coordinates (:func:`soft_bin`). Smooth in the sample positions, so it is the
+  differentiable path that refinement uses.
+
+Descriptors are compared by the correlation coefficient :func:`dist2` (1 = same shape,
+0 = unrelated); :func:`normalize` makes ``a @ b == dist2(a, b)`` and
+``|a - b|^2 == 2 - 2 dist2`` for nearest-neighbour search.
+
+Glossary: B batch, S segments, K samples per segment, P parts, M x N bins, D = M N.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import torch
+from kornia.filters import gaussian_blur2d
+
+from .render import pixel_ink
+
+_REF_RADIUS_PX = 240.0
+_BLUR_CHUNK = 32
+
+
+@dataclass(frozen=True)
+class ARPConfig:
+    """ARP settings.
+
+    Attributes:
+        radial: M, rings.
+        angular: N, sectors.
+        sigma_ref_px: blur sigma at R = 240 px (scaled with R).
+        window_ref_px: blur window (odd taps) at R = 240 px (scaled with R, kept odd).
+        samples_per_segment: K, ink samples per stick segment in the raster-free path.
+    """
+
+    radial: int = 18
+    angular: int = 30
+    sigma_ref_px: float = 8.0
+    window_ref_px: int = 17
+    samples_per_segment: int = 12
+
+    def __post_init__(self) -> None:
+        if self.radial < 1 or self.angular < 1:
+            raise ValueError(f"ARP needs at least 1x1 bins, got {self.radial}x{self.angular}")
+        if not self.sigma_ref_px > 0 or self.window_ref_px < 1 or self.window_ref_px % 2 == 0:
+            raise ValueError("ARP blur needs sigma > 0 and an odd window")
+        if self.samples_per_segment < 1:
+            raise ValueError("samples_per_segment must be at least 1")
+
+    def soft_sigma_px(self, radius_px: float) -> float:
+        """Width of the isotropic Gaussian with the blur window's variance (for soft rasters)."""
+        half = (self.window_ref_px - 1) // 2
+        taps = [math.exp(-t * t / (2 * self.sigma_ref_px ** 2)) for t in range(-half, half + 1)]
+        var = sum(t * t * g for t, g in zip(range(-half, half + 1), taps)) / sum(taps)
+        return math.sqrt(var) * radius_px / _REF_RADIUS_PX
+
+    @property
+    def size(self) -> int:
+        """D, the descriptor length."""
+        return self.radial * self.angular
+
+    def sigma_px(self, radius_px: float) -> float:
+        return self.sigma_ref_px * radius_px / _REF_RADIUS_PX
+
+    def window_px(self, radius_px: float) -> int:
+        """Odd number of blur taps at this radius."""
+        half = round((self.window_ref_px - 1) / 2 * radius_px / _REF_RADIUS_PX)
+        return 2 * max(half, 0) + 1
+
+
+# ----------------------------------------------------------------------------- raster path
+
+
+@lru_cache(maxsize=16)
+def _sector_matrix(h: int, w: int, cx: float, cy: float, radius: float, m: int, n: int) -> torch.Tensor:
+    # each pixel split between the bins its ss x ss sub-pixels fall in (anti-aliased sectors:
+    # near the centre a sector is narrower than a pixel)
+    ss = 4 if h * w <= 256 * 256 else 2
+    off = (torch.arange(ss, dtype=torch.float64) + 0.5) / ss - 0.5
+    ys, xs = torch.meshgrid(torch.arange(h, dtype=torch.float64), torch.arange(w, dtype=torch.float64),
+                            indexing="ij")
+    sx = (xs[..., None, None] + off[None, None, None, :]).expand(h, w, ss, ss)
+    sy = (ys[..., None, None] + off[None, None, :, None]).expand(h, w, ss, ss)
+    dx, dy = sx - cx, -(sy - cy)
+    r = torch.sqrt(dx * dx + dy * dy)
+    theta = torch.remainder(torch.atan2(dy, dx), 2 * math.pi)
+    ring = torch.floor(r / radius * m).long()
+    sector = torch.floor(theta / (2 * math.pi) * n).long().clamp(max=n - 1)
+    idx = torch.where(ring < m, ring * n + sector, torch.full_like(ring, m * n)).reshape(-1)
+    pix = torch.arange(h * w).repeat_interleave(ss * ss)
+    vals = torch.full((idx.numel(),), 1.0 / (ss * ss), dtype=torch.float64)
+    return torch.sparse_coo_tensor(torch.stack([idx, pix]), vals, (m * n + 1, h * w),
+                                   check_invariants=True).coalesce()
+
+
+def sector_matrix(h: int, w: int, centre: tuple[float, float], radius: float, cfg: ARPConfig,
+                  dtype: torch.dtype = torch.float32, device: torch.device | str | None = None) -> torch.Tensor:
+    """Sparse ``(D + 1, H W)`` share of each pixel in each bin (row D: outside R). Cached."""
+    mat = _sector_matrix(h, w, float(centre[0]), float(centre[1]), float(radius), cfg.radial, cfg.angular)
+    return mat.to(dtype=dtype, device=device)
+
+
+def arp_from_image(img: torch.Tensor, cfg: ARPConfig = ARPConfig(), centre: tuple[float, float] | None = None,
+                   radius: float | None = None, *, blur: bool = True) -> torch.Tensor:
+    """ARP of raster images (ink > 0 on 0 background).
+
+    Args:
+        img: ``(*, H, W)``.
+        centre: ARP centre in pixels ``(x, y)``; default the image centre ``((W-1)/2, (H-1)/2)``.
+        radius: R in pixels; default ``min(H, W) / 2``.
+        blur: apply the soft-binning blur (False for images that carry it already,
+            such as :func:`sketchfit.render.render_segments_soft`'s).
+
+    Returns:
+        ``(*, D)``; an empty image gives zeros. Differentiable in the image.
+    """
+    if img.dim() < 2:
+        raise ValueError(f"image must be (*, H, W), got {tuple(img.shape)}")
+    h, w = img.shape[-2:]
+    if h == 0 or w == 0:
+        raise ValueError(f"image has zero size {(h, w)}")
+    if not torch.isfinite(img).all():
+        raise ValueError("image holds NaN or infinite values")
+    centre = centre if centre is not None else ((w - 1) / 2.0, (h - 1) / 2.0)
+    radius = float(radius if radius is not None else min(h, w) / 2.0)
+    if not radius > 0:
+        raise ValueError(f"ARP radius must be positive, got {radius}")
+    lead = img.shape[:-2]
+    x = img.reshape(-1, 1, h, w)
+    if not x.is_floating_point():
+        x = x.float()
+    k = cfg.window_px(radius)
+    mat = sector_matrix(h, w, centre, radius, cfg, x.dtype, x.device)
+    outs = []
+    for chunk in torch.split(x, _BLUR_CHUNK):  # large batches of big images thrash the cache
+        if blur and k > 1:
+            s = cfg.sigma_px(radius)
+            chunk = gaussian_blur2d(chunk, (k, k), (s, s), border_type="constant")
+        outs.append(torch.sparse.mm(mat, chunk.reshape(chunk.shape[0], h * w).t()).t())
+    out = torch.cat(outs)
+    return out[:, : cfg.size].reshape(*lead, cfg.size)
+
+
+# ----------------------------------------------------------------------------- raster-free path
+
+
+def bin_weights(xy: torch.Tensor, centre: torch.Tensor, radius: torch.Tensor,
+                cfg: ARPConfig) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each ink sample's share of every ring and every sector.
+
+    Each sample is blurred by the paper's window: a Gaussian of width sigma truncated to
+    the window's half-width h (``window / 2`` taps). In polar coordinates around the
+    centre, its mass in ring i is the window profile's CDF between the ring's edges,
+    with the mass that crosses the centre folded back; its mass in sector j is the same
+    CDF over the sector's arc at the sample's radius, renormalised over the full circle.
+    A sample's share of bin (i, j) is the product of the two.
+
+    Args:
+        xy: ``(*, n, 2)`` sample positions in pixels (x right, y down).
+        centre: ``(*, 2)`` or broadcastable ARP centre, pixels.
+        radius: ``(*)`` or broadcastable R, pixels.
+
+    Returns:
+        ring shares ``(*, n, M)`` and sector shares ``(*, n, N)``.
+    """
+    m, n = cfg.radial, cfg.angular
+    radius = torch.as_tensor(radius, dtype=xy.dtype, device=xy.device)
+    centre = torch.as_tensor(centre, dtype=xy.dtype, device=xy.device)
+    rad = radius[..., None, None]  # (*, 1, 1)
+    inv = 1.0 / (math.sqrt(2.0) * cfg.sigma_px(1.0) * rad)  # 1 / (sigma sqrt 2), pixels^-1
+    cut = (cfg.window_ref_px / 2.0) / (math.sqrt(2.0) * cfg.sigma_ref_px)  # h / (sigma sqrt 2)
+    norm = 1.0 / math.erf(cut)
+
+    def cdf2(u: torch.Tensor) -> torch.Tensor:  # 2 F - 1 of the truncated profile, u in units of sigma sqrt 2
+        return torch.erf(u.clamp(-cut, cut)) * norm
+
+    dx = xy[..., 0] - centre[..., None, 0] + 1e-9  # the offset keeps atan2 differentiable at the centre
+    dy = centre[..., None, 1] - xy[..., 1]
+    r = torch.sqrt(dx * dx + dy * dy)[..., None]  # (*, n, 1)
+    theta = torch.atan2(dy, dx)[..., None]
+
+    edges = torch.arange(m + 1, dtype=xy.dtype, device=xy.device) / m * rad  # (*, 1, M+1)
+    c = cdf2((edges - r) * inv) + cdf2((edges + r) * inv)  # folded through the centre
+    w_r = 0.5 * (c[..., 1:] - c[..., :-1])
+
+    # angular: the CDF at the N sector edges, differenced; the sector holding the point
+    # opposite the sample (where the offsets wrap from +pi to -pi) gets both tails
+    width = 2 * math.pi / n
+    starts = torch.arange(n, dtype=xy.dtype, device=xy.device) * width
+    delta = torch.remainder(starts - theta + math.pi, 2 * math.pi) - math.pi  # (*, n, N) in [-pi, pi)
+    a = r * inv
+    e = cdf2(a * delta)
+    wrap = torch.roll(delta, -1, dims=-1) < delta
+    full = cdf2(a * math.pi)
+    w_a = (torch.roll(e, -1, dims=-1) - e + wrap * (2.0 * full)) / (2.0 * full.clamp_min(1e-6))
+    return w_r, w_a
+
+
+def soft_bin(xy: torch.Tensor, weight: torch.Tensor, centre: torch.Tensor, radius: torch.Tensor,
+             cfg: ARPConfig) -> torch.Tensor:
+    """Split blurred ink samples between the ARP bins (see :func:`bin_weights`).
+
+    Args:
+        xy: ``(*, n, 2)`` sample positions in pixels; weight: ``(*, n)`` their ink.
+
+    Returns:
+        ``(*, M, N)``.
+    """
+    w_r, w_a = bin_weights(xy, centre, radius, cfg)
+    return torch.einsum("...k,...km,...kn->...mn", weight, w_r, w_a)
+
+
+def sample_segments(seg: torch.Tensor, k: int, ink: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+    """``k`` ink samples at the midpoints of ``k`` equal pieces of each segment.
+
+    Args:
+        seg: ``(*, S, 2, 2)``.
+
+    Returns:
+        positions ``(*, S, k, 2)`` and weights ``(*, S, k)`` (length / k, times the one-pixel ink).
+    """
+    t = (torch.arange(k, dtype=seg.dtype, device=seg.device) + 0.5) / k
+    a, b = seg[..., 0, :], seg[..., 1, :]
+    pts = a[..., None, :] + t[:, None] * (b - a)[..., None, :]
+    length = (b - a).norm(dim=-1)
+    w = length / k
+    if ink:
+        w = w * pixel_ink(seg)
+    return pts, w[..., None].expand(*w.shape, k)
+
+
+def _check_frame(centre, radius) -> None:
+    c = torch.as_tensor(centre)
+    r = torch.as_tensor(radius)
+    if not torch.isfinite(c).all() or not torch.isfinite(r).all():
+        raise ValueError("ARP centre and radius must be finite")
+    if (r <= 0).any():
+        raise ValueError(f"ARP radius must be positive, got {r.tolist()}")
+
+
+def arp_from_segments(seg: torch.Tensor, cfg: ARPConfig, centre, radius, parts: tuple[int, ...] | None = None,
+                      num_parts: int | None = None) -> torch.Tensor:
+    """ARP straight from line segments, without a raster.
+
+    Args:
+        seg: ``(B, S, 2, 2)`` segments in pixels.
+        centre: ``(2,)`` or ``(B, 2)`` ARP centre, pixels.
+        radius: scalar or ``(B,)`` R, pixels.
+        parts: optional part index of each segment: then one descriptor per part.
+
+    Returns:
+        ``(B, D)``, or ``(B, P, D)`` with parts.
+    """
+    if seg.dim() != 4 or seg.shape[-2:] != (2, 2):
+        raise ValueError(f"segments must be (B, S, 2, 2), got {tuple(seg.shape)}")
+    if not torch.isfinite(seg).all():
+        raise ValueError("segments hold NaN or infinite coordinates")
+    _check_frame(centre, radius)
+    b, s = seg.shape[:2]
+    pts, w = sample_segments(seg, cfg.samples_per_segment)  # (B, S, K, 2), (B, S, K)
+    centre = torch.as_tensor(centre, dtype=seg.dtype, device=seg.device).expand(b, 2)
+    radius = torch.as_tensor(radius, dtype=seg.dtype, device=seg.device).expand(b)
+    with_parts = parts is not None
+    if not with_parts:
+        parts, p = (0,) * s, 1
+    else:
+        if len(parts) != s:
+            raise ValueError(f"{len(parts)} part indices for {s} segments")
+        p = num_parts or (max(parts) + 1)
+    # the samples of each part side by side, padded to the part with most segments
+    members = [[i for i, q in enumerate(parts) if q == k] for k in range(p)]
+    width = max(1, max(len(mm) for mm in members))
+    table = torch.tensor([mm + [0] * (width - len(mm)) for mm in members], device=seg.device)
+    live = torch.tensor([[1.0] * len(mm) + [0.0] * (width - len(mm)) for mm in members],
+                        dtype=seg.dtype, device=seg.device)
+    k = cfg.samples_per_segment
+    w_r, w_a = bin_weights(pts.reshape(b, s * k, 2), centre, radius, cfg)
+    flat = table.flatten()  # index_select: its backward is a cheap index_add
+    w_r = w_r.reshape(b, s, k, cfg.radial).index_select(1, flat).reshape(b, p, width * k, cfg.radial)
+    w_a = w_a.reshape(b, s, k, cfg.angular).index_select(1, flat).reshape(b, p, width * k, cfg.angular)
+    w_p = (w.index_select(1, flat).reshape(b, p, width, k) * live[None, :, :, None]).reshape(b, p, width * k)
+    out = torch.einsum("bpk,bpkm,bpkn->bpmn", w_p, w_r, w_a).reshape(b, p, cfg.size)
+    return out if with_parts else out[:, 0]
+
+
+def check_polyline(points: torch.Tensor, where: str = "stroke", limit_px: float | None = None) -> None:
+    """Validate one polyline ``(N, 2)``: at least 2 points, finite, within ``limit_px`` of the origin box."""
+    if points.dim() != 2 or points.shape[-1] != 2:
+        raise ValueError(f"{where}: points must be (N, 2), got {tuple(points.shape)}")
+    if points.shape[0] < 2:
+        raise ValueError(f"{where}: a stroke needs at least 2 points, got {points.shape[0]}")
+    if not torch.isfinite(points).all():
+        raise ValueError(f"{where}: points hold NaN or infinite coordinates")
+    if limit_px is not None and (points.abs() > limit_px).any():
+        raise ValueError(f"{where}: points lie far outside the canvas (beyond {limit_px:g} px)")
+
+
+def arp_from_polylines(polylines: list[torch.Tensor], cfg: ARPConfig, centre, radius,
+                       step_px: float | None = None) -> torch.Tensor:
+    """ARP of free-hand polylines (mouse samples), without a raster.
+
+    Each polyline is cut into pieces of at most ``step_px`` (default sigma / 3) and
+    each piece contributes one ink sample.
+
+    Args:
+        polylines: list of ``(N_i, 2)`` point tensors in pixels, each with N_i >= 2.
+        centre: ``(2,)`` ARP centre; radius: R, pixels.
+
+    Returns:
+        ``(D,)`` for all polylines together.
+    """
+    if not polylines:
+        raise ValueError("no polylines to describe")
+    _check_frame(centre, radius)
+    radius_f = float(radius)
+    step = step_px or cfg.sigma_px(radius_f) / 3.0
+    xs, ws = [], []
+    for i, pl in enumerate(polylines):
+        pl = torch.as_tensor(pl)
+        if not pl.is_floating_point():
+            pl = pl.double()
+        check_polyline(pl, f"polyline {i}")
+        seg = torch.stack([pl[:-1], pl[1:]], dim=1)  # (S, 2, 2)
+        length = (seg[:, 1] - seg[:, 0]).norm(dim=-1)
+        k = torch.ceil(length / step).clamp_min(1).long()
+        idx = torch.repeat_interleave(torch.arange(seg.shape[0]), k)
+        start = torch.cumsum(k, 0) - k
+        j = torch.arange(int(k.sum())) - torch.repeat_interleave(start, k)
+        t = (j.to(pl.dtype) + 0.5) / k[idx].to(pl.dtype)
+        a, b = seg[idx, 0], seg[idx, 1]
+        xs.append(a + t[:, None] * (b - a))
+        ws.append(length[idx] / k[idx] * pixel_ink(seg)[idx])
+    xy = torch.cat(xs)
+    w = torch.cat(ws)
+    c = torch.as_tensor(centre, dtype=xy.dtype)
+    return soft_bin(xy, w, c, torch.tensor(radius_f, dtype=xy.dtype), cfg).reshape(cfg.size)
+
+
+# ----------------------------------------------------------------------------- comparison
+
+
+def normalize(desc: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
+    """Centre and scale to unit length along the last axis; a constant descriptor becomes zero."""
+    c = desc - desc.mean(-1, keepdim=True)
+    n = c.norm(dim=-1, keepdim=True)
+    return torch.where(n > eps, c / n.clamp_min(eps), torch.zeros_like(c))
+
+
+def dist2(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Correlation coefficient of descriptors along the last axis (broadcasting); 0 if either is constant."""
+    return (normalize(a) * normalize(b)).sum(-1)

@@ -1,0 +1,167 @@
+"""Stick-figure images: the paper's hard renderer and a differentiable soft rasterizer.
+
+Both draw segments given in image pixels (x right, y down, pixel centres at integers).
+
+* :func:`render_segments_hard` draws one-pixel lines (DDA: ``max(|dx|, |dy|) + 1``
+  pixels per segment, each rounded to the nearest pixel centre), black (1) on white
+  (0) in the returned mask, as the paper's 480x480 stick images.
+* :func:`render_segments_soft` draws the same lines already blurred: each pixel's value
+  falls off with its distance to the segment as a Gaussian of width sigma, with
+  ``max(|cos|, |sin|)`` ink per unit length so that, like a one-pixel line, a diagonal
+  carries ``1/sqrt 2`` of the ink of a horizontal one. Differentiable in the endpoints.
+
+:func:`stick_segments` turns 2D joints into the 15 part segments of the seven strokes;
+the whole-body image is the union of the parts (DESIGN.md).
+
+Glossary: B images, S segments, P parts, H x W image.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from . import skeleton as sk
+
+
+def _check_segments(seg: torch.Tensor) -> None:
+    if seg.dim() < 3 or seg.shape[-2:] != (2, 2):
+        raise ValueError(f"segments must be (..., S, 2, 2) (two xy endpoints), got {tuple(seg.shape)}")
+    if not torch.isfinite(seg).all():
+        raise ValueError("segments hold NaN or infinite coordinates")
+
+
+def stick_segments(joints_px: torch.Tensor) -> torch.Tensor:
+    """The 15 segments of the seven parts, ``(B, 15, 2, 2)``, in :func:`sketchfit.skeleton.part_segments` order.
+
+    Args:
+        joints_px: ``(B, 16, 2)`` joints in pixels.
+    """
+    if joints_px.dim() != 3 or joints_px.shape[1:] != (sk.NUM_JOINTS, 2):
+        raise ValueError(f"joints_px must be (B, 16, 2), got {tuple(joints_px.shape)}")
+    segs = sk.part_segments()
+    a = torch.tensor([s[1] for s in segs], device=joints_px.device)
+    b = torch.tensor([s[2] for s in segs], device=joints_px.device)
+    return torch.stack([joints_px[:, a], joints_px[:, b]], dim=2)
+
+
+def segment_parts() -> tuple[int, ...]:
+    """The part index of each of the 15 stick segments."""
+    return tuple(s[0] for s in sk.part_segments())
+
+
+def render_segments_hard(seg: torch.Tensor, size: int | tuple[int, int], parts: tuple[int, ...] | None = None,
+                         num_parts: int | None = None) -> torch.Tensor:
+    """One-pixel lines.
+
+    Args:
+        seg: ``(B, S, 2, 2)`` segments in pixels.
+        size: image size ``H = W`` or ``(H, W)``.
+        parts: optional part index of each segment; then one image per part.
+        num_parts: number of part images (default ``max(parts) + 1``).
+
+    Returns:
+        ``(B, H, W)`` (or ``(B, P, H, W)`` with ``parts``) float masks, 1 on the lines.
+        Pixels outside the image are dropped.
+    """
+    _check_segments(seg)
+    h, w = (size, size) if isinstance(size, int) else size
+    if h <= 0 or w <= 0:
+        raise ValueError(f"image size must be positive, got {(h, w)}")
+    b, s = seg.shape[:2]
+    seg = seg.detach()
+    d = seg[:, :, 1] - seg[:, :, 0]
+    n = torch.ceil(d.abs().amax(-1)).clamp_min(0).long()  # steps per segment
+    nmax = int(n.max()) + 1 if n.numel() else 1
+    k = torch.arange(nmax, device=seg.device)
+    t = k / n.clamp_min(1)[..., None]  # (B, S, K)
+    valid = k <= n[..., None]
+    pts = seg[:, :, None, 0] + t[..., None] * d[:, :, None]
+    px = torch.round(pts).long()
+    inside = valid & (px[..., 0] >= 0) & (px[..., 0] < w) & (px[..., 1] >= 0) & (px[..., 1] < h)
+    if parts is None:
+        p_img, p = torch.zeros(b, 1, dtype=torch.long, device=seg.device), 1
+        part_of = p_img.expand(b, s)
+    else:
+        if len(parts) != s:
+            raise ValueError(f"{len(parts)} part indices for {s} segments")
+        p = num_parts or (max(parts) + 1)
+        part_of = torch.tensor(parts, device=seg.device).expand(b, s)
+    bi = torch.arange(b, device=seg.device)[:, None, None].expand_as(inside)
+    pi = part_of[..., None].expand_as(inside)
+    flat = ((bi * p + pi) * h + px[..., 1]) * w + px[..., 0]
+    img = torch.zeros(b * p * h * w, dtype=torch.float32, device=seg.device)
+    img[flat[inside]] = 1.0
+    img = img.view(b, p, h, w)
+    return img[:, 0] if parts is None else img
+
+
+def pixel_ink(seg: torch.Tensor) -> torch.Tensor:
+    """Ink per unit length of a one-pixel line along each segment: ``max(|cos|, |sin|)``, ``(..., S)``."""
+    d = seg[..., 1, :] - seg[..., 0, :]
+    length = d.norm(dim=-1)
+    return torch.where(length > 1e-9, d.abs().amax(-1) / length.clamp_min(1e-9), torch.ones_like(length))
+
+
+def render_segments_soft(seg: torch.Tensor, size: int, parts: tuple[int, ...], num_parts: int,
+                         sigma_px: float, spacing: float = 0.8) -> torch.Tensor:
+    """Soft lines: one-pixel lines blurred by an isotropic Gaussian, one image per part.
+
+    Each segment is sampled at most ``spacing * sigma_px`` apart and every sample is
+    splatted as a normal density of width ``sigma_px``, weighted by its share of the
+    line's ink (``max(|cos|, |sin|)`` per unit length). Because a Gaussian is separable,
+    an image is one small matrix product ``G_y^T diag(w) G_x`` per part: fast, and smooth
+    in the segment endpoints. The value at a pixel falls off with its distance to the
+    segment as a Gaussian, like the exact blur of the line, which the tests check.
+
+    Args:
+        seg: ``(B, S, 2, 2)`` segments in pixels of this image.
+        size: image size (square).
+        parts: part index of each segment.
+        num_parts: number of part images.
+        sigma_px: blur width in pixels of this image (e.g. ``ARPConfig.soft_sigma_px``).
+        spacing: sample spacing as a share of sigma.
+
+    Returns:
+        ``(B, P, H, W)``, ink density per pixel (an image's sum is its ink).
+    """
+    _check_segments(seg)
+    if size <= 0:
+        raise ValueError(f"image size must be positive, got {size}")
+    if len(parts) != seg.shape[1]:
+        raise ValueError(f"{len(parts)} part indices for {seg.shape[1]} segments")
+    if not sigma_px > 0:
+        raise ValueError(f"sigma_px must be positive, got {sigma_px}")
+    b, s = seg.shape[:2]
+    dev, dt = seg.device, seg.dtype
+    # the segments of each part, padded to the longest part (padding carries no ink)
+    members = [[i for i, q in enumerate(parts) if q == p] for p in range(num_parts)]
+    width = max(1, max(len(m) for m in members))
+    table = torch.tensor([m + [0] * (width - len(m)) for m in members], device=dev)  # (P, W)
+    live = torch.tensor([[1.0] * len(m) + [0.0] * (width - len(m)) for m in members], device=dev, dtype=dt)
+    d = seg[:, :, 1] - seg[:, :, 0]
+    length = d.norm(dim=-1)  # (B, S)
+    k = max(1, int(torch.ceil(length.detach().max() / (spacing * sigma_px)).item()) if length.numel() else 1)
+    t = (torch.arange(k, device=dev, dtype=dt) + 0.5) / k
+    pts = seg[:, :, None, 0] + t[:, None] * d[:, :, None]  # (B, S, K, 2)
+    w = length * pixel_ink(seg) / k  # (B, S)
+    n = width * k
+    pts_p = pts[:, table].reshape(b, num_parts, n, 2)
+    w_p = (w[:, table] * live).repeat_interleave(k, dim=-1)  # (B, P, n)
+    coords = torch.arange(size, device=dev, dtype=dt)
+    norm = 1.0 / (sigma_px * math.sqrt(2.0 * math.pi))
+    gx = torch.exp(-((coords - pts_p[..., 0:1]) ** 2) / (2 * sigma_px ** 2)) * norm  # (B, P, n, W)
+    gy = torch.exp(-((coords - pts_p[..., 1:2]) ** 2) / (2 * sigma_px ** 2)) * norm  # (B, P, n, H)
+    # image[y, x] = sum_n w_n gy[n, y] gx[n, x]
+    img = (gy * w_p[..., None]).transpose(-1, -2) @ gx
+    return img
+
+
+def polyline_segments(points: torch.Tensor) -> torch.Tensor:
+    """Consecutive point pairs of a polyline ``(N, 2)`` as ``(N - 1, 2, 2)`` segments."""
+    if points.dim() != 2 or points.shape[-1] != 2:
+        raise ValueError(f"a polyline must be (N, 2) points, got {tuple(points.shape)}")
+    if points.shape[0] < 2:
+        raise ValueError(f"a polyline needs at least 2 points, got {points.shape[0]}")
+    return torch.stack([points[:-1], points[1:]], dim=1)
