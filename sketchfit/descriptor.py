@@ -49,22 +49,28 @@ class ARPConfig:
         angular: N, sectors.
         sigma_ref_px: blur sigma at R = 240 px (scaled with R).
         window_ref_px: blur window (odd taps) at R = 240 px (scaled with R, kept odd).
-        samples_per_segment: K, ink samples per stick segment in the raster-free path.
+        samples_per_segment: K, ink samples per segment in the raster-free path; None
+            picks K so that samples lie at most ``sample_spacing`` sigmas apart on the
+            longest segment of the batch (the window's sharp edges need about half a sigma).
+        sample_spacing: in sigmas, for the automatic K.
     """
 
     radial: int = 18
     angular: int = 30
     sigma_ref_px: float = 8.0
     window_ref_px: int = 17
-    samples_per_segment: int = 12
+    samples_per_segment: int | None = None
+    sample_spacing: float = 0.5
 
     def __post_init__(self) -> None:
         if self.radial < 1 or self.angular < 1:
             raise ValueError(f"ARP needs at least 1x1 bins, got {self.radial}x{self.angular}")
         if not self.sigma_ref_px > 0 or self.window_ref_px < 1 or self.window_ref_px % 2 == 0:
             raise ValueError("ARP blur needs sigma > 0 and an odd window")
-        if self.samples_per_segment < 1:
+        if self.samples_per_segment is not None and self.samples_per_segment < 1:
             raise ValueError("samples_per_segment must be at least 1")
+        if not self.sample_spacing > 0:
+            raise ValueError("sample_spacing must be positive")
 
     def soft_sigma_px(self, radius_px: float) -> float:
         """Width of the isotropic Gaussian with the blur window's variance (for soft rasters)."""
@@ -258,7 +264,7 @@ def _check_frame(centre, radius) -> None:
 
 
 def arp_from_segments(seg: torch.Tensor, cfg: ARPConfig, centre, radius, parts: tuple[int, ...] | None = None,
-                      num_parts: int | None = None) -> torch.Tensor:
+                      num_parts: int | None = None, *, ink: bool = True) -> torch.Tensor:
     """ARP straight from line segments, without a raster.
 
     Args:
@@ -266,6 +272,8 @@ def arp_from_segments(seg: torch.Tensor, cfg: ARPConfig, centre, radius, parts: 
         centre: ``(2,)`` or ``(B, 2)`` ARP centre, pixels.
         radius: scalar or ``(B,)`` R, pixels.
         parts: optional part index of each segment: then one descriptor per part.
+        ink: weight by a one-pixel line's ink per length (``max(|cos|, |sin|)``), as the
+            paper's rasters have; False for uniform ink (rotation invariant).
 
     Returns:
         ``(B, D)``, or ``(B, P, D)`` with parts.
@@ -276,9 +284,13 @@ def arp_from_segments(seg: torch.Tensor, cfg: ARPConfig, centre, radius, parts: 
         raise ValueError("segments hold NaN or infinite coordinates")
     _check_frame(centre, radius)
     b, s = seg.shape[:2]
-    pts, w = sample_segments(seg, cfg.samples_per_segment)  # (B, S, K, 2), (B, S, K)
     centre = torch.as_tensor(centre, dtype=seg.dtype, device=seg.device).expand(b, 2)
     radius = torch.as_tensor(radius, dtype=seg.dtype, device=seg.device).expand(b)
+    k = cfg.samples_per_segment
+    if k is None:
+        longest = ((seg[..., 1, :] - seg[..., 0, :]).norm(dim=-1) / radius[:, None]).max().item() if seg.numel() else 0
+        k = int(min(256, max(1, math.ceil(longest / (cfg.sample_spacing * cfg.sigma_px(1.0))))))
+    pts, w = sample_segments(seg, k, ink)  # (B, S, K, 2), (B, S, K)
     with_parts = parts is not None
     if not with_parts:
         parts, p = (0,) * s, 1
@@ -292,7 +304,6 @@ def arp_from_segments(seg: torch.Tensor, cfg: ARPConfig, centre, radius, parts: 
     table = torch.tensor([mm + [0] * (width - len(mm)) for mm in members], device=seg.device)
     live = torch.tensor([[1.0] * len(mm) + [0.0] * (width - len(mm)) for mm in members],
                         dtype=seg.dtype, device=seg.device)
-    k = cfg.samples_per_segment
     w_r, w_a = bin_weights(pts.reshape(b, s * k, 2), centre, radius, cfg)
     flat = table.flatten()  # index_select: its backward is a cheap index_add
     w_r = w_r.reshape(b, s, k, cfg.radial).index_select(1, flat).reshape(b, p, width * k, cfg.radial)
@@ -302,20 +313,21 @@ def arp_from_segments(seg: torch.Tensor, cfg: ARPConfig, centre, radius, parts: 
     return out if with_parts else out[:, 0]
 
 
-def check_polyline(points: torch.Tensor, where: str = "stroke", limit_px: float | None = None) -> None:
-    """Validate one polyline ``(N, 2)``: at least 2 points, finite, within ``limit_px`` of the origin box."""
+def check_polyline(points: torch.Tensor, where: str = "stroke", canvas_px: float | None = None) -> None:
+    """Validate one polyline ``(N, 2)``: at least 2 points, finite, and (given the canvas
+    size) no point a whole canvas or more outside the canvas ``[0, canvas_px]^2``."""
     if points.dim() != 2 or points.shape[-1] != 2:
         raise ValueError(f"{where}: points must be (N, 2), got {tuple(points.shape)}")
     if points.shape[0] < 2:
         raise ValueError(f"{where}: a stroke needs at least 2 points, got {points.shape[0]}")
     if not torch.isfinite(points).all():
         raise ValueError(f"{where}: points hold NaN or infinite coordinates")
-    if limit_px is not None and (points.abs() > limit_px).any():
-        raise ValueError(f"{where}: points lie far outside the canvas (beyond {limit_px:g} px)")
+    if canvas_px is not None and ((points < -canvas_px) | (points > 2.0 * canvas_px)).any():
+        raise ValueError(f"{where}: points lie far outside the {canvas_px:g} px canvas")
 
 
 def arp_from_polylines(polylines: list[torch.Tensor], cfg: ARPConfig, centre, radius,
-                       step_px: float | None = None) -> torch.Tensor:
+                       step_px: float | None = None, canvas_px: float | None = None) -> torch.Tensor:
     """ARP of free-hand polylines (mouse samples), without a raster.
 
     Each polyline is cut into pieces of at most ``step_px`` (default sigma / 3) and
@@ -324,6 +336,8 @@ def arp_from_polylines(polylines: list[torch.Tensor], cfg: ARPConfig, centre, ra
     Args:
         polylines: list of ``(N_i, 2)`` point tensors in pixels, each with N_i >= 2.
         centre: ``(2,)`` ARP centre; radius: R, pixels.
+        canvas_px: the canvas size, if known: points more than a canvas away from it are
+            an error (a stroke far outside the canvas is a bug, not a drawing).
 
     Returns:
         ``(D,)`` for all polylines together.
@@ -331,6 +345,8 @@ def arp_from_polylines(polylines: list[torch.Tensor], cfg: ARPConfig, centre, ra
     if not polylines:
         raise ValueError("no polylines to describe")
     _check_frame(centre, radius)
+    if canvas_px is not None and not (math.isfinite(canvas_px) and canvas_px > 0):
+        raise ValueError(f"canvas size must be positive, got {canvas_px}")
     radius_f = float(radius)
     step = step_px or cfg.sigma_px(radius_f) / 3.0
     xs, ws = [], []
@@ -338,7 +354,7 @@ def arp_from_polylines(polylines: list[torch.Tensor], cfg: ARPConfig, centre, ra
         pl = torch.as_tensor(pl)
         if not pl.is_floating_point():
             pl = pl.double()
-        check_polyline(pl, f"polyline {i}")
+        check_polyline(pl, f"polyline {i}", canvas_px)
         seg = torch.stack([pl[:-1], pl[1:]], dim=1)  # (S, 2, 2)
         length = (seg[:, 1] - seg[:, 0]).norm(dim=-1)
         k = torch.ceil(length / step).clamp_min(1).long()

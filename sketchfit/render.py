@@ -70,15 +70,16 @@ def render_segments_hard(seg: torch.Tensor, size: int | tuple[int, int], parts: 
     if h <= 0 or w <= 0:
         raise ValueError(f"image size must be positive, got {(h, w)}")
     b, s = seg.shape[:2]
-    seg = seg.detach()
+    seg = seg.detach().double()
     d = seg[:, :, 1] - seg[:, :, 0]
     n = torch.ceil(d.abs().amax(-1)).clamp_min(0).long()  # steps per segment
     nmax = int(n.max()) + 1 if n.numel() else 1
     k = torch.arange(nmax, device=seg.device)
-    t = k / n.clamp_min(1)[..., None]  # (B, S, K)
+    t = k.to(seg.dtype) / n.clamp_min(1)[..., None].to(seg.dtype)  # (B, S, K), float64
     valid = k <= n[..., None]
     pts = seg[:, :, None, 0] + t[..., None] * d[:, :, None]
-    px = torch.round(pts).long()
+    # round half up, with a bias above rounding noise: half-even (or noise) would merge pixels at .5 positions
+    px = torch.floor(pts + (0.5 + 1e-7)).long()
     inside = valid & (px[..., 0] >= 0) & (px[..., 0] < w) & (px[..., 1] >= 0) & (px[..., 1] < h)
     if parts is None:
         p_img, p = torch.zeros(b, 1, dtype=torch.long, device=seg.device), 1
@@ -165,3 +166,11 @@ def polyline_segments(points: torch.Tensor) -> torch.Tensor:
     if points.shape[0] < 2:
         raise ValueError(f"a polyline needs at least 2 points, got {points.shape[0]}")
     return torch.stack([points[:-1], points[1:]], dim=1)
+
+
+def render_polylines_hard(polylines: list[torch.Tensor], size: int) -> torch.Tensor:
+    """A user's strokes (canvas polylines, pixels) as one-pixel lines, ``(H, W)``."""
+    if not polylines:
+        raise ValueError("no polylines to draw")
+    seg = torch.cat([polyline_segments(torch.as_tensor(p, dtype=torch.float64)) for p in polylines])
+    return render_segments_hard(seg[None], size)[0]
