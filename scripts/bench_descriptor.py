@@ -19,7 +19,8 @@ Three tables, each with its target:
    ``loss = -dist2(desc, target).sum()`` -> backward, per method; and the same from 2D
    pixel joints that require grad (no FK, no projection). Target: <= 15 ms.
 
-Times are medians of ``--repeats`` runs after a warm-up. Runs in about a minute.
+Times are medians (and minima) of repeated runs after a warm-up; the targets are
+judged on the median (the stroke's on its p95). Runs in well under a minute.
 """
 
 from __future__ import annotations
@@ -77,17 +78,18 @@ def bench_database(joints: torch.Tensor, args: argparse.Namespace, cfg: ARPConfi
     views = fixed_views(12, (0.0, 20.0))
     print(f"\n### 1. Database build: 8 descriptors (7 parts + whole, {cfg.radial}x{cfg.angular}) "
           f"per (pose, view), {len(views)} views, projection included\n")
-    print("| method | poses x views | (pose, view) | median s | (pose, view) / s | target |")
-    print("|---|---|---:|---:|---:|---|")
+    print("| method | poses x views | (pose, view) | median s | min s | (pose, view) / s (median) | target |")
+    print("|---|---|---:|---:|---:|---:|---|")
     for method, n_poses, repeats in (("segments", args.poses, args.repeats),
                                      ("soft", args.soft_poses, args.repeats),
                                      ("hard", args.hard_poses, max(1, args.repeats // 2))):
         j = joints[:n_poses]
-        dt = statistics.median(times_s(lambda: pose_descriptors(j, views, cfg, frame, method), repeats))
+        ts = times_s(lambda: pose_descriptors(j, views, cfg, frame, method), repeats)
+        dt = statistics.median(ts)
         n = j.shape[0] * len(views)
         rate = n / dt
         target = f">= {DB_TARGET:,.0f}: {verdict(rate >= DB_TARGET)}" if method == "segments" else "(for contrast)"
-        print(f"| {method} | {j.shape[0]} x {len(views)} | {n:,} | {dt:.3f} | {rate:,.0f} | {target} |")
+        print(f"| {method} | {j.shape[0]} x {len(views)} | {n:,} | {dt:.3f} | {min(ts):.3f} | {rate:,.0f} | {target} |")
 
 
 def mouse_stroke(joints: torch.Tensor, n_points: int, jitter_px: float, gen: torch.Generator) -> torch.Tensor:
@@ -131,8 +133,8 @@ def bench_step(rotations: torch.Tensor, target_rotations: torch.Tensor, args: ar
     front = ViewSet((0.0,), (0.0,))
     print(f"\n### 3. Differentiable step, {rotations.shape[0]} poses, front view: forward + backward of "
           f"loss = -dist2(desc, target).sum()\n")
-    print("| method | from | median ms / step | target |")
-    print("|---|---|---:|---|")
+    print("| method | from | median ms / step | min ms | target |")
+    print("|---|---|---:|---:|---|")
     for method in ("segments", "soft"):
         with torch.no_grad():
             target = descriptors_from_pixels(stick_pixels(forward_kinematics(target_rotations), front, frame)[:, 0],
@@ -154,10 +156,12 @@ def bench_step(rotations: torch.Tensor, target_rotations: torch.Tensor, args: ar
 
         for label, fn, leaf in (("axis-angle (FK + projection)", from_rotations, rot),
                                 ("2D pixel joints", from_pixels, px)):
-            ms = statistics.median(times_s(fn, args.step_repeats, warmup=3)) * 1e3
+            ts = times_s(fn, args.step_repeats, warmup=3)
+            ms = statistics.median(ts) * 1e3
             if leaf.grad is None or not torch.isfinite(leaf.grad).all():
                 raise RuntimeError(f"{method} / {label}: no finite gradient reached the input")
-            print(f"| {method} | {label} | {ms:.2f} | <= {STEP_TARGET_MS:g} ms: {verdict(ms <= STEP_TARGET_MS)} |")
+            print(f"| {method} | {label} | {ms:.2f} | {min(ts) * 1e3:.2f} | <= {STEP_TARGET_MS:g} ms: "
+                  f"{verdict(ms <= STEP_TARGET_MS)} |")
 
 
 def main() -> None:

@@ -77,7 +77,8 @@ def descriptors_from_pixels(joints_px: torch.Tensor, cfg: ARPConfig = ARPConfig(
     if method == "hard":
         img = render_segments_hard(seg, frame.size_px, parts, sk.NUM_PARTS)
         whole = img.amax(1, keepdim=True)  # the union of the parts, as drawn
-        return arp_from_image(torch.cat([img, whole], 1), cfg, frame.centre_px, frame.radius_px)
+        img = torch.cat([img, whole], 1).to(joints_px.dtype)
+        return arp_from_image(img, cfg, frame.centre_px, frame.radius_px)
     raise ValueError(f"method must be 'segments', 'soft' or 'hard', got {method!r}")
 
 

@@ -51,7 +51,9 @@ class ARPConfig:
         window_ref_px: blur window (odd taps) at R = 240 px (scaled with R, kept odd).
         samples_per_segment: K, ink samples per segment in the raster-free path; None
             picks K so that samples lie at most ``sample_spacing`` sigmas apart on the
-            longest segment of the batch (the window's sharp edges need about half a sigma).
+            longest segment of the batch: 1 sigma keeps database descriptors within
+            dist2 0.9998 of dense sampling; 0.5 smooths the ripple of the window's sharp
+            edges along long segments.
         sample_spacing: in sigmas, for the automatic K.
     """
 
@@ -60,7 +62,7 @@ class ARPConfig:
     sigma_ref_px: float = 8.0
     window_ref_px: int = 17
     samples_per_segment: int | None = None
-    sample_spacing: float = 0.5
+    sample_spacing: float = 1.0
 
     def __post_init__(self) -> None:
         if self.radial < 1 or self.angular < 1:
@@ -186,7 +188,9 @@ def bin_weights(xy: torch.Tensor, centre: torch.Tensor, radius: torch.Tensor,
         radius: ``(*)`` or broadcastable R, pixels.
 
     Returns:
-        ring shares ``(*, n, M)`` and sector shares ``(*, n, N)``.
+        ring shares ``(*, n, 2, M)`` (row 0 on the sample's side of the centre, row 1 the
+        ink blurred across it, which lands in the opposite sectors: see :func:`combine`)
+        and sector shares ``(*, n, N)``.
     """
     m, n = cfg.radial, cfg.angular
     radius = torch.as_tensor(radius, dtype=xy.dtype, device=xy.device)
@@ -204,9 +208,14 @@ def bin_weights(xy: torch.Tensor, centre: torch.Tensor, radius: torch.Tensor,
     r = torch.sqrt(dx * dx + dy * dy)[..., None]  # (*, n, 1)
     theta = torch.atan2(dy, dx)[..., None]
 
+    # the blur's spread across the radius also pushes ink outwards (|p + u| >= r + u_r):
+    # centring the radial profile at sqrt(r^2 + var) keeps E|p + u|^2 exact
+    var = (cfg.soft_sigma_px(1.0) * rad) ** 2
+    r_eff = torch.sqrt(r * r + var)
     edges = torch.arange(m + 1, dtype=xy.dtype, device=xy.device) / m * rad  # (*, 1, M+1)
-    c = cdf2((edges - r) * inv) + cdf2((edges + r) * inv)  # folded through the centre
-    w_r = 0.5 * (c[..., 1:] - c[..., :-1])
+    near = cdf2((edges - r_eff) * inv)
+    far = cdf2((edges + r_eff) * inv)  # the ink that crosses the centre, to the opposite side
+    w_r = 0.5 * torch.stack([near[..., 1:] - near[..., :-1], far[..., 1:] - far[..., :-1]], dim=-2)
 
     # angular: the CDF at the N sector edges, differenced; the sector holding the point
     # opposite the sample (where the offsets wrap from +pi to -pi) gets both tails
@@ -221,6 +230,17 @@ def bin_weights(xy: torch.Tensor, centre: torch.Tensor, radius: torch.Tensor,
     return w_r, w_a
 
 
+def combine(weight: torch.Tensor, w_r: torch.Tensor, w_a: torch.Tensor) -> torch.Tensor:
+    """Sum samples' ink into bins: ``(*, n)``, ``(*, n, 2, M)``, ``(*, n, N)`` -> ``(*, M, N)``.
+
+    The ink blurred across the centre goes to the sectors opposite the sample (half a
+    turn on: exact for an even N).
+    """
+    opposite = torch.roll(w_a, w_a.shape[-1] // 2, dims=-1)
+    return (torch.einsum("...k,...km,...kn->...mn", weight, w_r[..., 0, :], w_a)
+            + torch.einsum("...k,...km,...kn->...mn", weight, w_r[..., 1, :], opposite))
+
+
 def soft_bin(xy: torch.Tensor, weight: torch.Tensor, centre: torch.Tensor, radius: torch.Tensor,
              cfg: ARPConfig) -> torch.Tensor:
     """Split blurred ink samples between the ARP bins (see :func:`bin_weights`).
@@ -232,7 +252,7 @@ def soft_bin(xy: torch.Tensor, weight: torch.Tensor, centre: torch.Tensor, radiu
         ``(*, M, N)``.
     """
     w_r, w_a = bin_weights(xy, centre, radius, cfg)
-    return torch.einsum("...k,...km,...kn->...mn", weight, w_r, w_a)
+    return combine(weight, w_r, w_a)
 
 
 def sample_segments(seg: torch.Tensor, k: int, ink: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
@@ -306,10 +326,10 @@ def arp_from_segments(seg: torch.Tensor, cfg: ARPConfig, centre, radius, parts: 
                         dtype=seg.dtype, device=seg.device)
     w_r, w_a = bin_weights(pts.reshape(b, s * k, 2), centre, radius, cfg)
     flat = table.flatten()  # index_select: its backward is a cheap index_add
-    w_r = w_r.reshape(b, s, k, cfg.radial).index_select(1, flat).reshape(b, p, width * k, cfg.radial)
+    w_r = w_r.reshape(b, s, k, 2, cfg.radial).index_select(1, flat).reshape(b, p, width * k, 2, cfg.radial)
     w_a = w_a.reshape(b, s, k, cfg.angular).index_select(1, flat).reshape(b, p, width * k, cfg.angular)
     w_p = (w.index_select(1, flat).reshape(b, p, width, k) * live[None, :, :, None]).reshape(b, p, width * k)
-    out = torch.einsum("bpk,bpkm,bpkn->bpmn", w_p, w_r, w_a).reshape(b, p, cfg.size)
+    out = combine(w_p, w_r, w_a).reshape(b, p, cfg.size)
     return out if with_parts else out[:, 0]
 
 
@@ -348,7 +368,9 @@ def arp_from_polylines(polylines: list[torch.Tensor], cfg: ARPConfig, centre, ra
     if canvas_px is not None and not (math.isfinite(canvas_px) and canvas_px > 0):
         raise ValueError(f"canvas size must be positive, got {canvas_px}")
     radius_f = float(radius)
-    step = step_px or cfg.sigma_px(radius_f) / 3.0
+    if step_px is not None and not step_px > 0:
+        raise ValueError(f"step_px must be positive, got {step_px}")
+    step = step_px if step_px is not None else cfg.sigma_px(radius_f) / 3.0
     xs, ws = [], []
     for i, pl in enumerate(polylines):
         pl = torch.as_tensor(pl)
@@ -358,17 +380,18 @@ def arp_from_polylines(polylines: list[torch.Tensor], cfg: ARPConfig, centre, ra
         seg = torch.stack([pl[:-1], pl[1:]], dim=1)  # (S, 2, 2)
         length = (seg[:, 1] - seg[:, 0]).norm(dim=-1)
         k = torch.ceil(length / step).clamp_min(1).long()
-        idx = torch.repeat_interleave(torch.arange(seg.shape[0]), k)
+        dev = pl.device
+        idx = torch.repeat_interleave(torch.arange(seg.shape[0], device=dev), k)
         start = torch.cumsum(k, 0) - k
-        j = torch.arange(int(k.sum())) - torch.repeat_interleave(start, k)
+        j = torch.arange(int(k.sum()), device=dev) - torch.repeat_interleave(start, k)
         t = (j.to(pl.dtype) + 0.5) / k[idx].to(pl.dtype)
         a, b = seg[idx, 0], seg[idx, 1]
         xs.append(a + t[:, None] * (b - a))
         ws.append(length[idx] / k[idx] * pixel_ink(seg)[idx])
     xy = torch.cat(xs)
     w = torch.cat(ws)
-    c = torch.as_tensor(centre, dtype=xy.dtype)
-    return soft_bin(xy, w, c, torch.tensor(radius_f, dtype=xy.dtype), cfg).reshape(cfg.size)
+    c = torch.as_tensor(centre, dtype=xy.dtype, device=xy.device)
+    return soft_bin(xy, w, c, torch.tensor(radius_f, dtype=xy.dtype, device=xy.device), cfg).reshape(cfg.size)
 
 
 # ----------------------------------------------------------------------------- comparison

@@ -12,10 +12,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import torch
 from PIL import Image, ImageDraw
 
 from . import skeleton as sk
 from .retarget import CanonicalMotion
+from .views import heading
 
 PART_COLOURS: dict[str, tuple[int, int, int]] = {
     "trunk": (20, 20, 20),
@@ -29,13 +31,9 @@ PART_COLOURS: dict[str, tuple[int, int, int]] = {
 
 
 def heading_rad(joints: np.ndarray) -> np.ndarray:
-    """Facing angle about +y of each pose, ``(T,)``: 0 when the character faces +z.
-
-    Args:
-        joints: ``(T, 16, 3)``; the facing is ``left x up`` with left the hip line.
-    """
-    left = joints[:, sk.JOINT_INDEX["hip_l"]] - joints[:, sk.JOINT_INDEX["hip_r"]]
-    return np.arctan2(-left[:, 2], left[:, 0])
+    """Facing angle about +y of each pose, ``(T,)``: 0 when the character faces +z (see
+    :func:`sketchfit.views.heading`)."""
+    return heading(torch.from_numpy(np.ascontiguousarray(joints))).numpy()
 
 
 def turn_about_y(points: np.ndarray, angle: np.ndarray, centre: np.ndarray) -> np.ndarray:

@@ -80,18 +80,37 @@ def camera_rotation(yaw_deg: torch.Tensor, pitch_deg: torch.Tensor) -> torch.Ten
     return torch.stack([x, y, z], dim=-2)
 
 
+def heading(joints: torch.Tensor) -> torch.Tensor:
+    """Facing angle about +y of each pose, ``(B,)`` radians; 0 when it faces +z.
+
+    The facing is the pelvis' forward axis ``left x up`` (left: the hip line; up: pelvis
+    to chest), flattened onto the floor. When that axis is nearly vertical (lying face
+    down or up) the hip line turned a quarter turn takes over, so the heading is defined
+    for every pose, cartwheels and rolls included.
+    """
+    left = joints[:, sk.JOINT_INDEX["hip_l"]] - joints[:, sk.JOINT_INDEX["hip_r"]]
+    up = joints[:, sk.JOINT_INDEX["chest"]] - joints[:, sk.JOINT_INDEX["pelvis"]]
+    left = left / left.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    up = up / up.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    fwd = torch.linalg.cross(left, up, dim=-1)
+    flat = torch.stack([fwd[:, 0], fwd[:, 2]], -1)  # (x, z) on the floor
+    from_hips = torch.stack([-left[:, 2], left[:, 0]], -1)  # the hip line turned a quarter turn
+    w = (flat.norm(dim=-1, keepdim=True) / 0.3).clamp(max=1.0)  # trust the forward axis unless vertical
+    h = w * flat + (1 - w) * from_hips
+    return torch.atan2(h[:, 0], h[:, 1])
+
+
 def remove_heading(joints: torch.Tensor) -> torch.Tensor:
-    """Move the pelvis to the origin and turn each pose about y to face +z.
+    """Move the pelvis to the origin and turn each pose about y to face +z (see :func:`heading`).
 
     Args:
         joints: ``(B, 16, 3)`` world positions.
 
     Returns:
-        ``(B, 16, 3)``; the heading is the hip line turned a quarter turn (``left x up``).
+        ``(B, 16, 3)``.
     """
     rel = joints - joints[:, :1]
-    left = rel[:, sk.JOINT_INDEX["hip_l"]] - rel[:, sk.JOINT_INDEX["hip_r"]]
-    psi = torch.atan2(-left[:, 2], left[:, 0])  # facing angle about +y
+    psi = heading(joints)
     c, s = torch.cos(-psi)[:, None], torch.sin(-psi)[:, None]
     x = c * rel[..., 0] + s * rel[..., 2]
     z = -s * rel[..., 0] + c * rel[..., 2]
@@ -158,22 +177,29 @@ def view_scores(joints: torch.Tensor, views: ViewSet) -> torch.Tensor:
 
     In the spirit of Assa et al. 2008 (viewpoint selection for motion), for stick figures:
 
+    * spread: the share of the joints' 3D variance that stays in the image plane: a
+      view along the pose's thinnest axis sees most of it (a walk's stride from the side,
+      a T-pose's arms from the front);
     * foreshortening: the mean ratio of projected to true length over the 15 segments,
       with an extra penalty for segments seen nearly end-on (ratio < 0.35);
-    * separation: the four limbs should not lie on top of each other or of the trunk:
-      for each pair, the smallest 2D distance between their sampled points, as a share
-      of 0.15 m, capped at 1.
+    * separation: the four limbs and the trunk should not lie on top of each other: for
+      each pair, the smallest 2D distance between their sampled points, as a share of
+      0.15 m, capped at 1.
 
     Args:
         joints: ``(B, 16, 3)`` with the heading removed.
     """
     rot = views.rotations(joints.dtype, joints.device)
-    cam = project(joints, rot)[..., :2]  # (B, V, J, 2)
-    rel = joints - joints[:, :1]
+    cam = project(joints, rot)  # (B, V, J, 3)
+    rel = joints - joints.mean(1, keepdim=True)
+    total = (rel * rel).sum((-1, -2)).clamp_min(1e-12)  # (B,)
+    depth = cam[..., 2] - cam[..., 2].mean(-1, keepdim=True)
+    spread = 1.0 - (depth * depth).sum(-1) / total[:, None]  # (B, V)
+    cam = cam[..., :2]
     segs = sk.part_segments()
     a = torch.tensor([s[1] for s in segs], device=joints.device)
     b = torch.tensor([s[2] for s in segs], device=joints.device)
-    true_len = (rel[:, b] - rel[:, a]).norm(dim=-1).clamp_min(1e-6)  # (B, S)
+    true_len = (joints[:, b] - joints[:, a]).norm(dim=-1).clamp_min(1e-6)  # (B, S)
     proj_len = (cam[:, :, b] - cam[:, :, a]).norm(dim=-1)  # (B, V, S)
     ratio = (proj_len / true_len[:, None]).clamp(0.0, 1.0)
     fore = ratio.mean(-1) - 2.0 * torch.relu(0.35 - ratio).mean(-1)
@@ -194,32 +220,44 @@ def view_scores(joints: torch.Tensor, views: ViewSet) -> torch.Tensor:
             d = torch.cdist(groups[i], groups[k]).amin(dim=(-1, -2))  # (B, V)
             sep.append((d / 0.15).clamp(max=1.0))
     separation = torch.stack(sep, -1).mean(-1)
-    return fore + 0.5 * separation
+    return 2.0 * spread + fore + 0.5 * separation
+
+
+#: the candidates :func:`optimal_views` chooses from by default
+DEFAULT_CANDIDATES = fixed_views(24, (-10.0, 10.0, 30.0))
+
+
+def _yaw_gap(a: float, b: float) -> float:
+    return abs((a - b + 180.0) % 360.0 - 180.0)
 
 
 def optimal_views(joints: torch.Tensor, k: int = 4, candidates: ViewSet | None = None,
                   min_yaw_gap_deg: float = 40.0) -> list[ViewSet]:
-    """The ``k`` best views of each pose, best first, at least ``min_yaw_gap_deg`` apart in yaw.
+    """The ``k`` best views of each pose, best first.
+
+    Chosen views are at least ``min_yaw_gap_deg`` apart in yaw, and none is near the
+    mirror image ``(yaw + 180, -pitch)`` of another (an orthographic drawing from behind
+    is the front drawing flipped: the same shape, no new information).
 
     Args:
         joints: ``(B, 16, 3)``; the heading is removed here.
-        candidates: views to choose from; default 24 yaws x pitches (-10, 10, 30).
+        candidates: views to choose from; default :data:`DEFAULT_CANDIDATES`.
 
     Returns:
         one :class:`ViewSet` per pose.
     """
     if k < 1:
         raise ValueError(f"k must be at least 1, got {k}")
-    cand = candidates or fixed_views(24, (-10.0, 10.0, 30.0))
+    cand = candidates or DEFAULT_CANDIDATES
     scores = view_scores(remove_heading(joints), cand)
     out = []
     for row in scores:
         order = torch.argsort(row, descending=True).tolist()
         chosen: list[int] = []
         for v in order:
-            gap = min((abs((cand.yaw_deg[v] - cand.yaw_deg[c] + 180.0) % 360.0 - 180.0) for c in chosen),
-                      default=360.0)
-            if gap >= min_yaw_gap_deg:
+            y = cand.yaw_deg[v]
+            if all(_yaw_gap(y, cand.yaw_deg[c]) >= min_yaw_gap_deg
+                   and _yaw_gap(y + 180.0, cand.yaw_deg[c]) >= min_yaw_gap_deg for c in chosen):
                 chosen.append(v)
             if len(chosen) == k:
                 break

@@ -60,7 +60,8 @@ def test_radial_segment_fills_one_sector(path):
     theta = (j + 0.5) * 2 * math.pi / CFG.angular
     a, b = polar_point(0.0, theta), polar_point(120.0, theta)
     if path == "segments":
-        d = arp_from_segments(torch.tensor([[[a, b]]], dtype=torch.float64), CFG, C, 240.0)[0]
+        fine = ARPConfig(sample_spacing=0.5)  # dense enough for the window's sharp edges
+        d = arp_from_segments(torch.tensor([[[a, b]]], dtype=torch.float64), fine, C, 240.0)[0]
     else:
         img = render_segments_hard(torch.tensor([[[a, b]]], dtype=torch.float64), 480)
         d = arp_from_image(img, CFG)[0]

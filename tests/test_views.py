@@ -14,6 +14,7 @@ from sketchfit.views import (
     ViewSet,
     camera_rotation,
     fixed_views,
+    heading,
     optimal_views,
     remove_heading,
     view_scores,
@@ -107,7 +108,30 @@ def test_t_pose_is_best_seen_from_the_front_and_worst_from_the_side():
     front = (s[0] + s[4]) / 2  # yaw 0, 180
     assert front > side + 0.1
     best = optimal_views(t_pose(), k=2, candidates=views)[0]
-    assert set(best.yaw_deg) == {0.0, 180.0}
+    assert best.yaw_deg[0] in (0.0, 180.0)
+    # the second pick is not the first one's mirror image (the back view)
+    assert best.yaw_deg[1] not in (0.0, 180.0)
+
+
+def test_a_stride_is_better_seen_three_quarters_on_than_from_the_front():
+    rot = torch.zeros(1, 16, 3, dtype=torch.float64)
+    rot[0, J["hip_l"], 0] = -0.6  # left leg forward
+    rot[0, J["hip_r"], 0] = 0.5   # right leg back
+    rot[0, J["knee_r"], 0] = 0.4
+    rot[0, J["shoulder_l"], 0] = 0.5
+    rot[0, J["shoulder_r"], 0] = -0.5
+    s = view_scores(remove_heading(forward_kinematics(rot)), fixed_views(8, (0.0,)))[0]
+    # (a pure side view loses the shoulder strokes, seen end-on, and stacks the limbs)
+    assert max(s[1], s[3]) > max(s[0], s[4]) + 0.05
+
+
+def test_heading_of_a_pose_on_its_side_follows_the_pelvis():
+    """Hips stacked vertically (a cartwheel): the heading comes from the pelvis' forward axis."""
+    rot = torch.zeros(2, 16, 3, dtype=torch.float64)
+    rot[:, 0] = torch.tensor([0.0, 0.0, math.pi / 2], dtype=torch.float64)  # roll onto the right side
+    rot[1, 0] = torch.tensor([0.0, 0.0, math.pi / 2 + 0.05], dtype=torch.float64)  # and a little more
+    h = heading(forward_kinematics(rot))
+    assert torch.allclose(h, torch.zeros(2, dtype=torch.float64), atol=1e-6)  # still faces +z
 
 
 def test_a_punch_is_best_seen_three_quarters_on():
