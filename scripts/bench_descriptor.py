@@ -135,7 +135,10 @@ def bench_step(rotations: torch.Tensor, target_rotations: torch.Tensor, args: ar
           f"loss = -dist2(desc, target).sum()\n")
     print("| method | from | median ms / step | min ms | target |")
     print("|---|---|---:|---:|---|")
-    for method in ("segments", "soft"):
+    variants = (("segments", "segments", cfg),
+                ("segments, samples 1.5 sigma apart", "segments", ARPConfig(sample_spacing=1.5)),
+                ("soft", "soft", cfg))
+    for name, method, cfg in variants:
         with torch.no_grad():
             target = descriptors_from_pixels(stick_pixels(forward_kinematics(target_rotations), front, frame)[:, 0],
                                              cfg, frame, method)
@@ -159,8 +162,8 @@ def bench_step(rotations: torch.Tensor, target_rotations: torch.Tensor, args: ar
             ts = times_s(fn, args.step_repeats, warmup=3)
             ms = statistics.median(ts) * 1e3
             if leaf.grad is None or not torch.isfinite(leaf.grad).all():
-                raise RuntimeError(f"{method} / {label}: no finite gradient reached the input")
-            print(f"| {method} | {label} | {ms:.2f} | {min(ts) * 1e3:.2f} | <= {STEP_TARGET_MS:g} ms: "
+                raise RuntimeError(f"{name} / {label}: no finite gradient reached the input")
+            print(f"| {name} | {label} | {ms:.2f} | {min(ts) * 1e3:.2f} | <= {STEP_TARGET_MS:g} ms: "
                   f"{verdict(ms <= STEP_TARGET_MS)} |")
 
 
