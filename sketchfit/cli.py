@@ -60,6 +60,40 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _progress_bar():
+    """A tqdm progress callback ``(stage, done, total)`` for long builds (on stderr)."""
+    from tqdm import tqdm
+
+    bars: dict[str, tqdm] = {}
+
+    def update(stage: str, done: int, total: int) -> None:
+        bar = bars.get(stage)
+        if bar is None:
+            bar = bars[stage] = tqdm(total=total, desc=stage, unit="", leave=True, file=sys.stderr)
+        bar.n = done
+        bar.refresh()
+        if done >= total:
+            bar.close()
+
+    return update
+
+
+def cmd_build_db(args: argparse.Namespace) -> int:
+    from .database import DatabaseConfig, build_database, default_database_path, load_database_config, save_database
+
+    cfg = load_database_config(args.config) if args.config else DatabaseConfig()
+    out = Path(args.out) if args.out else default_database_path()
+    db = build_database(cfg, progress=None if args.quiet else _progress_bar())
+    save_database(db, out)
+    size_mb = out.stat().st_size / 1e6
+    print(f"database: {out} ({size_mb:.1f} MB)")
+    print(f"poses:    {db.num_poses} from {len(db.clip_names)} clips ({'with' if cfg.mirror else 'no'} mirror images)")
+    print(f"entries:  {db.num_entries} (pose, view), descriptors {tuple(db.descriptors.shape[1:])}")
+    print(f"categories: {', '.join(db.categories) or '-'}")
+    print(f"built in: {db.info['build_seconds']:.1f} s")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sketchfit", description="Sketch-based character posing.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -69,6 +103,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=int, default=6, help="frames on the contact sheet (default 6)")
     _add_motion_args(p)
     p.set_defaults(func=cmd_inspect)
+    p = sub.add_parser("build-db", help="build a pose database (default: the embedded one)")
+    p.add_argument("--config", help="database build config (YAML/TOML), e.g. configs/db_default.yaml")
+    p.add_argument("--out", help="output .npz (default: the default database in the user cache)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_build_db)
     return parser
 
 

@@ -355,22 +355,23 @@ def arp_from_polylines(polylines: list[torch.Tensor], cfg: ARPConfig, centre, ra
 
     Args:
         polylines: list of ``(N_i, 2)`` point tensors in pixels, each with N_i >= 2.
-        centre: ``(2,)`` ARP centre; radius: R, pixels.
+        centre: ``(2,)`` ARP centre; radius: R, pixels: a number, or ``(G,)`` radii to
+            describe the same drawing at G scales in one call.
         canvas_px: the canvas size, if known: points more than a canvas away from it are
             an error (a stroke far outside the canvas is a bug, not a drawing).
 
     Returns:
-        ``(D,)`` for all polylines together.
+        ``(D,)`` for all polylines together (``(G, D)`` for G radii).
     """
     if not polylines:
         raise ValueError("no polylines to describe")
     _check_frame(centre, radius)
     if canvas_px is not None and not (math.isfinite(canvas_px) and canvas_px > 0):
         raise ValueError(f"canvas size must be positive, got {canvas_px}")
-    radius_f = float(radius)
+    radii = torch.as_tensor(radius, dtype=torch.float64).flatten()
     if step_px is not None and not step_px > 0:
         raise ValueError(f"step_px must be positive, got {step_px}")
-    step = step_px if step_px is not None else cfg.sigma_px(radius_f) / 3.0
+    step = step_px if step_px is not None else cfg.sigma_px(float(radii.min())) / 3.0
     xs, ws = [], []
     for i, pl in enumerate(polylines):
         pl = torch.as_tensor(pl)
@@ -391,7 +392,10 @@ def arp_from_polylines(polylines: list[torch.Tensor], cfg: ARPConfig, centre, ra
     xy = torch.cat(xs)
     w = torch.cat(ws)
     c = torch.as_tensor(centre, dtype=xy.dtype, device=xy.device)
-    return soft_bin(xy, w, c, torch.tensor(radius_f, dtype=xy.dtype, device=xy.device), cfg).reshape(cfg.size)
+    r = radii.to(dtype=xy.dtype, device=xy.device)
+    g = r.shape[0]
+    out = soft_bin(xy.expand(g, *xy.shape), w.expand(g, *w.shape), c.expand(g, 2), r, cfg).reshape(g, cfg.size)
+    return out if torch.as_tensor(radius).dim() > 0 else out[0]
 
 
 # ----------------------------------------------------------------------------- comparison

@@ -41,3 +41,27 @@ class JointMapError(SketchfitError):
 
 class ConfigError(SketchfitError):
     """A config file or value is invalid (unknown key, wrong type, missing file)."""
+
+
+class SketchFormatError(SketchfitError):
+    """A sketch (file, dict or constructor arguments) breaks the sketch contract.
+
+    The message reads ``path: key: reason`` (parts left out when unknown), e.g.
+    ``walk_03.json: strokes[2].points[5]: NaN is not a finite coordinate``.
+
+    Attributes:
+        path: the file (or other source) at fault, or ``None``.
+        key: the key path at fault (``strokes[2].points[5]``), or ``None`` for the whole document.
+        reason: the bare reason, without location.
+    """
+
+    def __init__(self, reason: str, path: str | Path | None = None, key: str | None = None):
+        self.path = None if path is None else str(path)
+        self.key = key
+        self.reason = reason
+        super().__init__("".join(f"{p}: " for p in (self.path, key) if p) + reason)
+
+    def within(self, prefix: str | None = None, path: str | Path | None = None) -> "SketchFormatError":
+        """The same error located inside ``prefix`` (a key path) of ``path``."""
+        key = ".".join(k for k in (prefix, self.key) if k) or None
+        return SketchFormatError(self.reason, path if path is not None else self.path, key)

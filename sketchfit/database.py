@@ -1,0 +1,389 @@
+"""The pose database: representative mocap poses, their views and their ARP descriptors.
+
+Built from mocap sources (default: the DeepMimic clips inside pybullet) by
+:func:`build_database`: retarget every clip, keep representative frames
+(:mod:`sketchfit.selection`), optionally add every pose's mirror image, remove the root
+translation and heading, render every pose from the configured views, and describe
+the 7 part images and the whole body (:mod:`sketchfit.describe`).
+
+Saved as one ``.npz`` (no pickle: loading cannot run code) written atomically, with a
+format version and a SHA-256 checksum of every array, both checked on load.
+
+Glossary: Q poses, P (pose, view) entries, D descriptor length.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import tempfile
+import time
+import zipfile
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from . import skeleton as sk
+from .config import from_dict, to_dict
+from .describe import pose_descriptors, stick_pixels
+from .descriptor import ARPConfig, normalize
+from .errors import ConfigError, SketchfitError
+from .io import default_clip_paths, load_motion
+from .jointmap import load_joint_map
+from .retarget import retarget
+from .selection import DEFAULT_CATEGORIES, SelectionConfig, category_of, mirror_rotations, propagate_labels, select_frames
+from .views import ImageFrame, ViewSet, fixed_views, optimal_views, remove_heading
+
+FORMAT = "sketchfit-posedb"
+VERSION = 1
+MOTION_SUFFIXES = (".bvh", ".amc", ".txt")
+
+
+class DatabaseError(SketchfitError):
+    """A database file is missing, truncated, of another version, or fails its checksum."""
+
+
+@dataclass(frozen=True)
+class SourceConfig:
+    """One mocap source. ``path`` None: the embedded DeepMimic clips; a file or a folder
+    (searched recursively for .bvh / .amc / DeepMimic .txt) otherwise."""
+
+    path: str | None = None
+    map: str | None = None
+    asf: str | None = None
+    unit_m: float | None = None
+    fps: float | None = None
+    category: str | None = None
+
+
+@dataclass(frozen=True)
+class ViewConfig:
+    """``fixed``: ``yaws`` evenly spaced yaws x ``pitches``; ``optimal``: the ``k`` best per pose."""
+
+    mode: str = "fixed"
+    yaws: int = 12
+    pitches: tuple[float, ...] = (0.0, 20.0)
+    k: int = 4
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("fixed", "optimal"):
+            raise ValueError(f"views.mode must be 'fixed' or 'optimal', got {self.mode!r}")
+
+
+@dataclass(frozen=True)
+class DatabaseConfig:
+    """Everything a database build depends on (stored in the file)."""
+
+    sources: tuple[SourceConfig, ...] = (SourceConfig(),)
+    selection: SelectionConfig = SelectionConfig(threshold_m2=0.002)
+    mirror: bool = True
+    views: ViewConfig = ViewConfig()
+    descriptor: ARPConfig = ARPConfig()
+    categories: dict[str, str] = field(default_factory=lambda: dict(DEFAULT_CATEGORIES))
+
+    def __post_init__(self) -> None:
+        if not self.sources:
+            raise ValueError("a database needs at least one source")
+
+
+def load_database_config(path: str | Path) -> DatabaseConfig:
+    """Read a database build config (YAML/TOML); unknown keys and wrong types are errors."""
+    from .config import load_config
+
+    cfg = load_config(path, DatabaseConfig)
+    # relative source paths are relative to the config file
+    base = Path(path).resolve().parent
+    fixed = []
+    for s in cfg.sources:
+        repl = {}
+        for key in ("path", "map", "asf"):
+            v = getattr(s, key)
+            if v is not None and not Path(v).is_absolute():
+                repl[key] = str(base / v)
+        fixed.append(dataclasses.replace(s, **repl))
+    return dataclasses.replace(cfg, sources=tuple(fixed))
+
+
+@dataclass(frozen=True, eq=False)
+class PoseDatabase:
+    """A built database (tensors on the CPU).
+
+    Attributes:
+        rotations_aa: ``(Q, 16, 3)`` canonical local rotations (row 0 the root, heading kept).
+        joints: ``(Q, 16, 3)`` joint positions, pelvis at the origin, heading removed.
+        pose_clip, pose_frame: ``(Q,)`` source clip index and frame.
+        pose_mirrored: ``(Q,)`` bool, the pose is a mirror image.
+        pose_category: ``(Q,)`` index into ``categories`` (-1: none).
+        clip_names, categories: names.
+        entry_pose: ``(P,)`` pose of each entry; entry_yaw, entry_pitch: ``(P,)`` its view, degrees.
+        entry_trunk_px: ``(P,)`` length of the entry's projected trunk polyline, pixels of
+            the 480 px frame: a sketch's trunk against it gives the sketch's scale.
+        descriptors: ``(P, 8, D)`` float16, each normalised (:func:`sketchfit.descriptor.normalize`);
+            rows 0..6 the parts, row 7 the whole body.
+        config: the build config.
+    """
+
+    rotations_aa: torch.Tensor
+    joints: torch.Tensor
+    pose_clip: torch.Tensor
+    pose_frame: torch.Tensor
+    pose_mirrored: torch.Tensor
+    pose_category: torch.Tensor
+    clip_names: tuple[str, ...]
+    categories: tuple[str, ...]
+    entry_pose: torch.Tensor
+    entry_yaw: torch.Tensor
+    entry_pitch: torch.Tensor
+    entry_trunk_px: torch.Tensor
+    descriptors: torch.Tensor
+    config: DatabaseConfig
+    info: dict = field(default_factory=dict)
+
+    @property
+    def num_poses(self) -> int:
+        return int(self.rotations_aa.shape[0])
+
+    @property
+    def num_entries(self) -> int:
+        return int(self.entry_pose.shape[0])
+
+    @property
+    def arp(self) -> ARPConfig:
+        return self.config.descriptor
+
+    @property
+    def frame(self) -> ImageFrame:
+        return ImageFrame()
+
+    def entry_category(self) -> torch.Tensor:
+        """``(P,)`` category index of each entry."""
+        return self.pose_category[self.entry_pose]
+
+    def category_mask(self, category: str | None) -> torch.Tensor | None:
+        """Entries of a category (None or "any": no mask). Raises for an unknown category."""
+        if category in (None, "", "any"):
+            return None
+        if category not in self.categories:
+            raise SketchfitError(f"unknown category {category!r}; the database has: {', '.join(self.categories)}")
+        return self.entry_category() == self.categories.index(category)
+
+    def entry_view(self, entry: int) -> dict:
+        return {"yaw_deg": float(self.entry_yaw[entry]), "pitch_deg": float(self.entry_pitch[entry])}
+
+
+# ----------------------------------------------------------------------------- build
+
+
+def _source_files(src: SourceConfig) -> list[Path]:
+    if src.path is None:
+        return list(default_clip_paths())
+    p = Path(src.path)
+    if p.is_file():
+        return [p]
+    if not p.is_dir():
+        raise ConfigError(f"source path {p} does not exist")
+    files = sorted(q for q in p.rglob("*") if q.suffix.lower() in MOTION_SUFFIXES)
+    if not files:
+        raise ConfigError(f"source folder {p} holds no .bvh, .amc or DeepMimic .txt file")
+    return files
+
+
+def build_database(cfg: DatabaseConfig = DatabaseConfig(), progress: Callable[[str, int, int], None] | None = None,
+                   batch: int = 512) -> PoseDatabase:
+    """Build a database from the config's sources (see the module docstring).
+
+    Args:
+        progress: optional ``callback(stage, done, total)``.
+        batch: poses described at a time.
+    """
+    t0 = time.perf_counter()
+    rots, joints, clip_of, frame_of, mirrored = [], [], [], [], []
+    clip_names: list[str] = []
+    clip_labels: list[str | None] = []
+    files = [(s, f) for s in cfg.sources for f in _source_files(s)]
+    for k, (src, f) in enumerate(files):
+        if progress:
+            progress("reading clips", k, len(files))
+        jm = load_joint_map(src.map) if src.map else None
+        motion = load_motion(f, asf=src.asf, unit_m=src.unit_m, fps=src.fps)
+        cm = retarget(motion, jm)
+        world = cm.joint_positions()
+        keep = select_frames(world, cfg.selection, cm.fps)
+        c = len(clip_names)
+        clip_names.append(cm.name)
+        clip_labels.append(src.category or category_of(cm.name, cfg.categories))
+        r = cm.local_rotations_aa[keep]
+        rots.append(r)
+        joints.append(world[keep])
+        clip_of += [c] * len(keep)
+        frame_of += keep
+        mirrored += [False] * len(keep)
+        if cfg.mirror:
+            rm = mirror_rotations(r)
+            rots.append(rm)
+            jw = world[keep][:, list(sk.MIRROR)].copy()
+            jw[..., 0] *= -1.0
+            joints.append(jw)
+            clip_of += [c] * len(keep)
+            frame_of += keep
+            mirrored += [True] * len(keep)
+    if progress:
+        progress("reading clips", len(files), len(files))
+    rot = torch.from_numpy(np.concatenate(rots)).float()
+    jnt = remove_heading(torch.from_numpy(np.concatenate(joints))).float()
+    pose_clip = torch.tensor(clip_of, dtype=torch.int32)
+    labels = propagate_labels(jnt.numpy(), clip_labels, pose_clip.numpy())
+    categories = tuple(sorted({lab for lab in labels if lab is not None}))
+    pose_cat = torch.tensor([categories.index(labels[c]) if labels[c] is not None else -1 for c in clip_of],
+                            dtype=torch.int32)
+
+    # views and descriptors
+    q = jnt.shape[0]
+    if cfg.views.mode == "fixed":
+        views_per_pose = None
+        vs = fixed_views(cfg.views.yaws, cfg.views.pitches)
+        nv = len(vs)
+    else:
+        views_per_pose = optimal_views(jnt.double(), cfg.views.k)
+        nv = cfg.views.k
+    frame = ImageFrame()
+    trunk = [sk.JOINT_INDEX[j] for j in dict(sk.PARTS)["trunk"]]
+    descs, e_pose, e_yaw, e_pitch, e_trunk = [], [], [], [], []
+    for start in range(0, q, batch):
+        if progress:
+            progress("describing poses", start, q)
+        jb = jnt[start:start + batch]
+        if views_per_pose is None:
+            d = pose_descriptors(jb, vs, cfg.descriptor, frame)  # (b, V, 8, D)
+            px = stick_pixels(jb, vs, frame, heading=False)  # (b, V, 16, 2)
+            yaw = torch.tensor(vs.yaw_deg).expand(jb.shape[0], nv)
+            pitch = torch.tensor(vs.pitch_deg).expand(jb.shape[0], nv)
+        else:
+            d = torch.stack([pose_descriptors(jb[i:i + 1], views_per_pose[start + i], cfg.descriptor, frame)[0]
+                             for i in range(jb.shape[0])])
+            px = torch.stack([stick_pixels(jb[i:i + 1], views_per_pose[start + i], frame, heading=False)[0]
+                              for i in range(jb.shape[0])])
+            yaw = torch.tensor([views_per_pose[start + i].yaw_deg for i in range(jb.shape[0])])
+            pitch = torch.tensor([views_per_pose[start + i].pitch_deg for i in range(jb.shape[0])])
+        descs.append(normalize(d).reshape(-1, d.shape[-2], d.shape[-1]).half())
+        e_pose.append(torch.arange(start, start + jb.shape[0], dtype=torch.int32).repeat_interleave(nv))
+        e_yaw.append(yaw.reshape(-1).float())
+        e_pitch.append(pitch.reshape(-1).float())
+        e_trunk.append((px[:, :, trunk[1:]] - px[:, :, trunk[:-1]]).norm(dim=-1).sum(-1).reshape(-1).float())
+    if progress:
+        progress("describing poses", q, q)
+    db = PoseDatabase(
+        rotations_aa=rot, joints=jnt, pose_clip=pose_clip, pose_frame=torch.tensor(frame_of, dtype=torch.int32),
+        pose_mirrored=torch.tensor(mirrored), pose_category=pose_cat, clip_names=tuple(clip_names),
+        categories=categories, entry_pose=torch.cat(e_pose), entry_yaw=torch.cat(e_yaw),
+        entry_pitch=torch.cat(e_pitch), entry_trunk_px=torch.cat(e_trunk), descriptors=torch.cat(descs), config=cfg,
+        info={"source_files": [str(f) for _, f in files]},
+    )
+    db.info["build_seconds"] = time.perf_counter() - t0
+    return db
+
+
+# ----------------------------------------------------------------------------- save / load
+
+_TENSORS = ("rotations_aa", "joints", "pose_clip", "pose_frame", "pose_mirrored", "pose_category",
+            "entry_pose", "entry_yaw", "entry_pitch", "entry_trunk_px", "descriptors")
+
+
+def _checksum(arrays: dict[str, np.ndarray]) -> str:
+    """CRC-32 over every array's name, dtype, shape and bytes (fast: about 1 GB/s, no copies)."""
+    crc = 0
+    for k in sorted(arrays):
+        a = np.ascontiguousarray(arrays[k])
+        crc = zlib.crc32(f"{k}|{a.dtype}|{a.shape}".encode(), crc)
+        crc = zlib.crc32(memoryview(a).cast("B"), crc)
+    return f"crc32:{crc:08x}"
+
+
+def save_database(db: PoseDatabase, path: str | Path) -> Path:
+    """Write ``db`` to ``path`` (.npz) atomically: a temporary file in the same folder, then a rename."""
+    path = Path(path)
+    arrays = {k: getattr(db, k).numpy() for k in _TENSORS}
+    meta = {
+        "format": FORMAT, "version": VERSION, "clip_names": list(db.clip_names),
+        "categories": list(db.categories), "config": to_dict(db.config), "info": db.info,
+    }
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8)
+    arrays["checksum"] = np.frombuffer(_checksum(arrays).encode("ascii"), dtype=np.uint8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".part", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, **arrays)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_database(path: str | Path) -> PoseDatabase:
+    """Read a database file, checking its format, version and checksum.
+
+    Raises:
+        DatabaseError: naming the file: missing, truncated or not a database, another
+            version, or a checksum mismatch.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DatabaseError(f"{path}: no such database file")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as e:
+        raise DatabaseError(f"{path}: not a readable sketchfit database (truncated or corrupt: {e})") from None
+    if "meta" not in arrays or "checksum" not in arrays:
+        raise DatabaseError(f"{path}: not a sketchfit database (no meta or checksum)")
+    try:
+        meta = json.loads(arrays["meta"].tobytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        raise DatabaseError(f"{path}: corrupt metadata") from None
+    if meta.get("format") != FORMAT:
+        raise DatabaseError(f"{path}: not a sketchfit pose database (format {meta.get('format')!r})")
+    if meta.get("version") != VERSION:
+        raise DatabaseError(f"{path}: database version {meta.get('version')} but this sketchfit reads version "
+                            f"{VERSION}; rebuild it with `sketchfit build-db`")
+    stored = arrays.pop("checksum").tobytes().decode("ascii", errors="replace")
+    if _checksum(arrays) != stored:
+        raise DatabaseError(f"{path}: checksum mismatch: the file is damaged; rebuild it")
+    missing = [k for k in _TENSORS if k not in arrays]
+    if missing:
+        raise DatabaseError(f"{path}: missing arrays {missing}")
+    try:
+        cfg = from_dict(DatabaseConfig, meta["config"])
+    except ConfigError as e:
+        raise DatabaseError(f"{path}: stored build config is invalid: {e}") from None
+    t = {k: torch.from_numpy(arrays[k]) for k in _TENSORS}
+    return PoseDatabase(**t, clip_names=tuple(meta["clip_names"]), categories=tuple(meta["categories"]),
+                        config=cfg, info=dict(meta.get("info", {}), path=str(path)))
+
+
+def default_database_path() -> Path:
+    """Where the default database lives: ``$SKETCHFIT_CACHE`` or the user's cache folder."""
+    root = os.environ.get("SKETCHFIT_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "sketchfit")
+    return Path(root) / f"default-v{VERSION}.npz"
+
+
+def default_database(progress: Callable[[str, int, int], None] | None = None) -> PoseDatabase:
+    """The default database (DeepMimic clips), built into the cache on first use."""
+    path = default_database_path()
+    if path.is_file():
+        try:
+            return load_database(path)
+        except DatabaseError:
+            pass  # stale or damaged: rebuild
+    db = build_database(DatabaseConfig(), progress)
+    save_database(db, path)
+    return db
