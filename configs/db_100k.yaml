@@ -1,4 +1,4 @@
-# The benchmark database: every frame of the default clips, mirrored, 28 views (>= 100k entries).
+# The benchmark database: every frame of the default clips, mirrored, 32 views: 1,620 frames x 2 x 32 = 103,680 entries.
 sources:
   - {}
 selection:
@@ -6,5 +6,5 @@ selection:
 mirror: true
 views:
   mode: fixed
-  yaws: 14
+  yaws: 16
   pitches: [0.0, 25.0]

@@ -24,8 +24,10 @@ import torch
 
 from . import skeleton as sk
 from .database import PoseDatabase
+from .describe import stick_pixels
 from .descriptor import arp_from_polylines, normalize
 from .errors import SketchfitError
+from .views import ViewSet
 
 #: the geometric grid of scales (sketch pixels per database pixel) entries are compared at
 SCALE_GRID_STEP = 1.1
@@ -50,6 +52,13 @@ class Candidate:
         return {"pose_id": self.pose_id, "entry": self.entry, "clip": self.clip, "frame": self.frame,
                 "mirrored": self.mirrored, "view": {"yaw_deg": self.yaw_deg, "pitch_deg": self.pitch_deg},
                 "score": self.score, "scale": self.scale}
+
+
+def entry_pixels(db: PoseDatabase, entry: int) -> torch.Tensor:
+    """Entry ``entry``'s 2D joints in the database's 480 px frame, ``(16, 2)`` float64."""
+    p = int(db.entry_pose[entry])
+    v = ViewSet((float(db.entry_yaw[entry]),), (float(db.entry_pitch[entry]),))
+    return stick_pixels(db.joints[p:p + 1].double(), v, db.frame, heading=False)[0, 0]
 
 
 def stroke_length(points: torch.Tensor) -> float:

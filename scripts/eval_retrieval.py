@@ -1,0 +1,83 @@
+"""The paper's Table 1 on our data: retrieval accuracy for several ARP resolutions.
+
+For each resolution M x N a database of the default clips is built; Q random entries are
+drawn as hand-like sketches (``sketchfit.synth``, random place and size on the 720 px
+canvas), fed stroke by stroke to a :class:`~sketchfit.retrieval.RetrievalSession`, and
+the rank of the source entry after the 7th stroke is recorded. R_k is the share of
+queries whose source is among the top k; MQR the mean rank (1 = first).
+
+    python scripts/eval_retrieval.py [--queries 1000] [--resolutions 9x10,12x20,18x30,36x40] [--weights fitted]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+
+from sketchfit import skeleton as sk
+from sketchfit.database import DatabaseConfig, build_database
+from sketchfit.descriptor import ARPConfig
+from sketchfit.retrieval import RetrievalSession, entry_pixels
+from sketchfit.synth import NoiseConfig, draw_strokes
+
+KS = (1, 5, 10, 20, 30)
+
+
+def load_weights(name: str) -> tuple[float, ...]:
+    if name == "uniform":
+        return tuple([1.0 / sk.NUM_PARTS] * sk.NUM_PARTS)
+    path = Path(__file__).resolve().parents[1] / "configs" / "part_weights.yaml"
+    w = yaml.safe_load(path.read_text())["weights"]
+    return tuple(float(w[p]) for p in sk.PART_NAMES)
+
+
+def run(db, queries: int, weights, seed: int, noise: NoiseConfig) -> dict:
+    rng = np.random.default_rng(seed)
+    entries = rng.choice(db.num_entries, size=queries, replace=False)
+    ranks, stroke_ms = [], []
+    for e in entries:
+        px = entry_pixels(db, int(e)).numpy()
+        px = (px - 239.5) * rng.uniform(0.8, 1.5) + 360.0 + rng.uniform(-60, 60, size=2)
+        s = RetrievalSession(db, weights=weights)
+        for part, stroke in zip(sk.PART_NAMES, draw_strokes(px, rng, noise)):
+            t0 = time.perf_counter()
+            s.add_stroke(stroke, part)
+            stroke_ms.append((time.perf_counter() - t0) * 1e3)
+        scores = s.scores()
+        ranks.append(int((scores > scores[int(e)]).sum()) + 1)
+    r = np.array(ranks)
+    return {**{f"R_{k}": float((r <= k).mean()) for k in KS}, "MQR": float(r.mean()),
+            "stroke_ms": statistics.median(stroke_ms)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--queries", type=int, default=1000)
+    ap.add_argument("--resolutions", default="9x10,12x20,18x30,36x40")
+    ap.add_argument("--weights", choices=("fitted", "uniform", "both"), default="both")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    weight_sets = ("uniform", "fitted") if args.weights == "both" else (args.weights,)
+    print(f"{args.queries} noisy queries per resolution, default clips (mirrored, 24 views)\n")
+    print("| M x N | weights | entries | " + " | ".join(f"R_{k}" for k in KS) + " | MQR | ms / stroke |")
+    print("|---|---|---:|" + "---:|" * (len(KS) + 2))
+    for res in args.resolutions.split(","):
+        m, n = (int(v) for v in res.lower().split("x"))
+        cfg = dataclasses.replace(DatabaseConfig(), descriptor=ARPConfig(radial=m, angular=n))
+        db = build_database(cfg)
+        for wname in weight_sets:
+            out = run(db, args.queries, load_weights(wname), args.seed, NoiseConfig())
+            cells = " | ".join(f"{100 * out[f'R_{k}']:.1f}%" for k in KS)
+            print(f"| {m}x{n} | {wname} | {db.num_entries} | {cells} | {out['MQR']:.2f} | {out['stroke_ms']:.1f} |",
+                  flush=True)
+
+
+if __name__ == "__main__":
+    main()
