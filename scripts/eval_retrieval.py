@@ -25,7 +25,7 @@ from sketchfit import skeleton as sk
 from sketchfit.database import DatabaseConfig, build_database
 from sketchfit.descriptor import ARPConfig
 from sketchfit.retrieval import RetrievalSession, entry_pixels
-from sketchfit.synth import NoiseConfig, draw_strokes
+from sketchfit.synth import NO_NOISE, NoiseConfig, draw_strokes
 
 KS = (1, 5, 10, 20, 30)
 
@@ -63,9 +63,13 @@ def main() -> None:
     ap.add_argument("--resolutions", default="9x10,12x20,18x30,36x40")
     ap.add_argument("--weights", choices=("fitted", "uniform", "both"), default="both")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--noise", choices=("none", "light", "default"), default="default",
+                    help="hand-drawing noise of the queries (light: 3%% proportions, 0.4%% jitter, 0.8%% wobble)")
     args = ap.parse_args()
+    noise = {"none": NO_NOISE, "light": NoiseConfig(proportion=0.03, jitter=0.004, wobble=0.008),
+             "default": NoiseConfig()}[args.noise]
     weight_sets = ("uniform", "fitted") if args.weights == "both" else (args.weights,)
-    print(f"{args.queries} noisy queries per resolution, default clips (mirrored, 24 views)\n")
+    print(f"{args.queries} queries per resolution ({args.noise} noise), default clips (mirrored, 24 views)\n")
     print("| M x N | weights | entries | " + " | ".join(f"R_{k}" for k in KS) + " | MQR | ms / stroke |")
     print("|---|---|---:|" + "---:|" * (len(KS) + 2))
     for res in args.resolutions.split(","):
@@ -73,7 +77,7 @@ def main() -> None:
         cfg = dataclasses.replace(DatabaseConfig(), descriptor=ARPConfig(radial=m, angular=n))
         db = build_database(cfg)
         for wname in weight_sets:
-            out = run(db, args.queries, load_weights(wname), args.seed, NoiseConfig())
+            out = run(db, args.queries, load_weights(wname), args.seed, noise)
             cells = " | ".join(f"{100 * out[f'R_{k}']:.1f}%" for k in KS)
             print(f"| {m}x{n} | {wname} | {db.num_entries} | {cells} | {out['MQR']:.2f} | {out['stroke_ms']:.1f} |",
                   flush=True)
