@@ -18,7 +18,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
 import yaml
 
 from sketchfit import skeleton as sk

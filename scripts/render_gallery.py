@@ -166,7 +166,6 @@ def view_strip(pose: Pose, frame: ImageFrame, cell: int, k: int, worst: int, out
     cand = DEFAULT_CANDIDATES
     scores = view_scores(remove_heading(joints), cand)[0]
     order = torch.argsort(scores).tolist()  # worst first
-    rank = {v: i for i, v in enumerate(reversed(order))}  # 0 = best candidate
     bad_idx = order[:worst]
     bad = ViewSet(tuple(cand.yaw_deg[v] for v in bad_idx), tuple(cand.pitch_deg[v] for v in bad_idx))
     best_scores = view_scores(remove_heading(joints), best)[0].tolist()

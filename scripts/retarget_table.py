@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
 
 from sketchfit import skeleton as sk
 from sketchfit.io import default_clip_paths, load_motion

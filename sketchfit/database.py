@@ -37,7 +37,7 @@ from .io import default_clip_paths, load_motion
 from .jointmap import load_joint_map
 from .retarget import retarget
 from .selection import DEFAULT_CATEGORIES, SelectionConfig, category_of, mirror_rotations, propagate_labels, select_frames
-from .views import ImageFrame, ViewSet, fixed_views, optimal_views, remove_heading
+from .views import ImageFrame, fixed_views, optimal_views, remove_heading
 
 FORMAT = "sketchfit-posedb"
 VERSION = 1
@@ -171,9 +171,6 @@ class PoseDatabase:
         if category not in self.categories:
             raise SketchfitError(f"unknown category {category!r}; the database has: {', '.join(self.categories)}")
         return self.entry_category() == self.categories.index(category)
-
-    def entry_view(self, entry: int) -> dict:
-        return {"yaw_deg": float(self.entry_yaw[entry]), "pitch_deg": float(self.entry_pitch[entry])}
 
 
 # ----------------------------------------------------------------------------- build

@@ -80,9 +80,6 @@ class JointMap:
                 f"{len(missing)} canonical joint(s): {', '.join(missing)}")
         return tuple(found)
 
-    def used_source_joints(self, skeleton: Skeleton) -> set[int]:
-        return {i for idx in self.resolve(skeleton) for i in idx}
-
 
 def _bare(name: str) -> str:
     return name.rsplit(":", 1)[-1]

@@ -124,10 +124,3 @@ class Motion:
         trans = torch.from_numpy(np.ascontiguousarray(self.local_translations_m[sel]))
         pos, _ = forward_kinematics_matrices(rot, trans, self.skeleton.parents)
         return pos.numpy()
-
-    def world_rotations(self, frames: np.ndarray | slice | None = None) -> np.ndarray:
-        """World rotation of every source joint, ``(T, J, 3, 3)``."""
-        sel = slice(None) if frames is None else frames
-        rot = torch.from_numpy(np.ascontiguousarray(self.local_rotations[sel]))
-        trans = torch.from_numpy(np.ascontiguousarray(self.local_translations_m[sel]))
-        return forward_kinematics_matrices(rot, trans, self.skeleton.parents)[1].numpy()

@@ -82,8 +82,8 @@ def render_segments_hard(seg: torch.Tensor, size: int | tuple[int, int], parts: 
     px = torch.floor(pts + (0.5 + 1e-7)).long()
     inside = valid & (px[..., 0] >= 0) & (px[..., 0] < w) & (px[..., 1] >= 0) & (px[..., 1] < h)
     if parts is None:
-        p_img, p = torch.zeros(b, 1, dtype=torch.long, device=seg.device), 1
-        part_of = p_img.expand(b, s)
+        p = 1
+        part_of = torch.zeros(b, s, dtype=torch.long, device=seg.device)
     else:
         if len(parts) != s:
             raise ValueError(f"{len(parts)} part indices for {s} segments")

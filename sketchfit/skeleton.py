@@ -180,9 +180,6 @@ class Skeleton:
         """Rest offsets as a ``(J, 3)`` tensor."""
         return torch.tensor(self.offsets_m, dtype=dtype, device=device)
 
-    def children(self, j: int) -> tuple[int, ...]:
-        return tuple(c for c, p in enumerate(self.parents) if p == j)
-
 
 def canonical_skeleton() -> Skeleton:
     """The 16-joint canonical skeleton of DESIGN.md with the default data's proportions."""
