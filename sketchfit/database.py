@@ -33,7 +33,7 @@ from .config import from_dict, to_dict
 from .describe import pose_descriptors, stick_pixels
 from .descriptor import ARPConfig, normalize
 from .errors import ConfigError, SketchfitError
-from .io import default_clip_paths, load_motion
+from .io import default_clip_paths, is_deepmimic_file, load_motion
 from .jointmap import load_joint_map
 from .retarget import retarget
 from .selection import DEFAULT_CATEGORIES, SelectionConfig, category_of, mirror_rotations, propagate_labels, select_frames
@@ -184,7 +184,8 @@ def _source_files(src: SourceConfig) -> list[Path]:
         return [p]
     if not p.is_dir():
         raise ConfigError(f"source path {p} does not exist")
-    files = sorted(q for q in p.rglob("*") if q.suffix.lower() in MOTION_SUFFIXES)
+    files = sorted(q for q in p.rglob("*") if q.suffix.lower() in MOTION_SUFFIXES
+                   and (q.suffix.lower() != ".txt" or is_deepmimic_file(q)))  # other .txt files are not clips
     if not files:
         raise ConfigError(f"source folder {p} holds no .bvh, .amc or DeepMimic .txt file")
     return files

@@ -268,3 +268,17 @@ def test_fitted_weights_make_faithful_copies_score_one():
     assert torch.allclose(a.double() @ w.double(), torch.ones(40, dtype=torch.float64), atol=0.1)
     with pytest.raises(ValueError):
         fit_part_weights(torch.ones(3, 7))
+
+
+def test_source_folder_skips_text_files_that_are_not_clips(tmp_path):
+    from sketchfit.database import _source_files
+    from sketchfit.io import default_clip_paths
+
+    (tmp_path / "notes.txt").write_text("not a clip")
+    (tmp_path / "walk.txt").write_bytes(default_clip_paths()[0].read_bytes())
+    assert [p.name for p in _source_files(SourceConfig(path=str(tmp_path)))] == ["walk.txt"]
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ConfigError, match="holds no"):
+        _source_files(SourceConfig(path=str(tmp_path / "empty")))
+    with pytest.raises(ConfigError, match="does not exist"):
+        _source_files(SourceConfig(path=str(tmp_path / "missing")))

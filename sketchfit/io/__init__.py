@@ -16,7 +16,8 @@ from .asfamc import read_amc, read_asf
 from .bvh import read_bvh
 from .deepmimic import default_clip_paths, is_deepmimic_file, read_deepmimic
 
-__all__ = ["find_asf", "load_motion", "read_amc", "read_asf", "read_bvh", "read_deepmimic", "default_clip_paths"]
+__all__ = ["default_clip_paths", "find_asf", "is_deepmimic_file", "load_motion", "read_amc", "read_asf",
+           "read_bvh", "read_deepmimic"]
 
 
 def find_asf(amc: str | Path, asf: str | Path | None = None) -> Path:
