@@ -35,6 +35,7 @@ from .descriptor import ARPConfig, normalize
 from .errors import ConfigError, SketchfitError
 from .io import default_clip_paths, is_deepmimic_file, load_motion
 from .jointmap import load_joint_map
+from .lsh import LSHIndex, tune_lsh
 from .retarget import retarget
 from .selection import DEFAULT_CATEGORIES, SelectionConfig, category_of, mirror_rotations, propagate_labels, select_frames
 from .views import ImageFrame, fixed_views, optimal_views, remove_heading
@@ -76,6 +77,26 @@ class ViewConfig:
 
 
 @dataclass(frozen=True)
+class LSHConfig:
+    """One p-stable LSH index per part: tuned for ``target_recall`` @20 at build time,
+    unless ``k``, ``L`` and ``U`` are given. Off by default: on the default database the
+    session's union of candidates over strokes and radii covers ~30% of the entries, so
+    LSH is not yet faster than the exact scan there (see the README)."""
+
+    enabled: bool = False
+    target_recall: float = 0.92
+    seed: int = 0
+    k: int | None = None
+    L: int | None = None
+    U: float | None = None
+    probes: int = 0
+
+    def __post_init__(self) -> None:
+        if not 0 < self.target_recall <= 1:
+            raise ValueError(f"lsh.target_recall must be in (0, 1], got {self.target_recall}")
+
+
+@dataclass(frozen=True)
 class DatabaseConfig:
     """Everything a database build depends on (stored in the file)."""
 
@@ -85,6 +106,7 @@ class DatabaseConfig:
     views: ViewConfig = ViewConfig()
     descriptor: ARPConfig = ARPConfig()
     categories: dict[str, str] = field(default_factory=lambda: dict(DEFAULT_CATEGORIES))
+    lsh: LSHConfig = LSHConfig()
 
     def __post_init__(self) -> None:
         if not self.sources:
@@ -143,6 +165,7 @@ class PoseDatabase:
     descriptors: torch.Tensor
     config: DatabaseConfig
     info: dict = field(default_factory=dict)
+    lsh: tuple[LSHIndex, ...] | None = None  # one keys-only index per part
 
     @property
     def num_poses(self) -> int:
@@ -282,6 +305,27 @@ def build_database(cfg: DatabaseConfig = DatabaseConfig(), progress: Callable[[s
         entry_pitch=torch.cat(e_pitch), entry_trunk_px=torch.cat(e_trunk), descriptors=torch.cat(descs), config=cfg,
         info={"source_files": [str(f) for _, f in files]},
     )
+    if cfg.lsh.enabled:
+        indexes, tuned = [], []
+        for k in range(sk.NUM_PARTS):
+            if progress:
+                progress("hashing parts", k, sk.NUM_PARTS)
+            vectors = db.descriptors[:, k].float()
+            lc = cfg.lsh
+            if lc.k is not None and lc.L is not None and lc.U is not None:
+                params, measured = {"k": lc.k, "L": lc.L, "U": lc.U, "seed": lc.seed, "probes": lc.probes}, {}
+            else:
+                t = tune_lsh(vectors, lc.target_recall, 20, seed=lc.seed)
+                params = t.index_kwargs()
+                measured = {"recall": t.recall, "candidate_fraction": t.candidate_fraction}
+            full = LSHIndex(vectors, **params)
+            indexes.append(LSHIndex.from_arrays(full.to_arrays(include_vectors=False), keys_only=True))
+            tuned.append({"part": sk.PART_NAMES[k], **params, **measured})
+            del full, vectors
+        if progress:
+            progress("hashing parts", sk.NUM_PARTS, sk.NUM_PARTS)
+        db = dataclasses.replace(db, lsh=tuple(indexes))
+        db.info["lsh"] = tuned
     db.info["build_seconds"] = time.perf_counter() - t0
     return db
 
@@ -310,6 +354,9 @@ def save_database(db: PoseDatabase, path: str | Path) -> Path:
         "format": FORMAT, "version": VERSION, "clip_names": list(db.clip_names),
         "categories": list(db.categories), "config": to_dict(db.config), "info": db.info,
     }
+    for k, index in enumerate(db.lsh or ()):
+        for name, a in index.to_arrays(include_vectors=False).items():
+            arrays[f"lsh{k}.{name}"] = a
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8)
     arrays["checksum"] = np.frombuffer(_checksum(arrays).encode("ascii"), dtype=np.uint8)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -363,8 +410,16 @@ def load_database(path: str | Path) -> PoseDatabase:
     except ConfigError as e:
         raise DatabaseError(f"{path}: stored build config is invalid: {e}") from None
     t = {k: torch.from_numpy(arrays[k]) for k in _TENSORS}
+    lsh = None
+    if "lsh0.order" in arrays:
+        try:
+            lsh = tuple(LSHIndex.from_arrays({n.split(".", 1)[1]: a for n, a in arrays.items()
+                                              if n.startswith(f"lsh{k}.")}, keys_only=True)
+                        for k in range(sk.NUM_PARTS))
+        except ValueError as e:
+            raise DatabaseError(f"{path}: its LSH index is invalid: {e}") from None
     return PoseDatabase(**t, clip_names=tuple(meta["clip_names"]), categories=tuple(meta["categories"]),
-                        config=cfg, info=dict(meta.get("info", {}), path=str(path)))
+                        config=cfg, info=dict(meta.get("info", {}), path=str(path)), lsh=lsh)
 
 
 def default_database_path() -> Path:

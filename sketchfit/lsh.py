@@ -440,14 +440,19 @@ class LSHIndex:
         self._off_flat = offsets.reshape(L * k)
 
     def __len__(self) -> int:
-        return self.vectors.shape[0]
+        return self.order.shape[1] if self.vectors is None else self.vectors.shape[0]
 
     @property
     def dim(self) -> int:
-        return self.vectors.shape[1]
+        return self.projections.shape[-1]
 
     def _queries(self, queries: torch.Tensor) -> torch.Tensor:
-        return _check_vectors(queries, "queries", self.dim).to(self.vectors)
+        return _check_vectors(queries, "queries", self.dim).to(self.projections)
+
+    def _need_vectors(self) -> None:
+        if self.vectors is None:
+            raise ValueError("this LSH index holds keys only (from_arrays(keys_only=True)): it gives candidates, "
+                             "not scores")
 
     def _codes(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return _project(x @ self._proj_mat, self._off_flat, self.U, (self.L, self.k))
@@ -513,6 +518,7 @@ class LSHIndex:
             scores ``(Q, k)`` and indices ``(Q, k)`` (long), best first, equal scores by
             lower index; padded with -inf / -1 where fewer than k candidates are allowed.
         """
+        self._need_vectors()
         q = self._queries(queries)
         k = _check_k(k)
         mask = _check_mask(mask, len(self), self.vectors.device)
@@ -543,6 +549,7 @@ class LSHIndex:
 
     def scores_for(self, queries: torch.Tensor, indices: torch.Tensor) -> torch.Tensor:
         """Exact inner products of queries ``(Q, D)`` with entries ``indices`` ``(Q, C)``; -inf at -1."""
+        self._need_vectors()
         q = self._queries(queries)
         idx = _check_indices(indices, q.shape[0], len(self), self.vectors.device)
         return _gather_scores(self.vectors, q, idx)
@@ -574,18 +581,22 @@ class LSHIndex:
             "order": arr(self.order),
         }
         if include_vectors:
+            self._need_vectors()
             out["vectors"] = arr(self.vectors)
         return out
 
     @classmethod
     def from_arrays(cls, arrays: Mapping[str, np.ndarray | torch.Tensor], vectors: torch.Tensor | None = None,
-                    *, device: torch.device | str | None = None) -> LSHIndex:
+                    *, device: torch.device | str | None = None, keys_only: bool = False) -> LSHIndex:
         """Restore an index written by :meth:`to_arrays`; it gives identical results.
 
         Args:
             arrays: the mapping (an ``np.load`` result or a ``safetensors`` dict works).
             vectors: the ``(P, D)`` database, if the arrays leave it out.
             device: where to put the index (default: the vectors' device, else CPU).
+            keys_only: without vectors at all: the index then gives :meth:`candidates`
+                only (for callers that score candidates themselves, e.g. from float16
+                rows they keep), at the memory of its keys.
         """
         def get(name: str) -> torch.Tensor:
             if name not in arrays:
@@ -599,13 +610,17 @@ class LSHIndex:
         U, probes = float(get("U").reshape(-1)[0]), int(get("probes").reshape(-1)[0])
         seed = int(np.asarray(get("seed")).reshape(-1)[0])
         k, n_t, U, probes = _check_params(k, n_t, U, probes)
-        if vectors is None:
-            vectors = get("vectors")
-        vectors = _check_vectors(vectors)
-        dev = torch.device(device) if device is not None else vectors.device
         proj, off, coeffs = get("projections"), get("offsets"), get("hash_coeffs")
         keys, order = get("sorted_keys"), get("order")
-        p, d = vectors.shape
+        if keys_only:
+            p, d = int(order.shape[-1]), int(proj.shape[-1])
+            dev = torch.device(device) if device is not None else torch.device("cpu")
+        else:
+            if vectors is None:
+                vectors = get("vectors")
+            vectors = _check_vectors(vectors)
+            dev = torch.device(device) if device is not None else vectors.device
+            p, d = vectors.shape
         for name, t, shape in (("projections", proj, (n_t, k, d)), ("offsets", off, (n_t, k)),
                                ("hash_coeffs", coeffs, (n_t, k, 2)), ("sorted_keys", keys, (n_t, p)),
                                ("order", order, (n_t, p))):
@@ -619,7 +634,7 @@ class LSHIndex:
         if order.min() < 0 or order.max() >= p:
             raise ValueError(f"LSH array 'order' holds entries outside [0, {p})")
         self = cls.__new__(cls)
-        self._set(vectors.to(dev, proj.dtype), proj.to(dev), off.to(dev), coeffs.long().to(dev),
+        self._set(None if keys_only else vectors.to(dev, proj.dtype), proj.to(dev), off.to(dev), coeffs.long().to(dev),
                   keys.long().to(dev).contiguous(), order.long().to(dev).contiguous(), k, n_t, U, seed, probes)
         return self
 

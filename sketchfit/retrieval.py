@@ -75,6 +75,9 @@ class RetrievalSession:
         category: restrict results to one category (None / "any": all).
         top_k: results per query.
         canvas_px: canvas size (strokes far outside it are errors).
+        index: ``"exact"`` scores every entry; ``"lsh"`` only the entries that share an
+            LSH bucket with some drawn stroke (per part, at the entries' radii), which
+            needs a database built with LSH; ``"auto"``: LSH when the database has it.
     """
 
     db: PoseDatabase
@@ -82,6 +85,7 @@ class RetrievalSession:
     category: str | None = None
     top_k: int = 20
     canvas_px: float = 720.0
+    index: str = "auto"
     _strokes: list[torch.Tensor] = field(default_factory=list, init=False)
     _terms: list[torch.Tensor] = field(default_factory=list, init=False)  # per stroke (P,)
     _centre: tuple[float, float] | None = field(default=None, init=False)
@@ -90,6 +94,8 @@ class RetrievalSession:
     _mask: torch.Tensor | None = field(default=None, init=False)
     _order: torch.Tensor | None = field(default=None, init=False)
     _bounds: list[int] | None = field(default=None, init=False)
+    _queries: list[torch.Tensor] = field(default_factory=list, init=False)  # per stroke (G, D)
+    _cand: torch.Tensor | None = field(default=None, init=False)  # LSH mode: entries scored
 
     def __post_init__(self) -> None:
         if len(self.weights) != sk.NUM_PARTS:
@@ -97,6 +103,12 @@ class RetrievalSession:
         if self.top_k < 1:
             raise ValueError(f"top_k must be at least 1, got {self.top_k}")
         self._mask = self.db.category_mask(self.category)
+        if self.index == "auto":
+            self.index = "lsh" if self.db.lsh is not None else "exact"
+        if self.index not in ("exact", "lsh"):
+            raise ValueError(f"index must be 'exact', 'lsh' or 'auto', got {self.index!r}")
+        if self.index == "lsh" and self.db.lsh is None:
+            raise SketchfitError("this database has no LSH index; rebuild it with lsh enabled or use index='exact'")
 
     # -------------------------------------------------------------- strokes
 
@@ -155,12 +167,19 @@ class RetrievalSession:
             self._set_frame(pts)
         q = normalize(arp_from_polylines([pts], self.db.arp, self._centre, self._radii,
                                          canvas_px=self.canvas_px)).float()  # (G, D)
+        self._strokes.append(pts)
+        self._queries.append(q)
+        if self.index == "lsh":
+            # query g stands for the entries compared at radius g: keep those only
+            found = torch.cat([c[self._bin[c] == g] for g, c in enumerate(self.db.lsh[k].candidates(q))])
+            prev = self._cand if self._cand is not None else found[:0]
+            self._cand = torch.unique(torch.cat([prev, found]))
+            return self.top()
         part_db = self.db.descriptors[:, k]  # (P, D) float16
         term = torch.empty(self.db.num_entries)
         for g in range(q.shape[0]):
             rows = self._order[self._bounds[g]:self._bounds[g + 1]]
             term[rows] = part_db.index_select(0, rows).float() @ q[g]
-        self._strokes.append(pts)
         self._terms.append(term * self.weights[k])
         return self.top()
 
@@ -169,7 +188,9 @@ class RetrievalSession:
         if not self._strokes:
             raise SketchfitError("nothing to undo")
         self._strokes.pop()
-        self._terms.pop()
+        self._queries.pop()
+        if self._terms:
+            self._terms.pop()
         if not self._strokes:
             self.clear()
             return []
@@ -178,15 +199,31 @@ class RetrievalSession:
     def clear(self) -> None:
         self._strokes.clear()
         self._terms.clear()
-        self._centre = self._bin = self._radii = None
+        self._queries.clear()
+        self._centre = self._bin = self._radii = self._cand = None
 
     # -------------------------------------------------------------- results
 
     def scores(self) -> torch.Tensor:
-        """D after the strokes so far, ``(P,)``."""
-        if not self._terms:
+        """D after the strokes so far, ``(P,)`` (LSH mode: -inf for entries not scored)."""
+        if not self._strokes:
             raise SketchfitError("no stroke drawn yet")
-        return torch.stack(self._terms).sum(0)
+        if self.index == "exact":
+            return torch.stack(self._terms).sum(0)
+        c = self._cand
+        bins = self._bin[c]
+        total = torch.zeros(c.shape[0])
+        for k, q in enumerate(self._queries):
+            rows = self.db.descriptors[c, k].float()  # (C, D)
+            total += self.weights[k] * (rows * q.index_select(0, bins)).sum(1)
+        out = torch.full((self.db.num_entries,), -math.inf)
+        out[c] = total
+        return out
+
+    @property
+    def num_scored(self) -> int:
+        """How many entries the last query scored."""
+        return self.db.num_entries if self.index == "exact" else int(self._cand.numel())
 
     def top(self, k: int | None = None) -> list[Candidate]:
         """The best ``k`` entries (default ``top_k``), best first, within the category."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -15,6 +16,7 @@ from sketchfit.config import load_config
 from sketchfit.database import (
     DatabaseConfig,
     DatabaseError,
+    LSHConfig,
     SourceConfig,
     ViewConfig,
     build_database,
@@ -37,7 +39,8 @@ from sketchfit.selection import (
 )
 from sketchfit.views import ViewSet
 
-SMALL = DatabaseConfig(selection=SelectionConfig(threshold_m2=0.006), views=ViewConfig(yaws=6, pitches=(0.0,)))
+SMALL = DatabaseConfig(selection=SelectionConfig(threshold_m2=0.006), views=ViewConfig(yaws=6, pitches=(0.0,)),
+                       lsh=LSHConfig(enabled=False))
 
 
 @pytest.fixture(scope="module")
@@ -169,7 +172,8 @@ def test_database_config_is_strict(tmp_path):
 
 def test_build_db_cli(tmp_path, capsys):
     cfg = tmp_path / "small.yaml"
-    cfg.write_text("selection: {threshold_m2: 0.02}\nmirror: false\nviews: {yaws: 2, pitches: [0.0]}\n")
+    cfg.write_text("selection: {threshold_m2: 0.02}\nmirror: false\nviews: {yaws: 2, pitches: [0.0]}\n"
+                   "lsh: {enabled: false}\n")
     out = tmp_path / "small.npz"
     assert main(["build-db", "--config", str(cfg), "--out", str(out), "--quiet"]) == 0
     assert "entries:" in capsys.readouterr().out
@@ -183,7 +187,8 @@ def test_build_db_cli(tmp_path, capsys):
 def test_build_from_shared_mocap_folders(shared_data, tmp_path):
     cfg = DatabaseConfig(
         sources=(SourceConfig(path=str(shared_data / "cmu_asf_amc")), SourceConfig(path=str(shared_data / "cmu_bvh"))),
-        selection=SelectionConfig(threshold_m2=0.05), mirror=False, views=ViewConfig(yaws=2, pitches=(0.0,)))
+        selection=SelectionConfig(threshold_m2=0.05), mirror=False, views=ViewConfig(yaws=2, pitches=(0.0,)),
+        lsh=LSHConfig(enabled=False))
     db = build_database(cfg)
     assert set(db.clip_names) == {"lambada", "pirouette", "131_01", "131_02"}
     # the unlabelled CMU 131 clips get a category from their nearest labelled poses
@@ -282,3 +287,26 @@ def test_source_folder_skips_text_files_that_are_not_clips(tmp_path):
         _source_files(SourceConfig(path=str(tmp_path / "empty")))
     with pytest.raises(ConfigError, match="does not exist"):
         _source_files(SourceConfig(path=str(tmp_path / "missing")))
+
+
+def test_lsh_session_finds_what_the_exact_session_finds(tmp_path):
+    cfg = dataclasses.replace(SMALL, lsh=LSHConfig(enabled=True, k=6, L=12, U=1.2, probes=2))
+    db = load_database(save_database(build_database(cfg), tmp_path / "lsh.npz"))  # the index survives a round trip
+    assert db.lsh is not None and len(db.lsh) == 7 and len(db.info["lsh"]) == 7
+    g = torch.Generator().manual_seed(5)
+    hits, scored = 0, []
+    for _ in range(15):
+        e = int(torch.randint(0, db.num_entries, (1,), generator=g))
+        strokes = draw_entry(db, e, 1.2, (10.0, -20.0))
+        exact, lsh = RetrievalSession(db, index="exact"), RetrievalSession(db)
+        assert lsh.index == "lsh"
+        for st in strokes:
+            top_exact, top_lsh = exact.add_stroke(st), lsh.add_stroke(st)
+        truth = {c.entry for c in top_exact}
+        hits += len(truth & {c.entry for c in top_lsh})
+        scored.append(lsh.num_scored)
+        # scores of the entries LSH did score are the exact ones
+        c = top_lsh[0].entry
+        assert math.isclose(lsh.scores()[c].item(), exact.scores()[c].item(), rel_tol=1e-5)
+    assert hits / (15 * 20) >= 0.9  # recall@20 against the exact session
+    assert max(scored) < db.num_entries

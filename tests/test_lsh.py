@@ -291,3 +291,15 @@ def test_bad_lsh_params():
         tune_lsh(torch.empty(0, 12))
     with pytest.raises(ValueError, match="k_nn"):
         tune_lsh(v, k_nn=0)
+
+
+def test_keys_only_index_gives_the_same_candidates():
+    g = torch.Generator().manual_seed(11)
+    x = torch.nn.functional.normalize(torch.randn(3000, 64, generator=g), dim=1)
+    full = LSHIndex(x, k=4, L=5, U=0.6, seed=3, probes=2)
+    lean = LSHIndex.from_arrays(full.to_arrays(include_vectors=False), keys_only=True)
+    q = x[:20] + 0.05 * torch.randn(20, 64, generator=g)
+    assert all(torch.equal(a, b) for a, b in zip(full.candidates(q), lean.candidates(q)))
+    assert len(lean) == 3000 and lean.dim == 64
+    with pytest.raises(ValueError, match="keys only"):
+        lean.search(q, 5)
