@@ -37,7 +37,15 @@ from .io import default_clip_paths, is_deepmimic_file, load_motion
 from .jointmap import load_joint_map
 from .lsh import LSHIndex, tune_lsh
 from .retarget import retarget
-from .selection import DEFAULT_CATEGORIES, SelectionConfig, category_of, mirror_rotations, propagate_labels, select_frames
+from .selection import (
+    DEFAULT_CATEGORIES,
+    SelectionConfig,
+    category_of,
+    mirror_joints,
+    mirror_rotations,
+    propagate_labels,
+    select_frames,
+)
 from .views import ImageFrame, fixed_views, optimal_views, remove_heading
 
 FORMAT = "sketchfit-posedb"
@@ -247,9 +255,7 @@ def build_database(cfg: DatabaseConfig = DatabaseConfig(), progress: Callable[[s
         if cfg.mirror:
             rm = mirror_rotations(r)
             rots.append(rm)
-            jw = world[keep][:, list(sk.MIRROR)].copy()
-            jw[..., 0] *= -1.0
-            joints.append(jw)
+            joints.append(mirror_joints(world[keep]))
             clip_of += [c] * len(keep)
             frame_of += keep
             mirrored += [True] * len(keep)

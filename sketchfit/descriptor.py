@@ -34,7 +34,7 @@ from functools import lru_cache
 import torch
 from kornia.filters import gaussian_blur2d
 
-from .render import pixel_ink
+from .render import part_table, pixel_ink
 
 _REF_RADIUS_PX = 240.0
 _BLUR_CHUNK = 32
@@ -319,11 +319,8 @@ def arp_from_segments(seg: torch.Tensor, cfg: ARPConfig, centre, radius, parts: 
             raise ValueError(f"{len(parts)} part indices for {s} segments")
         p = num_parts or (max(parts) + 1)
     # the samples of each part side by side, padded to the part with most segments
-    members = [[i for i, q in enumerate(parts) if q == k] for k in range(p)]
-    width = max(1, max(len(mm) for mm in members))
-    table = torch.tensor([mm + [0] * (width - len(mm)) for mm in members], device=seg.device)
-    live = torch.tensor([[1.0] * len(mm) + [0.0] * (width - len(mm)) for mm in members],
-                        dtype=seg.dtype, device=seg.device)
+    table, live = part_table(parts, p, seg.dtype, seg.device)
+    width = table.shape[1]
     w_r, w_a = bin_weights(pts.reshape(b, s * k, 2), centre, radius, cfg)
     flat = table.flatten()  # index_select: its backward is a cheap index_add
     w_r = w_r.reshape(b, s, k, 2, cfg.radial).index_select(1, flat).reshape(b, p, width * k, 2, cfg.radial)

@@ -98,6 +98,21 @@ def render_segments_hard(seg: torch.Tensor, size: int | tuple[int, int], parts: 
     return img[:, 0] if parts is None else img
 
 
+def part_table(parts: tuple[int, ...], num_parts: int, dtype: torch.dtype = torch.float32,
+               device: torch.device | str | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """The segments of each part, padded to the part with most segments.
+
+    Returns:
+        ``(P, W)`` segment indices (padding points at segment 0) and ``(P, W)`` 1/0
+        weights that switch the padding off.
+    """
+    members = [[i for i, q in enumerate(parts) if q == p] for p in range(num_parts)]
+    width = max(1, max(len(m) for m in members))
+    table = torch.tensor([m + [0] * (width - len(m)) for m in members], device=device)
+    live = torch.tensor([[1.0] * len(m) + [0.0] * (width - len(m)) for m in members], device=device, dtype=dtype)
+    return table, live
+
+
 def pixel_ink(seg: torch.Tensor) -> torch.Tensor:
     """Ink per unit length of a one-pixel line along each segment: ``max(|cos|, |sin|)``, ``(..., S)``."""
     d = seg[..., 1, :] - seg[..., 0, :]
@@ -136,11 +151,8 @@ def render_segments_soft(seg: torch.Tensor, size: int, parts: tuple[int, ...], n
         raise ValueError(f"sigma_px must be positive, got {sigma_px}")
     b, s = seg.shape[:2]
     dev, dt = seg.device, seg.dtype
-    # the segments of each part, padded to the longest part (padding carries no ink)
-    members = [[i for i, q in enumerate(parts) if q == p] for p in range(num_parts)]
-    width = max(1, max(len(m) for m in members))
-    table = torch.tensor([m + [0] * (width - len(m)) for m in members], device=dev)  # (P, W)
-    live = torch.tensor([[1.0] * len(m) + [0.0] * (width - len(m)) for m in members], device=dev, dtype=dt)
+    table, live = part_table(parts, num_parts, dt, dev)  # padding carries no ink
+    width = table.shape[1]
     d = seg[:, :, 1] - seg[:, :, 0]
     length = d.norm(dim=-1)  # (B, S)
     k = max(1, int(torch.ceil(length.detach().max() / (spacing * sigma_px)).item()) if length.numel() else 1)
