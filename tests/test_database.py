@@ -24,10 +24,9 @@ from sketchfit.database import (
     load_database_config,
     save_database,
 )
-from sketchfit.describe import stick_pixels
 from sketchfit.errors import ConfigError, SketchfitError
 from sketchfit.kinematics import forward_kinematics
-from sketchfit.retrieval import RetrievalSession, fit_part_weights
+from sketchfit.retrieval import RetrievalSession, entry_pixels, fit_part_weights
 from sketchfit.selection import (
     SelectionConfig,
     category_of,
@@ -37,7 +36,6 @@ from sketchfit.selection import (
     select_frames,
     window_weights,
 )
-from sketchfit.views import ViewSet
 
 SMALL = DatabaseConfig(selection=SelectionConfig(threshold_m2=0.006), views=ViewConfig(yaws=6, pitches=(0.0,)),
                        lsh=LSHConfig(enabled=False))
@@ -200,9 +198,7 @@ def test_build_from_shared_mocap_folders(shared_data, tmp_path):
 
 def draw_entry(db, e: int, scale: float, offset: tuple[float, float]) -> list[torch.Tensor]:
     """Entry e's stick figure as 7 mouse-like canvas strokes."""
-    p = int(db.entry_pose[e])
-    v = ViewSet((float(db.entry_yaw[e]),), (float(db.entry_pitch[e]),))
-    px = stick_pixels(db.joints[p:p + 1].double(), v, db.frame, heading=False)[0, 0]
+    px = entry_pixels(db, e)
     px = (px - 239.5) * scale + torch.tensor([360.0 + offset[0], 360.0 + offset[1]], dtype=torch.float64)
     strokes = []
     for _, chain in sk.PARTS:
