@@ -7,7 +7,7 @@ translation and heading, render every pose from the configured views, and descri
 the 7 part images and the whole body (:mod:`sketchfit.describe`).
 
 Saved as one ``.npz`` (no pickle: loading cannot run code) written atomically, with a
-format version and a SHA-256 checksum of every array, both checked on load.
+format version and a CRC-32 checksum of every array, both checked on load.
 
 Glossary: Q poses, P (pose, view) entries, D descriptor length.
 """
@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import tempfile
 import time
@@ -49,7 +50,7 @@ from .selection import (
 from .views import ImageFrame, fixed_views, optimal_views, remove_heading
 
 FORMAT = "sketchfit-posedb"
-VERSION = 1
+VERSION = 2  # 2: entries sorted by entry_trunk_px, descriptors stored part-major, prefix LSH
 MOTION_SUFFIXES = (".bvh", ".amc", ".txt")
 
 
@@ -86,10 +87,11 @@ class ViewConfig:
 
 @dataclass(frozen=True)
 class LSHConfig:
-    """One p-stable LSH index per part: tuned for ``target_recall`` @20 at build time,
-    unless ``k``, ``L`` and ``U`` are given. Off by default: on the default database the
-    session's union of candidates over strokes and radii covers ~30% of the entries, so
-    LSH is not yet faster than the exact scan there (see the README)."""
+    """p-stable LSH for the strokes drawn so far: index n (1..7) over the first n part
+    descriptors side by side (:func:`prefix_vectors`), so that the partial-matching score
+    after stroke n is one nearest-neighbour query. Tuned at build time for
+    ``target_recall`` @20 on noisy copies of entries (``tuning_noise``: see
+    :func:`sketchfit.lsh.noisy_queries`), unless ``k``, ``L`` and ``U`` are given."""
 
     enabled: bool = False
     target_recall: float = 0.92
@@ -98,8 +100,11 @@ class LSHConfig:
     L: int | None = None
     U: float | None = None
     probes: int = 0
+    tuning_noise: float = 0.5
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.tuning_noise) and self.tuning_noise >= 0):
+            raise ValueError(f"lsh.tuning_noise must be finite and >= 0, got {self.tuning_noise}")
         if not 0 < self.target_recall <= 1:
             raise ValueError(f"lsh.target_recall must be in (0, 1], got {self.target_recall}")
 
@@ -154,7 +159,11 @@ class PoseDatabase:
         entry_trunk_px: ``(P,)`` length of the entry's projected trunk polyline, pixels of
             the 480 px frame: a sketch's trunk against it gives the sketch's scale.
         descriptors: ``(P, 8, D)`` float16, each normalised (:func:`sketchfit.descriptor.normalize`);
-            rows 0..6 the parts, row 7 the whole body.
+            rows 0..6 the parts, row 7 the whole body. A view of part-major storage
+            ``(8, P, D)``: ``descriptors[:, k]`` is contiguous.
+
+    Entries are sorted by ``entry_trunk_px`` (ascending), so that the entries a sketch
+    compares at one scale are a contiguous run (:mod:`sketchfit.retrieval`).
         config: the build config.
     """
 
@@ -173,7 +182,7 @@ class PoseDatabase:
     descriptors: torch.Tensor
     config: DatabaseConfig
     info: dict = field(default_factory=dict)
-    lsh: tuple[LSHIndex, ...] | None = None  # one keys-only index per part
+    lsh: tuple[LSHIndex, ...] | None = None  # keys-only; index n-1 over prefix_vectors(descriptors, n)
 
     @property
     def num_poses(self) -> int:
@@ -304,32 +313,42 @@ def build_database(cfg: DatabaseConfig = DatabaseConfig(), progress: Callable[[s
         e_trunk.append((px[:, :, trunk[1:]] - px[:, :, trunk[:-1]]).norm(dim=-1).sum(-1).reshape(-1).float())
     if progress:
         progress("describing poses", q, q)
+    # entries sorted by their projected trunk length: a sketch's scale bins (retrieval) are then
+    # contiguous runs of entries; descriptors part-major, so that each part's rows are contiguous
+    trunk_px = torch.cat(e_trunk)
+    order = torch.argsort(trunk_px, stable=True)
+    desc = torch.cat(descs)
+    part_major = torch.empty(desc.shape[1], desc.shape[0], desc.shape[2], dtype=desc.dtype)
+    for k in range(desc.shape[1]):
+        part_major[k] = desc[order, k]
+    del desc, descs
     db = PoseDatabase(
         rotations_aa=rot, joints=jnt, pose_clip=pose_clip, pose_frame=torch.tensor(frame_of, dtype=torch.int32),
         pose_mirrored=torch.tensor(mirrored), pose_category=pose_cat, clip_names=tuple(clip_names),
-        categories=categories, entry_pose=torch.cat(e_pose), entry_yaw=torch.cat(e_yaw),
-        entry_pitch=torch.cat(e_pitch), entry_trunk_px=torch.cat(e_trunk), descriptors=torch.cat(descs), config=cfg,
+        categories=categories, entry_pose=torch.cat(e_pose)[order], entry_yaw=torch.cat(e_yaw)[order],
+        entry_pitch=torch.cat(e_pitch)[order], entry_trunk_px=trunk_px[order],
+        descriptors=part_major.permute(1, 0, 2), config=cfg,
         info={"source_files": [str(f) for _, f in files]},
     )
     if cfg.lsh.enabled:
         indexes, tuned = [], []
         for k in range(sk.NUM_PARTS):
             if progress:
-                progress("hashing parts", k, sk.NUM_PARTS)
-            vectors = db.descriptors[:, k].float()
+                progress("hashing strokes", k, sk.NUM_PARTS)
+            vectors = prefix_vectors(db.descriptors, k + 1)
             lc = cfg.lsh
             if lc.k is not None and lc.L is not None and lc.U is not None:
                 params, measured = {"k": lc.k, "L": lc.L, "U": lc.U, "seed": lc.seed, "probes": lc.probes}, {}
             else:
-                t = tune_lsh(vectors, lc.target_recall, 20, seed=lc.seed)
+                t = tune_lsh(vectors, lc.target_recall, 20, noise=lc.tuning_noise, seed=lc.seed)
                 params = t.index_kwargs()
                 measured = {"recall": t.recall, "candidate_fraction": t.candidate_fraction}
             full = LSHIndex(vectors, **params)
             indexes.append(LSHIndex.from_arrays(full.to_arrays(include_vectors=False), keys_only=True))
-            tuned.append({"part": sk.PART_NAMES[k], **params, **measured})
+            tuned.append({"strokes": k + 1, **params, **measured})
             del full, vectors
         if progress:
-            progress("hashing parts", sk.NUM_PARTS, sk.NUM_PARTS)
+            progress("hashing strokes", sk.NUM_PARTS, sk.NUM_PARTS)
         db = dataclasses.replace(db, lsh=tuple(indexes))
         db.info["lsh"] = tuned
     db.info["build_seconds"] = time.perf_counter() - t0
@@ -340,6 +359,28 @@ def build_database(cfg: DatabaseConfig = DatabaseConfig(), progress: Callable[[s
 
 _TENSORS = ("rotations_aa", "joints", "pose_clip", "pose_frame", "pose_mirrored", "pose_category",
             "entry_pose", "entry_yaw", "entry_pitch", "entry_trunk_px", "descriptors")
+
+
+def _part_major(descriptors: torch.Tensor) -> torch.Tensor:
+    """``(P, 8, D)`` -> its ``(8, P, D)`` contiguous storage (no copy when it is stored so already)."""
+    pm = descriptors.permute(1, 0, 2)
+    return pm if pm.is_contiguous() else pm.contiguous()
+
+
+def prefix_vectors(descriptors: torch.Tensor, n: int, weights: torch.Tensor | None = None) -> torch.Tensor:
+    """The first ``n`` part descriptors of each row side by side, normalised to unit length.
+
+    ``(P, 8, D)`` -> ``(P, n D)`` float32. With each part unit-length, the inner product of
+    two such vectors is the mean of the parts' correlations, so the partial-matching score
+    of the first ``n`` strokes (the paper's eq. 5) is one inner product: an LSH index over
+    these vectors serves stroke ``n`` directly. ``weights`` ``(n,)`` (queries): each part
+    scaled by its weight before the normalisation.
+    """
+    parts = descriptors[:, :n].float()
+    if weights is not None:
+        parts = parts * weights.reshape(1, n, 1).to(parts)
+    flat = parts.reshape(parts.shape[0], -1)
+    return flat / flat.norm(dim=1, keepdim=True).clamp_min(1e-12)
 
 
 def _checksum(arrays: dict[str, np.ndarray]) -> str:
@@ -355,7 +396,8 @@ def _checksum(arrays: dict[str, np.ndarray]) -> str:
 def save_database(db: PoseDatabase, path: str | Path) -> Path:
     """Write ``db`` to ``path`` (.npz) atomically: a temporary file in the same folder, then a rename."""
     path = Path(path)
-    arrays = {k: getattr(db, k).numpy() for k in _TENSORS}
+    arrays = {k: getattr(db, k).numpy() for k in _TENSORS if k != "descriptors"}
+    arrays["descriptors"] = _part_major(db.descriptors).numpy()  # (8, P, D)
     meta = {
         "format": FORMAT, "version": VERSION, "clip_names": list(db.clip_names),
         "categories": list(db.categories), "config": to_dict(db.config), "info": db.info,
@@ -416,6 +458,14 @@ def load_database(path: str | Path) -> PoseDatabase:
     except ConfigError as e:
         raise DatabaseError(f"{path}: stored build config is invalid: {e}") from None
     t = {k: torch.from_numpy(arrays[k]) for k in _TENSORS}
+    t["descriptors"] = t["descriptors"].permute(1, 0, 2)  # stored part-major (8, P, D)
+    shapes = {k: tuple(v.shape) for k, v in t.items()}
+    p = shapes["entry_pose"][0]
+    if (shapes["descriptors"][0] != p or any(shapes[k] != (p,) for k in ("entry_yaw", "entry_pitch", "entry_trunk_px"))
+            or shapes["descriptors"][1] != 8):
+        raise DatabaseError(f"{path}: inconsistent array shapes {shapes}")
+    if p > 1 and bool((t["entry_trunk_px"][1:] < t["entry_trunk_px"][:-1]).any()):
+        raise DatabaseError(f"{path}: entries are not sorted by entry_trunk_px")
     lsh = None
     if "lsh0.order" in arrays:
         try:

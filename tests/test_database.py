@@ -286,7 +286,7 @@ def test_source_folder_skips_text_files_that_are_not_clips(tmp_path):
 
 
 def test_lsh_session_finds_what_the_exact_session_finds(tmp_path):
-    cfg = dataclasses.replace(SMALL, lsh=LSHConfig(enabled=True, k=6, L=12, U=1.2, probes=2))
+    cfg = dataclasses.replace(SMALL, lsh=LSHConfig(enabled=True, k=10, L=24, U=3.0, probes=4))
     db = load_database(save_database(build_database(cfg), tmp_path / "lsh.npz"))  # the index survives a round trip
     assert db.lsh is not None and len(db.lsh) == 7 and len(db.info["lsh"]) == 7
     g = torch.Generator().manual_seed(5)
@@ -305,4 +305,4 @@ def test_lsh_session_finds_what_the_exact_session_finds(tmp_path):
         c = top_lsh[0].entry
         assert math.isclose(lsh.scores()[c].item(), exact.scores()[c].item(), rel_tol=1e-5)
     assert hits / (15 * 20) >= 0.9  # recall@20 against the exact session
-    assert max(scored) < db.num_entries
+    assert np.mean(scored) < 0.8 * db.num_entries

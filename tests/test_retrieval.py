@@ -1,0 +1,195 @@
+"""Retrieval sessions: the exact scan against a brute-force reference, free order, the database layout."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from sketchfit import skeleton as sk
+from sketchfit.database import (
+    DatabaseConfig,
+    DatabaseError,
+    LSHConfig,
+    ViewConfig,
+    _checksum,
+    build_database,
+    load_database,
+    prefix_vectors,
+    save_database,
+)
+from sketchfit.descriptor import arp_from_polylines, normalize
+from sketchfit.errors import SketchfitError
+from sketchfit.retrieval import RetrievalSession, entry_pixels, resample
+from sketchfit.selection import SelectionConfig
+
+SMALL = DatabaseConfig(selection=SelectionConfig(threshold_m2=0.006), views=ViewConfig(yaws=6, pitches=(0.0,)),
+                       lsh=LSHConfig(enabled=False))
+
+
+@pytest.fixture(scope="module")
+def db():
+    return build_database(SMALL)
+
+
+def draw_entry(db, e: int, scale: float, offset: tuple[float, float]) -> list[torch.Tensor]:
+    """Entry e's stick figure as 7 mouse-like canvas strokes, in the fixed order."""
+    px = entry_pixels(db, e)
+    px = (px - 239.5) * scale + torch.tensor([360.0 + offset[0], 360.0 + offset[1]], dtype=torch.float64)
+    strokes = []
+    for _, chain in sk.PARTS:
+        pts = px[[sk.JOINT_INDEX[j] for j in chain]]
+        t = torch.linspace(0, 1, 15, dtype=pts.dtype)[:-1, None]
+        strokes.append(torch.cat([pts[i] + (pts[i + 1] - pts[i]) * t for i in range(len(pts) - 1)] + [pts[-1:]]))
+    return strokes
+
+
+def test_rows_are_sorted_by_trunk_length_and_stored_part_major(db, tmp_path):
+    t = db.entry_trunk_px
+    assert bool((t[1:] >= t[:-1]).all())
+    for k in range(8):
+        assert db.descriptors[:, k].is_contiguous()
+    again = load_database(save_database(db, tmp_path / "db.npz"))
+    assert torch.equal(again.descriptors, db.descriptors) and torch.equal(again.entry_pose, db.entry_pose)
+    assert again.descriptors[:, 3].is_contiguous()
+    # every entry still describes its own pose and view: its stored trunk is its projected trunk
+    for e in (0, db.num_entries // 2, db.num_entries - 1):
+        px = entry_pixels(db, e)
+        chain = [sk.JOINT_INDEX[j] for j in sk.PARTS[0][1]]
+        assert float((px[chain[1:]] - px[chain[:-1]]).norm(dim=-1).sum()) == pytest.approx(float(t[e]), rel=1e-4)
+
+
+def test_a_file_with_unsorted_rows_is_refused(db, tmp_path):
+    path = save_database(db, tmp_path / "db.npz")
+    with np.load(path, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    del arrays["checksum"]
+    arrays["entry_trunk_px"] = arrays["entry_trunk_px"][::-1].copy()
+    arrays["checksum"] = np.frombuffer(_checksum(arrays).encode("ascii"), dtype=np.uint8)
+    bad = tmp_path / "unsorted.npz"
+    np.savez(bad, **arrays)
+    with pytest.raises(DatabaseError, match="not sorted"):
+        load_database(bad)
+
+
+def test_exact_session_scores_are_the_brute_force_sum(db):
+    """D(j) = sum_k w_k dist2(stroke k described at entry j's radius, entry j's part k)."""
+    strokes = draw_entry(db, 7, 1.1, (25.0, -10.0))
+    w = torch.tensor([0.3, 0.05, 0.05, 0.15, 0.15, 0.15, 0.15])
+    s = RetrievalSession(db, weights=tuple(w.tolist()), index="exact")
+    for st in strokes[:5]:
+        s.add_stroke(st)
+    scores = s.scores()
+    g = torch.Generator().manual_seed(0)
+    for e in torch.randint(0, db.num_entries, (12,), generator=g).tolist() + [7]:
+        (cx, cy), r = s.entry_frame(e)
+        want = 0.0
+        for k, st in enumerate(strokes[:5]):
+            q = normalize(arp_from_polylines([st], db.arp, (cx, cy), r, canvas_px=720.0)).float()
+            want += float(w[k]) * float(q @ db.descriptors[e, k].float())
+        assert float(scores[e]) == pytest.approx(want, abs=1e-4)
+
+
+def test_prefix_vectors_turn_the_partial_score_into_one_inner_product(db):
+    n = 4
+    v = prefix_vectors(db.descriptors[:50], n)
+    assert v.shape == (50, n * db.descriptors.shape[-1])
+    assert torch.allclose(v.norm(dim=1), torch.ones(50), atol=1e-5)
+    mean_corr = (db.descriptors[:50, :n].float() * db.descriptors[50:100, :n].float()).sum(-1).mean(-1)
+    assert torch.allclose((v * prefix_vectors(db.descriptors[50:100], n)).sum(1), mean_corr, atol=1e-4)
+
+
+def test_resample_keeps_the_polyline():
+    line = torch.tensor([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]], dtype=torch.float64)
+    r = resample(line, 5)
+    assert torch.allclose(r, torch.tensor([[0.0, 0.0], [5.0, 0.0], [10.0, 0.0], [10.0, 5.0], [10.0, 10.0]],
+                                          dtype=torch.float64))
+    assert torch.allclose(resample(line[None].repeat(3, 1, 1), 5), r[None].repeat(3, 1, 1))
+
+
+# ----------------------------------------------------------------------------- free order
+
+
+def test_free_order_with_named_parts_scores_as_fixed_order(db):
+    strokes = draw_entry(db, 11, 0.9, (-30.0, 15.0))
+    fixed = RetrievalSession(db, index="exact")
+    for st in strokes:
+        fixed.add_stroke(st)
+    perm = [4, 0, 6, 2, 1, 5, 3]
+    free = RetrievalSession(db, index="exact", order="free")
+    for k in perm:
+        free.add_stroke(strokes[k], sk.PART_NAMES[k])
+    assert free.parts == [sk.PART_NAMES[k] for k in perm]
+    assert torch.allclose(free.scores(), fixed.scores(), atol=1e-5)
+    assert [c.entry for c in free.top()] == [c.entry for c in fixed.top()]
+
+
+def test_free_order_errors(db):
+    strokes = draw_entry(db, 3, 1.0, (0.0, 0.0))
+    s = RetrievalSession(db, order="free")
+    s.add_stroke(strokes[3], "arm_l")
+    with pytest.raises(SketchfitError, match="drawn already"):
+        s.add_stroke(strokes[3], "arm_l")
+    with pytest.raises(SketchfitError, match="unknown part"):
+        s.add_stroke(strokes[3], "tail")
+    with pytest.raises(ValueError, match="order"):
+        RetrievalSession(db, order="random")
+    assert s.next_part() is None and "arm_l" not in s.remaining_parts()
+
+
+def test_undoing_the_trunk_reanchors_the_frame(db):
+    strokes = draw_entry(db, 20, 1.0, (10.0, 10.0))
+    s = RetrievalSession(db, index="exact", order="free")
+    for k in (3, 5, 0):
+        s.add_stroke(strokes[k], sk.PART_NAMES[k])
+    s.undo()  # the trunk goes: the frame comes from the first stroke again
+    fresh = RetrievalSession(db, index="exact", order="free")
+    for k in (3, 5):
+        fresh.add_stroke(strokes[k], sk.PART_NAMES[k])
+    assert torch.allclose(s.scores(), fresh.scores(), atol=1e-6)
+
+
+def _mirror_name(name: str) -> str:
+    return sk.PART_NAMES[sk.PART_MIRROR[sk.PART_NAMES.index(name)]]
+
+
+def test_free_order_infers_the_parts_of_clean_drawings(db):
+    """Clean drawings of database entries, in random orders, parts left to the session:
+    a first stroke is judged by its shape alone, and a straight trunk looks like a hanging
+    arm, so most (not all) trunks drawn first are recognised; every later stroke gets its
+    own part or its mirror twin (the same image is a mirrored pose seen from behind)."""
+    rng = np.random.default_rng(0)
+    first_ok = trunk_first = right = total = 0
+    for _ in range(12):
+        e = int(rng.integers(db.num_entries))
+        strokes = draw_entry(db, e, float(rng.uniform(0.8, 1.3)), (float(rng.uniform(-40, 40)), 0.0))
+        perm = [0] + list(rng.permutation(np.arange(1, 7)))
+        s = RetrievalSession(db, index="exact", order="free")
+        for k in perm:
+            s.add_stroke(strokes[k])
+        got = s.parts
+        first_ok += got[0] == "trunk"
+        trunk_first += 1
+        for k, name in zip(perm[1:], got[1:]):
+            right += name in (sk.PART_NAMES[k], _mirror_name(sk.PART_NAMES[k]))
+            total += 1
+        assert sorted(got) == sorted(sk.PART_NAMES)  # each part once
+    assert first_ok / trunk_first >= 0.75
+    assert right / total >= 0.9
+
+
+def test_free_order_lsh_prefix_and_subset_queries(db):
+    cfg = dataclasses.replace(SMALL, lsh=LSHConfig(enabled=True, k=4, L=16, U=1.0, probes=2))
+    ldb = build_database(cfg)
+    strokes = draw_entry(ldb, 5, 1.0, (0.0, 0.0))
+    s = RetrievalSession(ldb, index="lsh", order="free")
+    for k in (0, 3, 1):  # not a prefix: the 7-part index with zeros
+        top = s.add_stroke(strokes[k], sk.PART_NAMES[k])
+        assert 0 < s.num_scored <= ldb.num_entries and len(top) == 20
+    exact = RetrievalSession(ldb, index="exact", order="free")
+    for k in (0, 3, 1):
+        exact.add_stroke(strokes[k], sk.PART_NAMES[k])
+    c = top[0].entry
+    assert float(s.scores()[c]) == pytest.approx(float(exact.scores()[c]), abs=1e-5)
