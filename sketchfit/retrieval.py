@@ -36,6 +36,7 @@ Glossary: P entries, G radii (scale bins in use), D descriptor length.
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass, field
 
 import torch
@@ -66,11 +67,12 @@ class Candidate:
     pitch_deg: float
     score: float
     scale: float
+    centre: tuple[float, float] = (0.0, 0.0)  # canvas pixel where the entry's pelvis sits
 
     def to_dict(self) -> dict:
         return {"pose_id": self.pose_id, "entry": self.entry, "clip": self.clip, "frame": self.frame,
                 "mirrored": self.mirrored, "view": {"yaw_deg": self.yaw_deg, "pitch_deg": self.pitch_deg},
-                "score": self.score, "scale": self.scale}
+                "score": self.score, "scale": self.scale, "centre_px": list(self.centre)}
 
 
 def entry_pixels(db: PoseDatabase, entry: int) -> torch.Tensor:
@@ -78,6 +80,31 @@ def entry_pixels(db: PoseDatabase, entry: int) -> torch.Tensor:
     p = int(db.entry_pose[entry])
     v = ViewSet((float(db.entry_yaw[entry]),), (float(db.entry_pitch[entry]),))
     return stick_pixels(db.joints[p:p + 1].double(), v, db.frame, heading=False)[0, 0]
+
+
+def entries_pixels(db: PoseDatabase, entries: torch.Tensor) -> torch.Tensor:
+    """:func:`entry_pixels` of many entries at once, ``(E, 16, 2)`` float64 (one projection per view)."""
+    entries = torch.as_tensor(entries, dtype=torch.long).reshape(-1)
+    out = torch.empty(entries.shape[0], sk.NUM_JOINTS, 2, dtype=torch.float64)
+    views = torch.stack([db.entry_yaw[entries], db.entry_pitch[entries]], dim=1)
+    uniq, inverse = torch.unique(views, dim=0, return_inverse=True)
+    for v in range(uniq.shape[0]):
+        sel = (inverse == v).nonzero().squeeze(1)
+        poses = db.entry_pose[entries[sel]].long()
+        vs = ViewSet((float(uniq[v, 0]),), (float(uniq[v, 1]),))
+        out[sel] = stick_pixels(db.joints[poses].double(), vs, db.frame, heading=False)[:, 0]
+    return out
+
+
+_SAMPLE_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _sample_pixels(db: PoseDatabase, n: int = 2048) -> tuple[torch.Tensor, torch.Tensor]:
+    """Up to n entries spread over the database and their 2D joints (cached per database)."""
+    if db not in _SAMPLE_CACHE:
+        pick = torch.linspace(0, db.num_entries - 1, min(db.num_entries, n)).round().long().unique()
+        _SAMPLE_CACHE[db] = (pick, entries_pixels(db, pick))
+    return _SAMPLE_CACHE[db]
 
 
 def stroke_length(points: torch.Tensor) -> float:
@@ -205,9 +232,7 @@ class RetrievalSession:
         """Per part (7, 3): median pelvis offset from the part's first joint (x, y) and
         median trunk length, both over the part's length, in the database's images."""
         if self._anchors is None:
-            n = self.db.num_entries
-            pick = torch.linspace(0, n - 1, min(n, 2048)).round().long().unique()
-            px = torch.stack([entry_pixels(self.db, int(e)) for e in pick])  # (S, 16, 2)
+            pick, px = _sample_pixels(self.db)  # (S,), (S, 16, 2)
             pelvis = px[:, sk.JOINT_INDEX["pelvis"]]
             rows = []
             trunk = self.db.entry_trunk_px[pick].double()
@@ -400,9 +425,7 @@ class RetrievalSession:
     def _part_shapes(self) -> torch.Tensor:
         """``(S, 7, n, 2)``: every part of a sample of entries, resampled, in the database's images."""
         if self._shapes is None:
-            n = self.db.num_entries
-            pick = torch.linspace(0, n - 1, min(n, 1024)).round().long().unique()
-            px = torch.stack([entry_pixels(self.db, int(e)) for e in pick])  # (S, 16, 2)
+            px = _sample_pixels(self.db)[1]  # (S, 16, 2)
             parts = []
             for _, chain in sk.PARTS:
                 j = [sk.JOINT_INDEX[c] for c in chain]
@@ -412,13 +435,11 @@ class RetrievalSession:
 
     def _placed_tops(self, k: int = 20) -> torch.Tensor:
         """The top ``k`` matches' joints on the canvas, ``(k, 16, 2)``."""
-        placed = []
-        for c in self.top(k):
-            (cx, cy), r = self.entry_frame(c.entry)
-            px = entry_pixels(self.db, c.entry)
-            centre = torch.tensor([cx, cy], dtype=torch.float64)
-            placed.append(centre + (px - px[sk.JOINT_INDEX["pelvis"]]) * (r / self.db.frame.radius_px))
-        return torch.stack(placed)
+        tops = self.top(k)
+        px = entries_pixels(self.db, torch.tensor([c.entry for c in tops]))  # (k, 16, 2)
+        scale = torch.tensor([c.scale for c in tops], dtype=torch.float64)[:, None, None]
+        centre = torch.tensor(self._centre, dtype=torch.float64)
+        return centre + (px - px[:, sk.JOINT_INDEX["pelvis"], None]) * scale
 
     def _relabel(self) -> None:
         """Re-assign the inferred strokes' parts jointly: for each of the top matches, the
@@ -555,7 +576,7 @@ class RetrievalSession:
                 entry=e, pose_id=p, clip=self.db.clip_names[int(self.db.pose_clip[p])],
                 frame=int(self.db.pose_frame[p]), mirrored=bool(self.db.pose_mirrored[p]),
                 yaw_deg=float(self.db.entry_yaw[e]), pitch_deg=float(self.db.entry_pitch[e]),
-                score=float(v), scale=self.entry_scale(e)))
+                score=float(v), scale=self.entry_scale(e), centre=self._centre))
         return out
 
 

@@ -22,7 +22,7 @@ from sketchfit.database import (
 )
 from sketchfit.descriptor import arp_from_polylines, normalize
 from sketchfit.errors import SketchfitError
-from sketchfit.retrieval import RetrievalSession, entry_pixels, resample
+from sketchfit.retrieval import RetrievalSession, entries_pixels, entry_pixels, resample
 from sketchfit.selection import SelectionConfig
 
 SMALL = DatabaseConfig(selection=SelectionConfig(threshold_m2=0.006), views=ViewConfig(yaws=6, pitches=(0.0,)),
@@ -99,6 +99,13 @@ def test_prefix_vectors_turn_the_partial_score_into_one_inner_product(db):
     assert torch.allclose(v.norm(dim=1), torch.ones(50), atol=1e-5)
     mean_corr = (db.descriptors[:50, :n].float() * db.descriptors[50:100, :n].float()).sum(-1).mean(-1)
     assert torch.allclose((v * prefix_vectors(db.descriptors[50:100], n)).sum(1), mean_corr, atol=1e-4)
+
+
+def test_entries_pixels_is_entry_pixels_batched(db):
+    picks = torch.tensor([0, 5, db.num_entries // 3, db.num_entries - 1, 5])
+    batched = entries_pixels(db, picks)
+    for i, e in enumerate(picks.tolist()):
+        assert torch.allclose(batched[i], entry_pixels(db, e), atol=1e-9)
 
 
 def test_resample_keeps_the_polyline():
