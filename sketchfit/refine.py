@@ -31,6 +31,7 @@ Glossary: B poses (particles), J = 16 joints, D descriptor length.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -190,6 +191,12 @@ class SketchObjective:
         if not (w >= 0).all() or float(w.sum()) <= 0:
             raise ValueError(f"part weights of the drawn strokes must be >= 0 and not all 0, got {w.tolist()}")
         self.w = w / w.sum()
+        # a fixed number of ink samples per segment (the longest bone's need at this radius),
+        # so that a pose's score does not depend on the other poses of its batch
+        frame = ImageFrame()
+        longest = max(math.dist((0.0, 0.0, 0.0), o) for o in sk.REST_OFFSETS_M) * frame.px_per_m / frame.radius_px
+        k = int(min(256, max(1, math.ceil(longest / (self.cfg.sample_spacing * self.cfg.sigma_px(1.0))))))
+        self.cfg = dataclasses.replace(self.cfg, samples_per_segment=k)
         self.queries = torch.stack([
             normalize(arp_from_polylines([torch.as_tensor(self.strokes[k], dtype=torch.float64)], self.cfg,
                                          self.centre, self.radius_px, canvas_px=self.canvas_px))
@@ -417,15 +424,18 @@ _LIMBS = (("arm_l", "shoulder_l", "elbow_l", "wrist_l"), ("arm_r", "shoulder_r",
           ("leg_l", "hip_l", "knee_l", "ankle_l"), ("leg_r", "hip_r", "knee_r", "ankle_r"))
 
 
-def depth_alternatives(objective: SketchObjective, pose: torch.Tensor, k: int = 4, steps: int = 80,
-                       min_score_ratio: float = 0.97) -> list[tuple[torch.Tensor, float, tuple[str, ...]]]:
+def depth_alternatives(objective: SketchObjective, pose: torch.Tensor, k: int = 4, steps: int = 300,
+                       min_score_ratio: float = 0.97, max_shift_px: float = 3.0,
+                       min_depth_change_m: float = 0.01) -> list[tuple[torch.Tensor, float, tuple[str, ...]]]:
     """Other 3D poses with the same 2D fit: limbs flipped front <-> back.
 
     Every combination of the four limbs is flipped by mirroring the limb's joints through
     the image-parallel plane of its root joint (the drawing does not change), and the
     limb's angles are solved for the flipped joints (batched Adam IK within the limits).
-    Solutions that keep at least ``min_score_ratio`` of the score are returned, best
-    first, at most k, the input pose first (no flip).
+    A solution counts when its joints stay within ``max_shift_px`` of the drawing's on the
+    canvas, some joint moves in depth by at least ``min_depth_change_m`` (a limb lying in
+    the image plane has no other side) and it keeps ``min_score_ratio`` of the score.
+    Returned best first, at most k in all, the input pose first (no flip).
 
     Returns:
         ``[(pose (16, 3), score, limbs flipped), ...]``.
@@ -463,13 +473,16 @@ def depth_alternatives(objective: SketchObjective, pose: torch.Tensor, k: int = 
     with torch.no_grad():
         scores = objective(x)
         base_score = float(objective(pose[None])[0])
+        shift = (objective.pixels(x) - objective.pixels(pose[None])).norm(dim=-1).amax(-1)  # (C,)
+        depth = (objective.joints(x) - base[None])[..., 2].abs().amax(-1)
     out = [(pose.detach().clone(), base_score, ())]
     for i in scores.argsort(descending=True).tolist():
-        s = float(scores[i])
-        if math.isfinite(s) and s >= min_score_ratio * base_score:
-            out.append((x[i].detach().clone(), s, tuple(_LIMBS[li][0] for li in combos[i])))
         if len(out) >= k:
             break
+        s = float(scores[i])
+        if (math.isfinite(s) and s >= min_score_ratio * base_score and float(shift[i]) <= max_shift_px
+                and float(depth[i]) >= min_depth_change_m):
+            out.append((x[i].detach().clone(), s, tuple(_LIMBS[li][0] for li in combos[i])))
     return out
 
 
@@ -526,12 +539,13 @@ def objective_for(db: PoseDatabase, strokes, candidate: Candidate, weights=None,
     if hasattr(strokes, "strokes"):
         if any(s.part is None for s in strokes.strokes):
             raise SketchfitError("the sketch has strokes without a part; infer them first (free-order session)")
-        canvas_px = float(max(strokes.width, strokes.height)) if hasattr(strokes, "width") else canvas_px
+        canvas_px = float(max(strokes.canvas_width, strokes.canvas_height))
         strokes = {s.part: s.points for s in strokes.strokes}
     parts = {}
     for name, pts in strokes.items():
         k = sk.PART_NAMES.index(name) if isinstance(name, str) else int(name)
-        parts[k] = torch.as_tensor(np.asarray(pts), dtype=torch.float64)
+        parts[k] = (pts.detach().double().clone() if torch.is_tensor(pts)
+                    else torch.from_numpy(np.array(pts, dtype=np.float64)))
     frame = db.frame
     return SketchObjective(parts, tuple(candidate.centre), candidate.scale * frame.radius_px,
                            tuple(weights) if weights is not None else tuple([1.0 / sk.NUM_PARTS] * sk.NUM_PARTS),

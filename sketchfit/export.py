@@ -1,0 +1,118 @@
+"""Exports of fitted poses: BVH (one frame or a sequence) and JSON.
+
+BVH: the canonical skeleton (:func:`sketchfit.skeleton.canonical_skeleton`) in
+centimetres, joints by their canonical names, every joint with ``Xrotation Zrotation
+Yrotation`` channels (the skeleton's intrinsic XZY Euler order, degrees) and the root
+with three position channels first; the leaf joints (head, wrists, ankles) end in a
+zero-length End Site. sketchfit's own reader, and independent ones, read the file back
+to the same joint positions; ``sketchfit inspect`` maps it with the built-in
+``sketchfit`` joint map.
+
+Files are written atomically (a temporary file in the same folder, then a rename).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from . import skeleton as sk
+from .rotations import rotvec_to_euler_xyz
+
+_ORDER = sk.EULER_ORDER  # "XZY": R = Rx @ Rz @ Ry
+
+
+def write_atomic(path: str | Path, data: str | bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file and a rename (no half-written file)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".part", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data.encode("utf-8") if isinstance(data, str) else data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def bvh_text(local_rotations_aa: np.ndarray, root_translation_m: np.ndarray | None = None, fps: float = 30.0,
+             unit_m: float = 0.01) -> str:
+    """The BVH text of canonical poses.
+
+    Args:
+        local_rotations_aa: ``(T, 16, 3)`` or ``(16, 3)`` axis-angle local rotations (row 0 the root).
+        root_translation_m: ``(T, 3)`` pelvis positions (default: at the origin).
+        fps: frame rate.
+        unit_m: metres per file unit (default centimetres).
+    """
+    rot = np.asarray(local_rotations_aa, dtype=np.float64)
+    if rot.ndim == 2:
+        rot = rot[None]
+    if rot.ndim != 3 or rot.shape[1:] != (sk.NUM_JOINTS, 3):
+        raise ValueError(f"rotations must be (T, 16, 3), got {rot.shape}")
+    t = rot.shape[0]
+    trans = np.zeros((t, 3)) if root_translation_m is None else np.asarray(root_translation_m, np.float64).reshape(t, 3)
+    if not (np.isfinite(rot).all() and np.isfinite(trans).all()):
+        raise ValueError("poses hold NaN or infinite values")
+    if not (np.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be positive, got {fps}")
+    children: list[list[int]] = [[] for _ in sk.JOINT_NAMES]
+    for j, p in enumerate(sk.PARENTS):
+        if p >= 0:
+            children[p].append(j)
+    channels = " ".join(f"{a}rotation" for a in _ORDER)
+    lines: list[str] = ["HIERARCHY"]
+
+    def emit(j: int, depth: int) -> None:
+        pad = "  " * depth
+        off = np.asarray(sk.REST_OFFSETS_M[j]) / unit_m if j > 0 else np.zeros(3)
+        lines.append(f"{pad}{'ROOT' if j == 0 else 'JOINT'} {sk.JOINT_NAMES[j]}")
+        lines.append(f"{pad}{{")
+        lines.append(f"{pad}  OFFSET {off[0]:.6f} {off[1]:.6f} {off[2]:.6f}")
+        if j == 0:
+            lines.append(f"{pad}  CHANNELS 6 Xposition Yposition Zposition {channels}")
+        else:
+            lines.append(f"{pad}  CHANNELS 3 {channels}")
+        for c in children[j]:
+            emit(c, depth + 1)
+        if not children[j]:
+            lines.extend([f"{pad}  End Site", f"{pad}  {{", f"{pad}    OFFSET 0.000000 0.000000 0.000000", f"{pad}  }}"])
+        lines.append(f"{pad}}}")
+
+    emit(0, 0)
+    order = []  # joints in the order their channels appear: depth first, as emitted
+
+    def walk(j: int) -> None:
+        order.append(j)
+        for c in children[j]:
+            walk(c)
+
+    walk(0)
+    euler = np.degrees(rotvec_to_euler_xyz(rot.reshape(-1, 3), _ORDER)).reshape(t, sk.NUM_JOINTS, 3)
+    axis = ["XYZ".index(a) for a in _ORDER]
+    lines += ["MOTION", f"Frames: {t}", f"Frame Time: {1.0 / fps:.8f}"]
+    for f in range(t):
+        vals = list(trans[f] / unit_m)
+        for j in order:
+            vals += [euler[f, j, a] for a in axis]
+        lines.append(" ".join(f"{v:.6f}" for v in vals))
+    return "\n".join(lines) + "\n"
+
+
+def write_bvh(path: str | Path, local_rotations_aa: np.ndarray, root_translation_m: np.ndarray | None = None,
+              fps: float = 30.0, unit_m: float = 0.01) -> Path:
+    """Write canonical poses as a BVH file (see :func:`bvh_text`), atomically."""
+    return write_atomic(path, bvh_text(local_rotations_aa, root_translation_m, fps, unit_m))
+
+
+def write_json(path: str | Path, obj) -> Path:
+    """Write JSON (strict: NaN and infinity are errors), atomically."""
+    return write_atomic(path, json.dumps(obj, indent=1, allow_nan=False) + "\n")

@@ -1,0 +1,657 @@
+"""Pose refinement (sketchfit.refine): PSO, gradient polish, freezing, limits, depth alternatives, bad input.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from sketchfit import refine as R
+from sketchfit import skeleton as sk
+from sketchfit.database import DatabaseConfig, LSHConfig, ViewConfig, build_database
+from sketchfit.errors import SketchfitError
+from sketchfit.retrieval import Candidate, RetrievalSession, entry_pixels
+from sketchfit.selection import SelectionConfig
+
+SMALL = DatabaseConfig(selection=SelectionConfig(threshold_m2=0.006), views=ViewConfig(yaws=6, pitches=(0.0,)),
+                       lsh=LSHConfig(enabled=False))
+
+J = sk.JOINT_INDEX
+LO, HI = R.pose_limits()
+RANGED = HI > LO  # (16, 3) the angles with a range
+TOL = 1e-12
+#: light settings: the tests share a 2-core machine
+FAST = R.RefineConfig(particles=8, iterations=6, grad_steps=12, freeze_threshold=None)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """One intra-op thread: on a small, busy machine two spinning OpenMP threads make these
+    small tensor ops several times slower (the file takes ~8 s instead of ~50 s)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.fixture(scope="module")
+def db():
+    return build_database(SMALL)
+
+
+def draw_entry(db, e: int, scale: float = 1.0, offset: tuple[float, float] = (0.0, 0.0)) -> list[torch.Tensor]:
+    """Entry e's stick figure as 7 mouse-like canvas strokes, in the fixed order (pelvis at 360 + offset)."""
+    px = entry_pixels(db, e)
+    px = (px - 239.5) * scale + torch.tensor([360.0 + offset[0], 360.0 + offset[1]], dtype=torch.float64)
+    strokes = []
+    for _, chain in sk.PARTS:
+        pts = px[[J[j] for j in chain]]
+        t = torch.linspace(0, 1, 15, dtype=pts.dtype)[:-1, None]
+        strokes.append(torch.cat([pts[i] + (pts[i + 1] - pts[i]) * t for i in range(len(pts) - 1)] + [pts[-1:]]))
+    return strokes
+
+
+_RETRIEVED: dict = {}
+
+
+def retrieve(db, strokes: dict[int, torch.Tensor], k: int = 6, weights=None):
+    """Top-k candidates of an exact fixed-order session over the strokes (parts 0..n-1).
+
+    Sessions are the slow part here (an exact scan per stroke), so results are cached
+    per database and sketch.
+    """
+    assert sorted(strokes) == list(range(len(strokes)))
+    key = (id(db), k, weights, tuple(tuple(strokes[p].flatten().tolist()) for p in sorted(strokes)))
+    if key not in _RETRIEVED:
+        s = RetrievalSession(db, index="exact", **({} if weights is None else {"weights": tuple(weights)}))
+        for p in sorted(strokes):
+            s.add_stroke(strokes[p])
+        _RETRIEVED[key] = s.top(k)
+    return _RETRIEVED[key]
+
+
+def candidate_for(db, e: int, scale: float = 1.0, offset=(0.0, 0.0)) -> Candidate:
+    """Entry e as a retrieved candidate in the frame draw_entry puts it in (no session needed)."""
+    p = int(db.entry_pose[e])
+    return Candidate(entry=e, pose_id=p, clip=db.clip_names[int(db.pose_clip[p])], frame=int(db.pose_frame[p]),
+                     mirrored=bool(db.pose_mirrored[p]), yaw_deg=float(db.entry_yaw[e]),
+                     pitch_deg=float(db.entry_pitch[e]), score=math.nan, scale=scale,
+                     centre=(360.0 + offset[0], 360.0 + offset[1]))
+
+
+def in_limits(db, e: int) -> bool:
+    p = int(db.entry_pose[e])
+    return not bool(sk.limit_violations(db.rotations_aa[p:p + 1].double().numpy()).any())
+
+
+def within(x: torch.Tensor, tol: float = TOL) -> bool:
+    return bool(((x >= LO - tol) & (x <= HI + tol)).all())
+
+
+def rotate_stroke(pts: torch.Tensor, deg: float) -> torch.Tensor:
+    """The stroke turned about its first point."""
+    a = math.radians(deg)
+    rot = torch.tensor([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]], dtype=pts.dtype)
+    return (pts - pts[0]) @ rot.T + pts[0]
+
+
+@pytest.fixture(scope="module")
+def case(db):
+    """A full sketch of entry 300 and retrieved candidates that are *not* its pose (room to improve)."""
+    strokes = dict(enumerate(draw_entry(db, 300, 1.0, (10.0, -20.0))))
+    top = retrieve(db, strokes, k=8)
+    pose_300 = int(db.entry_pose[300])
+    cands = [c for c in top if c.pose_id != pose_300]
+    assert len(cands) >= 3
+    return strokes, cands
+
+
+class Recorder:
+    """Wraps an objective; keeps every batch it is asked to score (and the scores)."""
+
+    def __init__(self, fn):
+        self.fn, self.inputs, self.outputs = fn, [], []
+
+    def __call__(self, x):
+        f = self.fn(x)
+        self.inputs.append(x.detach().clone())
+        self.outputs.append(f.detach().clone())
+        return f
+
+
+def toy(target: torch.Tensor, free: torch.Tensor = RANGED):
+    free_f = free.to(target.dtype)
+    return lambda x: -((x - target) ** 2 * free_f).sum((1, 2))
+
+
+def dist(x: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    return ((x - target) ** 2 * RANGED).sum((-1, -2)).sqrt()
+
+
+# ----------------------------------------------------------------------------- PSO on a toy objective
+
+
+def test_pso_converges_on_a_toy_objective():
+    target = LO + (HI - LO) * 0.35
+    target[0] = torch.tensor([0.4, -1.0, 0.7], dtype=torch.float64)  # the root (range -pi..pi)
+    assert within(target)
+    g = torch.Generator().manual_seed(1)
+    step = torch.where(torch.rand(3, 16, 3, generator=g, dtype=torch.float64) < 0.5, -0.6, 0.6).double()
+    seeds = R.clamp_pose(target + step)
+    start = dist(seeds, target)
+    assert float(start.min()) > 2.0  # the seeds are far from the optimum
+    cfg = R.RefineConfig(particles=16, iterations=200, seed=0)  # 25 free angles: a ring swarm needs a while
+    r = R.pso(toy(target), seeds, cfg)
+    assert float(dist(r.pose, target)) < 0.1 * float(start.min())
+    assert r.score > float(toy(target)(seeds).max())
+    assert r.score == pytest.approx(float(toy(target)(r.pose[None])[0]), abs=1e-12)
+    h = torch.tensor(r.history)
+    assert len(r.history) == cfg.iterations + 1 and bool((h[1:] >= h[:-1]).all())
+    assert r.history[-1] == r.score and r.history[-1] > r.history[0]
+    assert r.evaluations == cfg.particles * (cfg.iterations + 1) and r.nan_evaluations == 0
+    assert within(r.pose)
+
+
+def test_pso_particles_follow_the_best_of_their_ring():
+    """Algorithm 1's first step with w = 0, c1 = 0: particle i moves from x_i towards the best of
+    {i-1, i, i+1} (r2 * c2 <= 1 per coordinate: it lands between the two), and the ring's best stays put."""
+    target = LO + (HI - LO) * 0.5
+    offsets = torch.tensor([0.5, 0.1, 0.4, 0.3, 0.2, 0.45], dtype=torch.float64)  # distance to the target
+    g = torch.Generator().manual_seed(9)
+    direction = torch.randn(16, 3, generator=g, dtype=torch.float64).sign()
+    seeds = target + offsets[:, None, None] * direction * RANGED
+    assert within(seeds)
+    rec = Recorder(toy(target))
+    R.pso(rec, seeds, R.RefineConfig(particles=6, iterations=1, inertia=0.0, c1=0.0, c2=1.0, velocity_clamp=None))
+    x0, x1, f0 = rec.inputs[0], rec.inputs[1], rec.outputs[0]
+    assert torch.equal(x0, seeds)
+    n = 6
+    for i in range(n):
+        ring = [(i - 1) % n, i, (i + 1) % n]
+        b = ring[int(torch.stack([f0[k] for k in ring]).argmax())]
+        lo_b, hi_b = torch.minimum(x0[i], x0[b]), torch.maximum(x0[i], x0[b])
+        assert bool(((x1[i] >= lo_b - TOL) & (x1[i] <= hi_b + TOL)).all()), i
+        if b == i:
+            assert torch.equal(x1[i], x0[i])
+        else:
+            assert float((x1[i] - x0[i]).abs().max()) > 0.01
+            assert float(dist(x1[i], x0[b])) < float(dist(x0[i], x0[b]))
+
+
+def test_reflect_bounces_off_the_bound_where_clamp_stops_on_it():
+    """Same seed, same random numbers: where clamp lands exactly on a bound, reflect lands inside."""
+    frac = torch.tensor([0.1, 0.95], dtype=torch.float64)[:, None, None]
+    seeds = LO + (HI - LO) * frac  # particle 1 (near the upper bounds) is the best: 0 overshoots towards it
+    target = HI.clone()
+    runs = {}
+    for limits in ("clamp", "reflect"):
+        rec = Recorder(toy(target))
+        R.pso(rec, seeds, R.RefineConfig(particles=2, iterations=1, inertia=0.0, c1=0.0, c2=2.0, velocity_clamp=None,
+                                         limits=limits))
+        runs[limits] = rec.inputs[1][0]  # particle 0 after one step
+    clamp, reflect = runs["clamp"], runs["reflect"]
+    hit = (clamp == HI) & RANGED
+    assert int(hit.sum()) >= 3  # some coordinates did overshoot
+    assert bool((reflect[hit] < HI[hit]).all()) and within(reflect)
+    assert torch.equal(reflect[~hit], clamp[~hit])
+
+
+# ----------------------------------------------------------------------------- joint limits
+
+
+@pytest.mark.parametrize("limits", ["clamp", "reflect"])
+def test_every_particle_stays_within_the_joint_limits(limits):
+    """A target beyond the bounds presses the swarm onto them; no particle may cross."""
+    target = HI + 1.0  # out of reach: the swarm piles up at the upper bounds
+    seeds = R.clamp_pose(LO + (HI - LO) * torch.tensor([0.2, 0.5, 0.8], dtype=torch.float64)[:, None, None])
+    rec = Recorder(toy(target))
+    r = R.pso(rec, seeds, R.RefineConfig(particles=10, iterations=25, velocity_clamp=None, limits=limits, seed=2))
+    xs = torch.cat(rec.inputs)
+    assert xs.shape[0] == 10 * 26
+    assert within(xs)
+    near = 1e-9 if limits == "clamp" else 1e-3  # clamp stops on the bound, reflect bounces off it
+    assert int(((HI - xs) < near)[:, RANGED].sum()) > 0  # the bounds were actually reached
+    assert within(r.pose) and torch.isfinite(r.pose).all()
+
+
+def test_swarm_on_a_sketch_stays_within_the_joint_limits(db, case):
+    strokes, cands = case
+    obj = R.objective_for(db, strokes, cands[0])
+    seeds = torch.stack([R.candidate_pose(db, c) for c in cands])
+    for limits in ("clamp", "reflect"):
+        rec = Recorder(obj)
+        with torch.no_grad():
+            R.pso(rec, seeds, R.RefineConfig(particles=6, iterations=4, velocity_clamp=None, inertia=1.0,
+                                             limits=limits, init_spread_deg=60.0))
+        assert within(torch.cat(rec.inputs))
+
+
+@pytest.mark.parametrize("method,limits", [("pso", "clamp"), ("grad", "clamp"), ("pso+grad", "clamp"),
+                                           ("pso", "reflect"), ("pso+grad", "reflect")])
+def test_refined_poses_respect_the_joint_limits(db, case, method, limits):
+    strokes, cands = case
+    cfg = R.RefineConfig(particles=8, iterations=6, grad_steps=8, lr=0.2, freeze_threshold=None, limits=limits,
+                         velocity_clamp=None, init_spread_deg=40.0)
+    r = R.refine(db, strokes, cands, method, cfg)
+    assert r.method == method
+    assert within(r.pose) and torch.isfinite(r.pose).all()
+    assert r.score >= r.start_score
+    h = torch.tensor(r.history)
+    assert bool((h[1:] >= h[:-1]).all())
+    obj = R.objective_for(db, strokes, cands[0])
+    with torch.no_grad():
+        assert r.score == pytest.approx(float(obj(r.pose[None])[0]), abs=1e-12)
+        assert torch.allclose(r.joints_canvas, obj.pixels(r.pose[None])[0], atol=1e-9)
+
+
+def test_candidate_poses_are_within_the_limits(db):
+    for e in range(0, db.num_entries, 41):
+        assert within(R.candidate_pose(db, e))
+
+
+# ----------------------------------------------------------------------------- determinism
+
+
+@pytest.mark.parametrize("method", ["pso", "pso+grad"])
+def test_same_seed_same_pose_other_seed_other_pose(db, case, method):
+    strokes, cands = case
+    cfg = R.RefineConfig(particles=8, iterations=5, grad_steps=5, freeze_threshold=None, init_spread_deg=15.0, seed=3)
+    a = R.refine(db, strokes, cands, method, cfg)
+    b = R.refine(db, strokes, cands, method, cfg)
+    c = R.refine(db, strokes, cands, method, R.RefineConfig(**{**cfg.__dict__, "seed": 4}))
+    assert a.score > a.start_score  # the search moved away from the seed pose
+    assert torch.equal(a.pose, b.pose) and a.score == b.score and a.history == b.history
+    assert not torch.equal(a.pose, c.pose)
+
+
+# ----------------------------------------------------------------------------- freezing
+
+
+def arm_l_free() -> torch.Tensor:
+    free = torch.zeros(16, 3, dtype=torch.bool)
+    free[[J["shoulder_l"], J["elbow_l"]]] = True
+    return free & RANGED
+
+
+def test_pso_keeps_frozen_angles_bit_identical(db, case):
+    strokes, cands = case
+    free = arm_l_free()
+    g = torch.Generator().manual_seed(5)
+    seed = R.clamp_pose(LO + (HI - LO) * torch.rand(16, 3, generator=g, dtype=torch.float64))  # odd values
+    target = LO + (HI - LO) * 0.5
+    for limits in ("clamp", "reflect"):
+        rec = Recorder(toy(target))
+        r = R.pso(rec, seed[None], R.RefineConfig(particles=8, iterations=10, limits=limits), free)
+        assert torch.equal(r.pose[~free], seed[~free])
+        assert (r.pose[free] != seed[free]).all()
+        for x in rec.inputs:  # every particle, every iteration
+            assert torch.equal(x[:, ~free], seed[~free].expand(x.shape[0], -1))
+    # several seeds: each particle keeps its own seed's frozen angles
+    seeds = torch.stack([R.candidate_pose(db, c) for c in cands[:3]])
+    obj = R.objective_for(db, strokes, cands[0])
+    rec = Recorder(obj)
+    with torch.no_grad():
+        r = R.pso(rec, seeds, R.RefineConfig(particles=7, iterations=4, init_spread_deg=20.0), free)
+    own = seeds[torch.arange(7) % 3]
+    for x in rec.inputs:
+        assert torch.equal(x[:, ~free], own[:, ~free])
+    assert any(torch.equal(r.pose[~free], s[~free]) for s in seeds)
+
+
+def test_polish_keeps_frozen_angles_bit_identical(db, case):
+    strokes, cands = case
+    obj = R.objective_for(db, strokes, cands[0])
+    start = R.candidate_pose(db, cands[1])
+    free = arm_l_free()
+    r = R.polish(obj, start, R.RefineConfig(grad_steps=15, lr=0.05), free, start[None])
+    assert torch.equal(r.pose[~free], start[~free])
+    assert (r.pose[free] != start[free]).any()
+    assert r.score > float(obj(start[None])[0])
+
+
+def bad_arm_sketch(db, e: int = 300) -> dict[int, torch.Tensor]:
+    strokes = dict(enumerate(draw_entry(db, e)))
+    strokes[3] = rotate_stroke(strokes[3], 35.0)  # arm_l no longer matches entry e (dist2 ~0.37)
+    return strokes
+
+
+def entry_objective(db, strokes: dict, scale: float = 1.0, offset=(0.0, 0.0)) -> R.SketchObjective:
+    """The objective in the frame draw_entry put entry e in (no retrieval)."""
+    return R.SketchObjective(strokes, (360.0 + offset[0], 360.0 + offset[1]), scale * db.frame.radius_px,
+                             cfg=db.arp)
+
+
+def test_free_mask_freezes_the_joints_of_parts_that_match(db):
+    obj = entry_objective(db, bad_arm_sketch(db))
+    start = R.candidate_pose(db, 300)
+    scores = dict(zip(obj.parts, obj.part_scores(start[None])[0].tolist()))
+    assert scores[3] < 0.9 and all(s >= 0.9 for k, s in scores.items() if k != 3)  # precondition
+    m = R.free_mask(obj, start, 0.9)
+    # moving only well-matched parts: frozen
+    for name in ("elbow_r", "shoulder_r", "neck", "hip_l", "knee_l", "hip_r", "knee_r"):
+        assert not m[J[name]].any(), name
+    # moving the bad arm (alone or among others): free where the angle has a range
+    for name in ("elbow_l", "shoulder_l", "chest", "pelvis"):
+        assert torch.equal(m[J[name]], RANGED[J[name]]), name
+    assert not m[~RANGED].any()
+    # a threshold everything passes freezes everything; one nothing passes frees every ranged angle
+    assert not R.free_mask(obj, start, -1.0).any()
+    assert torch.equal(R.free_mask(obj, start, 1.5), RANGED)
+
+
+def test_free_mask_without_threshold_frees_every_joint_of_a_drawn_part(db):
+    strokes = dict(enumerate(draw_entry(db, 300)))
+    start = R.candidate_pose(db, 300)
+    assert torch.equal(R.free_mask(entry_objective(db, strokes), start, None), RANGED)
+    # only the trunk and the shoulder lines drawn: arms and legs move nothing drawn
+    part = entry_objective(db, {k: strokes[k] for k in (0, 1, 2)})
+    m = R.free_mask(part, start, None)
+    for name in ("pelvis", "chest", "neck"):
+        assert torch.equal(m[J[name]], RANGED[J[name]]), name
+    for name in ("shoulder_l", "shoulder_r", "elbow_l", "elbow_r", "hip_l", "hip_r", "knee_l", "knee_r"):
+        assert not m[J[name]].any(), name
+    # legs only: the hips and knees are free, the arms and the upper body are not
+    legs = R.free_mask(entry_objective(db, {k: strokes[k] for k in (5, 6)}), start, None)
+    assert legs[[J["hip_l"], J["knee_l"], J["hip_r"], J["knee_r"], J["pelvis"]]].any(-1).all()
+    assert not legs[[J["chest"], J["neck"], J["shoulder_l"], J["elbow_l"], J["shoulder_r"], J["elbow_r"]]].any()
+
+
+def test_refine_holds_the_frozen_joints_of_the_seed(db):
+    strokes = bad_arm_sketch(db)
+    cands = [candidate_for(db, e) for e in (300, 1200, 2500)]
+    cfg = R.RefineConfig(particles=6, iterations=4, grad_steps=5, freeze_threshold=0.9)
+    obj = R.objective_for(db, strokes, cands[0])
+    seed = R.candidate_pose(db, cands[0])
+    free = R.free_mask(obj, seed, cfg.freeze_threshold)
+    assert free.any() and (RANGED & ~free).any()  # some joints free, some frozen
+    r = R.refine(db, strokes, cands, "pso+grad", cfg)
+    assert torch.equal(r.pose[~free], seed[~free])
+    assert (r.pose[free] != seed[free]).any() and r.score > r.start_score  # the free ones did move
+    movable = RANGED.any(-1)
+    assert set(r.frozen) == {sk.JOINT_NAMES[j] for j in range(16) if movable[j] and not free[j].any()}
+
+
+# ----------------------------------------------------------------------------- gradient polish
+
+
+def test_polish_never_scores_below_its_start(db, case):
+    strokes, cands = case
+    obj = R.objective_for(db, strokes, cands[0])
+    seeds = torch.stack([R.candidate_pose(db, c) for c in cands[:3]])
+    g = torch.Generator().manual_seed(7)
+    perturbed = R.clamp_pose(seeds[0] + 0.4 * torch.randn(16, 3, generator=g, dtype=torch.float64))
+    random_pose = R.clamp_pose(LO + (HI - LO) * torch.rand(16, 3, generator=g, dtype=torch.float64))
+    settings = [R.RefineConfig(grad_steps=8),
+                # overshoots, and other terms dominate the loss: the last step is not the best
+                R.RefineConfig(grad_steps=8, lr=0.5, prior_weight=5.0, chamfer_weight=1.0)]
+    for start in (seeds[0], seeds[2], perturbed, random_pose):
+        with torch.no_grad():
+            f0 = float(obj(start[None])[0])
+        for cfg in settings:
+            r = R.polish(obj, start, cfg, prior_poses=seeds)
+            assert r.score >= f0
+            assert within(r.pose)
+            with torch.no_grad():
+                assert r.score == float(obj(r.pose[None])[0])
+            h = torch.tensor(r.history)
+            assert h[0] == f0 and bool((h[1:] >= h[:-1]).all()) and len(r.history) <= cfg.grad_steps + 1
+
+
+def test_refine_grad_scores_at_least_its_start(db, case):
+    strokes, cands = case
+    improved = []
+    for cfg in (R.RefineConfig(grad_steps=4, freeze_threshold=None),
+                R.RefineConfig(grad_steps=4, lr=0.5, prior_weight=5.0, freeze_threshold=None)):
+        r = R.refine(db, strokes, cands, "grad", cfg)
+        assert r.score >= r.start_score and math.isfinite(r.score)
+        improved.append(r.score > r.start_score)
+    assert improved[0]  # it does improve
+
+
+# ----------------------------------------------------------------------------- candidate poses, objective
+
+
+def test_candidate_pose_projects_to_the_entry_stick_figure(db):
+    plain = [e for e in range(5, db.num_entries, 97) if in_limits(db, e) and not db.pose_mirrored[db.entry_pose[e]]]
+    mirrored = [e for e in range(5, db.num_entries, 97) if in_limits(db, e) and db.pose_mirrored[db.entry_pose[e]]]
+    entries = plain[:4] + mirrored[:4]
+    assert len(entries) == 8
+    for i, e in enumerate(entries):
+        scale, centre = 0.7 + 0.15 * i, (300.0 + 11.0 * i, 420.0 - 9.0 * i)
+        obj = R.SketchObjective({0: torch.tensor([[0.0, 0.0], [1.0, 1.0]])}, centre, scale * db.frame.radius_px)
+        px = entry_pixels(db, e)
+        want = (px - px[J["pelvis"]]) * scale + torch.tensor(centre, dtype=torch.float64)
+        got = obj.pixels(R.candidate_pose(db, e)[None])[0]
+        assert float((got - want).norm(dim=-1).max()) < 1e-3, e
+
+
+@pytest.mark.parametrize("e,scale,offset,n", [(300, 1.1, (25.0, -10.0), 4), (1201, 0.9, (-30.0, 15.0), 5)])
+def test_candidates_and_top_score_match_the_session(db, e, scale, offset, n):
+    w = (0.3, 0.05, 0.05, 0.15, 0.15, 0.15, 0.15)
+    strokes = dict(enumerate(draw_entry(db, e, scale, offset)[:n]))
+    cands = retrieve(db, strokes, k=10, weights=w)
+    assert any(c.mirrored for c in cands) and any(not c.mirrored for c in cands)
+    for c in cands:
+        if not in_limits(db, c.entry):
+            continue
+        obj = R.objective_for(db, strokes, c)
+        px = entry_pixels(db, c.entry)
+        want = (px - px[J["pelvis"]]) * c.scale + torch.tensor(c.centre, dtype=torch.float64)
+        got = obj.pixels(R.candidate_pose(db, c)[None])[0]
+        assert float((got - want).norm(dim=-1).max()) < 1e-3, c.entry
+    top = R.objective_for(db, strokes, cands[0], weights=w)
+    with torch.no_grad():
+        f = float(top(R.candidate_pose(db, cands[0])[None])[0])
+    assert f == pytest.approx(cands[0].score / sum(w[:n]), abs=1e-3)
+    assert R.refine(db, strokes, cands, "none", weights=w).start_score == pytest.approx(f, abs=1e-12)
+
+
+def batch_case(db, case):
+    strokes, cands = case
+    obj = R.objective_for(db, strokes, cands[0])
+    g = torch.Generator().manual_seed(8)
+    base = torch.stack([R.candidate_pose(db, c) for c in cands[:3]])
+    poses = torch.cat([base, R.clamp_pose(base + 0.3 * torch.randn(base.shape, generator=g, dtype=torch.float64))])
+    return obj, poses
+
+
+def test_the_objective_is_batched(db, case):
+    obj, poses = batch_case(db, case)
+    with torch.no_grad():
+        batch, parts, px, joints = obj(poses), obj.part_scores(poses), obj.pixels(poses), obj.joints(poses)
+        for i in range(poses.shape[0]):
+            one = poses[i:i + 1]
+            # scores agree to float rounding
+            assert float(batch[i]) == pytest.approx(float(obj(one)[0]), abs=1e-9)
+            assert torch.allclose(parts[i], obj.part_scores(one)[0], atol=1e-9)
+            assert torch.allclose(px[i], obj.pixels(one)[0], atol=1e-12)
+            assert torch.allclose(joints[i], obj.joints(one)[0], atol=1e-12)
+            # a batch of copies of one pose is that pose's score, exactly
+            assert torch.allclose(obj(one.repeat(3, 1, 1)), obj(one).expand(3), atol=1e-12, rtol=0)
+    assert float((batch[:, None] - batch[None]).abs().max()) > 0.01  # distinct poses, distinct scores
+    assert torch.allclose(batch, parts @ obj.w, atol=1e-12) and float(batch.max()) <= 1.0 + 1e-9
+    assert obj.evaluations >= poses.shape[0] * 3
+
+
+def test_a_pose_scores_the_same_alone_and_in_a_batch(db, case):
+    obj, poses = batch_case(db, case)
+    with torch.no_grad():
+        batch = obj(poses)
+        alone = torch.cat([obj(poses[i:i + 1]) for i in range(poses.shape[0])])
+    assert torch.allclose(batch, alone, atol=1e-9, rtol=0)
+
+
+# ----------------------------------------------------------------------------- depth alternatives
+
+
+def check_alternatives(obj, pose, alts, k, px_tol=3.0, z_min=0.01):
+    assert 2 <= len(alts) <= k
+    p0, s0, l0 = alts[0]
+    assert torch.equal(p0, pose) and l0 == ()
+    with torch.no_grad():
+        assert s0 == pytest.approx(float(obj(pose[None])[0]), abs=1e-12)
+        base_j, base_px = obj.joints(pose[None])[0], obj.pixels(pose[None])[0]
+        for p, s, limbs in alts[1:]:
+            assert limbs and s >= 0.97 * s0 and within(p)
+            assert s == pytest.approx(float(obj(p[None])[0]), abs=1e-12)
+            j, px = obj.joints(p[None])[0], obj.pixels(p[None])[0]
+            flipped = {J[n] for limb in limbs for n in R._LIMBS[[x[0] for x in R._LIMBS].index(limb)][2:]}
+            others = [i for i in range(16) if i not in flipped]
+            assert float((j[:, 2] - base_j[:, 2]).abs().max()) > z_min, limbs  # a different 3D pose
+            assert float((px - base_px).norm(dim=-1).max()) < px_tol, limbs  # the same drawing
+            assert torch.allclose(j[others], base_j[others], atol=1e-9)  # only the flipped limbs move
+
+
+def test_depth_alternatives_keep_the_drawing_and_change_the_depth(db):
+    strokes = dict(enumerate(draw_entry(db, 1200, 1.0, (10.0, -20.0))))
+    cands = [candidate_for(db, 1200, 1.0, (10.0, -20.0))]
+    r = R.refine(db, strokes, cands, "none", alternatives=4)
+    assert torch.equal(r.pose, R.candidate_pose(db, 1200))
+    obj = R.objective_for(db, strokes, cands[0])
+    check_alternatives(obj, r.pose, r.alternatives, 4)
+    alts = R.depth_alternatives(obj, r.pose, 3)
+    check_alternatives(obj, r.pose, alts, 3)
+    # all 15 flips are tried; the score ratio keeps only those that still fit, best first
+    every = R.depth_alternatives(obj, r.pose, 16, min_score_ratio=0.0, max_shift_px=math.inf, min_depth_change_m=0.0)
+    assert len(every) == 16 and len({limbs for _, _, limbs in every}) == 16
+    kept = R.depth_alternatives(obj, r.pose, 16)
+    assert 2 <= len(kept) < 16 and all(s >= 0.97 * kept[0][1] for _, s, _ in kept)
+    scores = [s for _, s, _ in kept[1:]]
+    assert scores == sorted(scores, reverse=True)
+
+
+def test_depth_alternatives_k1_is_the_pose_alone(db):
+    strokes = dict(enumerate(draw_entry(db, 1200)))
+    obj = entry_objective(db, strokes)
+    assert len(R.depth_alternatives(obj, R.candidate_pose(db, 1200), 1, steps=5)) == 1
+
+
+def test_depth_alternatives_are_never_the_pose_again(db):
+    strokes = dict(enumerate(draw_entry(db, 4000)))
+    obj, pose = entry_objective(db, strokes), R.candidate_pose(db, 4000)
+    check_alternatives(obj, pose, R.depth_alternatives(obj, pose, 4), 4, px_tol=math.inf)
+
+
+@pytest.mark.parametrize("e", [300, 2500])
+def test_depth_alternatives_keep_the_drawing_within_a_few_pixels(db, e):
+    strokes = dict(enumerate(draw_entry(db, e)))
+    obj, pose = entry_objective(db, strokes), R.candidate_pose(db, e)
+    check_alternatives(obj, pose, R.depth_alternatives(obj, pose, 4), 4, z_min=0.0)
+
+
+# ----------------------------------------------------------------------------- bad input
+
+
+def test_an_empty_sketch_is_an_error(db, case):
+    _, cands = case
+    with pytest.raises(SketchfitError, match="no stroke"):
+        R.refine(db, {}, cands, "pso", FAST)
+    with pytest.raises(SketchfitError, match="no stroke"):
+        R.SketchObjective({}, (360.0, 360.0), 240.0)
+    with pytest.raises(SketchfitError, match="no retrieved candidates"):
+        R.refine(db, {0: draw_entry(db, 300)[0]}, [], "pso", FAST)
+
+
+def test_one_stroke_is_enough(db):
+    trunk = {0: draw_entry(db, 300, 1.0, (5.0, 5.0))[0]}
+    cands = retrieve(db, trunk, k=5)
+    for method in ("pso", "grad", "pso+grad"):
+        r = R.refine(db, trunk, cands, method, R.RefineConfig(particles=6, iterations=4, grad_steps=6))
+        assert math.isfinite(r.score) and r.score >= r.start_score and within(r.pose)
+        assert math.isfinite(r.part_scores[0]) and all(math.isnan(s) for s in r.part_scores[1:])
+        assert {"elbow_l", "elbow_r", "knee_l", "knee_r", "hip_l", "shoulder_r"} <= set(r.frozen)
+
+
+def test_bad_method_and_work_counts_are_value_errors(db, case):
+    strokes, cands = case
+    for cfg in (R.RefineConfig(particles=0), R.RefineConfig(iterations=0)):
+        for method in ("pso", "pso+grad"):
+            with pytest.raises(ValueError, match="PSO"):
+                R.refine(db, strokes, cands, method, cfg)
+    for method in ("grad", "pso+grad"):
+        with pytest.raises(ValueError, match="grad_steps"):
+            R.refine(db, strokes, cands, method, R.RefineConfig(particles=4, iterations=2, grad_steps=0))
+    with pytest.raises(ValueError, match="method"):
+        R.refine(db, strokes, cands, "annealing", FAST)
+    with pytest.raises(ValueError, match="PSO"):
+        R.pso(toy(torch.zeros(16, 3, dtype=torch.float64)), torch.zeros(1, 16, 3, dtype=torch.float64),
+              R.RefineConfig(particles=0))
+    with pytest.raises(ValueError, match="seeds"):
+        R.pso(toy(torch.zeros(16, 3, dtype=torch.float64)), torch.zeros(0, 16, 3, dtype=torch.float64))
+    # "none" does no search: zero counts are fine there
+    r = R.refine(db, strokes, cands, "none", R.RefineConfig(particles=0, iterations=0, grad_steps=0))
+    assert torch.equal(r.pose, R.candidate_pose(db, cands[0])) and r.score == r.start_score
+
+
+@pytest.mark.parametrize("bad", [{"particles": -1}, {"iterations": -3}, {"grad_steps": -1}, {"particles": 2.5},
+                                 {"particles": True}, {"limits": "bounce"}, {"velocity_clamp": 0},
+                                 {"velocity_clamp": -0.1}, {"velocity_clamp": math.inf}, {"inertia": -0.5},
+                                 {"lr": math.nan}, {"c1": math.inf}, {"prior_weight": -1.0}])
+def test_invalid_refine_config_values_are_value_errors(bad):
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        R.RefineConfig(**bad)
+
+
+def test_nan_scores_are_counted_and_never_returned():
+    """Rows 1 and 3 of every batch score NaN; the best finite pose wins."""
+    target = LO + (HI - LO) * 0.4
+    base = toy(target)
+
+    def flaky(x):
+        f = base(x).clone()
+        f[[1, 3]] = math.nan
+        return f
+
+    rec = Recorder(flaky)
+    seeds = R.clamp_pose(target + torch.tensor([0.5, -0.5], dtype=torch.float64)[:, None, None])
+    cfg = R.RefineConfig(particles=6, iterations=8)
+    r = R.pso(rec, seeds, cfg)
+    assert r.nan_evaluations == 2 * (cfg.iterations + 1)
+    assert math.isfinite(r.score) and torch.isfinite(r.pose).all()
+    xs, fs = torch.cat(rec.inputs), torch.cat(rec.outputs)
+    best = int(torch.where(torch.isnan(fs), -math.inf, fs).argmax())
+    assert r.score == float(fs[best]) and torch.equal(r.pose, xs[best])
+    assert all(math.isfinite(h) for h in r.history)
+
+
+def test_nan_in_the_polish_is_counted_and_the_best_finite_pose_kept(db, case):
+    strokes, cands = case
+    obj = R.objective_for(db, strokes, cands[0])
+    calls = []
+
+    def late_nan(x):
+        calls.append(1)
+        f = obj(x)
+        return f * math.nan if len(calls) > 4 else f
+
+    start = R.candidate_pose(db, cands[0])
+    r = R.polish(late_nan, start, R.RefineConfig(grad_steps=20))
+    assert r.nan_evaluations == 1 and len(calls) == 5  # stops at the first NaN
+    assert math.isfinite(r.score) and torch.isfinite(r.pose).all() and r.score >= float(obj(start[None])[0])
+
+
+def test_an_objective_that_is_nan_everywhere_is_an_error(db, case):
+    _, cands = case
+
+    def nowhere(x):
+        return torch.full(x.shape[:1], math.nan, dtype=x.dtype)
+
+    seeds = torch.stack([R.candidate_pose(db, c) for c in cands[:2]])
+    with pytest.raises(SketchfitError, match="NaN"):
+        R.pso(nowhere, seeds, R.RefineConfig(particles=5, iterations=5))
+    with pytest.raises(SketchfitError, match="NaN"):
+        R.polish(nowhere, seeds[0], R.RefineConfig(grad_steps=5))
+
+
+@pytest.mark.filterwarnings("ignore:The given NumPy array is not writable")
+def test_a_sketch_object_brings_its_canvas_size(db):
+    from sketchfit.sketch import Sketch, Stroke
+
+    big = [s + 1200.0 for s in draw_entry(db, 300)]  # beyond 2 x 720 px: "far outside" a 720 px canvas
+    sketch = Sketch(2000, 2000, [Stroke(sk.PART_NAMES[k], big[k].numpy()) for k in range(7)])
+    cands = [candidate_for(db, 300, 1.0, (1200.0, 1200.0))]
+    want = R.refine(db, sketch, cands, "none", canvas_px=2000.0).score  # works when told the size
+    assert want > 0.99
+    assert R.refine(db, sketch, cands, "none").score == want  # ValueError: "far outside the 720 px canvas"
