@@ -94,6 +94,48 @@ def cmd_build_db(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_fit(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from .fit import FitConfig, load_fit_config, run_fit
+
+    cfg = load_fit_config(args.config) if args.config else FitConfig()
+    over = {}
+    if args.sketches:
+        over["sketches"] = tuple(args.sketches)
+    for key in ("out", "database", "method", "seed", "jobs", "time_budget_s"):
+        v = getattr(args, key)
+        if v is not None:
+            over[key] = v
+    refine_over = {k: getattr(args, k) for k in ("particles", "iterations") if getattr(args, k) is not None}
+    if refine_over:
+        over["refine"] = dataclasses.replace(cfg.refine, **refine_over)
+    cfg = dataclasses.replace(cfg, **over)
+    if not cfg.sketches:
+        raise SketchfitError("no sketch files: give them on the command line or as `sketches:` in --config")
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(desc="fitting", unit="sketch", file=sys.stderr)
+
+    def progress(done: int, total: int) -> None:
+        if bar is not None:
+            bar.total = total
+            bar.n = done
+            bar.refresh()
+
+    def on_error(path: str, err: str) -> None:
+        print(f"sketchfit: {err if err.startswith(path) else f'{path}: {err}'}", file=sys.stderr)
+
+    report = run_fit(cfg, progress, on_error)
+    if bar is not None:
+        bar.close()
+    print(f"fitted:   {report.done} ({report.skipped} already done, {len(report.failed)} failed)")
+    print(f"summary:  {report.summary}")
+    return 1 if report.failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sketchfit", description="Sketch-based character posing.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -108,6 +150,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output .npz (default: the default database in the user cache)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_build_db)
+    p = sub.add_parser("fit", help="fit sketch files: result JSON, BVH, PNG per sketch and summary.csv")
+    p.add_argument("sketches", nargs="*", help="sketch files or glob patterns (override the config's)")
+    p.add_argument("--config", help="fitting config (YAML/TOML), e.g. configs/fit_default.yaml")
+    p.add_argument("--out", help="output folder (default fit_out)")
+    p.add_argument("--database", help="database file (default: the built-in database)")
+    p.add_argument("--method", choices=("none", "pso", "grad", "pso+grad"))
+    p.add_argument("--seed", type=int)
+    p.add_argument("--jobs", type=int, help="worker processes")
+    p.add_argument("--time-budget-s", dest="time_budget_s", type=float, help="refinement seconds per sketch")
+    p.add_argument("--particles", type=int)
+    p.add_argument("--iterations", type=int)
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_fit)
     return parser
 
 

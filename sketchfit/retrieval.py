@@ -39,6 +39,7 @@ import math
 import weakref
 from dataclasses import dataclass, field
 
+import numpy as np
 import torch
 
 from . import skeleton as sk
@@ -205,6 +206,10 @@ class RetrievalSession:
     def parts(self) -> list[str]:
         """The part of each stroke drawn (inferred ones included), in drawing order."""
         return [sk.PART_NAMES[d.part] for d in self._drawn]
+
+    def drawn_strokes(self) -> list[tuple[str, torch.Tensor]]:
+        """``(part, (N, 2) points)`` of every stroke drawn, in drawing order (inferred parts included)."""
+        return [(sk.PART_NAMES[d.part], d.points) for d in self._drawn]
 
     def remaining_parts(self) -> list[str]:
         drawn = {d.part for d in self._drawn}
@@ -403,7 +408,8 @@ class RetrievalSession:
     # -------------------------------------------------------------- strokes
 
     def _check_points(self, points, k: int) -> torch.Tensor:
-        pts = torch.as_tensor(points, dtype=torch.float64)
+        pts = (points.detach().to(torch.float64).clone() if torch.is_tensor(points)
+               else torch.tensor(np.asarray(points, dtype=np.float64)))
         if pts.dim() != 2 or pts.shape[-1] != 2 or pts.shape[0] < 2:
             raise ValueError(f"stroke {k + 1}: points must be (N >= 2, 2), got {tuple(pts.shape)}")
         if not torch.isfinite(pts).all():
