@@ -136,6 +136,26 @@ def cmd_fit(args: argparse.Namespace) -> int:
     return 1 if report.failed else 0
 
 
+def cmd_synth_sketches(args: argparse.Namespace) -> int:
+    from .synthsketch import synthesize
+
+    paths = synthesize(args.motion_files, args.out, count=args.count, seed=args.seed, joint_map=args.joint_map,
+                       asf=args.asf, unit_m=args.unit_m, fps=args.fps, canvas_px=args.canvas)
+    print(f"sketches: {len(paths)} in {args.out} (truth in {Path(args.out) / 'truth'})")
+    return 0
+
+
+def cmd_score(args: argparse.Namespace) -> int:
+    from .scoring import score_results
+
+    report = score_results(args.results, args.truth)
+    print(report.markdown())
+    if args.csv:
+        report.to_csv(args.csv)
+        print(f"\nper sketch: {args.csv}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sketchfit", description="Sketch-based character posing.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -163,6 +183,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--iterations", type=int)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_fit)
+    p = sub.add_parser("synth-sketches", help="synthetic sketch files (+ ground truth) from mocap frames")
+    p.add_argument("motion_files", nargs="+", help="motion files (.bvh, .amc, DeepMimic .txt)")
+    p.add_argument("--out", required=True, help="output folder (sketches; ground truth in OUT/truth)")
+    p.add_argument("--count", type=int, default=20)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--canvas", type=int, default=720, help="canvas size in pixels (default 720)")
+    _add_motion_args(p)
+    p.set_defaults(func=cmd_synth_sketches)
+    p = sub.add_parser("score", help="compare fit results with ground truth")
+    p.add_argument("results", help="folder of <stem>.result.json files")
+    p.add_argument("truth", help="folder of <stem>.json truth files (or a synth-sketches output folder)")
+    p.add_argument("--csv", help="also write the per-sketch table as CSV")
+    p.set_defaults(func=cmd_score)
     return parser
 
 

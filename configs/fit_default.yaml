@@ -1,0 +1,18 @@
+# A batch-fitting run: `sketchfit fit --config configs/fit_default.yaml` (flags override these keys).
+sketches:
+  - ../examples/*.json      # files or glob patterns, relative to this file
+database: null              # null: the built-in database (built into the user cache on first use)
+out: ../fit_out
+method: pso+grad            # none | pso | grad | pso+grad
+seed: 0
+jobs: 1
+top_k: 20
+time_budget_s: null         # seconds of refinement per sketch (null: the counts below decide)
+alternatives: 0             # depth alternatives written to each result
+refine:
+  particles: 20
+  iterations: 30
+  freeze_threshold: 0.9
+  grad_steps: 60
+  lr: 0.03
+  prior_weight: 0.02
