@@ -303,7 +303,8 @@ def pso(objective, seeds: torch.Tensor, cfg: RefineConfig = RefineConfig(), free
         seeds: ``(S, 16, 3)`` start poses, best first; particle i starts at seed i, the
             particles beyond the seeds at jittered seeds.
         free: ``(16, 3)`` bool, the angles the swarm may move (default: all with a range);
-            the others keep each particle's seed value, bit for bit.
+            the others take the first (best) seed's value in every particle, bit for bit
+            (the parts it already matches well stay as it has them).
         time_budget_s: stop after this many seconds (checked once per iteration).
     """
     if cfg.particles < 1 or cfg.iterations < 0:
@@ -320,6 +321,7 @@ def pso(objective, seeds: torch.Tensor, cfg: RefineConfig = RefineConfig(), free
     n = cfg.particles
     idx = torch.arange(n) % seeds.shape[0]
     x = clamp_pose(seeds[idx].clone())
+    x = torch.where(free, x, clamp_pose(seeds[:1].clone()))  # frozen angles: the best match's, for everyone
     jitter = torch.randn(n, sk.NUM_JOINTS, 3, generator=gen, dtype=dt) * math.radians(cfg.init_spread_deg)
     jitter[: seeds.shape[0]] = 0
     x = clamp_pose(x + jitter * free_f)
@@ -582,10 +584,13 @@ def refine(db: PoseDatabase, strokes, candidates: list[Candidate], method: str =
         start_score = float(obj(seeds_t[:1])[0])
     free = free_mask(obj, seeds_t[0], cfg.freeze_threshold)
     pose, history, evals, nan = seeds_t[0], [start_score], 1, 0
-    half = None if time_budget_s is None else (time_budget_s / 2 if method == "pso+grad" else time_budget_s)
     if method in ("pso", "pso+grad") and cfg.particles > 0 and cfg.iterations > 0:
+        budget = None
+        if time_budget_s is not None:  # the setup above counts; pso+grad gives PSO half of the rest
+            left = time_budget_s - (time.perf_counter() - t0)
+            budget = max(0.0, left / 2 if method == "pso+grad" else left)
         with torch.no_grad():
-            r = pso(obj, seeds_t, cfg, free, half)
+            r = pso(obj, seeds_t, cfg, free, budget)
         if r.score > history[-1]:
             pose = r.pose
         history += list(r.history)

@@ -288,16 +288,17 @@ def test_pso_keeps_frozen_angles_bit_identical(db, case):
         assert (r.pose[free] != seed[free]).all()
         for x in rec.inputs:  # every particle, every iteration
             assert torch.equal(x[:, ~free], seed[~free].expand(x.shape[0], -1))
-    # several seeds: each particle keeps its own seed's frozen angles
+    # several seeds: every particle holds the best (first) seed's frozen angles, so that the
+    # parts it matches well stay matched whichever particle wins
     seeds = torch.stack([R.candidate_pose(db, c) for c in cands[:3]])
+    assert not torch.equal(seeds[1][~free], seeds[0][~free])
     obj = R.objective_for(db, strokes, cands[0])
     rec = Recorder(obj)
     with torch.no_grad():
         r = R.pso(rec, seeds, R.RefineConfig(particles=7, iterations=4, init_spread_deg=20.0), free)
-    own = seeds[torch.arange(7) % 3]
     for x in rec.inputs:
-        assert torch.equal(x[:, ~free], own[:, ~free])
-    assert any(torch.equal(r.pose[~free], s[~free]) for s in seeds)
+        assert torch.equal(x[:, ~free], seeds[0][~free].expand(x.shape[0], -1))
+    assert torch.equal(r.pose[~free], seeds[0][~free])
 
 
 def test_polish_keeps_frozen_angles_bit_identical(db, case):

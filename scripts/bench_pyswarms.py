@@ -1,0 +1,227 @@
+"""Our PSO (:func:`sketchfit.refine.pso`) side by side with pyswarms' ``LocalBestPSO``.
+
+Both maximise the same objective (``sketchfit.refine.objective_for(db, strokes,
+candidates[0])``: the weighted mean dist2 of the drawn parts, a batched torch callable
+on ``(B, 16, 3)`` float64 poses) on the same sketches (random database entries drawn by
+hand, retrieved stroke by stroke, seeded with the candidates kept after each stroke, as
+in ``eval_refine_grid.py``), with the same swarm: P particles started at the same
+positions (our initialisation: seeds, then jittered seeds, replicated from the same
+random seed), zero initial velocity, the same w, c1, c2, the same per-angle velocity
+clamp (a share of each angle's range) and the same joint limits as box bounds
+(clamped: ``bh_strategy="nearest"``), over the same angles (``free_mask(obj, seeds[0],
+None)``: every angle with a range that moves a drawn part; the 48-odd angles with
+lo == hi are left out of pyswarms' search space and filled in from the particle's
+start). pyswarms minimises, so its cost is ``-score``, evaluated once per iteration on
+the whole swarm (numpy in, one batched torch call, numpy out). Same evaluation budget:
+ours runs I iterations after scoring the start swarm, P (I + 1) evaluations; pyswarms
+evaluates at the top of each iteration, so it runs I + 1 iterations.
+
+Differences that remain: pyswarms' "ring" is a neighbourhood in position space (each
+iteration a KD-tree finds every particle's k nearest particles, itself included; k = 2
+is itself and one neighbour, k = 3 itself and two), ours a fixed ring of indices
+{i-1, i, i+1}; ours zeroes the velocity of an angle that hits its bound, pyswarms keeps
+it (its "zero" strategy tests the already clamped position and never fires).
+
+Reported: mean final score, how often each beats ours, wall time of the optimiser call,
+the part of it spent in the objective, and (``--profile``) where pyswarms' own time goes.
+
+    /work/venv/bin/pip install pyswarms   # benchmark only, not a project dependency
+    python scripts/bench_pyswarms.py [--sketches 20] [--particles 50] [--iterations 30] [--k 2,3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import logging
+import math
+import pstats
+import time
+
+import numpy as np
+import torch
+from eval_refine_grid import database_sketch, load_average, set_threads
+
+from sketchfit import skeleton as sk
+from sketchfit.database import default_database
+from sketchfit.refine import (
+    RefineConfig,
+    candidate_pose,
+    clamp_pose,
+    free_mask,
+    objective_for,
+    pose_limits,
+    pso,
+)
+
+
+class Timed:
+    """The objective with a stopwatch and a counter; no autograd."""
+
+    def __init__(self, fn):
+        self.fn, self.seconds, self.calls, self.evaluations = fn, 0.0, 0, 0
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            out = self.fn(x)
+        self.seconds += time.perf_counter() - t0
+        self.calls += 1
+        self.evaluations += x.shape[0]
+        return out
+
+
+def initial_swarm(seeds: torch.Tensor, cfg: RefineConfig, free: torch.Tensor) -> torch.Tensor:
+    """The start positions ``(P, 16, 3)`` of :func:`sketchfit.refine.pso` (same code, same random draws)."""
+    gen = torch.Generator().manual_seed(int(cfg.seed))
+    n = cfg.particles
+    x = clamp_pose(seeds[torch.arange(n) % seeds.shape[0]].clone())
+    jitter = torch.randn(n, sk.NUM_JOINTS, 3, generator=gen, dtype=seeds.dtype) * math.radians(cfg.init_spread_deg)
+    jitter[: seeds.shape[0]] = 0
+    return clamp_pose(x + jitter * free.to(seeds.dtype))
+
+
+def run_pyswarms(obj: Timed, start: torch.Tensor, free: torch.Tensor, cfg: RefineConfig, k: int, seed: int):
+    """pyswarms LocalBestPSO from ``start`` ``(P, 16, 3)`` over the ``free`` angles -> (score, pose, seconds)."""
+    from pyswarms.single import LocalBestPSO
+
+    lo, hi = pose_limits(start.dtype)
+    lo_f, hi_f = lo[free].numpy(), hi[free].numpy()
+    vmax = (cfg.velocity_clamp * (hi - lo).clamp_max(2 * math.pi))[free].numpy()
+    template = start.clone()
+
+    def cost(pos: np.ndarray) -> np.ndarray:
+        full = template.clone()
+        full[:, free] = torch.from_numpy(pos)
+        f = obj(full)
+        return (-torch.where(torch.isfinite(f), f, torch.full_like(f, -math.inf))).numpy()
+
+    np.random.seed(seed)
+    t0 = time.perf_counter()
+    opt = LocalBestPSO(n_particles=cfg.particles, dimensions=int(free.sum()),
+                       options={"c1": cfg.c1, "c2": cfg.c2, "w": cfg.inertia, "k": k, "p": 2},
+                       bounds=(lo_f, hi_f), bh_strategy="nearest", velocity_clamp=(-vmax, vmax),
+                       vh_strategy="unmodified", init_pos=start[:, free].numpy().copy())
+    opt.swarm.velocity = np.zeros_like(opt.swarm.velocity)  # ours starts at rest
+    best_cost, best_pos = opt.optimize(cost, iters=cfg.iterations + 1, verbose=False)
+    dt = time.perf_counter() - t0
+    pose = template[0].clone()
+    pose[free] = torch.from_numpy(best_pos)
+    return -float(best_cost), pose, dt
+
+
+def profile_pyswarms(obj: Timed, start, free, cfg, k: int, seed: int) -> None:
+    """Where one pyswarms run spends its time (cumulative seconds of its main steps, under cProfile)."""
+    pr = cProfile.Profile()
+    pr.enable()
+    run_pyswarms(obj, start, free, cfg, k, seed)
+    pr.disable()
+    stats = pstats.Stats(pr).stats
+
+    def cum(name: str, where: str) -> float:
+        return sum(v[3] for (file, _, fn), v in stats.items() if fn == name and where in file.replace("\\", "/"))
+
+    total = cum("optimize", "single/local_best.py")
+    steps = [("cost(): our objective + numpy <-> torch", "cost", "bench_pyswarms.py"),
+             ("  of which the objective itself", "__call__", "sketchfit/refine.py"),
+             ("compute_gbest (KD-tree neighbours)", "compute_gbest", "topology/ring.py"),
+             ("compute_velocity", "compute_velocity", "topology/ring.py"),
+             ("compute_position (bounds)", "compute_position", "topology/ring.py"),
+             ("compute_pbest", "compute_pbest", "backend/operators.py"),
+             ("_populate_history", "_populate_history", "base/base_single.py")]
+    print(f"\nWhere one pyswarms run ({cfg.particles} particles x {cfg.iterations + 1} iterations, k = {k}) spends "
+          f"its time (cProfile, cumulative; optimize() = {total:.3f} s; LocalBestPSO() construction: "
+          f"{cum('__init__', 'single/local_best.py'):.3f} s)\n")
+    print("| step | s | share of optimize() |")
+    print("|---|---:|---:|")
+    accounted = 0.0
+    for label, name, where in steps:
+        t = cum(name, where)
+        accounted += t if not label.startswith(" ") else 0.0
+        print(f"| {label} | {t:.3f} | {100 * t / max(total, 1e-12):.0f}% |")
+    print(f"| rest of optimize() | {total - accounted:.3f} | {100 * (total - accounted) / max(total, 1e-12):.0f}% |")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sketches", type=int, default=20)
+    ap.add_argument("--particles", type=int, default=50)
+    ap.add_argument("--iterations", type=int, default=30)
+    ap.add_argument("--k", default="2,3", help="pyswarms neighbourhood sizes to run (k counts the particle itself)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
+    ap.add_argument("--profile", action=argparse.BooleanOptionalAction, default=True,
+                    help="profile one pyswarms run (on the first sketch)")
+    args = ap.parse_args()
+    try:
+        import pyswarms  # noqa: F401
+    except ImportError:
+        raise SystemExit("pyswarms is not installed: /work/venv/bin/pip install pyswarms") from None
+    threads = set_threads(args.threads)
+    logging.getLogger("pyswarms").setLevel(logging.WARNING)
+    ks = [int(v) for v in args.k.split(",")]
+    db = default_database()
+    rng = np.random.default_rng(args.seed)
+    rows = ["ours"] + [f"pyswarms k={k}" for k in ks]
+    score = {r: [] for r in rows}
+    wall = {r: [] for r in rows}
+    obj_s = {r: [] for r in rows}
+    evals = {r: [] for r in rows}
+    start_best, top1 = [], []
+    profile_args = None
+    for n, e in enumerate(rng.choice(db.num_entries, size=args.sketches, replace=False)):
+        strokes, cands = database_sketch(db, int(e), rng)
+        base = objective_for(db, strokes, cands[0])
+        seeds = torch.stack([candidate_pose(db, c) for c in cands])
+        free = free_mask(base, seeds[0], None)
+        cfg = RefineConfig(particles=args.particles, iterations=args.iterations, seed=args.seed + n)
+        start = initial_swarm(seeds, cfg, free)
+        with torch.no_grad():
+            s0 = base(start)
+            top1.append(float(s0[0]))
+            start_best.append(float(s0.max()))
+        if n == 0:  # warm-up of both, not timed
+            pso(Timed(base), seeds, RefineConfig(particles=args.particles, iterations=2), free)
+            run_pyswarms(Timed(base), start, free, RefineConfig(particles=args.particles, iterations=2), ks[0], 0)
+            profile_args = (base, start, free, cfg)
+        obj = Timed(base)
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            r = pso(obj, seeds, cfg, free)
+        wall["ours"].append(time.perf_counter() - t0)
+        score["ours"].append(r.score)
+        obj_s["ours"].append(obj.seconds)
+        evals["ours"].append(obj.evaluations)
+        for k in ks:
+            obj = Timed(base)
+            s, pose, dt = run_pyswarms(obj, start, free, cfg, k, args.seed + n)
+            with torch.no_grad():
+                check = float(base(pose[None])[0])
+            if abs(check - s) > 1e-9:
+                raise SystemExit(f"pyswarms' best cost does not match its best position: {s} vs {check}")
+            label = f"pyswarms k={k}"
+            score[label].append(s)
+            wall[label].append(dt)
+            obj_s[label].append(obj.seconds)
+            evals[label].append(obj.evaluations)
+    ours = np.array(score["ours"])
+    print(f"{args.sketches} sketches of database entries, {args.particles} particles x {args.iterations} iterations, "
+          f"{int(free.sum())} free angles (last sketch); {threads}, at the end: {load_average()}\n")
+    print(f"start: top-1 retrieval {np.mean(top1):.4f}, best particle of the start swarm {np.mean(start_best):.4f}\n")
+    print("| optimiser | mean final score | better / same / worse than ours | mean wall (s) | in objective (s) | "
+          "outside objective (s) | evaluations | ours faster by |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for row in rows:
+        s, w, o = np.array(score[row]), np.array(wall[row]), np.array(obj_s[row])
+        cmp = "-" if row == "ours" else \
+            f"{int((s > ours + 1e-9).sum())} / {int((abs(s - ours) <= 1e-9).sum())} / {int((s < ours - 1e-9).sum())}"
+        speed = "-" if row == "ours" else f"{w.mean() / np.mean(wall['ours']):.2f}x"
+        print(f"| {row} | {s.mean():.4f} | {cmp} | {w.mean():.3f} | {o.mean():.3f} | {(w - o).mean():.3f} | "
+              f"{np.mean(evals[row]):.0f} | {speed} |")
+    if args.profile and profile_args is not None:
+        base, start, free, cfg = profile_args
+        profile_pyswarms(Timed(base), start, free, cfg, ks[0], args.seed)
+
+
+if __name__ == "__main__":
+    main()
