@@ -32,7 +32,7 @@ import torch
 
 from . import skeleton as sk
 from .errors import ConfigError, SketchfitError
-from .export import write_atomic, write_bvh, write_json
+from .export import write_atomic, write_bvh, write_glb, write_json
 from .refine import METHODS, RefineConfig, local_rotvecs, refine
 from .retrieval import RetrievalSession
 from .sketch import Sketch, load_sketch
@@ -180,9 +180,10 @@ def overlay_png(sketch: Sketch, result: dict) -> bytes:
 
 
 def write_outputs(sketch: Sketch, result: dict, out: Path, stem: str) -> None:
-    """``<stem>.png``, ``<stem>.bvh``, then ``<stem>.result.json`` last (its presence marks the sketch done)."""
+    """``<stem>.png``, ``.bvh``, ``.glb``, then ``<stem>.result.json`` last (its presence marks the sketch done)."""
     write_atomic(out / f"{stem}.png", overlay_png(sketch, result))
     write_bvh(out / f"{stem}.bvh", np.asarray(result["pose"]["joint_rotations"]))
+    write_glb(out / f"{stem}.glb", np.asarray(result["pose"]["joints_camera"]))
     write_json(out / f"{stem}.result.json", result)
 
 
