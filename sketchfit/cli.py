@@ -137,10 +137,17 @@ def cmd_fit(args: argparse.Namespace) -> int:
 
 
 def cmd_synth_sketches(args: argparse.Namespace) -> int:
+    from .config import load_config
+    from .synth import NO_NOISE, NoiseConfig
     from .synthsketch import synthesize
 
-    paths = synthesize(args.motion_files, args.out, count=args.count, seed=args.seed, joint_map=args.joint_map,
-                       asf=args.asf, unit_m=args.unit_m, fps=args.fps, canvas_px=args.canvas)
+    if args.noise == "none":
+        noise = NO_NOISE
+    else:
+        noise = load_config(args.noise, NoiseConfig) if args.noise else NoiseConfig()
+    paths = synthesize(args.motion_files, args.out, count=args.count, seed=args.seed, noise=noise,
+                       joint_map=args.joint_map, asf=args.asf, unit_m=args.unit_m, fps=args.fps,
+                       canvas_px=args.canvas)
     print(f"sketches: {len(paths)} in {args.out} (truth in {Path(args.out) / 'truth'})")
     return 0
 
@@ -189,6 +196,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--count", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--canvas", type=int, default=720, help="canvas size in pixels (default 720)")
+    p.add_argument("--noise", help="hand-drawing noise: a YAML of sketchfit.synth.NoiseConfig fields "
+                                   "(e.g. configs/noise_default.yaml), or 'none' for exact strokes")
     _add_motion_args(p)
     p.set_defaults(func=cmd_synth_sketches)
     p = sub.add_parser("score", help="compare fit results with ground truth")

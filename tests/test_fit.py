@@ -192,3 +192,22 @@ def test_glb_export_loads_in_pygltflib(tmp_path):
         assert np.allclose(a.min, pos.min(0)) and np.allclose(a.max, pos.max(0))
     with pytest.raises(ValueError):
         write_glb(tmp_path / "bad.glb", np.zeros((16, 2)))
+
+
+def test_jobs_and_noise_options(db_file, tmp_path, capsys):
+    sketches = tmp_path / "sketches"
+    noise = tmp_path / "noise.yaml"
+    noise.write_text("wobble: 0.0\njitter: 0.0\n")
+    clip = str(default_clip_paths()[1])
+    assert main(["synth-sketches", clip, "--out", str(sketches), "--count", "3", "--noise", str(noise)]) == 0
+    noise.write_text("wobbel: 0.1\n")
+    assert main(["synth-sketches", clip, "--out", str(tmp_path / "x"), "--noise", str(noise)]) == 2
+    assert "wobbel" in capsys.readouterr().err
+    args = ["fit", str(sketches / "*.json"), "--database", db_file, "--method", "pso", "--particles", "8",
+            "--iterations", "5", "--quiet"]
+    assert main([*args, "--out", str(tmp_path / "one")]) == 0
+    assert main([*args, "--out", str(tmp_path / "two"), "--jobs", "2"]) == 0
+    one, two = _rows(tmp_path / "one" / "summary.csv"), _rows(tmp_path / "two" / "summary.csv")
+    assert [r["file"] for r in one] == [r["file"] for r in two]
+    for a, b in zip(one, two):  # worker processes (one thread each) find the same poses
+        assert a["top1_clip"] == b["top1_clip"] and abs(float(a["score"]) - float(b["score"])) < 1e-3
