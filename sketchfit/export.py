@@ -151,12 +151,15 @@ def glb_bytes(joints_m: np.ndarray) -> bytes:
                           "count": sk.NUM_JOINTS, "type": "VEC3", "min": pos[f].min(0).tolist(),
                           "max": pos[f].max(0).tolist()})
         meshes.append({"name": f"pose{f}", "primitives": [{"attributes": {"POSITION": f + 1}, "indices": 0,
-                                                             "mode": 1}]})
+                                                             "mode": 1, "material": 0}]})
         nodes.append({"name": f"pose{f}", "mesh": f})
     doc = {
         "asset": {"version": "2.0", "generator": "sketchfit"},
         "scene": 0, "scenes": [{"nodes": list(range(t))}], "nodes": nodes, "meshes": meshes,
         "accessors": accessors,
+        "materials": [{"name": "bones", "pbrMetallicRoughness": {"baseColorFactor": [0.05, 0.2, 0.75, 1.0],
+                                                                  "metallicFactor": 0.0, "roughnessFactor": 1.0},
+                       "emissiveFactor": [0.05, 0.2, 0.75]}],
         "bufferViews": [{"buffer": 0, "byteOffset": 0, "byteLength": int(idx.nbytes), "target": 34963},
                         {"buffer": 0, "byteOffset": pos_offset, "byteLength": int(pos.nbytes), "target": 34962}],
         "buffers": [{"byteLength": len(blob)}],

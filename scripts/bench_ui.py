@@ -1,0 +1,56 @@
+"""Server-side latency of one stroke in the sketching UI: the page's stroke list in, the hint layer out.
+
+    python scripts/bench_ui.py [--db FILE] [--strokes 21]
+
+Times :func:`sketchfit.ui.handlers.update_strokes` (retrieval) plus
+:func:`sketchfit.ui.handlers.hints` (the 20 shadow poses as JSON) for each stroke of
+hand-like sketches of random entries, on the default database unless ``--db``; prints
+the median and the maximum (target: <= 150 ms per stroke).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from sketchfit.database import default_database, load_database
+from sketchfit.retrieval import entry_pixels
+from sketchfit.synth import NoiseConfig, draw_strokes
+from sketchfit.ui import handlers as H
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--db", default=None)
+    ap.add_argument("--strokes", type=int, default=21)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    db = load_database(args.db) if args.db else default_database()
+    rng = np.random.default_rng(args.seed)
+    times, first = [], True
+    while len(times) < args.strokes:
+        e = int(rng.integers(db.num_entries))
+        px = (entry_pixels(db, e).numpy() - 239.5) * rng.uniform(0.9, 1.4) + 360.0
+        strokes = draw_strokes(px, rng, NoiseConfig())
+        state = None
+        for k in range(1, 8):
+            t = time.perf_counter()
+            state = H.update_strokes(db, state, strokes[:k])
+            H.hints(db, state)
+            ms = 1e3 * (time.perf_counter() - t)
+            if first:
+                first = False  # the first call warms caches up: not a stroke a user waits for twice
+                continue
+            times.append(ms)
+    times = times[: args.strokes]
+    print(f"database: {db.num_entries:,} entries; {len(times)} strokes")
+    print("| per stroke (server) | median ms | max ms |")
+    print("|---|---:|---:|")
+    print(f"| retrieval + hint layer | {statistics.median(times):.1f} | {max(times):.1f} |")
+
+
+if __name__ == "__main__":
+    main()

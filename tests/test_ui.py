@@ -1,0 +1,281 @@
+"""The sketching interface: handler logic directly, and the real app in headless Chromium.
+
+The browser tests need Debian's ``chromium`` (``.ci/run`` installs it) and
+playwright-python (the test extra); they skip with the reason when either is missing.
+Screenshots go to ``$SKETCHFIT_SCREENSHOTS`` when set (else the test's temporary folder).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from sketchfit import skeleton as sk
+from sketchfit.database import DatabaseConfig, LSHConfig, ViewConfig, build_database
+from sketchfit.errors import SketchfitError
+from sketchfit.io import load_motion
+from sketchfit.retrieval import RetrievalSession, entry_pixels
+from sketchfit.selection import SelectionConfig
+from sketchfit.ui import handlers as H
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+SMALL = DatabaseConfig(selection=SelectionConfig(threshold_m2=0.006), views=ViewConfig(yaws=6, pitches=(0.0,)),
+                       lsh=LSHConfig(enabled=False))
+
+
+@pytest.fixture(scope="module")
+def db():
+    return build_database(SMALL)
+
+
+def figure(db, e: int, scale: float = 1.2, offset=(0.0, 0.0)) -> list[np.ndarray]:
+    """Entry e's seven part polylines on the 720 px canvas (joints only).
+
+    Entries are sorted by projected trunk length: ``e`` counts from the middle of the
+    database, so that every figure has a trunk of a usual size to draw.
+    """
+    e = db.num_entries // 2 + e
+    px = (entry_pixels(db, e).numpy() - 239.5) * scale + 360.0 + np.asarray(offset)
+    return [px[[sk.JOINT_INDEX[c] for c in chain]] for _, chain in sk.PARTS]
+
+
+def densify(pts: np.ndarray, n: int = 8) -> np.ndarray:
+    t = np.linspace(0, 1, n, endpoint=False)[:, None]
+    return np.concatenate([a + (b - a) * t for a, b in zip(pts[:-1], pts[1:])] + [pts[-1:]])
+
+
+# ----------------------------------------------------------------------------- handlers
+
+
+def test_update_strokes_follows_the_page(db):
+    strokes = [densify(s) for s in figure(db, 40)]
+    st = H.update_strokes(db, None, strokes[:3])
+    ref = RetrievalSession(db, index="exact")
+    for s in strokes[:3]:
+        ref_top = ref.add_stroke(s)
+    assert [c.entry for c in st.tops[-1]] == [c.entry for c in ref_top]
+    st = H.update_strokes(db, st, strokes[:2])  # undo
+    assert st.session.num_strokes == 2 and len(st.tops) == 2
+    changed = strokes[:1] + [strokes[1] + 5.0]  # the second stroke redrawn
+    st = H.update_strokes(db, st, changed)
+    fresh = H.update_strokes(db, None, changed)
+    assert torch.allclose(st.session.scores(), fresh.session.scores())
+    again = H.update_strokes(db, st, changed, category=db.categories[0])  # another category: a new session
+    assert again is not st and again.category == db.categories[0]
+    with pytest.raises(SketchfitError):
+        H.parse_strokes([{"points": [[0, 0], [1, 1]]}] * 8)
+
+
+def test_hints_widen_with_the_match_and_show_torsos_first(db):
+    first = json.loads(H.hints(db, None, "any"))
+    assert first["poses"] == [] and len(first["torsos"]) == 12 and "trunk" in first["message"]
+    st = H.update_strokes(db, None, [densify(s) for s in figure(db, 7)][:4])
+    h = json.loads(H.hints(db, st))
+    assert len(h["poses"]) == 20
+    w = [p["w"] for p in h["poses"]]
+    assert w == sorted(w, reverse=True) and w[0] == 1.0
+    assert all(len(p["lines"]) == 7 for p in h["poses"])
+    # the best hint is the entry drawn, laid where it was drawn
+    best = np.asarray(h["poses"][0]["lines"][0])
+    assert np.abs(best - figure(db, 7)[0]).max() < 8.0  # (its scale is on a 10 % grid)
+    assert "arm (right)" in h["message"]
+
+
+def test_fit_writes_downloads_that_re_import(db, tmp_path):
+    st = H.update_strokes(db, None, [densify(s) for s in figure(db, 25)])
+    st = H.fit_pose(db, st, "pso+grad", 0.5, alternatives=3, out_dir=str(tmp_path))
+    assert st.result["score"] >= st.result["start_score"] - 1e-9
+    back = load_motion(st.files["bvh"])
+    names = back.skeleton.joint_names
+    pos = back.joint_positions()[0][[names.index(n) for n in sk.JOINT_NAMES]]
+    assert np.allclose(pos, np.asarray(st.result["pose"]["joints_camera"]), atol=1e-5)
+    sketch = json.loads(Path(st.files["sketch"]).read_text())
+    assert [s["part"] for s in sketch["strokes"]] == list(sk.PART_NAMES)
+    assert len(H.thumbnails(st)) == len(st.result["alternatives"]) >= 1
+    st = H.choose_alternative(st, len(st.result["alternatives"]) - 1, out_dir=str(tmp_path / "alt"))
+    assert st.result["chosen_alternative"] == len(st.result["alternatives"]) - 1
+    with pytest.raises(SketchfitError):
+        H.choose_alternative(st, 99)
+
+
+def test_loading_and_mirroring_sketches(db):
+    payload = json.loads(H.load_payload(json.dumps({"canvas": {"width": 1440, "height": 1440},
+                                                    "strokes": [{"part": "trunk",
+                                                                 "points": [[700, 300], [720, 900]]}]}), 4))
+    assert payload["serial"] == 4 and payload["strokes"][0]["points"] == [[350.0, 150.0], [360.0, 450.0]]
+    for bad in (b"{not json", json.dumps({"canvas": {"width": 720}}), b"x" * (H.MAX_UPLOAD_BYTES + 1)):
+        with pytest.raises(SketchfitError):
+            H.load_payload(bad, 1)
+    strokes = [densify(s) for s in figure(db, 3)]
+    st = H.update_strokes(db, None, strokes[:4])
+    with pytest.raises(SketchfitError, match="free hand"):
+        H.mirror_payload(st, 1)  # arm_l without arm_r has no fixed-order mirror
+    st = H.update_strokes(db, None, strokes)
+    m = json.loads(H.mirror_payload(st, 2))
+    assert [s["part"] for s in m["strokes"]] == list(sk.PART_NAMES)
+    assert np.allclose(np.asarray(m["strokes"][3]["points"])[:, 0], 720 - strokes[4][:, 0], atol=0.01)
+
+
+# ----------------------------------------------------------------------------- the browser
+
+pytestmark_browser = pytest.mark.skipif(CHROMIUM is None, reason="no chromium binary (apt-get install chromium)")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def app_url(db):
+    pytest.importorskip("playwright", reason="playwright-python (the test extra) drives the browser")
+    if CHROMIUM is None:
+        pytest.skip("no chromium binary (apt-get install chromium)")
+    from sketchfit.ui.app import launch
+
+    port = _free_port()
+    demo = launch(db, "127.0.0.1", port, block=False)
+    yield f"http://127.0.0.1:{port}"
+    demo.close()
+
+
+@pytest.fixture(scope="module")
+def browser(app_url):
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=[
+            "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+            "--disable-background-networking", "--disable-component-update", "--disable-sync"])
+        yield b
+        b.close()
+
+
+def _shots(tmp_path) -> Path:
+    d = Path(os.environ.get("SKETCHFIT_SCREENSHOTS") or tmp_path)
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def _open(browser, url):
+    ctx = browser.new_context(viewport={"width": 1400, "height": 1100}, accept_downloads=True)
+    page = ctx.new_page()
+    page.goto(url, wait_until="load")
+    page.wait_for_function("document.querySelector('.sf-root') && document.querySelector('.sf-root').dataset.hints >= 1")
+    page.wait_for_selector("#sf-fit")
+    time.sleep(0.5)  # the page's event wiring settles after its first render
+    return ctx, page
+
+
+def _draw(page, pts: np.ndarray) -> None:
+    box = page.locator("canvas.sf-ink").bounding_box()
+    page.mouse.move(box["x"] + pts[0][0], box["y"] + pts[0][1])
+    page.mouse.down()
+    for q in pts[1:]:
+        page.mouse.move(box["x"] + q[0], box["y"] + q[1], steps=6)
+    page.mouse.up()
+
+
+_LAYER = """(sel) => { const c = document.querySelector(sel); const d = c.getContext('2d').getImageData(0, 0, 720, 720).data;
+  let ink = 0, sum = 0; for (let i = 0; i < d.length; i += 4) { if (d[i + 3] > 0) ink++; sum = (sum * 31 + d[i] + 7 * d[i + 1] + 13 * d[i + 2]) % 1000000007; }
+  return [ink, sum]; }"""
+
+
+def _version(page) -> int:
+    return int(page.evaluate("document.querySelector('.sf-root').dataset.hints"))
+
+
+def _strokes(page) -> int:
+    return int(page.evaluate("document.querySelector('.sf-root').dataset.strokes"))
+
+
+def test_draw_seven_strokes_fit_and_download_in_a_real_browser(db, browser, app_url, tmp_path):
+    shots = _shots(tmp_path)
+    ctx, page = _open(browser, app_url)
+    parts = figure(db, 60)
+    hints_before = page.evaluate(_LAYER, "canvas.sf-hints")
+    ink_before = 0
+    for k, pts in enumerate(parts):
+        v = _version(page)
+        _draw(page, pts)
+        page.wait_for_function(f"document.querySelector('.sf-root').dataset.hints > {v}", timeout=20000)
+        hints_now = page.evaluate(_LAYER, "canvas.sf-hints")
+        ink = page.evaluate(_LAYER, "canvas.sf-ink")
+        assert hints_now[1] != hints_before[1], f"the hint layer did not change after stroke {k + 1}"
+        assert ink[0] > ink_before, f"the user's strokes are not all there after stroke {k + 1}"
+        assert _strokes(page) == k + 1
+        hints_before, ink_before = hints_now, ink[0]
+        if k + 1 in (1, 4, 7):
+            page.locator(".sf-stack").screenshot(path=str(shots / f"canvas_after_stroke_{k + 1}.png"))
+    assert "All 7 strokes" in page.inner_text(".sf-next")
+    page.click("#sf-fit")
+    page.wait_for_function("document.querySelector('#sf-status').innerText.includes('score')", timeout=60000)
+    page.wait_for_function("!document.querySelector('#sf-dl-bvh').hasAttribute('disabled')", timeout=20000)
+    time.sleep(1.5)  # let the 3D view render
+    page.locator("#sf-3d").screenshot(path=str(shots / "view3d.png"))
+    page.screenshot(path=str(shots / "app_after_fit.png"))
+    assert ink_before == page.evaluate(_LAYER, "canvas.sf-ink")[0]  # fitting leaves the strokes alone
+    with page.expect_download() as dl:
+        page.click("#sf-dl-bvh")
+    bvh = tmp_path / "pose.bvh"
+    dl.value.save_as(bvh)
+    with page.expect_download() as dl:
+        page.click("#sf-dl-result")
+    res = tmp_path / "pose.result.json"
+    dl.value.save_as(res)
+    back = load_motion(bvh)
+    names = back.skeleton.joint_names
+    pos = back.joint_positions()[0][[names.index(n) for n in sk.JOINT_NAMES]]
+    result = json.loads(res.read_text())
+    assert np.allclose(pos, np.asarray(result["pose"]["joints_camera"]), atol=1e-5)
+    assert result["score"] >= result["start_score"] - 1e-9
+    # undo, redo, clear keep page and server in step
+    v = _version(page)
+    page.click(".sf-undo")
+    page.wait_for_function(f"document.querySelector('.sf-root').dataset.hints > {v}")
+    assert _strokes(page) == 6 and "arm" not in page.inner_text(".sf-next") or "leg (right)" in page.inner_text(".sf-next")
+    v = _version(page)
+    page.click(".sf-redo")
+    page.wait_for_function(f"document.querySelector('.sf-root').dataset.hints > {v}")
+    assert _strokes(page) == 7
+    v = _version(page)
+    page.click(".sf-clear")
+    page.wait_for_function(f"document.querySelector('.sf-root').dataset.hints > {v}")
+    assert _strokes(page) == 0 and page.evaluate(_LAYER, "canvas.sf-ink")[0] == 0
+    ctx.close()
+
+
+def test_two_users_do_not_see_each_others_strokes(db, browser, app_url):
+    (ca, a), (cb, b) = _open(browser, app_url), _open(browser, app_url)
+    fa, fb = figure(db, 10), figure(db, 300, 1.0, (40.0, 0.0))
+    for k in range(3):  # interleaved: A draws three strokes, B two
+        va = _version(a)
+        _draw(a, fa[k])
+        if k < 2:
+            vb = _version(b)
+            _draw(b, fb[k])
+            b.wait_for_function(f"document.querySelector('.sf-root').dataset.hints > {vb}", timeout=20000)
+        a.wait_for_function(f"document.querySelector('.sf-root').dataset.hints > {va}", timeout=20000)
+    assert "(3/7" in a.inner_text(".sf-next") and "(2/7" in b.inner_text(".sf-next")
+    assert _strokes(a) == 3 and _strokes(b) == 2
+    ca.close()
+    cb.close()
+
+
+def test_a_malformed_upload_shows_an_error(browser, app_url, tmp_path):
+    ctx, page = _open(browser, app_url)
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"canvas": {"width": 720, "height": 720}, "strokes": [{"part": "tail", "points": [[1, 2]]}]}')
+    page.locator("input[type=file]").first.set_input_files(str(bad))
+    page.wait_for_function("document.querySelector('#sf-status').innerText.includes('Could not load')", timeout=20000)
+    assert "tail" in page.inner_text("#sf-status") or "part" in page.inner_text("#sf-status")
+    ctx.close()
