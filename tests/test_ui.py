@@ -238,11 +238,19 @@ def test_draw_seven_strokes_fit_and_download_in_a_real_browser(db, browser, app_
     result = json.loads(res.read_text())
     assert np.allclose(pos, np.asarray(result["pose"]["joints_camera"]), atol=1e-5)
     assert result["score"] >= result["start_score"] - 1e-9
+    # redraw stroke 4 (arm_l) elsewhere: the server re-scores from there, strokes 5-7 stay
+    ink7 = page.evaluate(_LAYER, "canvas.sf-ink")
+    page.select_option(".sf-redraw", "3")
+    v = _version(page)
+    _draw(page, parts[3] + np.array([0.0, 40.0]))
+    page.wait_for_function(f"document.querySelector('.sf-root').dataset.hints > {v}", timeout=20000)
+    assert _strokes(page) == 7 and page.evaluate(_LAYER, "canvas.sf-ink")[1] != ink7[1]
+    assert page.input_value(".sf-redraw") == ""
     # undo, redo, clear keep page and server in step
     v = _version(page)
     page.click(".sf-undo")
     page.wait_for_function(f"document.querySelector('.sf-root').dataset.hints > {v}")
-    assert _strokes(page) == 6 and "arm" not in page.inner_text(".sf-next") or "leg (right)" in page.inner_text(".sf-next")
+    assert _strokes(page) == 6 and "Next: leg (right)" in page.inner_text(".sf-next")
     v = _version(page)
     page.click(".sf-redo")
     page.wait_for_function(f"document.querySelector('.sf-root').dataset.hints > {v}")

@@ -32,6 +32,12 @@ _HTML = """
     <button class="sf-undo" type="button">Undo</button>
     <button class="sf-redo" type="button">Redo</button>
     <button class="sf-clear" type="button">Clear</button>
+    <select class="sf-redraw" title="the next stroke replaces this one">
+      <option value="">Redraw stroke...</option>
+      <option value="0">1</option><option value="1">2</option><option value="2">3</option>
+      <option value="3">4</option><option value="4">5</option><option value="5">6</option>
+      <option value="6">7</option>
+    </select>
     <span class="sf-next"></span>
   </div>
 </div>

@@ -108,7 +108,15 @@
     if (!state.current) return;
     const s = state.current;
     state.current = null;
-    if (s.points.length >= 2 && state.strokes.length < 7) {
+    const sel = element.querySelector(".sf-redraw");
+    const target = sel && sel.value !== "" ? Number(sel.value) : null;
+    if (s.points.length >= 2 && target !== null && target < state.strokes.length) {
+      s.colour = state.strokes[target].colour;  // redraw one stroke in place
+      state.strokes[target] = s;
+      sel.value = "";
+      drawInk();
+      send();
+    } else if (s.points.length >= 2 && state.strokes.length < 7) {
       state.strokes.push(s);
       state.redo = [];
       drawInk();
