@@ -20,6 +20,7 @@ import math
 import os
 import tempfile
 import time
+import struct
 import zipfile
 import zlib
 from dataclasses import dataclass, field
@@ -161,10 +162,10 @@ class PoseDatabase:
         descriptors: ``(P, 8, D)`` float16, each normalised (:func:`sketchfit.descriptor.normalize`);
             rows 0..6 the parts, row 7 the whole body. A view of part-major storage
             ``(8, P, D)``: ``descriptors[:, k]`` is contiguous.
+        config: the build config.
 
     Entries are sorted by ``entry_trunk_px`` (ascending), so that the entries a sketch
     compares at one scale are a contiguous run (:mod:`sketchfit.retrieval`).
-        config: the build config.
     """
 
     rotations_aa: torch.Tensor
@@ -421,6 +422,41 @@ def save_database(db: PoseDatabase, path: str | Path) -> Path:
     return path
 
 
+def _read_arrays(path: Path) -> dict[str, np.ndarray]:
+    """The arrays of an ``.npz`` (no pickle). Large uncompressed members (``np.savez``
+    stores them so) are memory-mapped copy-on-write instead of read into fresh memory:
+    the page cache serves them, and a warm load of a 1 GB database takes well under a
+    second instead of seconds of allocation and copying."""
+    out: dict[str, np.ndarray] = {}
+    with zipfile.ZipFile(path) as zf, open(path, "rb") as fh:
+        size = os.fstat(fh.fileno()).st_size
+        for info in zf.infolist():
+            name = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
+            if info.compress_type == zipfile.ZIP_STORED and info.file_size >= 1 << 20:
+                fh.seek(info.header_offset)
+                local = fh.read(30)
+                if len(local) < 30 or local[:4] != b"PK\x03\x04":
+                    raise ValueError(f"member {info.filename} has no local header")
+                n_name, n_extra = struct.unpack("<HH", local[26:30])
+                fh.seek(info.header_offset + 30 + n_name + n_extra)
+                version = np.lib.format.read_magic(fh)
+                if version == (1, 0):
+                    shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+                else:
+                    shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+                if dtype.hasobject:
+                    raise ValueError(f"member {info.filename} holds Python objects")
+                offset = fh.tell()
+                if offset + int(np.prod(shape)) * dtype.itemsize > size:
+                    raise ValueError(f"member {info.filename} is cut short")
+                out[name] = np.memmap(path, dtype=dtype, mode="c", offset=offset, shape=shape,
+                                      order="F" if fortran else "C")
+            else:
+                with zf.open(info) as member:
+                    out[name] = np.lib.format.read_array(member, allow_pickle=False)
+    return out
+
+
 def load_database(path: str | Path) -> PoseDatabase:
     """Read a database file, checking its format, version and checksum.
 
@@ -432,8 +468,7 @@ def load_database(path: str | Path) -> PoseDatabase:
     if not path.is_file():
         raise DatabaseError(f"{path}: no such database file")
     try:
-        with np.load(path, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
+        arrays = _read_arrays(path)
     except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as e:
         raise DatabaseError(f"{path}: not a readable sketchfit database (truncated or corrupt: {e})") from None
     if "meta" not in arrays or "checksum" not in arrays:
