@@ -287,3 +287,21 @@ def test_a_malformed_upload_shows_an_error(browser, app_url, tmp_path):
     page.wait_for_function("document.querySelector('#sf-status').innerText.includes('Could not load')", timeout=20000)
     assert "tail" in page.inner_text("#sf-status") or "part" in page.inner_text("#sf-status")
     ctx.close()
+
+
+def test_free_hand_strokes_get_their_parts(db):
+    strokes = [densify(s) for s in figure(db, 90)]
+    order = [0, 5, 3, 1, 6, 2, 4]
+    st = None
+    for n in range(1, 8):
+        st = H.update_strokes(db, st, [strokes[k] for k in order[:n]], free=True)
+    h = json.loads(H.hints(db, st))
+    assert sorted(h["parts"]) == list(range(7)) and len(h["poses"]) == 20
+    mirror = {k: sk.PART_MIRROR[k] for k in range(7)}
+    right = sum(got in (k, mirror[k]) for k, got in zip(order, h["parts"]))
+    assert right >= 6  # clean strokes: their own part or its mirror twin
+    assert "All 7 strokes" in h["message"]
+    st = H.update_strokes(db, st, [strokes[k] for k in order[:3]], free=True)  # back to three strokes
+    assert "3 strokes:" in json.loads(H.hints(db, st))["message"]
+    m = json.loads(H.mirror_payload(st, 3))  # free hand mirrors any subset
+    assert len(m["strokes"]) == 3
