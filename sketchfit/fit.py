@@ -21,6 +21,7 @@ import dataclasses
 import glob
 import io
 import json
+import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -88,7 +89,7 @@ def load_fit_config(path: str | Path) -> FitConfig:
     base = Path(path).resolve().parent
 
     def rel(p: str | None) -> str | None:
-        return None if p is None or Path(p).is_absolute() else str(base / p)
+        return None if p is None else (p if Path(p).is_absolute() else os.path.normpath(base / p))
 
     return dataclasses.replace(cfg, sketches=tuple(rel(s) for s in cfg.sketches),
                                database=rel(cfg.database) if cfg.database else None, out=rel(cfg.out))
