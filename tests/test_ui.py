@@ -126,9 +126,6 @@ def test_loading_and_mirroring_sketches(db):
 
 # ----------------------------------------------------------------------------- the browser
 
-pytestmark_browser = pytest.mark.skipif(CHROMIUM is None, reason="no chromium binary (apt-get install chromium)")
-
-
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -279,8 +276,14 @@ def test_two_users_do_not_see_each_others_strokes(db, browser, app_url):
     cb.close()
 
 
-def test_a_malformed_upload_shows_an_error(browser, app_url, tmp_path):
+def test_a_saved_sketch_loads_back_and_a_malformed_one_shows_an_error(browser, app_url, tmp_path):
     ctx, page = _open(browser, app_url)
+    example = sorted((Path(__file__).resolve().parents[1] / "examples").glob("*.json"))[0]
+    v = _version(page)
+    page.locator("input[type=file]").first.set_input_files(str(example))
+    page.wait_for_function(f"document.querySelector('.sf-root').dataset.hints > {v}", timeout=20000)
+    page.wait_for_function("document.querySelector('.sf-root').dataset.strokes == 7", timeout=20000)
+    assert "All 7 strokes" in page.inner_text(".sf-next")
     bad = tmp_path / "bad.json"
     bad.write_text('{"canvas": {"width": 720, "height": 720}, "strokes": [{"part": "tail", "points": [[1, 2]]}]}')
     page.locator("input[type=file]").first.set_input_files(str(bad))
