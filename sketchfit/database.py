@@ -18,9 +18,8 @@ import dataclasses
 import json
 import math
 import os
-import tempfile
-import time
 import struct
+import time
 import zipfile
 import zlib
 from dataclasses import dataclass, field
@@ -31,6 +30,7 @@ import numpy as np
 import torch
 
 from . import skeleton as sk
+from ._files import atomic_open
 from .config import from_dict, to_dict
 from .describe import pose_descriptors, stick_pixels
 from .descriptor import ARPConfig, normalize
@@ -409,16 +409,8 @@ def save_database(db: PoseDatabase, path: str | Path) -> Path:
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8)
     arrays["checksum"] = np.frombuffer(_checksum(arrays).encode("ascii"), dtype=np.uint8)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".part", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(path) as fh:
+        np.savez(fh, **arrays)
     return path
 
 

@@ -43,8 +43,6 @@ from __future__ import annotations
 import json
 import math
 import numbers
-import os
-import secrets
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,6 +51,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from ._files import atomic_open
 from .errors import SketchFormatError
 from .skeleton import NUM_PARTS, PART_MIRROR, PART_NAMES
 
@@ -528,22 +527,8 @@ def save_sketch(sketch: Sketch | Mapping, path: str | Path) -> None:
     if not isinstance(sketch, Sketch):
         sketch = parse_sketch(sketch, p)
     data = dumps_sketch(sketch).encode("utf-8")
-    tmp = p.with_name(f".{p.name}.{secrets.token_hex(6)}.tmp")
     try:
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
+        with atomic_open(p) as f:
+            f.write(data)
     except OSError as e:
         raise SketchFormatError(f"cannot write: {e.strerror or e}", p) from None
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, p)
-    except BaseException as e:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        if isinstance(e, OSError):
-            raise SketchFormatError(f"cannot write: {e.strerror or e}", p) from None
-        raise

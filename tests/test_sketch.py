@@ -17,7 +17,6 @@ import numpy as np
 import pytest
 import torch
 
-from sketchfit import sketch as sketch_mod
 from sketchfit.descriptor import check_polyline
 from sketchfit.errors import SketchfitError, SketchFormatError
 from sketchfit.sketch import (MAX_FILE_BYTES, MAX_POINTS_PER_STROKE, Sketch, Stroke, dumps_sketch, load_sketch,
@@ -133,7 +132,7 @@ def test_failed_replace_keeps_old_file_and_removes_temp(tmp_path, monkeypatch):
     def broken_replace(src, dst):
         raise PermissionError(13, "Permission denied")
 
-    monkeypatch.setattr(sketch_mod.os, "replace", broken_replace)
+    monkeypatch.setattr(os, "replace", broken_replace)  # the atomic writer renames through os.replace
     with pytest.raises(SketchFormatError, match=r"s\.json: cannot write: Permission denied"):
         save_sketch(base_sketch(7), p)
     assert p.read_bytes() == before
