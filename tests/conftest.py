@@ -1,10 +1,17 @@
-"""Shared fixtures: the real mocap clips in ../shared/data (skipped when absent)."""
+"""Shared fixtures: the real mocap clips in ../shared/data (skipped when absent), and a
+small real database (built once per test session) with a way to draw its entries."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
+import torch
+
+from sketchfit import skeleton as sk
+from sketchfit.database import DatabaseConfig, LSHConfig, ViewConfig, build_database
+from sketchfit.retrieval import entry_pixels
+from sketchfit.selection import SelectionConfig
 
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
@@ -30,3 +37,25 @@ def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
         pytest.skip(f"shared test data not available: {SHARED_DATA}")
     return SHARED_DATA
+
+
+#: a small real database: the default clips, coarser selection, 6 yaws, no LSH (~5k entries)
+SMALL = DatabaseConfig(selection=SelectionConfig(threshold_m2=0.006), views=ViewConfig(yaws=6, pitches=(0.0,)),
+                       lsh=LSHConfig(enabled=False))
+
+
+@pytest.fixture(scope="session")
+def small_db():
+    return build_database(SMALL)
+
+
+def draw_entry(db, e: int, scale: float = 1.0, offset: tuple[float, float] = (0.0, 0.0)) -> list[torch.Tensor]:
+    """Entry e's stick figure as 7 mouse-like canvas strokes, in the fixed order (pelvis at 360 + offset)."""
+    px = entry_pixels(db, e)
+    px = (px - 239.5) * scale + torch.tensor([360.0 + offset[0], 360.0 + offset[1]], dtype=torch.float64)
+    strokes = []
+    for _, chain in sk.PARTS:
+        pts = px[[sk.JOINT_INDEX[j] for j in chain]]
+        t = torch.linspace(0, 1, 15, dtype=pts.dtype)[:-1, None]
+        strokes.append(torch.cat([pts[i] + (pts[i + 1] - pts[i]) * t for i in range(len(pts) - 1)] + [pts[-1:]]))
+    return strokes

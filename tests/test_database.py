@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from conftest import SMALL, draw_entry
 
 from sketchfit import skeleton as sk
 from sketchfit.cli import main
@@ -26,7 +27,7 @@ from sketchfit.database import (
 )
 from sketchfit.errors import ConfigError, SketchfitError
 from sketchfit.kinematics import forward_kinematics
-from sketchfit.retrieval import RetrievalSession, entry_pixels, fit_part_weights
+from sketchfit.retrieval import RetrievalSession, fit_part_weights
 from sketchfit.selection import (
     SelectionConfig,
     category_of,
@@ -37,13 +38,10 @@ from sketchfit.selection import (
     window_weights,
 )
 
-SMALL = DatabaseConfig(selection=SelectionConfig(threshold_m2=0.006), views=ViewConfig(yaws=6, pitches=(0.0,)),
-                       lsh=LSHConfig(enabled=False))
-
 
 @pytest.fixture(scope="module")
-def db():
-    return build_database(SMALL)
+def db(small_db):
+    return small_db
 
 
 # ----------------------------------------------------------------------------- selection
@@ -194,18 +192,6 @@ def test_build_from_shared_mocap_folders(shared_data, tmp_path):
 
 
 # ----------------------------------------------------------------------------- retrieval
-
-
-def draw_entry(db, e: int, scale: float, offset: tuple[float, float]) -> list[torch.Tensor]:
-    """Entry e's stick figure as 7 mouse-like canvas strokes."""
-    px = entry_pixels(db, e)
-    px = (px - 239.5) * scale + torch.tensor([360.0 + offset[0], 360.0 + offset[1]], dtype=torch.float64)
-    strokes = []
-    for _, chain in sk.PARTS:
-        pts = px[[sk.JOINT_INDEX[j] for j in chain]]
-        t = torch.linspace(0, 1, 15, dtype=pts.dtype)[:-1, None]
-        strokes.append(torch.cat([pts[i] + (pts[i + 1] - pts[i]) * t for i in range(len(pts) - 1)] + [pts[-1:]]))
-    return strokes
 
 
 def test_copies_retrieve_themselves_anywhere_on_the_canvas(db):

@@ -7,16 +7,12 @@ import math
 
 import pytest
 import torch
+from conftest import draw_entry
 
 from sketchfit import refine as R
 from sketchfit import skeleton as sk
-from sketchfit.database import DatabaseConfig, LSHConfig, ViewConfig, build_database
 from sketchfit.errors import SketchfitError
 from sketchfit.retrieval import Candidate, RetrievalSession, entry_pixels
-from sketchfit.selection import SelectionConfig
-
-SMALL = DatabaseConfig(selection=SelectionConfig(threshold_m2=0.006), views=ViewConfig(yaws=6, pitches=(0.0,)),
-                       lsh=LSHConfig(enabled=False))
 
 J = sk.JOINT_INDEX
 LO, HI = R.pose_limits()
@@ -37,20 +33,8 @@ def one_thread():
 
 
 @pytest.fixture(scope="module")
-def db():
-    return build_database(SMALL)
-
-
-def draw_entry(db, e: int, scale: float = 1.0, offset: tuple[float, float] = (0.0, 0.0)) -> list[torch.Tensor]:
-    """Entry e's stick figure as 7 mouse-like canvas strokes, in the fixed order (pelvis at 360 + offset)."""
-    px = entry_pixels(db, e)
-    px = (px - 239.5) * scale + torch.tensor([360.0 + offset[0], 360.0 + offset[1]], dtype=torch.float64)
-    strokes = []
-    for _, chain in sk.PARTS:
-        pts = px[[J[j] for j in chain]]
-        t = torch.linspace(0, 1, 15, dtype=pts.dtype)[:-1, None]
-        strokes.append(torch.cat([pts[i] + (pts[i + 1] - pts[i]) * t for i in range(len(pts) - 1)] + [pts[-1:]]))
-    return strokes
+def db(small_db):
+    return small_db
 
 
 _RETRIEVED: dict = {}

@@ -7,13 +7,12 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
+from conftest import SMALL, draw_entry
 
 from sketchfit import skeleton as sk
 from sketchfit.database import (
-    DatabaseConfig,
     DatabaseError,
     LSHConfig,
-    ViewConfig,
     _checksum,
     build_database,
     load_database,
@@ -23,27 +22,11 @@ from sketchfit.database import (
 from sketchfit.descriptor import arp_from_polylines, normalize
 from sketchfit.errors import SketchfitError
 from sketchfit.retrieval import RetrievalSession, entries_pixels, entry_pixels, resample
-from sketchfit.selection import SelectionConfig
-
-SMALL = DatabaseConfig(selection=SelectionConfig(threshold_m2=0.006), views=ViewConfig(yaws=6, pitches=(0.0,)),
-                       lsh=LSHConfig(enabled=False))
 
 
 @pytest.fixture(scope="module")
-def db():
-    return build_database(SMALL)
-
-
-def draw_entry(db, e: int, scale: float, offset: tuple[float, float]) -> list[torch.Tensor]:
-    """Entry e's stick figure as 7 mouse-like canvas strokes, in the fixed order."""
-    px = entry_pixels(db, e)
-    px = (px - 239.5) * scale + torch.tensor([360.0 + offset[0], 360.0 + offset[1]], dtype=torch.float64)
-    strokes = []
-    for _, chain in sk.PARTS:
-        pts = px[[sk.JOINT_INDEX[j] for j in chain]]
-        t = torch.linspace(0, 1, 15, dtype=pts.dtype)[:-1, None]
-        strokes.append(torch.cat([pts[i] + (pts[i + 1] - pts[i]) * t for i in range(len(pts) - 1)] + [pts[-1:]]))
-    return strokes
+def db(small_db):
+    return small_db
 
 
 def test_rows_are_sorted_by_trunk_length_and_stored_part_major(db, tmp_path):

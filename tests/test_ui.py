@@ -19,21 +19,15 @@ import pytest
 import torch
 
 from sketchfit import skeleton as sk
-from sketchfit.database import DatabaseConfig, LSHConfig, ViewConfig, build_database
 from sketchfit.errors import SketchfitError
 from sketchfit.io import load_motion
 from sketchfit.retrieval import RetrievalSession, entry_pixels
-from sketchfit.selection import SelectionConfig
 from sketchfit.ui import handlers as H
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-SMALL = DatabaseConfig(selection=SelectionConfig(threshold_m2=0.006), views=ViewConfig(yaws=6, pitches=(0.0,)),
-                       lsh=LSHConfig(enabled=False))
-
-
 @pytest.fixture(scope="module")
-def db():
-    return build_database(SMALL)
+def db(small_db):
+    return small_db
 
 
 def figure(db, e: int, scale: float = 1.2, offset=(0.0, 0.0)) -> list[np.ndarray]:
