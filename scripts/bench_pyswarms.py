@@ -46,7 +46,7 @@ from sketchfit import skeleton as sk
 from sketchfit.database import default_database
 from sketchfit.refine import (
     RefineConfig,
-    candidate_pose,
+    candidate_poses,
     clamp_pose,
     free_mask,
     objective_for,
@@ -172,7 +172,7 @@ def main() -> None:
     for n, e in enumerate(rng.choice(db.num_entries, size=args.sketches, replace=False)):
         strokes, cands = database_sketch(db, int(e), rng)
         base = objective_for(db, strokes, cands[0])
-        seeds = torch.stack([candidate_pose(db, c) for c in cands])
+        seeds = candidate_poses(db, cands)
         free = free_mask(base, seeds[0], None)
         cfg = RefineConfig(particles=args.particles, iterations=args.iterations, seed=args.seed + n)
         start = initial_swarm(seeds, cfg, free)

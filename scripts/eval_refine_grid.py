@@ -31,7 +31,7 @@ import torch
 
 from sketchfit import skeleton as sk
 from sketchfit.database import default_database
-from sketchfit.refine import RefineConfig, refine
+from sketchfit.refine import RefineConfig, refine, seed_candidates
 from sketchfit.retrieval import RetrievalSession, entry_pixels
 from sketchfit.synth import NoiseConfig, draw_strokes
 
@@ -50,13 +50,7 @@ def retrieve(db, strokes: list[np.ndarray], top_k: int = 20, seeds: str = "union
     """
     s = RetrievalSession(db, index="exact", top_k=top_k)
     lists = [s.add_stroke(st, part) for part, st in zip(sk.PART_NAMES, strokes)]
-    seen, cands = set(), []
-    for lst in (reversed(lists) if seeds == "union" else lists[-1:]):
-        for c in lst:
-            if c.entry not in seen:
-                seen.add(c.entry)
-                cands.append(c)
-    return dict(zip(sk.PART_NAMES, strokes)), cands
+    return dict(zip(sk.PART_NAMES, strokes)), seed_candidates(lists if seeds == "union" else lists[-1:])
 
 
 def database_sketch(db, entry: int, rng: np.random.Generator, noise: NoiseConfig | None = None,

@@ -34,7 +34,7 @@ import torch
 from . import skeleton as sk
 from .errors import ConfigError, SketchfitError
 from .export import write_atomic, write_bvh, write_glb, write_json
-from .refine import METHODS, RefineConfig, local_rotvecs, refine
+from .refine import METHODS, RefineConfig, local_rotvecs, refine, seed_candidates
 from .retrieval import RetrievalSession
 from .sketch import Sketch, load_sketch
 
@@ -125,12 +125,7 @@ def fit_sketch(db, sketch: Sketch, cfg: FitConfig, source: str = "") -> dict:
     for s in sketch.strokes:
         lists.append(session.add_stroke(s.points, s.part))
     t_ret = time.perf_counter() - t0
-    seeds, seen = [], set()
-    for lst in [lists[-1]] + lists[-2::-1]:
-        for c in lst:
-            if c.entry not in seen:
-                seen.add(c.entry)
-                seeds.append(c)
+    seeds = seed_candidates(lists)
     strokes = dict(session.drawn_strokes())
     rcfg = dataclasses.replace(cfg.refine, seed=cfg.seed)
     r = refine(db, strokes, seeds, cfg.method, rcfg, time_budget_s=cfg.time_budget_s,

@@ -129,25 +129,44 @@ def _matrix_to_euler(m: np.ndarray) -> np.ndarray:
     return seq[..., [sk.EULER_ORDER.index(a) for a in "XYZ"]]
 
 
-def candidate_pose(db: PoseDatabase, candidate: Candidate | int) -> torch.Tensor:
-    """A database entry as a pose in its view's camera frame, ``(16, 3)`` float64, within the limits.
+def candidate_poses(db: PoseDatabase, candidates) -> torch.Tensor:
+    """Database entries as poses in their views' camera frames, ``(S, 16, 3)`` float64, within the limits.
 
-    Its projection is the entry's stick image (heading removed, then the view's rotation).
+    Args:
+        candidates: :class:`~sketchfit.retrieval.Candidate` s or entry indices.
+
+    A pose's projection is its entry's stick image (heading removed, then the view's rotation).
     """
     from scipy.spatial.transform import Rotation
 
-    e = candidate.entry if isinstance(candidate, Candidate) else int(candidate)
-    p = int(db.entry_pose[e])
-    rot = db.rotations_aa[p].double()  # (16, 3) local, root with its heading
-    world = forward_kinematics(rot[None])
-    psi = float(heading(world)[0])
-    r_h = Rotation.from_rotvec([0.0, -psi, 0.0]).as_matrix()
-    r_cam = camera_rotation(db.entry_yaw[e:e + 1].double(), db.entry_pitch[e:e + 1].double())[0].numpy()
-    root = r_cam @ r_h @ Rotation.from_rotvec(rot[0].numpy()).as_matrix()
-    out = np.empty((sk.NUM_JOINTS, 3))
-    out[0] = _matrix_to_euler(root)
-    out[1:] = rotvec_to_euler_xyz(rot[1:].numpy())
+    e = torch.tensor([c.entry if isinstance(c, Candidate) else int(c) for c in candidates], dtype=torch.long)
+    rot = db.rotations_aa[db.entry_pose[e].long()].double()  # (S, 16, 3) local, root with its heading
+    psi = heading(forward_kinematics(rot)).numpy()
+    r_h = Rotation.from_rotvec(np.stack([np.zeros_like(psi), -psi, np.zeros_like(psi)], -1)).as_matrix()
+    r_cam = camera_rotation(db.entry_yaw[e].double(), db.entry_pitch[e].double()).numpy()
+    root = r_cam @ r_h @ Rotation.from_rotvec(rot[:, 0].numpy()).as_matrix()
+    out = np.empty((e.shape[0], sk.NUM_JOINTS, 3))
+    out[:, 0] = _matrix_to_euler(root)
+    out[:, 1:] = rotvec_to_euler_xyz(rot[:, 1:].numpy())
     return clamp_pose(torch.from_numpy(out))
+
+
+def candidate_pose(db: PoseDatabase, candidate: Candidate | int) -> torch.Tensor:
+    """One entry as a pose, ``(16, 3)`` (see :func:`candidate_poses`)."""
+    return candidate_poses(db, [candidate])[0]
+
+
+def seed_candidates(top_lists) -> list[Candidate]:
+    """The seeds of the paper's PSO from the top lists after each stroke: the final list
+    first, then the lists after the earlier strokes, latest first; each entry once."""
+    seen: set[int] = set()
+    out = []
+    for lst in reversed(list(top_lists)):
+        for c in lst:
+            if c.entry not in seen:
+                seen.add(c.entry)
+                out.append(c)
+    return out
 
 
 def local_rotvecs(x: torch.Tensor) -> np.ndarray:
@@ -574,12 +593,7 @@ def refine(db: PoseDatabase, strokes, candidates: list[Candidate], method: str =
         raise SketchfitError("no retrieved candidates to start from")
     t0 = time.perf_counter()
     obj = objective_for(db, strokes, candidates[0], weights, canvas_px)
-    seen, seeds = set(), []
-    for c in candidates:
-        if c.entry not in seen:
-            seen.add(c.entry)
-            seeds.append(candidate_pose(db, c))
-    seeds_t = torch.stack(seeds)
+    seeds_t = candidate_poses(db, seed_candidates([candidates]))
     with torch.no_grad():
         start_score = float(obj(seeds_t[:1])[0])
     free = free_mask(obj, seeds_t[0], cfg.freeze_threshold)

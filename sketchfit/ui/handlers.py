@@ -10,7 +10,6 @@ under the strokes: the closer the pose, the wider and brighter.
 from __future__ import annotations
 
 import json
-import math
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -23,7 +22,7 @@ from .. import skeleton as sk
 from ..database import PoseDatabase
 from ..errors import SketchfitError
 from ..export import write_atomic, write_bvh, write_glb, write_json
-from ..refine import RefineConfig, local_rotvecs, refine
+from ..refine import RefineConfig, local_rotvecs, objective_for, refine, seed_candidates
 from ..retrieval import Candidate, RetrievalSession, entries_pixels
 from ..sketch import Sketch, Stroke, dumps_sketch, parse_sketch
 
@@ -155,12 +154,7 @@ def fit_pose(db: PoseDatabase, state: UIState | None, method: str = "pso+grad", 
     """Refine the top match; writes BVH, GLB and JSON downloads; returns the state with the result."""
     if state is None or not state.strokes:
         raise SketchfitError("draw at least one stroke first")
-    seeds, seen = [], set()
-    for lst in [state.tops[-1]] + state.tops[-2::-1]:
-        for c in lst:
-            if c.entry not in seen:
-                seen.add(c.entry)
-                seeds.append(c)
+    seeds = seed_candidates(state.tops)
     strokes = dict(state.session.drawn_strokes())
     r = refine(db, strokes, seeds, method, RefineConfig(iterations=400, grad_steps=400),
                time_budget_s=budget_s, alternatives=alternatives, canvas_px=CANVAS_PX)
@@ -170,11 +164,9 @@ def fit_pose(db: PoseDatabase, state: UIState | None, method: str = "pso+grad", 
               "timing_ms": {"retrieval": state.last_ms, "refinement": 1e3 * r.seconds},
               "start_score": r.start_score, "history": list(r.history)}
     alts = []
+    obj = objective_for(db, strokes, seeds[0], canvas_px=CANVAS_PX)  # the frame refine used
     for pose, score, flipped in r.alternatives:
         with torch.no_grad():
-            from ..refine import objective_for
-
-            obj = objective_for(db, strokes, seeds[0], canvas_px=CANVAS_PX)
             joints = obj.joints(pose[None])[0].numpy()
             canvas = obj.pixels(pose[None])[0].numpy()
         alts.append({"flipped": list(flipped), "score": score, "joint_rotations": local_rotvecs(pose).tolist(),
@@ -264,7 +256,3 @@ def mirror_payload(state: UIState | None, serial: int) -> str:
         return sketch_payload(sketch.mirrored(allow_free_order=state.free), serial)
     except ValueError as e:
         raise SketchfitError(f"{e} (or switch to free hand)") from None
-
-
-def latency_ms(state: UIState | None) -> float:
-    return math.nan if state is None else state.last_ms
