@@ -65,7 +65,10 @@ def bvh_text(local_rotations_aa: np.ndarray, root_translation_m: np.ndarray | No
     channels = " ".join(f"{a}rotation" for a in _ORDER)
     lines: list[str] = ["HIERARCHY"]
 
+    order: list[int] = []  # joints in the order their channels appear (depth first, as emitted)
+
     def emit(j: int, depth: int) -> None:
+        order.append(j)
         pad = "  " * depth
         off = np.asarray(sk.REST_OFFSETS_M[j]) / unit_m if j > 0 else np.zeros(3)
         lines.append(f"{pad}{'ROOT' if j == 0 else 'JOINT'} {sk.JOINT_NAMES[j]}")
@@ -82,14 +85,6 @@ def bvh_text(local_rotations_aa: np.ndarray, root_translation_m: np.ndarray | No
         lines.append(f"{pad}}}")
 
     emit(0, 0)
-    order = []  # joints in the order their channels appear: depth first, as emitted
-
-    def walk(j: int) -> None:
-        order.append(j)
-        for c in children[j]:
-            walk(c)
-
-    walk(0)
     euler = np.degrees(rotvec_to_euler_xyz(rot.reshape(-1, 3), _ORDER)).reshape(t, sk.NUM_JOINTS, 3)
     axis = ["XYZ".index(a) for a in _ORDER]
     lines += ["MOTION", f"Frames: {t}", f"Frame Time: {1.0 / fps:.8f}"]

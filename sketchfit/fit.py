@@ -245,7 +245,8 @@ def run_fit(cfg: FitConfig, progress: Callable[[int, int], None] | None = None,
         raise ConfigError("no sketch files given")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    todo = [f for f in files if _done(out, f.stem) is None]
+    results = {f: _done(out, f.stem) for f in files}  # finished earlier: skipped, read once
+    todo = [f for f in files if results[f] is None]
     skipped = len(files) - len(todo)
     failed: dict[str, str] = {}
     n_done = 0
@@ -277,7 +278,7 @@ def run_fit(cfg: FitConfig, progress: Callable[[int, int], None] | None = None,
                     record(*fut.result())
     rows = []
     for f in files:
-        res = _done(out, f.stem)
+        res = results[f] if results[f] is not None else _done(out, f.stem)
         if res is None:
             rows.append({"file": str(f), "status": "failed", "error": failed.get(str(f), "no result")})
             continue
