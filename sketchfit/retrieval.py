@@ -97,15 +97,42 @@ def entries_pixels(db: PoseDatabase, entries: torch.Tensor) -> torch.Tensor:
     return out
 
 
-_SAMPLE_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+#: points per polyline when strokes are compared with database parts (free order)
+PART_SAMPLES = 24
+
+_GEOMETRY: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def _sample_pixels(db: PoseDatabase, n: int = 2048) -> tuple[torch.Tensor, torch.Tensor]:
-    """Up to n entries spread over the database and their 2D joints (cached per database)."""
-    if db not in _SAMPLE_CACHE:
+@dataclass(frozen=True)
+class _PartGeometry:
+    """Typical part geometry of a database, from a sample of its entries (free order).
+
+    Attributes:
+        anchors: ``(7, 3)`` per part: median pelvis offset from the part's first joint
+            (x, y) and median trunk length, both over the part's length.
+        shapes: ``(S, 7, n, 2)`` every part of the sampled entries, resampled to n points.
+    """
+
+    anchors: torch.Tensor
+    shapes: torch.Tensor
+
+
+def _part_geometry(db: PoseDatabase, n: int = 2048) -> _PartGeometry:
+    """:class:`_PartGeometry` of ``db``, computed once per database."""
+    if db not in _GEOMETRY:
         pick = torch.linspace(0, db.num_entries - 1, min(db.num_entries, n)).round().long().unique()
-        _SAMPLE_CACHE[db] = (pick, entries_pixels(db, pick))
-    return _SAMPLE_CACHE[db]
+        px = entries_pixels(db, pick)  # (S, 16, 2)
+        pelvis = px[:, sk.JOINT_INDEX["pelvis"]]
+        trunk = db.entry_trunk_px[pick].double()
+        anchors, shapes = [], []
+        for _, chain in sk.PARTS:
+            j = [sk.JOINT_INDEX[c] for c in chain]
+            length = (px[:, j[1:]] - px[:, j[:-1]]).norm(dim=-1).sum(-1).clamp_min(1e-3)
+            off = (pelvis - px[:, j[0]]) / length[:, None]
+            anchors.append(torch.cat([off.median(0).values, (trunk / length).median()[None]]))
+            shapes.append(resample(px[:, j], PART_SAMPLES))
+        _GEOMETRY[db] = _PartGeometry(torch.stack(anchors), torch.stack(shapes, dim=1))
+    return _GEOMETRY[db]
 
 
 def stroke_length(points: torch.Tensor) -> float:
@@ -174,8 +201,6 @@ class RetrievalSession:
     _mask: torch.Tensor | None = field(default=None, init=False)
     _scores: torch.Tensor | None = field(default=None, init=False)
     _num_scored: int = field(default=0, init=False)
-    _anchors: torch.Tensor | None = field(default=None, init=False)
-    _shapes: torch.Tensor | None = field(default=None, init=False)
     _acc: torch.Tensor | None = field(default=None, init=False)  # LSH: (P,) D of the parts in _have
     _have: torch.Tensor | None = field(default=None, init=False)  # LSH: (P,) uint8 part bits
 
@@ -233,22 +258,6 @@ class RetrievalSession:
 
     # -------------------------------------------------------------- frame
 
-    def _part_anchors(self) -> torch.Tensor:
-        """Per part (7, 3): median pelvis offset from the part's first joint (x, y) and
-        median trunk length, both over the part's length, in the database's images."""
-        if self._anchors is None:
-            pick, px = _sample_pixels(self.db)  # (S,), (S, 16, 2)
-            pelvis = px[:, sk.JOINT_INDEX["pelvis"]]
-            rows = []
-            trunk = self.db.entry_trunk_px[pick].double()
-            for _, chain in sk.PARTS:
-                j = [sk.JOINT_INDEX[c] for c in chain]
-                length = (px[:, j[1:]] - px[:, j[:-1]]).norm(dim=-1).sum(-1).clamp_min(1e-3)
-                off = (pelvis - px[:, j[0]]) / length[:, None]
-                rows.append(torch.cat([off.median(0).values, (trunk / length).median()[None]]))
-            self._anchors = torch.stack(rows)
-        return self._anchors
-
     def _frame_for(self, points: torch.Tensor, part: int) -> tuple[tuple[float, float], float]:
         """(centre, trunk length) implied by one stroke of ``part``."""
         length = stroke_length(points)
@@ -256,7 +265,7 @@ class RetrievalSession:
             raise ValueError(f"the {sk.PART_NAMES[part]} stroke has no length")
         if part == 0:
             return (float(points[-1, 0]), float(points[-1, 1])), length  # the trunk ends at the pelvis
-        a = self._part_anchors()[part]
+        a = _part_geometry(self.db).anchors[part]
         c = points[0] + length * a[:2]
         return (float(c[0]), float(c[1])), length * float(a[2])
 
@@ -426,19 +435,6 @@ class RetrievalSession:
             self._refresh_frame()
             raise
 
-    _SAMPLES = 24  # points per polyline when strokes are compared with database parts
-
-    def _part_shapes(self) -> torch.Tensor:
-        """``(S, 7, n, 2)``: every part of a sample of entries, resampled, in the database's images."""
-        if self._shapes is None:
-            px = _sample_pixels(self.db)[1]  # (S, 16, 2)
-            parts = []
-            for _, chain in sk.PARTS:
-                j = [sk.JOINT_INDEX[c] for c in chain]
-                parts.append(resample(px[:, j], self._SAMPLES))
-            self._shapes = torch.stack(parts, dim=1)
-        return self._shapes
-
     def _placed_tops(self, k: int = 20) -> torch.Tensor:
         """The top ``k`` matches' joints on the canvas, ``(k, 16, 2)``."""
         tops = self.top(k)
@@ -461,10 +457,10 @@ class RetrievalSession:
             named = {d.part for d in self._drawn if not d.inferred}
             parts = [k for k in range(sk.NUM_PARTS) if k not in named]
             placed = self._placed_tops()  # (C, 16, 2)
-            strokes = torch.stack([resample(self._drawn[i].points, self._SAMPLES) for i in free])  # (S, n, 2)
+            strokes = torch.stack([resample(self._drawn[i].points, PART_SAMPLES) for i in free])  # (S, n, 2)
             cost = torch.stack([
                 _chamfer(strokes[None, :], resample(placed[:, [sk.JOINT_INDEX[c] for c in sk.PARTS[k][1]]],
-                                                    self._SAMPLES)[:, None])
+                                                    PART_SAMPLES)[:, None])
                 for k in parts], dim=-1)  # (C, S, parts)
             best, labels = math.inf, None
             for c in range(cost.shape[0]):
@@ -491,7 +487,7 @@ class RetrievalSession:
         moving and scaling each onto the stroke (its start on theirs, the same length).
         """
         remaining = [sk.PART_NAMES.index(n) for n in self.remaining_parts()]
-        stroke = resample(pts, self._SAMPLES)
+        stroke = resample(pts, PART_SAMPLES)
         if stroke_length(pts) <= 1e-6:
             raise ValueError(f"stroke {len(self._drawn) + 1} has no length")
         if self._drawn:
@@ -499,9 +495,9 @@ class RetrievalSession:
             cost = []
             for k in remaining:
                 j = [sk.JOINT_INDEX[c] for c in sk.PARTS[k][1]]
-                cost.append(_chamfer(stroke[None], resample(placed[:, j], self._SAMPLES)).min())
+                cost.append(_chamfer(stroke[None], resample(placed[:, j], PART_SAMPLES)).min())
             return remaining[int(torch.stack(cost).argmin())]
-        shapes = self._part_shapes()[:, remaining]  # (S, R, n, 2)
+        shapes = _part_geometry(self.db).shapes[:, remaining]  # (S, R, n, 2)
         length = (shapes[..., 1:, :] - shapes[..., :-1, :]).norm(dim=-1).sum(-1).clamp_min(1e-6)  # (S, R)
         scale = stroke_length(pts) / length
         moved = (shapes - shapes[..., :1, :]) * scale[..., None, None] + stroke[0]
