@@ -368,19 +368,15 @@ def _part_major(descriptors: torch.Tensor) -> torch.Tensor:
     return pm if pm.is_contiguous() else pm.contiguous()
 
 
-def prefix_vectors(descriptors: torch.Tensor, n: int, weights: torch.Tensor | None = None) -> torch.Tensor:
+def prefix_vectors(descriptors: torch.Tensor, n: int) -> torch.Tensor:
     """The first ``n`` part descriptors of each row side by side, normalised to unit length.
 
     ``(P, 8, D)`` -> ``(P, n D)`` float32. With each part unit-length, the inner product of
     two such vectors is the mean of the parts' correlations, so the partial-matching score
     of the first ``n`` strokes (the paper's eq. 5) is one inner product: an LSH index over
-    these vectors serves stroke ``n`` directly. ``weights`` ``(n,)`` (queries): each part
-    scaled by its weight before the normalisation.
+    these vectors serves stroke ``n`` directly.
     """
-    parts = descriptors[:, :n].float()
-    if weights is not None:
-        parts = parts * weights.reshape(1, n, 1).to(parts)
-    flat = parts.reshape(parts.shape[0], -1)
+    flat = descriptors[:, :n].float().reshape(descriptors.shape[0], -1)
     return flat / flat.norm(dim=1, keepdim=True).clamp_min(1e-12)
 
 

@@ -32,6 +32,7 @@ Glossary: B poses (particles), J = 16 joints, D descriptor length.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -276,8 +277,9 @@ def free_mask(objective: SketchObjective, start: torch.Tensor, threshold: float 
     return mask & (hi > lo)
 
 
-def _moved_parts() -> list[set[int]]:
-    """For each joint, the parts whose polyline changes on the canvas when it rotates."""
+@functools.cache
+def _moved_parts() -> tuple[frozenset[int], ...]:
+    """For each joint, the parts whose polyline changes on the canvas when it rotates (computed once)."""
     children: list[list[int]] = [[] for _ in sk.JOINT_NAMES]
     for j, p in enumerate(sk.PARENTS):
         if p >= 0:
@@ -290,7 +292,7 @@ def _moved_parts() -> list[set[int]]:
         return out
 
     parts = [{sk.JOINT_INDEX[c] for c in chain} for _, chain in sk.PARTS]
-    return [{k for k, joints in enumerate(parts) if len(joints & below(j)) > 0} for j in range(sk.NUM_JOINTS)]
+    return tuple(frozenset(k for k, joints in enumerate(parts) if joints & below(j)) for j in range(sk.NUM_JOINTS))
 
 
 # ----------------------------------------------------------------------------- PSO
