@@ -78,9 +78,7 @@ class Candidate:
 
 def entry_pixels(db: PoseDatabase, entry: int) -> torch.Tensor:
     """Entry ``entry``'s 2D joints in the database's 480 px frame, ``(16, 2)`` float64."""
-    p = int(db.entry_pose[entry])
-    v = ViewSet((float(db.entry_yaw[entry]),), (float(db.entry_pitch[entry]),))
-    return stick_pixels(db.joints[p:p + 1].double(), v, db.frame, heading=False)[0, 0]
+    return entries_pixels(db, torch.tensor([int(entry)]))[0]
 
 
 def entries_pixels(db: PoseDatabase, entries: torch.Tensor) -> torch.Tensor:
@@ -133,6 +131,17 @@ def _part_geometry(db: PoseDatabase, n: int = 2048) -> _PartGeometry:
             shapes.append(resample(px[:, j], PART_SAMPLES))
         _GEOMETRY[db] = _PartGeometry(torch.stack(anchors), torch.stack(shapes, dim=1))
     return _GEOMETRY[db]
+
+
+def placed_joints(db: PoseDatabase, candidates: list[Candidate]) -> torch.Tensor:
+    """Retrieved entries' joints where the sketch has them on the canvas, ``(C, 16, 2)`` float64:
+    each entry's pelvis on its candidate's ``centre``, scaled by its ``scale``."""
+    if not candidates:
+        return torch.zeros(0, sk.NUM_JOINTS, 2, dtype=torch.float64)
+    px = entries_pixels(db, torch.tensor([c.entry for c in candidates]))
+    scale = torch.tensor([c.scale for c in candidates], dtype=torch.float64)[:, None, None]
+    centre = torch.tensor([c.centre for c in candidates], dtype=torch.float64)[:, None, :]
+    return centre + (px - px[:, sk.JOINT_INDEX["pelvis"], None]) * scale
 
 
 def stroke_length(points: torch.Tensor) -> float:
@@ -435,14 +444,6 @@ class RetrievalSession:
             self._refresh_frame()
             raise
 
-    def _placed_tops(self, k: int = 20) -> torch.Tensor:
-        """The top ``k`` matches' joints on the canvas, ``(k, 16, 2)``."""
-        tops = self.top(k)
-        px = entries_pixels(self.db, torch.tensor([c.entry for c in tops]))  # (k, 16, 2)
-        scale = torch.tensor([c.scale for c in tops], dtype=torch.float64)[:, None, None]
-        centre = torch.tensor(self._centre, dtype=torch.float64)
-        return centre + (px - px[:, sk.JOINT_INDEX["pelvis"], None]) * scale
-
     def _relabel(self) -> None:
         """Re-assign the inferred strokes' parts jointly: for each of the top matches, the
         assignment of strokes to its free parts with the least total chamfer distance
@@ -456,7 +457,7 @@ class RetrievalSession:
                 return
             named = {d.part for d in self._drawn if not d.inferred}
             parts = [k for k in range(sk.NUM_PARTS) if k not in named]
-            placed = self._placed_tops()  # (C, 16, 2)
+            placed = placed_joints(self.db, self.top(20))  # (C, 16, 2)
             strokes = torch.stack([resample(self._drawn[i].points, PART_SAMPLES) for i in free])  # (S, n, 2)
             cost = torch.stack([
                 _chamfer(strokes[None, :], resample(placed[:, [sk.JOINT_INDEX[c] for c in sk.PARTS[k][1]]],
@@ -491,7 +492,7 @@ class RetrievalSession:
         if stroke_length(pts) <= 1e-6:
             raise ValueError(f"stroke {len(self._drawn) + 1} has no length")
         if self._drawn:
-            placed = self._placed_tops()
+            placed = placed_joints(self.db, self.top(20))
             cost = []
             for k in remaining:
                 j = [sk.JOINT_INDEX[c] for c in sk.PARTS[k][1]]

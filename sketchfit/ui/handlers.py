@@ -23,7 +23,7 @@ from ..database import PoseDatabase
 from ..errors import SketchfitError
 from ..export import write_atomic, write_bvh, write_glb, write_json
 from ..refine import RefineConfig, local_rotvecs, objective_for, refine, seed_candidates
-from ..retrieval import Candidate, RetrievalSession, entries_pixels
+from ..retrieval import Candidate, RetrievalSession, entries_pixels, placed_joints
 from ..sketch import Sketch, Stroke, dumps_sketch, parse_sketch
 
 CANVAS_PX = 720
@@ -84,16 +84,6 @@ def update_strokes(db: PoseDatabase, state: UIState | None, strokes: list[np.nda
     return state
 
 
-def _placed(db: PoseDatabase, cands: list[Candidate]) -> np.ndarray:
-    """The candidates' joints on the canvas, ``(C, 16, 2)``."""
-    if not cands:
-        return np.zeros((0, sk.NUM_JOINTS, 2))
-    px = entries_pixels(db, torch.tensor([c.entry for c in cands])).numpy()
-    scale = np.array([c.scale for c in cands])[:, None, None]
-    centre = np.array([c.centre for c in cands])[:, None, :]
-    return centre + (px - px[:, sk.JOINT_INDEX["pelvis"], None]) * scale
-
-
 def _lines(joints: np.ndarray) -> list[list[list[float]]]:
     return [np.round(joints[[sk.JOINT_INDEX[c] for c in chain]], 1).tolist() for _, chain in sk.PARTS]
 
@@ -124,7 +114,7 @@ def hints(db: PoseDatabase, state: UIState | None, category: str = "any", fit: n
     if top:
         s = np.array([c.score for c in top])
         span = max(float(s[0] - s[-1]), 1e-9)
-        for c, j, v in zip(top, _placed(db, top), s):
+        for c, j, v in zip(top, placed_joints(db, top).numpy(), s):
             out["poses"].append({"w": round(float(0.25 + 0.75 * (v - s[-1]) / span), 3), "lines": _lines(j)})
     out["parts"] = [sk.PART_NAMES.index(p) for p in state.session.parts]
     nxt = state.session.next_part()
