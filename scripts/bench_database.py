@@ -7,7 +7,7 @@ Load time and memory are measured in a fresh process, after its imports (residen
 memory before and after ``load_database``, and after one sketch with each backend: the
 database is memory-mapped, so memory grows with the rows a session reads). Per-stroke latency (``add_stroke``: stroke
 descriptor at every radius in use, search, top 20) of
-:class:`~sketchfit.retrieval.RetrievalSession` on hand-like sketches, with the exact
+:class:`~sketchfit.retrieval.session.RetrievalSession` on hand-like sketches, with the exact
 backend and, when the database has an LSH index, the LSH backend (its recall@20 against
 the exact session after every stroke). Beside it, the reference a user would pick:
 ``faiss.IndexFlatIP`` over the drawn part's normalised vectors (float32), one query
@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 _LOADER = """
 import json, sys, time
-from sketchfit.database import load_database  # imports (torch) are not part of the load
+from sketchfit.database.build import load_database  # imports (torch) are not part of the load
 
 
 def rss_mb():
@@ -49,8 +49,8 @@ loaded = rss_mb() - before
 # then one brute-force sketch (every part of every entry read once) and one LSH sketch
 import numpy as np
 from sketchfit import skeleton as sk
-from sketchfit.retrieval import RetrievalSession, entry_pixels
-from sketchfit.synth import NoiseConfig, draw_strokes
+from sketchfit.retrieval.session import RetrievalSession, entry_pixels
+from sketchfit.fitting.noise import NoiseConfig, draw_strokes
 px = (entry_pixels(db, 7).numpy() - 239.5) * 1.2 + 360.0
 strokes = draw_strokes(px, np.random.default_rng(0), NoiseConfig())
 for index in ["exact"] + (["lsh"] if db.lsh is not None else []):
@@ -73,10 +73,12 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(args.threads)
-    from sketchfit import skeleton as sk
-    from sketchfit.database import build_database, load_database, load_database_config, save_database
-    from sketchfit.retrieval import RetrievalSession, entry_pixels
-    from sketchfit.synth import NoiseConfig, draw_strokes
+    from sketchfit.core import skeleton as sk
+    from sketchfit.database.build import build_database
+    from sketchfit.database.config import load_database_config
+    from sketchfit.database.store import load_database, save_database
+    from sketchfit.fitting.noise import NoiseConfig, draw_strokes
+    from sketchfit.retrieval.session import RetrievalSession, entry_pixels
 
     if args.db:
         path, build_s = args.db, float("nan")

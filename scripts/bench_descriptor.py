@@ -6,13 +6,13 @@ Three tables, each with its target:
 
 1. database build: all 8 descriptors (7 parts + whole) of real poses (the default
    DeepMimic clips, evenly spaced frames) seen from ``fixed_views(12, (0, 20))`` (24
-   views), projection included (:func:`sketchfit.describe.pose_descriptors`), in
+   views), projection included (:func:`sketchfit.descriptor.describe.pose_descriptors`), in
    (pose, view) per second, for the three methods; "soft" and "hard" on smaller
    batches (hard renders 8 one-pixel 480x480 images per pose-view). Target: "segments"
    >= 2,000 (pose, view)/s.
 2. one canvas stroke: a mouse-like left-arm polyline of ~150 jittered points on the
    720 px canvas (resampled from a real pose's projected joints), through
-   :func:`sketchfit.descriptor.arp_from_polylines`; median and p95 over ``--calls``
+   :func:`sketchfit.descriptor.softbin.arp_from_polylines`; median and p95 over ``--calls``
    calls. Target: <= 2 ms.
 3. differentiable step for 50 poses: axis-angle rotations of a real clip (requires grad)
    -> forward kinematics -> front-view pixels -> :func:`descriptors_from_pixels` ->
@@ -33,13 +33,16 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from sketchfit import skeleton as sk
-from sketchfit.describe import descriptors_from_pixels, pose_descriptors, stick_pixels
-from sketchfit.descriptor import ARPConfig, arp_from_polylines, dist2
-from sketchfit.io import default_clip_paths, load_motion
-from sketchfit.kinematics import forward_kinematics
-from sketchfit.retarget import CanonicalMotion, retarget
-from sketchfit.views import ImageFrame, ViewSet, fixed_views
+from sketchfit.core import skeleton as sk
+from sketchfit.core.kinematics import forward_kinematics
+from sketchfit.descriptor.arp import ARPConfig, dist2
+from sketchfit.descriptor.describe import descriptors_from_pixels, pose_descriptors, stick_pixels
+from sketchfit.descriptor.softbin import arp_from_polylines
+from sketchfit.mocap.deepmimic import default_clip_paths
+from sketchfit.mocap.load import load_motion
+from sketchfit.mocap.retarget import CanonicalMotion, retarget
+from sketchfit.render.frames import ImageFrame
+from sketchfit.render.views import ViewSet, fixed_views
 
 DB_TARGET = 2000.0  # (pose, view) / s, method "segments"
 STROKE_TARGET_MS = 2.0

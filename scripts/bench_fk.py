@@ -10,7 +10,7 @@ import time
 
 import torch
 
-from sketchfit.kinematics import forward_kinematics, forward_kinematics_euler
+from sketchfit.core.kinematics import forward_kinematics, forward_kinematics_euler
 
 
 def bench(fn, x: torch.Tensor, repeats: int, backward: bool = False) -> float:

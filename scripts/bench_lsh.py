@@ -6,13 +6,13 @@
 Database: ``--n`` clustered unit vectors (float32): random Gaussian centres, each
 member ``normalize(centre + spread * noise)``, so a member correlates about
 ``1 / (1 + spread^2)`` with its cluster mates. Queries: held-out noisy copies of
-members (:func:`sketchfit.lsh.noisy_queries`, correlation about
-``1 / sqrt(1 + noise^2)`` with the original). LSH is tuned by :func:`sketchfit.lsh.tune_lsh`
+members (:func:`sketchfit.lab.tune.noisy_queries`, correlation about
+``1 / sqrt(1 + noise^2)`` with the original). LSH is tuned by :func:`sketchfit.lab.tune.tune_lsh`
 on its own (different) noisy queries for recall@20 >= ``--recall``.
 
 Per method: the median time of 50 single-query searches (k = 20, after a warm-up),
 the time per query of one batched call on 1,000 queries, mean candidates, recall@20
-against :class:`sketchfit.lsh.ExactIndex` on those 1,000 queries, and the speed-ups
+against :class:`sketchfit.lab.exact.ExactIndex` on those 1,000 queries, and the speed-ups
 over exact search. faiss ``IndexFlatIP`` (exact, brute force) is added when ``faiss``
 imports (``pip install faiss-cpu``; sketchfit does not depend on it). Prints a
 markdown table. Takes about a minute.
@@ -28,8 +28,10 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from sketchfit.descriptor import normalize
-from sketchfit.lsh import ExactIndex, LSHIndex, noisy_queries, recall, tune_lsh
+from sketchfit.descriptor.arp import normalize
+from sketchfit.lab.exact import ExactIndex, recall
+from sketchfit.lab.lsh import LSHIndex
+from sketchfit.lab.tune import noisy_queries, tune_lsh
 
 K = 20
 

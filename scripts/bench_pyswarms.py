@@ -1,6 +1,6 @@
-"""Our PSO (:func:`sketchfit.refine.pso`) side by side with pyswarms' ``LocalBestPSO``.
+"""Our PSO (:func:`sketchfit.refine.pipeline.pso`) side by side with pyswarms' ``LocalBestPSO``.
 
-Both maximise the same objective (``sketchfit.refine.objective_for(db, strokes,
+Both maximise the same objective (``sketchfit.refine.pipeline.objective_for(db, strokes,
 candidates[0])``: the weighted mean dist2 of the drawn parts, a batched torch callable
 on ``(B, 16, 3)`` float64 poses) on the same sketches (random database entries drawn by
 hand, retrieved stroke by stroke, seeded with the candidates kept after each stroke, as
@@ -46,17 +46,10 @@ import numpy as np
 import torch
 from eval_refine_grid import database_sketch, load_average, set_threads
 
-from sketchfit import skeleton as sk
-from sketchfit.database import default_database
-from sketchfit.refine import (
-    RefineConfig,
-    candidate_poses,
-    clamp_pose,
-    free_mask,
-    objective_for,
-    pose_limits,
-    pso,
-)
+from sketchfit.core import skeleton as sk
+from sketchfit.core.pose import clamp_pose, pose_limits
+from sketchfit.database.store import default_database
+from sketchfit.refine.pipeline import RefineConfig, candidate_poses, free_mask, objective_for, pso
 
 
 class Timed:
@@ -76,7 +69,7 @@ class Timed:
 
 
 def initial_swarm(seeds: torch.Tensor, cfg: RefineConfig, free: torch.Tensor) -> torch.Tensor:
-    """The start positions ``(P, 16, 3)`` of :func:`sketchfit.refine.pso` (same code, same random draws)."""
+    """The start positions ``(P, 16, 3)`` of :func:`sketchfit.refine.pipeline.pso` (same code, same random draws)."""
     gen = torch.Generator().manual_seed(int(cfg.seed))
     n = cfg.particles
     x = clamp_pose(seeds[torch.arange(n) % seeds.shape[0]].clone())

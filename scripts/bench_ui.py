@@ -16,9 +16,9 @@ import time
 
 import numpy as np
 
-from sketchfit.database import default_database, load_database
-from sketchfit.retrieval import entry_pixels
-from sketchfit.synth import NoiseConfig, draw_strokes
+from sketchfit.database.store import default_database, load_database
+from sketchfit.fitting.noise import NoiseConfig, draw_strokes
+from sketchfit.retrieval.session import entry_pixels
 from sketchfit.ui import handlers as H
 
 

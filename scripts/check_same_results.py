@@ -116,20 +116,21 @@ class _API:
         try:
             from sketchfit.core import skeleton as sk
             from sketchfit.database import DatabaseConfig, LSHConfig, build_database, default_database
-            from sketchfit.fitting.synth import NoiseConfig, draw_strokes
+            from sketchfit.fitting.noise import NoiseConfig, draw_strokes
             from sketchfit.formats import load_sketch
-            from sketchfit.render import CanvasFrame
             from sketchfit.retrieval import RetrievalSession
+            from sketchfit.retrieval.session import entry_pixels
 
             def place(db, entry, scale, offset):
-                frame = CanvasFrame(720).centred(db.frame, scale).moved(*offset)
-                return frame.entry_joints(db, [entry])[0].numpy()
+                return ((entry_pixels(db, entry).numpy() - 239.5) * scale + 360.0 + offset)
         except ImportError:
-            from sketchfit import skeleton as sk
-            from sketchfit.database import DatabaseConfig, LSHConfig, build_database, default_database
-            from sketchfit.retrieval import RetrievalSession, entry_pixels
-            from sketchfit.sketch import load_sketch
-            from sketchfit.synth import NoiseConfig, draw_strokes
+            from sketchfit.core import skeleton as sk
+            from sketchfit.database.build import build_database
+            from sketchfit.database.config import DatabaseConfig, LSHConfig
+            from sketchfit.database.store import default_database
+            from sketchfit.fitting.noise import NoiseConfig, draw_strokes
+            from sketchfit.formats.sketch import load_sketch
+            from sketchfit.retrieval.session import RetrievalSession, entry_pixels
 
             def place(db, entry, scale, offset):
                 return ((entry_pixels(db, entry).numpy() - 239.5) * scale + 360.0 + offset)

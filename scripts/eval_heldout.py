@@ -17,14 +17,17 @@ import dataclasses
 import numpy as np
 import torch
 
-from sketchfit import skeleton as sk
-from sketchfit.database import DatabaseConfig, SourceConfig, build_database
-from sketchfit.describe import stick_pixels
-from sketchfit.io import default_clip_paths, load_motion
-from sketchfit.retarget import retarget
-from sketchfit.retrieval import RetrievalSession
-from sketchfit.synth import NoiseConfig, draw_strokes
-from sketchfit.views import ViewSet, camera_rotation, fixed_views, project, remove_heading
+from sketchfit.core import skeleton as sk
+from sketchfit.core.pose import remove_heading
+from sketchfit.database.build import build_database
+from sketchfit.database.config import DatabaseConfig, SourceConfig
+from sketchfit.descriptor.describe import stick_pixels
+from sketchfit.fitting.noise import NoiseConfig, draw_strokes
+from sketchfit.mocap.deepmimic import default_clip_paths
+from sketchfit.mocap.load import load_motion
+from sketchfit.mocap.retarget import retarget
+from sketchfit.render.views import ViewSet, camera_rotation, fixed_views, project
+from sketchfit.retrieval.session import RetrievalSession
 
 _PAR = torch.tensor([p for p, _ in sk.bones()])
 _CHI = torch.tensor([c for _, c in sk.bones()])

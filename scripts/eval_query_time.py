@@ -5,7 +5,7 @@
 ``--db``: a database file (default: the default database, built into the cache on first
 use). The LSH columns need a database built with ``lsh: {enabled: true}``; they are left
 out otherwise. For each category, ``--per-category`` random entries of it are drawn as
-hand-like sketches (``sketchfit.synth``, default noise, random place and size on the
+hand-like sketches (``sketchfit.fitting.noise``, default noise, random place and size on the
 720 px canvas) and fed to one session per mode: fixed order (the paper's), and free hand
 (the same strokes in a random order, parts left to the session to infer). A query is one
 ``add_stroke`` call, descriptor to top 20 included.
@@ -26,10 +26,10 @@ import time
 
 import numpy as np
 
-from sketchfit import skeleton as sk
-from sketchfit.database import default_database, load_database
-from sketchfit.retrieval import RetrievalSession, entry_pixels
-from sketchfit.synth import NoiseConfig, draw_strokes
+from sketchfit.core import skeleton as sk
+from sketchfit.database.store import default_database, load_database
+from sketchfit.fitting.noise import NoiseConfig, draw_strokes
+from sketchfit.retrieval.session import RetrievalSession, entry_pixels
 
 
 def timed(session: RetrievalSession, strokes, order, named: bool, out: list[float]):

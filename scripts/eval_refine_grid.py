@@ -1,9 +1,9 @@
 """The paper's Figures 10/11 on our data: PSO refinement score and runtime per swarm size.
 
 N random entries of the default database are drawn as hand-like sketches
-(``sketchfit.synth``, random place and size on the 720 px canvas, as in
+(``sketchfit.fitting.noise``, random place and size on the 720 px canvas, as in
 ``eval_retrieval.py``) and retrieved stroke by stroke (fixed order, exact scan). PSO
-(:func:`sketchfit.refine.refine`, method ``pso``) is then run for every particle count P
+(:func:`sketchfit.refine.pipeline.refine`, method ``pso``) is then run for every particle count P
 and iteration count I of a grid, seeded, as in the paper, with the candidates kept after
 each stroke: the final top-20 first, then the top lists after strokes 6, 5, ..., 1
 (duplicates dropped; particle i starts at seed i, so a swarm of P particles starts from
@@ -29,11 +29,11 @@ import time
 import numpy as np
 import torch
 
-from sketchfit import skeleton as sk
-from sketchfit.database import default_database
-from sketchfit.refine import RefineConfig, refine, seed_candidates
-from sketchfit.retrieval import RetrievalSession, entry_pixels
-from sketchfit.synth import NoiseConfig, draw_strokes
+from sketchfit.core import skeleton as sk
+from sketchfit.database.store import default_database
+from sketchfit.fitting.noise import NoiseConfig, draw_strokes
+from sketchfit.refine.pipeline import RefineConfig, refine, seed_candidates
+from sketchfit.retrieval.session import RetrievalSession, entry_pixels
 
 
 def place(px: np.ndarray, rng: np.random.Generator) -> np.ndarray:

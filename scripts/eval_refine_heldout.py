@@ -31,14 +31,17 @@ import torch
 from eval_heldout import angle_deg, bone_dirs
 from eval_refine_grid import load_average, place, retrieve, set_threads
 
-from sketchfit.database import DatabaseConfig, SourceConfig, build_database
-from sketchfit.describe import stick_pixels
-from sketchfit.io import default_clip_paths, load_motion
-from sketchfit.kinematics import forward_kinematics_euler
-from sketchfit.refine import RefineConfig, candidate_pose, refine
-from sketchfit.retarget import retarget
-from sketchfit.synth import NoiseConfig, draw_strokes
-from sketchfit.views import ViewSet, fixed_views, project, remove_heading
+from sketchfit.core.kinematics import forward_kinematics_euler
+from sketchfit.core.pose import remove_heading
+from sketchfit.database.build import build_database
+from sketchfit.database.config import DatabaseConfig, SourceConfig
+from sketchfit.descriptor.describe import stick_pixels
+from sketchfit.fitting.noise import NoiseConfig, draw_strokes
+from sketchfit.mocap.deepmimic import default_clip_paths
+from sketchfit.mocap.load import load_motion
+from sketchfit.mocap.retarget import retarget
+from sketchfit.refine.pipeline import RefineConfig, candidate_pose, refine
+from sketchfit.render.views import ViewSet, fixed_views, project
 
 
 def variants(chamfer: float) -> list[tuple[str, str, dict]]:

@@ -1,8 +1,8 @@
 """The paper's Table 1 on our data: retrieval accuracy for several ARP resolutions.
 
 For each resolution M x N a database of the default clips is built; Q random entries are
-drawn as hand-like sketches (``sketchfit.synth``, random place and size on the 720 px
-canvas), fed stroke by stroke to a :class:`~sketchfit.retrieval.RetrievalSession`, and
+drawn as hand-like sketches (``sketchfit.fitting.noise``, random place and size on the 720 px
+canvas), fed stroke by stroke to a :class:`~sketchfit.retrieval.session.RetrievalSession`, and
 the rank of the source entry after the 7th stroke is recorded. R_k is the share of
 queries whose source is among the top k; MQR the mean rank (1 = first). "R_1 up to
 twins" also counts a top-1 entry whose stick figure is the source's up to 2 % of the
@@ -24,11 +24,12 @@ import numpy as np
 import torch
 import yaml
 
-from sketchfit import skeleton as sk
-from sketchfit.database import DatabaseConfig, build_database
-from sketchfit.descriptor import ARPConfig
-from sketchfit.retrieval import RetrievalSession, entries_pixels, entry_pixels
-from sketchfit.synth import NO_NOISE, NoiseConfig, draw_strokes
+from sketchfit.core import skeleton as sk
+from sketchfit.database.build import build_database
+from sketchfit.database.config import DatabaseConfig
+from sketchfit.descriptor.arp import ARPConfig
+from sketchfit.fitting.noise import NO_NOISE, NoiseConfig, draw_strokes
+from sketchfit.retrieval.session import RetrievalSession, entries_pixels, entry_pixels
 
 KS = (1, 5, 10, 20, 30)
 

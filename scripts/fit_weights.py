@@ -1,6 +1,6 @@
 """Fit the seven part weights w of partial matching (the paper's eq. 6) and store them.
 
-Draws C random database entries as hand-like sketches (``sketchfit.synth``, random place
+Draws C random database entries as hand-like sketches (``sketchfit.fitting.noise``, random place
 and size on the 720 px canvas), describes each stroke in the sketch's own frame, and
 solves ``A w = 1`` by non-negative least squares, A[c, k] being dist2 of copy c's stroke
 k against its source entry's part k: faithful copies then score 1.
@@ -17,11 +17,12 @@ import numpy as np
 import torch
 import yaml
 
-from sketchfit import skeleton as sk
-from sketchfit.database import default_database
-from sketchfit.descriptor import arp_from_polylines, dist2
-from sketchfit.retrieval import entry_pixels, fit_part_weights, stroke_length
-from sketchfit.synth import NoiseConfig, draw_strokes
+from sketchfit.core import skeleton as sk
+from sketchfit.database.store import default_database
+from sketchfit.descriptor.arp import dist2
+from sketchfit.descriptor.softbin import arp_from_polylines
+from sketchfit.fitting.noise import NoiseConfig, draw_strokes
+from sketchfit.retrieval.session import entry_pixels, fit_part_weights, stroke_length
 
 
 def copy_dist2(db, entry: int, rng: np.random.Generator, noise: NoiseConfig) -> np.ndarray:

@@ -7,13 +7,13 @@ Writes, under ``--out``:
 * ``parts_grid.png``: three real poses (a walk, a cartwheel and a kick frame of the
   default DeepMimic clips), each from two views (yaw 0 pitch 0 and yaw 60 pitch 20),
   one row per (pose, view); the columns are the eight hard stick images of
-  :func:`sketchfit.describe.stick_images` (the seven parts, then the whole body),
+  :func:`sketchfit.descriptor.describe.stick_images` (the seven parts, then the whole body),
   rendered at 480 px and shrunk by max-pooling the ink so that one-pixel lines stay
   visible. The faint grey circle is the outermost ARP circle (radius R).
 * ``optimal_views_cartwheel.png``, ``optimal_views_walk.png``: for one inverted
   cartwheel frame and one walk frame, the k = 4 views that
-  :func:`sketchfit.views.optimal_views` picks (best first), and for contrast the two
-  worst views of the same default candidates by :func:`sketchfit.views.view_scores`.
+  :func:`sketchfit.render.views.optimal_views` picks (best first), and for contrast the two
+  worst views of the same default candidates by :func:`sketchfit.render.views.view_scores`.
 
 Pillow only (plus torch for the renderer); a few seconds on a laptop CPU.
 """
@@ -30,11 +30,14 @@ import torch
 import torch.nn.functional as F
 from PIL import Image, ImageDraw, ImageFont
 
-from sketchfit import skeleton as sk
-from sketchfit.describe import WHOLE, stick_images, stick_pixels
-from sketchfit.io import default_clip_paths, load_motion
-from sketchfit.retarget import retarget
-from sketchfit.views import ImageFrame, ViewSet, fixed_views, optimal_views, remove_heading, view_scores
+from sketchfit.core import skeleton as sk
+from sketchfit.core.pose import remove_heading
+from sketchfit.descriptor.describe import WHOLE, stick_images, stick_pixels
+from sketchfit.mocap.deepmimic import default_clip_paths
+from sketchfit.mocap.load import load_motion
+from sketchfit.mocap.retarget import retarget
+from sketchfit.render.frames import ImageFrame
+from sketchfit.render.views import ViewSet, fixed_views, optimal_views, view_scores
 
 INK = (0, 0, 0)
 PAPER = (255, 255, 255)
@@ -42,7 +45,7 @@ BORDER = (190, 190, 190)
 CIRCLE = (232, 232, 232)
 TEXT = (40, 40, 40)
 GRID_VIEWS = ViewSet((0.0, 60.0), (0.0, 20.0))
-#: optimal_views' own default candidates (kept in step with sketchfit.views.optimal_views)
+#: optimal_views' own default candidates (kept in step with sketchfit.render.views.optimal_views)
 DEFAULT_CANDIDATES = fixed_views(24, (-10.0, 10.0, 30.0))
 
 

@@ -53,7 +53,7 @@ def run_fit_experiment(out: Path, quick: bool) -> str:
     shared = ROOT.parent / "shared" / "data" / "cmu_bvh"
     clips = sorted(str(p) for p in shared.glob("*.bvh")) if shared.is_dir() else []
     if not clips:
-        from sketchfit.io import default_clip_paths
+        from sketchfit.mocap.deepmimic import default_clip_paths
 
         clips = [str(p) for p in default_clip_paths()]
     n = "5" if quick else "20"

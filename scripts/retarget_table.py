@@ -12,10 +12,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-
-from sketchfit import skeleton as sk
-from sketchfit.io import default_clip_paths, load_motion
-from sketchfit.retarget import bone_direction_errors_deg, retarget
+from sketchfit.core import skeleton as sk
+from sketchfit.mocap.deepmimic import default_clip_paths
+from sketchfit.mocap.load import load_motion
+from sketchfit.mocap.retarget import bone_direction_errors_deg, retarget
 
 
 def main() -> None:

@@ -4,15 +4,15 @@ the share of entries let in, for a grid of (k, U, L).
     python scripts/tune_session_lsh.py [--db FILE] [--sketches 40] [--grid 12:2.0:16,14:2.0:16,...]
                                        [--target 0.95]
 
-The retrieval session in LSH mode (:class:`sketchfit.retrieval.RetrievalSession`,
+The retrieval session in LSH mode (:class:`sketchfit.retrieval.session.RetrievalSession`,
 ``index="lsh"``) lets an entry compete once some stroke's part index puts it in a bucket
 with that stroke; among those, the top 20 are exact (threshold pruning is lossless). So
 after stroke n its recall is that of the exact top 20 within the union of the buckets of
 strokes 1..n, which this script measures without building an index per setting: hand-like
-sketches of random entries (``sketchfit.synth`` default noise, random place and size) are
+sketches of random entries (``sketchfit.fitting.noise`` default noise, random place and size) are
 run through an exact session once (top 20 after every stroke, each stroke's descriptors
 at the session's radii), then for every (k, U, L) the bucket-mates are found with the
-hash functions of :class:`sketchfit.lsh.RangeLSHIndex` (the same draws: seed + part,
+hash functions of :class:`sketchfit.database.lsh.RangeLSHIndex` (the same draws: seed + part,
 first k functions of the first L tables). Prints markdown: recall and the share of
 entries in the pool after each stroke, and the setting with the fewest entries let in
 (mean over strokes) whose recall reaches ``--target`` after every stroke, as the
@@ -26,11 +26,12 @@ import argparse
 import numpy as np
 import torch
 
-from sketchfit import skeleton as sk
-from sketchfit.database import default_database, load_database
-from sketchfit.lsh import _hash_pair, _keys, _project, draw_functions
-from sketchfit.retrieval import RetrievalSession, entry_pixels
-from sketchfit.synth import NoiseConfig, draw_strokes
+from sketchfit.core import skeleton as sk
+from sketchfit.database.lsh import draw_functions
+from sketchfit.database.store import default_database, load_database
+from sketchfit.fitting.noise import NoiseConfig, draw_strokes
+from sketchfit.lab.lsh import _hash_pair, _keys, _project
+from sketchfit.retrieval.session import RetrievalSession, entry_pixels
 
 
 def main() -> None:

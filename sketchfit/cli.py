@@ -21,10 +21,10 @@ def _add_motion_args(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
-    from . import skeleton as sk
-    from .io import load_motion
-    from .jointmap import builtin_map_for, load_joint_map
-    from .retarget import retarget, retarget_report
+    from .core import skeleton as sk
+    from .mocap.jointmap import builtin_map_for, load_joint_map
+    from .mocap.load import load_motion
+    from .mocap.retarget import retarget, retarget_report
 
     motion = load_motion(args.file, asf=args.asf, unit_m=args.unit_m, fps=args.fps)
     jm = load_joint_map(args.joint_map) if args.joint_map else builtin_map_for(motion.skeleton)
@@ -53,7 +53,7 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     frac = outside.any(axis=2).any(axis=1).mean()
     print(f"limits:    {100 * frac:.1f}% of frames have a joint outside the skeleton's limits", file=out)
     if args.sheet:
-        from .preview import contact_sheet
+        from .mocap.preview import contact_sheet
 
         path = contact_sheet(cm, args.sheet, count=args.frames)
         print(f"sheet:     {path}", file=out)
@@ -79,7 +79,9 @@ def _progress_bar():
 
 
 def cmd_build_db(args: argparse.Namespace) -> int:
-    from .database import DatabaseConfig, build_database, default_database_path, load_database_config, save_database
+    from .database.build import build_database
+    from .database.config import DatabaseConfig, load_database_config
+    from .database.store import default_database_path, save_database
 
     cfg = load_database_config(args.config) if args.config else DatabaseConfig()
     out = Path(args.out) if args.out else default_database_path()
@@ -97,7 +99,7 @@ def cmd_build_db(args: argparse.Namespace) -> int:
 def cmd_fit(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from .fit import FitConfig, load_fit_config, run_fit
+    from .fitting.batch import FitConfig, load_fit_config, run_fit
 
     cfg = load_fit_config(args.config) if args.config else FitConfig()
     over = {}
@@ -138,8 +140,8 @@ def cmd_fit(args: argparse.Namespace) -> int:
 
 def cmd_synth_sketches(args: argparse.Namespace) -> int:
     from .config import load_config
-    from .synth import NO_NOISE, NoiseConfig
-    from .synthsketch import synthesize
+    from .fitting.noise import NO_NOISE, NoiseConfig
+    from .fitting.synth import synthesize
 
     if args.noise == "none":
         noise = NO_NOISE
@@ -153,7 +155,7 @@ def cmd_synth_sketches(args: argparse.Namespace) -> int:
 
 
 def cmd_score(args: argparse.Namespace) -> int:
-    from .scoring import score_results
+    from .fitting.evaluate import score_results
 
     report = score_results(args.results, args.truth)
     print(report.markdown())
@@ -196,7 +198,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--count", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--canvas", type=int, default=720, help="canvas size in pixels (default 720)")
-    p.add_argument("--noise", help="hand-drawing noise: a YAML of sketchfit.synth.NoiseConfig fields "
+    p.add_argument("--noise", help="hand-drawing noise: a YAML of sketchfit.fitting.noise.NoiseConfig fields "
                                    "(e.g. configs/noise_default.yaml), or 'none' for exact strokes")
     _add_motion_args(p)
     p.set_defaults(func=cmd_synth_sketches)

@@ -8,10 +8,11 @@ from pathlib import Path
 import pytest
 import torch
 
-from sketchfit import skeleton as sk
-from sketchfit.database import DatabaseConfig, LSHConfig, ViewConfig, build_database
-from sketchfit.retrieval import entry_pixels
-from sketchfit.selection import SelectionConfig
+from sketchfit.core import skeleton as sk
+from sketchfit.database.build import build_database
+from sketchfit.database.config import DatabaseConfig, LSHConfig, ViewConfig
+from sketchfit.database.selection import SelectionConfig
+from sketchfit.retrieval.session import entry_pixels
 
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 

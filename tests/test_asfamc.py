@@ -6,9 +6,10 @@ import math
 
 import numpy as np
 from scipy.spatial.transform import Rotation
-
-from sketchfit.io import load_motion, read_amc, read_asf
 from test_io_errors import SMALL_AMC, SMALL_ASF
+
+from sketchfit.mocap.asfamc import read_amc, read_asf
+from sketchfit.mocap.load import load_motion
 
 
 def _rx(deg: float) -> np.ndarray:

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from sketchfit.io import read_bvh
+from sketchfit.mocap.bvh import read_bvh
 
 CMU_CLIPS = ("131_01.bvh", "131_02.bvh")
 N_FRAMES_CHECKED = 24  # spread over each clip

@@ -6,13 +6,14 @@ import subprocess
 import sys
 
 import numpy as np
+from conftest import SHARED_CLIPS, shared_path
 from PIL import Image
 
-from conftest import SHARED_CLIPS, shared_path
 from sketchfit.cli import main
-from sketchfit.io import default_clip_paths, load_motion
-from sketchfit.preview import contact_sheet
-from sketchfit.retarget import retarget
+from sketchfit.mocap.deepmimic import default_clip_paths
+from sketchfit.mocap.load import load_motion
+from sketchfit.mocap.preview import contact_sheet
+from sketchfit.mocap.retarget import retarget
 
 
 def test_inspect_prints_the_summary(capsys):

@@ -11,24 +11,13 @@ import pytest
 import torch
 from conftest import SMALL, draw_entry
 
-from sketchfit import skeleton as sk
 from sketchfit.cli import main
 from sketchfit.config import load_config
-from sketchfit.database import (
-    DatabaseConfig,
-    DatabaseError,
-    LSHConfig,
-    SourceConfig,
-    ViewConfig,
-    build_database,
-    load_database,
-    load_database_config,
-    save_database,
-)
-from sketchfit.errors import ConfigError, SketchfitError
-from sketchfit.kinematics import forward_kinematics
-from sketchfit.retrieval import RetrievalSession, fit_part_weights
-from sketchfit.selection import (
+from sketchfit.core import skeleton as sk
+from sketchfit.core.kinematics import forward_kinematics
+from sketchfit.database.build import build_database
+from sketchfit.database.config import DatabaseConfig, LSHConfig, SourceConfig, ViewConfig, load_database_config
+from sketchfit.database.selection import (
     SelectionConfig,
     category_of,
     kgp_distance,
@@ -37,6 +26,10 @@ from sketchfit.selection import (
     select_frames,
     window_weights,
 )
+from sketchfit.database.store import load_database, save_database
+from sketchfit.database.table import DatabaseError
+from sketchfit.errors import ConfigError, SketchfitError
+from sketchfit.retrieval.session import RetrievalSession, fit_part_weights
 
 
 @pytest.fixture(scope="module")
@@ -65,8 +58,9 @@ def test_kgp_distance_ignores_floor_motion_but_not_tilt():
 
 
 def test_selection_keeps_fewer_frames_for_a_larger_threshold():
-    from sketchfit.io import default_clip_paths, load_motion
-    from sketchfit.retarget import retarget
+    from sketchfit.mocap.deepmimic import default_clip_paths
+    from sketchfit.mocap.load import load_motion
+    from sketchfit.mocap.retarget import retarget
 
     cm = retarget(load_motion(default_clip_paths()[8]))
     world = cm.joint_positions()
@@ -110,7 +104,7 @@ def test_database_contents(db):
     # the stored joints are the FK of the stored rotations, heading removed, pelvis at the origin
     p = 7
     fk = forward_kinematics(db.rotations_aa[p:p + 1].double())
-    from sketchfit.views import remove_heading
+    from sketchfit.core.pose import remove_heading
 
     assert torch.allclose(remove_heading(fk)[0].float(), db.joints[p], atol=1e-5)
 
@@ -262,8 +256,8 @@ def test_fitted_weights_make_faithful_copies_score_one():
 
 
 def test_source_folder_skips_text_files_that_are_not_clips(tmp_path):
-    from sketchfit.database import _source_files
-    from sketchfit.io import default_clip_paths
+    from sketchfit.database.build import _source_files
+    from sketchfit.mocap.deepmimic import default_clip_paths
 
     (tmp_path / "notes.txt").write_text("not a clip")
     (tmp_path / "walk.txt").write_bytes(default_clip_paths()[0].read_bytes())

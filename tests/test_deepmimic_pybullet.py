@@ -7,11 +7,10 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from sketchfit import skeleton as sk
-from sketchfit.io import default_clip_paths, read_deepmimic
-from sketchfit.io.deepmimic import FRAME_LAYOUT, pybullet_data_dir
-from sketchfit.kinematics import forward_kinematics
-from sketchfit.retarget import retarget
+from sketchfit.core import skeleton as sk
+from sketchfit.core.kinematics import forward_kinematics
+from sketchfit.mocap.deepmimic import FRAME_LAYOUT, default_clip_paths, pybullet_data_dir, read_deepmimic
+from sketchfit.mocap.retarget import retarget
 
 pybullet = pytest.importorskip("pybullet")
 

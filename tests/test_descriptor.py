@@ -8,27 +8,18 @@ import numpy as np
 import pytest
 import torch
 
-from sketchfit import skeleton as sk
-from sketchfit.describe import WHOLE, descriptors_from_pixels, stick_pixels
-from sketchfit.descriptor import (
-    ARPConfig,
-    arp_from_image,
-    arp_from_polylines,
-    arp_from_segments,
-    dist2,
-    normalize,
-)
-from sketchfit.io import default_clip_paths, load_motion
-from sketchfit.kinematics import forward_kinematics
-from sketchfit.render import (
-    render_polylines_hard,
-    render_segments_hard,
-    render_segments_soft,
-    segment_parts,
-    stick_segments,
-)
-from sketchfit.retarget import retarget
-from sketchfit.views import ImageFrame, fixed_views
+from sketchfit.core import skeleton as sk
+from sketchfit.core.kinematics import forward_kinematics
+from sketchfit.descriptor.arp import ARPConfig, arp_from_image, dist2, normalize
+from sketchfit.descriptor.describe import WHOLE, descriptors_from_pixels, stick_pixels
+from sketchfit.descriptor.softbin import arp_from_polylines, arp_from_segments
+from sketchfit.mocap.deepmimic import default_clip_paths
+from sketchfit.mocap.load import load_motion
+from sketchfit.mocap.retarget import retarget
+from sketchfit.render.frames import ImageFrame
+from sketchfit.render.soft import render_segments_soft
+from sketchfit.render.sticks import render_polylines_hard, render_segments_hard, segment_parts, stick_segments
+from sketchfit.render.views import fixed_views
 
 CFG = ARPConfig()
 FRAME = ImageFrame()

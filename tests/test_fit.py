@@ -15,16 +15,20 @@ import numpy as np
 import pytest
 import torch
 
-from sketchfit import skeleton as sk
 from sketchfit.cli import main
-from sketchfit.database import DatabaseConfig, LSHConfig, ViewConfig, build_database, save_database
-from sketchfit.export import bvh_text, write_bvh, write_glb
-from sketchfit.io import default_clip_paths, load_motion
-from sketchfit.kinematics import forward_kinematics
-from sketchfit.retarget import retarget
-from sketchfit.scoring import score_results
-from sketchfit.selection import SelectionConfig
-from sketchfit.synthsketch import synthesize
+from sketchfit.core import skeleton as sk
+from sketchfit.core.kinematics import forward_kinematics
+from sketchfit.database.build import build_database
+from sketchfit.database.config import DatabaseConfig, LSHConfig, ViewConfig
+from sketchfit.database.selection import SelectionConfig
+from sketchfit.database.store import save_database
+from sketchfit.fitting.evaluate import score_results
+from sketchfit.fitting.synth import synthesize
+from sketchfit.formats.glb import write_glb
+from sketchfit.mocap.bvh import bvh_text, write_bvh
+from sketchfit.mocap.deepmimic import default_clip_paths
+from sketchfit.mocap.load import load_motion
+from sketchfit.mocap.retarget import retarget
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "data"
@@ -142,7 +146,7 @@ def test_fit_config_errors_name_the_key_or_file(tmp_path, capsys):
 
 
 def test_the_shipped_fit_config_loads():
-    from sketchfit.fit import load_fit_config
+    from sketchfit.fitting.batch import load_fit_config
 
     cfg = load_fit_config(ROOT / "configs" / "fit_default.yaml")
     assert cfg.method == "pso+grad" and cfg.sketches[0].endswith("examples/*.json")

@@ -13,12 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sketchfit.core.skeleton import JOINT_NAMES
 from sketchfit.errors import JointMapError, MotionFormatError
-from sketchfit.io import load_motion
-from sketchfit.io.deepmimic import FRAME_LAYOUT, FRAME_SIZE
-from sketchfit.jointmap import load_joint_map
-from sketchfit.retarget import retarget
-from sketchfit.skeleton import JOINT_NAMES
+from sketchfit.mocap.deepmimic import FRAME_LAYOUT, FRAME_SIZE
+from sketchfit.mocap.jointmap import load_joint_map
+from sketchfit.mocap.load import load_motion
+from sketchfit.mocap.retarget import retarget
 
 # --------------------------------------------------------------------------- base texts
 

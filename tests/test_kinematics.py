@@ -9,14 +9,14 @@ import pytest
 import torch
 from kornia.geometry.conversions import axis_angle_to_rotation_matrix
 
-from sketchfit import skeleton as sk
-from sketchfit.kinematics import (
+from sketchfit.core import skeleton as sk
+from sketchfit.core.kinematics import (
     compile_tree,
     forward_kinematics,
     forward_kinematics_euler,
     forward_kinematics_matrices,
 )
-from sketchfit.rotations import euler_to_matrix
+from sketchfit.core.rotations import euler_to_matrix
 
 
 def naive_fk(rot: torch.Tensor, offsets: torch.Tensor, parents: tuple[int, ...]) -> torch.Tensor:

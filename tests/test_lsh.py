@@ -8,8 +8,11 @@ import numpy as np
 import pytest
 import torch
 
-from sketchfit.descriptor import normalize
-from sketchfit.lsh import ExactIndex, LSHIndex, draw_functions, noisy_queries, recall, tune_lsh
+from sketchfit.database.lsh import draw_functions
+from sketchfit.descriptor.arp import normalize
+from sketchfit.lab.exact import ExactIndex, recall
+from sketchfit.lab.lsh import LSHIndex
+from sketchfit.lab.tune import noisy_queries, tune_lsh
 
 
 def unit_vectors(p: int, d: int, seed: int = 0) -> torch.Tensor:
@@ -149,7 +152,7 @@ def test_lsh_huge_bucket_equals_exact():
 
 def test_lsh_blocks_and_dedup_paths_agree(monkeypatch):
     """Small query blocks and sort-based deduplication give the same results as the defaults."""
-    import sketchfit.lsh as lsh
+    import sketchfit.lab.lsh as lsh
 
     v, q = unit_vectors(3000, 32), unit_vectors(70, 32, 1)
     index = LSHIndex(v, k=2, L=5, U=0.5, probes=1)
@@ -308,7 +311,7 @@ def test_keys_only_index_gives_the_same_candidates():
 def test_range_index_gives_the_bucket_mates_inside_each_row_range():
     """RangeLSHIndex: the candidates of query q in rows [lo, hi) are exactly those of LSHIndex
     (the same hash functions) that lie in that range; the arrays round-trip and are checked."""
-    from sketchfit.lsh import RangeLSHIndex
+    from sketchfit.database.lsh import RangeLSHIndex
 
     g = torch.Generator().manual_seed(0)
     v = normalize(torch.randn(5000, 64, generator=g))

@@ -1,4 +1,4 @@
-"""Pose refinement (sketchfit.refine): PSO, gradient polish, freezing, limits, depth alternatives, bad input.
+"""Pose refinement (sketchfit.refine.pipeline): PSO, gradient polish, freezing, limits, depth alternatives, bad input.
 """
 
 from __future__ import annotations
@@ -9,10 +9,10 @@ import pytest
 import torch
 from conftest import draw_entry
 
-from sketchfit import refine as R
-from sketchfit import skeleton as sk
+from sketchfit.core import skeleton as sk
 from sketchfit.errors import SketchfitError
-from sketchfit.retrieval import Candidate, RetrievalSession, entry_pixels
+from sketchfit.refine import pipeline as R
+from sketchfit.retrieval.session import Candidate, RetrievalSession, entry_pixels
 
 J = sk.JOINT_INDEX
 LO, HI = R.pose_limits()
@@ -662,7 +662,7 @@ def test_an_objective_that_is_nan_everywhere_is_an_error(db, case):
 
 @pytest.mark.filterwarnings("ignore:The given NumPy array is not writable")
 def test_a_sketch_object_brings_its_canvas_size(db):
-    from sketchfit.sketch import Sketch, Stroke
+    from sketchfit.formats.sketch import Sketch, Stroke
 
     big = [s + 1200.0 for s in draw_entry(db, 300)]  # beyond 2 x 720 px: "far outside" a 720 px canvas
     sketch = Sketch(2000, 2000, [Stroke(sk.PART_NAMES[k], big[k].numpy()) for k in range(7)])

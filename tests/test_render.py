@@ -4,13 +4,8 @@ from __future__ import annotations
 
 import torch
 
-from sketchfit.render import (
-    pixel_ink,
-    polyline_segments,
-    render_polylines_hard,
-    render_segments_hard,
-    render_segments_soft,
-)
+from sketchfit.render.soft import render_segments_soft
+from sketchfit.render.sticks import pixel_ink, polyline_segments, render_polylines_hard, render_segments_hard
 
 
 def test_horizontal_vertical_and_diagonal_lines():

@@ -5,14 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-
 from conftest import SHARED_CLIPS, shared_path
-from sketchfit import skeleton as sk
-from sketchfit.io import default_clip_paths, load_motion
-from sketchfit.jointmap import builtin_map_for, builtin_maps, parse_joint_map
-from sketchfit.kinematics import forward_kinematics, forward_kinematics_euler
-from sketchfit.motion import Motion
-from sketchfit.retarget import (
+
+from sketchfit.core import skeleton as sk
+from sketchfit.core.kinematics import forward_kinematics, forward_kinematics_euler
+from sketchfit.mocap.deepmimic import default_clip_paths
+from sketchfit.mocap.jointmap import builtin_map_for, builtin_maps, parse_joint_map
+from sketchfit.mocap.load import load_motion
+from sketchfit.mocap.motion import Motion
+from sketchfit.mocap.retarget import (
     bone_direction_errors_deg,
     retarget,
     retarget_report,

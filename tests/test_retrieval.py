@@ -9,18 +9,15 @@ import pytest
 import torch
 from conftest import SMALL, draw_entry
 
-from sketchfit import skeleton as sk
-from sketchfit.database import (
-    DatabaseError,
-    LSHConfig,
-    _checksum,
-    build_database,
-    load_database,
-    save_database,
-)
-from sketchfit.descriptor import arp_from_polylines, normalize
+from sketchfit.core import skeleton as sk
+from sketchfit.database.build import build_database
+from sketchfit.database.config import LSHConfig
+from sketchfit.database.store import _checksum, load_database, save_database
+from sketchfit.database.table import DatabaseError
+from sketchfit.descriptor.arp import normalize
+from sketchfit.descriptor.softbin import arp_from_polylines
 from sketchfit.errors import SketchfitError
-from sketchfit.retrieval import RetrievalSession, entries_pixels, entry_pixels, resample
+from sketchfit.retrieval.session import RetrievalSession, entries_pixels, entry_pixels, resample
 
 
 @pytest.fixture(scope="module")

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from sketchfit import skeleton as sk
-from sketchfit.io.deepmimic import urdf_skeleton
+from sketchfit.core import skeleton as sk
+from sketchfit.mocap.deepmimic import urdf_skeleton
 
 
 def test_joint_and_part_tables():

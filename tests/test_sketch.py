@@ -17,11 +17,19 @@ import numpy as np
 import pytest
 import torch
 
-from sketchfit.descriptor import check_polyline
+from sketchfit.core.skeleton import PART_MIRROR, PART_NAMES
+from sketchfit.descriptor.softbin import check_polyline
 from sketchfit.errors import SketchfitError, SketchFormatError
-from sketchfit.sketch import (MAX_FILE_BYTES, MAX_POINTS_PER_STROKE, Sketch, Stroke, dumps_sketch, load_sketch,
-                              parse_sketch, save_sketch)
-from sketchfit.skeleton import PART_MIRROR, PART_NAMES
+from sketchfit.formats.sketch import (
+    MAX_FILE_BYTES,
+    MAX_POINTS_PER_STROKE,
+    Sketch,
+    Stroke,
+    dumps_sketch,
+    load_sketch,
+    parse_sketch,
+    save_sketch,
+)
 
 # --------------------------------------------------------------------------- base sketches
 

@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 import torch
 
-from sketchfit import skeleton as sk
-from sketchfit.describe import stick_pixels
-from sketchfit.kinematics import forward_kinematics
-from sketchfit.synth import NO_NOISE, NoiseConfig, draw_strokes
-from sketchfit.views import ImageFrame, ViewSet
+from sketchfit.core import skeleton as sk
+from sketchfit.core.kinematics import forward_kinematics
+from sketchfit.descriptor.describe import stick_pixels
+from sketchfit.fitting.noise import NO_NOISE, NoiseConfig, draw_strokes
+from sketchfit.render.frames import ImageFrame
+from sketchfit.render.views import ViewSet
 
 
 def joints_px() -> np.ndarray:

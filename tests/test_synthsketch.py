@@ -1,5 +1,5 @@
-"""Synthetic sketches with ground truth (sketchfit.synthsketch) and scoring results against it
-(sketchfit.scoring)."""
+"""Synthetic sketches with ground truth (sketchfit.fitting.synth) and scoring results against it
+(sketchfit.fitting.evaluate)."""
 
 from __future__ import annotations
 
@@ -12,15 +12,17 @@ import numpy as np
 import pytest
 import torch
 
-from sketchfit import skeleton as sk
+from sketchfit.core import skeleton as sk
+from sketchfit.core.kinematics import forward_kinematics
+from sketchfit.core.pose import heading
 from sketchfit.errors import MotionFormatError, SketchfitError
-from sketchfit.io import default_clip_paths, load_motion
-from sketchfit.kinematics import forward_kinematics
-from sketchfit.scoring import CSV_COLUMNS, ResultFormatError, score_results
-from sketchfit.sketch import load_sketch
-from sketchfit.synth import NO_NOISE
-from sketchfit.synthsketch import TRUTH_KEYS, ViewSampling, synthesize
-from sketchfit.views import camera_rotation, heading
+from sketchfit.fitting.evaluate import CSV_COLUMNS, ResultFormatError, score_results
+from sketchfit.fitting.noise import NO_NOISE
+from sketchfit.fitting.synth import TRUTH_KEYS, ViewSampling, synthesize
+from sketchfit.formats.sketch import load_sketch
+from sketchfit.mocap.deepmimic import default_clip_paths
+from sketchfit.mocap.load import load_motion
+from sketchfit.render.views import camera_rotation
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 DATA = SHARED / "data"
@@ -314,7 +316,7 @@ def test_broken_truth_and_missing_folders(tmp_path):
 
 
 def test_fixed_views_and_a_body_too_big_for_the_canvas(tmp_path):
-    from sketchfit.views import ViewSet
+    from sketchfit.render.views import ViewSet
 
     files = synthesize([clip("walk")], tmp_path, count=3, seed=3, views=ViewSet((90.0, 270.0), (0.0, 15.0)),
                        body_height_frac=(1.0, 1.0), margin_frac=0.05)

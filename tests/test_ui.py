@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 import torch
 
-from sketchfit import skeleton as sk
+from sketchfit.core import skeleton as sk
 from sketchfit.errors import SketchfitError
-from sketchfit.io import load_motion
-from sketchfit.retrieval import RetrievalSession, entry_pixels
+from sketchfit.mocap.load import load_motion
+from sketchfit.retrieval.session import RetrievalSession, entry_pixels
 from sketchfit.ui import handlers as H
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")

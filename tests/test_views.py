@@ -6,19 +6,12 @@ import math
 
 import torch
 
-from sketchfit import skeleton as sk
-from sketchfit.describe import stick_images, stick_pixels
-from sketchfit.kinematics import forward_kinematics, forward_kinematics_euler
-from sketchfit.views import (
-    ImageFrame,
-    ViewSet,
-    camera_rotation,
-    fixed_views,
-    heading,
-    optimal_views,
-    remove_heading,
-    view_scores,
-)
+from sketchfit.core import skeleton as sk
+from sketchfit.core.kinematics import forward_kinematics, forward_kinematics_euler
+from sketchfit.core.pose import heading, remove_heading
+from sketchfit.descriptor.describe import stick_images, stick_pixels
+from sketchfit.render.frames import ImageFrame
+from sketchfit.render.views import ViewSet, camera_rotation, fixed_views, optimal_views, view_scores
 
 J = sk.JOINT_INDEX
 

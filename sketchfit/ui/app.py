@@ -18,7 +18,7 @@ os.environ.setdefault("GRADIO_ANALYTICS_ENABLED", "False")
 
 import gradio as gr  # noqa: E402
 
-from ..database import PoseDatabase  # noqa: E402
+from ..database.table import PoseDatabase  # noqa: E402
 from ..errors import SketchfitError  # noqa: E402
 from . import handlers as H  # noqa: E402
 
@@ -176,7 +176,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--database", default=None, help="a database file (default: the built-in one)")
     args = ap.parse_args(argv)
     from ..cli import _progress_bar
-    from ..database import default_database, default_database_path, load_database
+    from ..database.store import default_database, default_database_path, load_database
 
     if args.database:
         db = load_database(args.database)

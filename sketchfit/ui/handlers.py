@@ -18,13 +18,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .. import skeleton as sk
-from ..database import PoseDatabase
+from ..core import skeleton as sk
+from ..core.pose import local_rotvecs
+from ..database.table import PoseDatabase
 from ..errors import SketchfitError
-from ..export import write_atomic, write_bvh, write_glb, write_json
-from ..refine import RefineConfig, local_rotvecs, objective_for, refine, seed_candidates
-from ..retrieval import Candidate, RetrievalSession, entries_pixels, placed_joints
-from ..sketch import Sketch, Stroke, dumps_sketch, parse_sketch
+from ..formats.atomic import write_atomic, write_json
+from ..formats.glb import write_glb
+from ..formats.sketch import Sketch, Stroke, dumps_sketch, parse_sketch
+from ..mocap.bvh import write_bvh
+from ..refine.pipeline import RefineConfig, objective_for, refine, seed_candidates
+from ..retrieval.session import Candidate, RetrievalSession, entries_pixels, placed_joints
 
 CANVAS_PX = 720
 MAX_UPLOAD_BYTES = 2 * 2**20

@@ -1,0 +1,1 @@
+"""The canonical skeleton and its poses: joints, parts, limits, rotations, forward kinematics."""

@@ -1,0 +1,198 @@
+"""Saving and loading databases: one ``.npz`` (no pickle: loading cannot run code), written
+atomically, with a format version and a CRC-32 checksum of every array, both checked on
+load; large arrays are memory-mapped, not read. The default database is built into the
+user's cache on first use.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+import zipfile
+import zlib
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from ..config import from_dict, to_dict
+from ..core import skeleton as sk
+from ..errors import ConfigError
+from ..formats.atomic import atomic_open
+from .build import build_database
+from .config import DatabaseConfig
+from .lsh import RangeLSHIndex
+from .table import DatabaseError, PoseDatabase
+
+FORMAT = "sketchfit-posedb"
+
+
+VERSION = 3  # 2: entries sorted by entry_trunk_px, descriptors part-major; 3: per-part row-range LSH
+
+
+_TENSORS = ("rotations_aa", "joints", "pose_clip", "pose_frame", "pose_mirrored", "pose_category",
+            "entry_pose", "entry_yaw", "entry_pitch", "entry_trunk_px", "descriptors")
+
+
+def _part_major(descriptors: torch.Tensor) -> torch.Tensor:
+    """``(P, 8, D)`` -> its ``(8, P, D)`` contiguous storage (no copy when it is stored so already)."""
+    pm = descriptors.permute(1, 0, 2)
+    return pm if pm.is_contiguous() else pm.contiguous()
+
+
+def _checksum(arrays: dict[str, np.ndarray]) -> str:
+    """CRC-32 over every array's name, dtype, shape and bytes (fast: about 1 GB/s, no copies)."""
+    crc = 0
+    for k in sorted(arrays):
+        a = arrays[k]
+        crc = zlib.crc32(f"{k}|{a.dtype}|{a.shape}".encode(), crc)
+        if isinstance(a, np.memmap) and a.flags.c_contiguous and a.filename:
+            # the file's bytes, read in chunks: the pages stay in the page cache, not in this
+            # process (a mapping is resident only where a session reads it)
+            with open(a.filename, "rb") as fh:
+                fh.seek(a.offset)
+                left = a.nbytes
+                while left:
+                    chunk = fh.read(min(left, 1 << 24))
+                    if not chunk:
+                        raise ValueError(f"array {k} is cut short")
+                    crc = zlib.crc32(chunk, crc)
+                    left -= len(chunk)
+        else:
+            crc = zlib.crc32(memoryview(np.ascontiguousarray(a)).cast("B"), crc)
+    return f"crc32:{crc:08x}"
+
+
+def save_database(db: PoseDatabase, path: str | Path) -> Path:
+    """Write ``db`` to ``path`` (.npz) atomically: a temporary file in the same folder, then a rename."""
+    path = Path(path)
+    arrays = {k: getattr(db, k).numpy() for k in _TENSORS if k != "descriptors"}
+    arrays["descriptors"] = _part_major(db.descriptors).numpy()  # (8, P, D)
+    meta = {
+        "format": FORMAT, "version": VERSION, "clip_names": list(db.clip_names),
+        "categories": list(db.categories), "config": to_dict(db.config), "info": db.info,
+    }
+    for k, index in enumerate(db.lsh or ()):
+        for name, a in index.to_arrays().items():
+            arrays[f"lsh{k}.{name}"] = a
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8)
+    arrays["checksum"] = np.frombuffer(_checksum(arrays).encode("ascii"), dtype=np.uint8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_open(path) as fh:
+        np.savez(fh, **arrays)
+    return path
+
+
+def _read_arrays(path: Path) -> dict[str, np.ndarray]:
+    """The arrays of an ``.npz`` (no pickle). Large uncompressed members (``np.savez``
+    stores them so) are memory-mapped copy-on-write instead of read into fresh memory:
+    the page cache serves them, and a warm load of a 1 GB database takes well under a
+    second instead of seconds of allocation and copying."""
+    out: dict[str, np.ndarray] = {}
+    with zipfile.ZipFile(path) as zf, open(path, "rb") as fh:
+        size = os.fstat(fh.fileno()).st_size
+        for info in zf.infolist():
+            name = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
+            if info.compress_type == zipfile.ZIP_STORED and info.file_size >= 1 << 20:
+                fh.seek(info.header_offset)
+                local = fh.read(30)
+                if len(local) < 30 or local[:4] != b"PK\x03\x04":
+                    raise ValueError(f"member {info.filename} has no local header")
+                n_name, n_extra = struct.unpack("<HH", local[26:30])
+                fh.seek(info.header_offset + 30 + n_name + n_extra)
+                version = np.lib.format.read_magic(fh)
+                if version == (1, 0):
+                    shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+                else:
+                    shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+                if dtype.hasobject:
+                    raise ValueError(f"member {info.filename} holds Python objects")
+                offset = fh.tell()
+                if offset + int(np.prod(shape)) * dtype.itemsize > size:
+                    raise ValueError(f"member {info.filename} is cut short")
+                out[name] = np.memmap(path, dtype=dtype, mode="c", offset=offset, shape=shape,
+                                      order="F" if fortran else "C")
+            else:
+                with zf.open(info) as member:
+                    out[name] = np.lib.format.read_array(member, allow_pickle=False)
+    return out
+
+
+def load_database(path: str | Path) -> PoseDatabase:
+    """Read a database file, checking its format, version and checksum.
+
+    Raises:
+        DatabaseError: naming the file: missing, truncated or not a database, another
+            version, or a checksum mismatch.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DatabaseError(f"{path}: no such database file")
+    try:
+        arrays = _read_arrays(path)
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as e:
+        raise DatabaseError(f"{path}: not a readable sketchfit database (truncated or corrupt: {e})") from None
+    if "meta" not in arrays or "checksum" not in arrays:
+        raise DatabaseError(f"{path}: not a sketchfit database (no meta or checksum)")
+    try:
+        meta = json.loads(arrays["meta"].tobytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        raise DatabaseError(f"{path}: corrupt metadata") from None
+    if meta.get("format") != FORMAT:
+        raise DatabaseError(f"{path}: not a sketchfit pose database (format {meta.get('format')!r})")
+    if meta.get("version") != VERSION:
+        raise DatabaseError(f"{path}: database version {meta.get('version')} but this sketchfit reads version "
+                            f"{VERSION}; rebuild it with `sketchfit build-db`")
+    stored = arrays.pop("checksum").tobytes().decode("ascii", errors="replace")
+    if _checksum(arrays) != stored:
+        raise DatabaseError(f"{path}: checksum mismatch: the file is damaged; rebuild it")
+    missing = [k for k in _TENSORS if k not in arrays]
+    if missing:
+        raise DatabaseError(f"{path}: missing arrays {missing}")
+    try:
+        cfg = from_dict(DatabaseConfig, meta["config"])
+    except ConfigError as e:
+        raise DatabaseError(f"{path}: stored build config is invalid: {e}") from None
+    t = {k: torch.from_numpy(arrays[k]) for k in _TENSORS}
+    t["descriptors"] = t["descriptors"].permute(1, 0, 2)  # stored part-major (8, P, D)
+    shapes = {k: tuple(v.shape) for k, v in t.items()}
+    p = shapes["entry_pose"][0]
+    if (shapes["descriptors"][0] != p or any(shapes[k] != (p,) for k in ("entry_yaw", "entry_pitch", "entry_trunk_px"))
+            or shapes["descriptors"][1] != 8):
+        raise DatabaseError(f"{path}: inconsistent array shapes {shapes}")
+    if p > 1 and bool((t["entry_trunk_px"][1:] < t["entry_trunk_px"][:-1]).any()):
+        raise DatabaseError(f"{path}: entries are not sorted by entry_trunk_px")
+    lsh = None
+    if any(n.startswith("lsh") for n in arrays):
+        try:
+            lsh = tuple(RangeLSHIndex.from_arrays({n.split(".", 1)[1]: a for n, a in arrays.items()
+                                                   if n.startswith(f"lsh{k}.")})
+                        for k in range(sk.NUM_PARTS))
+            if any(len(x) != p or x.dim != shapes["descriptors"][2] for x in lsh):
+                raise ValueError("its size does not match the database")
+        except ValueError as e:
+            raise DatabaseError(f"{path}: its LSH index is invalid: {e}") from None
+    return PoseDatabase(**t, clip_names=tuple(meta["clip_names"]), categories=tuple(meta["categories"]),
+                        config=cfg, info=dict(meta.get("info", {}), path=str(path)), lsh=lsh)
+
+
+def default_database_path() -> Path:
+    """Where the default database lives: ``$SKETCHFIT_CACHE`` or the user's cache folder."""
+    root = os.environ.get("SKETCHFIT_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "sketchfit")
+    return Path(root) / f"default-v{VERSION}.npz"
+
+
+def default_database(progress: Callable[[str, int, int], None] | None = None) -> PoseDatabase:
+    """The default database (DeepMimic clips), built into the cache on first use."""
+    path = default_database_path()
+    if path.is_file():
+        try:
+            return load_database(path)
+        except DatabaseError:
+            pass  # stale or damaged: rebuild
+    db = build_database(DatabaseConfig(), progress)
+    save_database(db, path)
+    return db

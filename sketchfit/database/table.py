@@ -1,0 +1,89 @@
+"""The pose database as tensors: representative mocap poses, their views and their ARP descriptors.
+
+Glossary: Q poses, P (pose, view) entries, D descriptor length.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+
+from ..descriptor.arp import ARPConfig
+from ..errors import SketchfitError
+from ..render.frames import ImageFrame
+from .config import DatabaseConfig
+from .lsh import RangeLSHIndex
+
+
+class DatabaseError(SketchfitError):
+    """A database file is missing, truncated, of another version, or fails its checksum."""
+
+
+@dataclass(frozen=True, eq=False)
+class PoseDatabase:
+    """A built database (tensors on the CPU).
+
+    Attributes:
+        rotations_aa: ``(Q, 16, 3)`` canonical local rotations (row 0 the root, heading kept).
+        joints: ``(Q, 16, 3)`` joint positions, pelvis at the origin, heading removed.
+        pose_clip, pose_frame: ``(Q,)`` source clip index and frame.
+        pose_mirrored: ``(Q,)`` bool, the pose is a mirror image.
+        pose_category: ``(Q,)`` index into ``categories`` (-1: none).
+        clip_names, categories: names.
+        entry_pose: ``(P,)`` pose of each entry; entry_yaw, entry_pitch: ``(P,)`` its view, degrees.
+        entry_trunk_px: ``(P,)`` length of the entry's projected trunk polyline, pixels of
+            the 480 px frame: a sketch's trunk against it gives the sketch's scale.
+        descriptors: ``(P, 8, D)`` float16, each normalised (:func:`sketchfit.descriptor.arp.normalize`);
+            rows 0..6 the parts, row 7 the whole body. A view of part-major storage
+            ``(8, P, D)``: ``descriptors[:, k]`` is contiguous.
+        config: the build config.
+
+    Entries are sorted by ``entry_trunk_px`` (ascending), so that the entries a sketch
+    compares at one scale are a contiguous run (:mod:`sketchfit.retrieval.session`).
+    """
+
+    rotations_aa: torch.Tensor
+    joints: torch.Tensor
+    pose_clip: torch.Tensor
+    pose_frame: torch.Tensor
+    pose_mirrored: torch.Tensor
+    pose_category: torch.Tensor
+    clip_names: tuple[str, ...]
+    categories: tuple[str, ...]
+    entry_pose: torch.Tensor
+    entry_yaw: torch.Tensor
+    entry_pitch: torch.Tensor
+    entry_trunk_px: torch.Tensor
+    descriptors: torch.Tensor
+    config: DatabaseConfig
+    info: dict = field(default_factory=dict)
+    lsh: tuple[RangeLSHIndex, ...] | None = None  # index k over part k's descriptors
+
+    @property
+    def num_poses(self) -> int:
+        return int(self.rotations_aa.shape[0])
+
+    @property
+    def num_entries(self) -> int:
+        return int(self.entry_pose.shape[0])
+
+    @property
+    def arp(self) -> ARPConfig:
+        return self.config.descriptor
+
+    @property
+    def frame(self) -> ImageFrame:
+        return ImageFrame()
+
+    def entry_category(self) -> torch.Tensor:
+        """``(P,)`` category index of each entry."""
+        return self.pose_category[self.entry_pose]
+
+    def category_mask(self, category: str | None) -> torch.Tensor | None:
+        """Entries of a category (None or "any": no mask). Raises for an unknown category."""
+        if category in (None, "", "any"):
+            return None
+        if category not in self.categories:
+            raise SketchfitError(f"unknown category {category!r}; the database has: {', '.join(self.categories)}")
+        return self.entry_category() == self.categories.index(category)

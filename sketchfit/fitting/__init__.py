@@ -1,0 +1,2 @@
+"""Sketch files to poses: the fitter, batch fitting, synthetic sketches with ground truth,
+evaluation against it, overlays."""

@@ -1,0 +1,315 @@
+"""Synthetic sketches with ground truth, from mocap: the input of ``sketchfit synth-sketches``.
+
+:func:`synthesize` picks random ``(file, frame)`` pairs from motion files, a random view
+and a random size and place on the canvas, and draws each pose the way a person copying
+a stick figure would. For every sketch it writes
+
+* ``DIR/<stem>.json``: a fixed-order sketch file of all 7 strokes (DESIGN.md, "Sketch
+  file"; :func:`sketchfit.formats.sketch.save_sketch`), no ``category``;
+* ``DIR/truth/<stem>.json``: the true joints before any drawing noise::
+
+      {"clip": "walk", "frame": 12, "yaw_deg": 123.4, "pitch_deg": 8.1,
+       "body_height_px": 402.7, "joint_names": [16 canonical names],
+       "joints_camera": [[x, y, z] x 16], "joints_canvas": [[u, v] x 16],
+       "source": "path/of/the/motion/file"}
+
+``stem`` is ``<clip>_<frame:05d>_<i:03d>`` (``i`` the sketch's index, so stems are
+unique; characters other than letters, digits, ``_``, ``-`` and ``.`` in a clip name
+become ``_``). Every file is written atomically; the truth before its sketch, so a
+sketch never exists without its truth.
+
+Sampling (all from one seed; the same seed and arguments give the same files byte for byte)
+-------------------------------------------------------------------------------------------
+* clip: uniform over the given files (each file equally likely, however long), then
+  frame: uniform over that file's frames (``frame`` is the 0-based frame index in the
+  file). Draws are independent, so a pair may repeat (with another view and size).
+* pose: the clip retargeted to the canonical skeleton
+  (:func:`sketchfit.mocap.retarget.retarget`), canonical FK, then the heading removed
+  (:func:`sketchfit.core.pose.remove_heading`: pelvis at the origin, facing +z).
+* view: yaw uniform in ``[0, 360)`` and pitch uniform in ``[-10, 30]`` degrees by default
+  (:class:`ViewSampling`); or uniform over the views of a given
+  :class:`~sketchfit.render.views.ViewSet`. Yaw 0 sees the character's front, pitch > 0 looks
+  down (:func:`sketchfit.render.views.camera_rotation`).
+* size: ``body_height_px`` uniform in 40 %–75 % of the canvas by default. It is the
+  height on the canvas of the canonical body standing (:func:`sketchfit.core.skeleton.body_height_m`,
+  1.569 m), so one pixel scale ``px_per_m = body_height_px / body_height_m()`` holds for
+  the whole sketch whatever the pose (a crouch is drawn smaller than a stand, as it
+  would be). Where the posed figure would not fit the canvas less the margins at that
+  size (a cartwheel seen broadside), the scale is reduced until it does, and the
+  truth records the size actually used.
+* placement: uniform over the pelvis positions that keep every true joint inside the
+  canvas, ``margin_frac`` of the canvas away from its edges.
+
+Projection (orthographic, as in :mod:`sketchfit.descriptor.describe`)::
+
+    joints_camera = camera_rotation(yaw, pitch) @ joints_heading_removed   # metres, pelvis 0
+    joints_canvas = pelvis_px + px_per_m * (x_cam, -y_cam)                 # pixels, y down
+
+Noise model (:mod:`sketchfit.fitting.noise`, :class:`~sketchfit.fitting.noise.NoiseConfig`)
+---------------------------------------------------------------------------
+The strokes are drawn by :func:`sketchfit.fitting.noise.draw_strokes` on the true 2D joints, in
+this order (its randomness comes from a generator of its own per sketch, so changing the
+noise never changes which poses, views and sizes are picked):
+
+1. ``proportion`` (default 0.08): each bone's 2D vector is scaled by ``1 + N(0, proportion)``
+   from the root outwards; the joints below a bone move with it (wrong proportions).
+2. ``jitter`` (0.012): every joint moves by ``N(0, jitter * h)`` in x and in y, ``h`` the
+   larger side of the 2D figure's bounding box (misplaced joints).
+3. ``wobble`` (0.02): every segment bends sideways by two low-frequency sine waves of
+   amplitude ``wobble * segment length``, zero at the joints (an unsteady hand).
+4. ``spacing_px`` (6.0): the mouse samples a point every ``spacing_px`` pixels on average;
+   ``spacing_jitter`` (0.5) makes each gap vary by up to ``+-50 %``; ``tremor_px`` (0.4)
+   adds ``N(0, tremor_px)`` pixels of high-frequency noise to every sample.
+
+:data:`sketchfit.fitting.noise.NO_NOISE` switches off 1–3, the tremor and the uneven gaps: the strokes run
+exactly through the true joints, sampled evenly every ``spacing_px`` or closer. A stroke
+follows the polyline of its part (DESIGN.md, "The seven strokes"); drawn points may
+leave the canvas by a few pixels near its edge (the sketch contract allows that).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..core import skeleton as sk
+from ..core.pose import remove_heading
+from ..errors import MotionFormatError, SketchfitError
+from ..formats.atomic import write_json
+from ..formats.sketch import MAX_CANVAS_PX, Sketch, Stroke, save_sketch
+from ..mocap.jointmap import JointMap, load_joint_map
+from ..mocap.load import load_motion
+from ..mocap.retarget import CanonicalMotion, retarget
+from ..render.views import ViewSet, camera_rotation
+from .noise import NoiseConfig, draw_strokes
+
+__all__ = ["TRUTH_KEYS", "ViewSampling", "camera_joints", "canvas_joints", "sketch_stem", "synthesize"]
+
+#: the keys of a truth file, in the order written
+TRUTH_KEYS = ("clip", "frame", "yaw_deg", "pitch_deg", "body_height_px", "joint_names", "joints_camera",
+              "joints_canvas", "source")
+
+
+@dataclass(frozen=True)
+class ViewSampling:
+    """Ranges the random views are drawn from, degrees: yaw uniform in ``[yaw_deg[0], yaw_deg[1])``,
+    pitch uniform in ``[pitch_deg[0], pitch_deg[1]]``."""
+
+    yaw_deg: tuple[float, float] = (0.0, 360.0)
+    pitch_deg: tuple[float, float] = (-10.0, 30.0)
+
+    def __post_init__(self) -> None:
+        for name, (lo_ok, hi_ok) in (("yaw_deg", (-720.0, 720.0)), ("pitch_deg", (-90.0, 90.0))):
+            r = getattr(self, name)
+            try:
+                lo, hi = (float(v) for v in r)
+            except (TypeError, ValueError):
+                raise SketchfitError(f"views.{name} must be a (low, high) pair of degrees, got {r!r}") from None
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo_ok <= lo <= hi <= hi_ok):
+                raise SketchfitError(
+                    f"views.{name} must be finite with {lo_ok:g} <= low <= high <= {hi_ok:g}, got {r!r}")
+            object.__setattr__(self, name, (lo, hi))
+
+
+# ----------------------------------------------------------------------------- projection
+
+
+def camera_joints(joints_world: np.ndarray, yaw_deg: float, pitch_deg: float) -> np.ndarray:
+    """Joints in a view's camera frame: ``(16, 3)`` metres, pelvis at the origin.
+
+    Args:
+        joints_world: ``(16, 3)`` canonical joints (the heading already removed when the
+            view is to be relative to the character's front).
+    """
+    j = np.asarray(joints_world, dtype=np.float64)
+    rot = camera_rotation(torch.tensor([float(yaw_deg)], dtype=torch.float64),
+                          torch.tensor([float(pitch_deg)], dtype=torch.float64))[0].numpy()
+    return (j - j[:1]) @ rot.T
+
+
+def canvas_joints(joints_camera: np.ndarray, px_per_m: float, pelvis_px: tuple[float, float]) -> np.ndarray:
+    """Orthographic projection of camera-frame joints to canvas pixels (x right, y down), ``(16, 2)``."""
+    c = np.asarray(joints_camera, dtype=np.float64)
+    return np.stack([pelvis_px[0] + px_per_m * c[:, 0], pelvis_px[1] - px_per_m * c[:, 1]], axis=-1)
+
+
+def sketch_stem(clip: str, frame: int, index: int) -> str:
+    """``<clip>_<frame:05d>_<index:03d>``, the clip name made safe for a file name."""
+    safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", clip).strip("._") or "clip"
+    return f"{safe}_{frame:05d}_{index:03d}"
+
+
+# ----------------------------------------------------------------------------- inputs
+
+
+def _check_range(name: str, r, lo_ok: float, hi_ok: float, open_low: bool = False) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in r)
+    except (TypeError, ValueError):
+        raise SketchfitError(f"{name} must be a (low, high) pair, got {r!r}") from None
+    low_ok = lo > lo_ok if open_low else lo >= lo_ok
+    if not (math.isfinite(lo) and math.isfinite(hi) and low_ok and lo <= hi <= hi_ok):
+        raise SketchfitError(f"{name} must satisfy {lo_ok:g} {'<' if open_low else '<='} low <= high <= "
+                             f"{hi_ok:g}, got {r!r}")
+    return lo, hi
+
+
+def _whole(name: str, v, low: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+        raise SketchfitError(f"{name} must be a whole number, got {v!r}")
+    if v < low:
+        raise SketchfitError(f"{name} must be at least {low}, got {int(v)}")
+    return int(v)
+
+
+def _load_clips(files: list[Path], joint_map: JointMap | None, asf, unit_m, fps) -> list[CanonicalMotion]:
+    clips = []
+    for p in files:
+        motion = load_motion(p, asf=asf, unit_m=unit_m, fps=fps)
+        if motion.num_frames < 1:
+            raise MotionFormatError("motion has no frames", p)
+        clips.append(retarget(motion, joint_map))
+    return clips
+
+
+# ----------------------------------------------------------------------------- synthesis
+
+
+def synthesize(
+    motion_files: Iterable[str | Path] | str | Path,
+    out_dir: str | Path,
+    count: int = 20,
+    seed: int = 0,
+    noise: NoiseConfig = NoiseConfig(),
+    canvas_px: int = 720,
+    views: ViewSampling | ViewSet = ViewSampling(),
+    joint_map: JointMap | str | Path | None = None,
+    asf: str | Path | None = None,
+    *,
+    body_height_frac: tuple[float, float] = (0.40, 0.75),
+    margin_frac: float = 0.02,
+    unit_m: float | None = None,
+    fps: float | None = None,
+) -> list[Path]:
+    """Write ``count`` synthetic sketches and their truth files into ``out_dir`` (see the module docstring).
+
+    Args:
+        motion_files: mocap files of any supported format (.bvh, .amc, DeepMimic .txt),
+            or one file.
+        out_dir: the folder for the sketches; ``out_dir/truth`` gets the truth files. Both
+            are created; files of the same names are replaced.
+        count: how many sketches, >= 1.
+        seed: the seed (a whole number >= 0).
+        noise: the hand-drawing noise (:data:`sketchfit.fitting.noise.NO_NOISE` for exact strokes).
+        canvas_px: width = height of the canvas, pixels.
+        views: ranges of random yaw and pitch, or a fixed set of views to pick from.
+        joint_map: map of the files' skeletons to the canonical one (a :class:`JointMap` or
+            a YAML file); default the built-in map that fits each file.
+        asf: the skeleton of .amc files (default: found beside each).
+        body_height_frac: range of the standing body's height on the canvas, as a share
+            of the canvas size.
+        margin_frac: the true joints stay this share of the canvas away from its edges.
+        unit_m, fps: passed to :func:`sketchfit.mocap.load.load_motion`.
+
+    Returns:
+        the sketch files written, in order.
+
+    Raises:
+        SketchfitError: a bad argument (``count`` < 1, no files, a bad range) or a file
+            that cannot be written; MotionFormatError / JointMapError (both
+            SketchfitErrors): a motion file that cannot be read or mapped, naming it.
+    """
+    count = _whole("count", count, 1)
+    seed = _whole("seed", seed, 0)
+    canvas_px = _whole("canvas_px", canvas_px, 16)
+    if canvas_px > MAX_CANVAS_PX:
+        raise SketchfitError(f"canvas_px must be at most {MAX_CANVAS_PX}, got {canvas_px}")
+    if not isinstance(noise, NoiseConfig):
+        raise SketchfitError(f"noise must be a NoiseConfig, got {type(noise).__name__}")
+    if not isinstance(views, (ViewSampling, ViewSet)):
+        raise SketchfitError(f"views must be a ViewSampling or a ViewSet, got {type(views).__name__}")
+    h_lo, h_hi = _check_range("body_height_frac", body_height_frac, 0.0, 1.0, open_low=True)
+    try:
+        margin_frac = float(margin_frac)
+    except (TypeError, ValueError):
+        raise SketchfitError(f"margin_frac must be a number, got {margin_frac!r}") from None
+    if not (math.isfinite(margin_frac) and 0.0 <= margin_frac < 0.25):
+        raise SketchfitError(f"margin_frac must lie in [0, 0.25), got {margin_frac}")
+    if isinstance(motion_files, (str, Path)):
+        motion_files = [motion_files]
+    files = [Path(f) for f in motion_files]
+    if not files:
+        raise SketchfitError("no motion files given: synthetic sketches need at least one clip")
+    if isinstance(joint_map, (str, Path)):
+        joint_map = load_joint_map(joint_map)
+
+    clips = _load_clips(files, joint_map, asf, unit_m, fps)
+
+    out = Path(out_dir)
+    truth_dir = out / "truth"
+    try:
+        truth_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise SketchfitError(f"{truth_dir}: cannot create the output folder: {e.strerror or e}") from None
+
+    pick = np.random.default_rng([seed, 0])  # clips, frames, views, sizes, places
+    body_m = sk.body_height_m()
+    size = float(canvas_px)
+    margin = margin_frac * size
+    avail = size - 2.0 * margin
+    written: list[Path] = []
+    for i in range(count):
+        c = int(pick.integers(len(clips)))
+        clip = clips[c]
+        frame = int(pick.integers(clip.num_frames))
+        if isinstance(views, ViewSet):
+            v = int(pick.integers(len(views)))
+            yaw, pitch = float(views.yaw_deg[v]), float(views.pitch_deg[v])
+        else:
+            yaw = float(pick.uniform(*views.yaw_deg))
+            pitch = float(pick.uniform(*views.pitch_deg))
+        height_px = float(pick.uniform(h_lo, h_hi)) * size
+        u_place, v_place = pick.uniform(0.0, 1.0, size=2)
+
+        world = clip.joint_positions(np.array([frame]))
+        posed = remove_heading(torch.from_numpy(world))[0].numpy()
+        cam = camera_joints(posed, yaw, pitch)
+        lo, hi = cam[:, :2].min(axis=0), cam[:, :2].max(axis=0)
+        extent = np.maximum(hi - lo, 1e-9)
+        px_per_m = min(height_px / body_m, float(avail / extent[0]), float(avail / extent[1]))
+        height_px = px_per_m * body_m
+        # pelvis x in [margin - s*min_x, size - margin - s*max_x]; y flips (canvas y down)
+        x0, x1 = margin - px_per_m * lo[0], size - margin - px_per_m * hi[0]
+        y0, y1 = margin + px_per_m * hi[1], size - margin + px_per_m * lo[1]
+        pelvis = (x0 + float(u_place) * max(x1 - x0, 0.0), y0 + float(v_place) * max(y1 - y0, 0.0))
+        canvas = canvas_joints(cam, px_per_m, pelvis)
+
+        draw = np.random.default_rng([seed, 1, i])
+        strokes = []
+        for (part, _), pts in zip(sk.PARTS, draw_strokes(canvas, draw, noise)):
+            if len(pts) < 2:  # a part seen exactly end-on: a dot
+                pts = np.concatenate([pts, pts[-1:]])
+            strokes.append(Stroke(part, pts))
+        sketch = Sketch(canvas_px, canvas_px, tuple(strokes))
+
+        stem = sketch_stem(clip.name, frame, i)
+        truth = {
+            "clip": clip.name, "frame": frame, "yaw_deg": yaw, "pitch_deg": pitch,
+            "body_height_px": height_px, "joint_names": list(sk.JOINT_NAMES),
+            "joints_camera": cam.tolist(), "joints_canvas": canvas.tolist(),
+            "source": str(files[c]),
+        }
+        sketch_path = out / f"{stem}.json"
+        try:
+            write_json(truth_dir / f"{stem}.json", truth)
+        except OSError as e:
+            raise SketchfitError(f"{truth_dir / (stem + '.json')}: cannot write: {e.strerror or e}") from None
+        save_sketch(sketch, sketch_path)
+        written.append(sketch_path)
+    return written
