@@ -30,7 +30,7 @@ from sketchfit.mocap.deepmimic import default_clip_paths
 from sketchfit.mocap.load import load_motion
 from sketchfit.mocap.retarget import retarget
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SHARED = ROOT.parent / "shared" / "data"
 SMALL = DatabaseConfig(selection=SelectionConfig(threshold_m2=0.004), views=ViewConfig(yaws=8, pitches=(0.0, 20.0)),
                        lsh=LSHConfig(enabled=False))

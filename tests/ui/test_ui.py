@@ -272,7 +272,7 @@ def test_two_users_do_not_see_each_others_strokes(db, browser, app_url):
 
 def test_a_saved_sketch_loads_back_and_a_malformed_one_shows_an_error(browser, app_url, tmp_path):
     ctx, page = _open(browser, app_url)
-    example = sorted((Path(__file__).resolve().parents[1] / "examples").glob("*.json"))[0]
+    example = sorted((Path(__file__).resolve().parents[2] / "examples").glob("*.json"))[0]
     v = _version(page)
     page.locator("input[type=file]").first.set_input_files(str(example))
     page.wait_for_function(f"document.querySelector('.sf-root').dataset.hints > {v}", timeout=20000)

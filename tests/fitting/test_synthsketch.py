@@ -24,7 +24,7 @@ from sketchfit.mocap.deepmimic import default_clip_paths
 from sketchfit.mocap.load import load_motion
 from sketchfit.render.views import camera_rotation
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
+SHARED = Path(__file__).resolve().parents[3] / "shared"
 DATA = SHARED / "data"
 CANVAS = 720
 

@@ -21,7 +21,7 @@ REL_TOL = 1e-4  # of the body height
 
 def shared_data_dir() -> Path:
     """The read-only mocap folder beside the repo, or skip."""
-    d = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+    d = Path(__file__).resolve().parents[2].parent / "shared" / "data"
     if not d.is_dir():
         pytest.skip(f"shared mocap data not found at {d} (it lives outside the repo)")
     return d
