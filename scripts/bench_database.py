@@ -31,6 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 _LOADER = """
 import json, sys, time
+from sketchfit.render.frames import CanvasFrame
 from sketchfit.database.build import load_database  # imports (torch) are not part of the load
 
 
@@ -49,9 +50,9 @@ loaded = rss_mb() - before
 # then one brute-force sketch (every part of every entry read once) and one LSH sketch
 import numpy as np
 from sketchfit import skeleton as sk
-from sketchfit.retrieval.session import RetrievalSession, entry_pixels
+from sketchfit.retrieval.session import RetrievalSession
 from sketchfit.fitting.noise import NoiseConfig, draw_strokes
-px = (entry_pixels(db, 7).numpy() - 239.5) * 1.2 + 360.0
+px = CanvasFrame(scale=1.2, image=db.frame).place(db.entry_pixels(7)[0].numpy())
 strokes = draw_strokes(px, np.random.default_rng(0), NoiseConfig())
 for index in ["exact"] + (["lsh"] if db.lsh is not None else []):
     s = RetrievalSession(db, index=index)
@@ -78,7 +79,8 @@ def main() -> None:
     from sketchfit.database.config import load_database_config
     from sketchfit.database.store import load_database, save_database
     from sketchfit.fitting.noise import NoiseConfig, draw_strokes
-    from sketchfit.retrieval.session import RetrievalSession, entry_pixels
+    from sketchfit.render.frames import CanvasFrame
+    from sketchfit.retrieval.session import RetrievalSession
 
     if args.db:
         path, build_s = args.db, float("nan")
@@ -96,7 +98,7 @@ def main() -> None:
     rng = np.random.default_rng(0)
     sketches = []
     for e in rng.choice(db.num_entries, size=args.queries, replace=False):
-        px = (entry_pixels(db, int(e)).numpy() - 239.5) * 1.2 + 360.0
+        px = CanvasFrame(scale=1.2, image=db.frame).place(db.entry_pixels(int(e))[0].numpy())
         sketches.append(draw_strokes(px, rng, NoiseConfig()))
     # (label, index, prune): brute force is the reference every other backend is compared with
     backends = [("exact (brute force)", "exact", False), ("exact, pruned", "exact", True)]

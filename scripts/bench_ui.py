@@ -18,7 +18,7 @@ import numpy as np
 
 from sketchfit.database.store import default_database, load_database
 from sketchfit.fitting.noise import NoiseConfig, draw_strokes
-from sketchfit.retrieval.session import entry_pixels
+from sketchfit.render.frames import CanvasFrame
 from sketchfit.ui import handlers as H
 
 
@@ -33,7 +33,7 @@ def main() -> None:
     times, first = [], True
     while len(times) < args.strokes:
         e = int(rng.integers(db.num_entries))
-        px = (entry_pixels(db, e).numpy() - 239.5) * rng.uniform(0.9, 1.4) + 360.0
+        px = CanvasFrame(scale=rng.uniform(0.9, 1.4), image=db.frame).place(db.entry_pixels(e)[0].numpy())
         strokes = draw_strokes(px, rng, NoiseConfig())
         state = None
         for k in range(1, 8):

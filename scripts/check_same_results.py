@@ -118,11 +118,11 @@ class _API:
             from sketchfit.database import DatabaseConfig, LSHConfig, build_database, default_database
             from sketchfit.fitting.noise import NoiseConfig, draw_strokes
             from sketchfit.formats import load_sketch
+            from sketchfit.render.frames import CanvasFrame
             from sketchfit.retrieval import RetrievalSession
-            from sketchfit.retrieval.session import entry_pixels
 
             def place(db, entry, scale, offset):
-                return ((entry_pixels(db, entry).numpy() - 239.5) * scale + 360.0 + offset)
+                return CanvasFrame(scale=scale, image=db.frame).place(db.entry_pixels(entry)[0].numpy()) + offset
         except ImportError:
             from sketchfit.core import skeleton as sk
             from sketchfit.database.build import build_database

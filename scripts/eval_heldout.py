@@ -26,6 +26,7 @@ from sketchfit.fitting.noise import NoiseConfig, draw_strokes
 from sketchfit.mocap.deepmimic import default_clip_paths
 from sketchfit.mocap.load import load_motion
 from sketchfit.mocap.retarget import retarget
+from sketchfit.render.frames import CanvasFrame
 from sketchfit.render.views import ViewSet, camera_rotation, fixed_views, project
 from sketchfit.retrieval.session import RetrievalSession
 
@@ -70,7 +71,7 @@ def main() -> None:
             joints = remove_heading(held[f:f + 1])
             truth = bone_dirs(project(joints, view.rotations(torch.float64))[0, 0])
             px = stick_pixels(joints, view, db.frame, heading=False)[0, 0].numpy()
-            px = (px - 239.5) * rng.uniform(0.8, 1.5) + 360.0 + rng.uniform(-60, 60, size=2)
+            px = CanvasFrame(scale=rng.uniform(0.8, 1.5), image=db.frame).place(px) + rng.uniform(-60, 60, size=2)
             s = RetrievalSession(db)
             for part, stroke in zip(sk.PART_NAMES, draw_strokes(px, rng, NoiseConfig())):
                 top = s.add_stroke(stroke, part)

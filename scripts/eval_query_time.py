@@ -29,7 +29,8 @@ import numpy as np
 from sketchfit.core import skeleton as sk
 from sketchfit.database.store import default_database, load_database
 from sketchfit.fitting.noise import NoiseConfig, draw_strokes
-from sketchfit.retrieval.session import RetrievalSession, entry_pixels
+from sketchfit.render.frames import CanvasFrame
+from sketchfit.retrieval.session import RetrievalSession
 
 
 def timed(session: RetrievalSession, strokes, order, named: bool, out: list[float]):
@@ -75,7 +76,7 @@ def main() -> None:
         else:
             r = {"fb": [], "fe": [], "xe": [], "fl": [], "xl": [], "rec": [], "frac": [], "parts": [], "same": []}
             for e in rng.choice(pool, size=min(args.per_category, pool.size), replace=False):
-                px = (entry_pixels(db, int(e)).numpy() - 239.5) * rng.uniform(0.8, 1.5) + 360.0
+                px = CanvasFrame(scale=rng.uniform(0.8, 1.5), image=db.frame).place(db.entry_pixels(int(e))[0].numpy())
                 px = px + rng.uniform(-60, 60, size=2)
                 strokes = draw_strokes(px, rng, NoiseConfig())
                 fixed_order, free_order = list(range(sk.NUM_PARTS)), list(rng.permutation(sk.NUM_PARTS))

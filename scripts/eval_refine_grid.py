@@ -32,13 +32,14 @@ import torch
 from sketchfit.core import skeleton as sk
 from sketchfit.database.store import default_database
 from sketchfit.fitting.noise import NoiseConfig, draw_strokes
-from sketchfit.refine.pipeline import RefineConfig, refine, seed_candidates
-from sketchfit.retrieval.session import RetrievalSession, entry_pixels
+from sketchfit.refine.pipeline import RefineConfig, refine
+from sketchfit.render.frames import CanvasFrame
+from sketchfit.retrieval.session import RetrievalSession, seed_candidates
 
 
-def place(px: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """480 px database joints -> a random place and size on the 720 px canvas."""
-    return (px - 239.5) * rng.uniform(0.8, 1.5) + 360.0 + rng.uniform(-60, 60, size=2)
+def place(db, px: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Database joints (its image frame) -> a random place and size on the 720 px canvas."""
+    return CanvasFrame(scale=rng.uniform(0.8, 1.5), image=db.frame).place(px) + rng.uniform(-60, 60, size=2)
 
 
 def retrieve(db, strokes: list[np.ndarray], top_k: int = 20, seeds: str = "union"):
@@ -56,7 +57,7 @@ def retrieve(db, strokes: list[np.ndarray], top_k: int = 20, seeds: str = "union
 def database_sketch(db, entry: int, rng: np.random.Generator, noise: NoiseConfig | None = None,
                     seeds: str = "union"):
     """Entry ``entry`` drawn by hand on the canvas -> ``({part: stroke}, candidates)``."""
-    px = place(entry_pixels(db, entry).numpy(), rng)
+    px = place(db, db.entry_pixels(entry)[0].numpy(), rng)
     return retrieve(db, draw_strokes(px, rng, noise or NoiseConfig()), seeds=seeds)
 
 

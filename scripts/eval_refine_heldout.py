@@ -88,7 +88,7 @@ def main() -> None:
             view = ViewSet((views.yaw_deg[v],), (views.pitch_deg[v],))
             joints = remove_heading(held[f:f + 1])
             truth = bone_dirs(project(joints, view.rotations(torch.float64))[0, 0])  # (15, 3)
-            px = place(stick_pixels(joints, view, db.frame, heading=False)[0, 0].numpy(), rng)
+            px = place(db, stick_pixels(joints, view, db.frame, heading=False)[0, 0].numpy(), rng)
             strokes, cands = retrieve(db, draw_strokes(px, rng, NoiseConfig()))
             top1 = forward_kinematics_euler(candidate_pose(db, cands[0])[None])[0]
             err0 = float(angle_deg(bone_dirs(top1), truth))

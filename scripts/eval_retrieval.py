@@ -29,7 +29,8 @@ from sketchfit.database.build import build_database
 from sketchfit.database.config import DatabaseConfig
 from sketchfit.descriptor.arp import ARPConfig
 from sketchfit.fitting.noise import NO_NOISE, NoiseConfig, draw_strokes
-from sketchfit.retrieval.session import RetrievalSession, entries_pixels, entry_pixels
+from sketchfit.render.frames import CanvasFrame
+from sketchfit.retrieval.session import RetrievalSession
 
 KS = (1, 5, 10, 20, 30)
 
@@ -47,8 +48,8 @@ def run(db, queries: int, weights, seed: int, noise: NoiseConfig) -> dict:
     entries = rng.choice(db.num_entries, size=queries, replace=False)
     ranks, twins, stroke_ms = [], [], []
     for e in entries:
-        px = entry_pixels(db, int(e)).numpy()
-        px = (px - 239.5) * rng.uniform(0.8, 1.5) + 360.0 + rng.uniform(-60, 60, size=2)
+        px = db.entry_pixels(int(e))[0].numpy()
+        px = CanvasFrame(scale=rng.uniform(0.8, 1.5), image=db.frame).place(px) + rng.uniform(-60, 60, size=2)
         s = RetrievalSession(db, weights=weights)
         for part, stroke in zip(sk.PART_NAMES, draw_strokes(px, rng, noise)):
             t0 = time.perf_counter()
@@ -57,7 +58,7 @@ def run(db, queries: int, weights, seed: int, noise: NoiseConfig) -> dict:
         scores = s.scores()
         ranks.append(int((scores > scores[int(e)]).sum()) + 1)
         top1 = int(scores.argmax())
-        pair = entries_pixels(db, torch.tensor([int(e), top1]))
+        pair = db.entry_pixels(torch.tensor([int(e), top1]))
         height = float(pair[0, :, 1].max() - pair[0, :, 1].min())
         twins.append(ranks[-1] == 1 or float((pair[0] - pair[1]).norm(dim=-1).mean()) <= 0.02 * height)
     r = np.array(ranks)

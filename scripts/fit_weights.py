@@ -22,14 +22,16 @@ from sketchfit.database.store import default_database
 from sketchfit.descriptor.arp import dist2
 from sketchfit.descriptor.softbin import arp_from_polylines
 from sketchfit.fitting.noise import NoiseConfig, draw_strokes
-from sketchfit.retrieval.session import entry_pixels, fit_part_weights, stroke_length
+from sketchfit.render.frames import CanvasFrame
+from sketchfit.render.polylines import stroke_length
+from sketchfit.retrieval.session import fit_part_weights
 
 
 def copy_dist2(db, entry: int, rng: np.random.Generator, noise: NoiseConfig) -> np.ndarray:
     """dist2 of each stroke of a noisy copy of ``entry`` against the entry's parts, ``(7,)``."""
-    px = entry_pixels(db, entry).numpy()
+    px = db.entry_pixels(entry)[0].numpy()
     scale = rng.uniform(0.8, 1.5)
-    px = (px - 239.5) * scale + 360.0 + rng.uniform(-60, 60, size=2)
+    px = CanvasFrame(scale=scale, image=db.frame).place(px) + rng.uniform(-60, 60, size=2)
     strokes = draw_strokes(px, rng, noise)
     trunk = torch.from_numpy(strokes[0])
     centre = (float(trunk[-1, 0]), float(trunk[-1, 1]))

@@ -31,7 +31,8 @@ from sketchfit.database.lsh import draw_functions
 from sketchfit.database.store import default_database, load_database
 from sketchfit.fitting.noise import NoiseConfig, draw_strokes
 from sketchfit.lab.lsh import _hash_pair, _keys, _project
-from sketchfit.retrieval.session import RetrievalSession, entry_pixels
+from sketchfit.render.frames import CanvasFrame
+from sketchfit.retrieval.session import RetrievalSession
 
 
 def main() -> None:
@@ -52,7 +53,7 @@ def main() -> None:
 
     runs = []  # per sketch: (query per stroke (G + 1, D), (start, stop, radius) runs, exact top 20 per stroke)
     for e in rng.choice(p, size=args.sketches, replace=False):
-        px = (entry_pixels(db, int(e)).numpy() - 239.5) * rng.uniform(0.8, 1.5) + 360.0 + rng.uniform(-60, 60, 2)
+        px = CanvasFrame(scale=rng.uniform(0.8, 1.5), image=db.frame).place(db.entry_pixels(int(e))[0].numpy()) + rng.uniform(-60, 60, 2)
         s = RetrievalSession(db, index="exact")
         tops = [{c.entry for c in s.add_stroke(st, part)} for part, st in zip(sk.PART_NAMES, draw_strokes(px, rng, NoiseConfig()))]
         if s._rows is not None:

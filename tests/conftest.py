@@ -12,7 +12,7 @@ from sketchfit.core import skeleton as sk
 from sketchfit.database.build import build_database
 from sketchfit.database.config import DatabaseConfig, LSHConfig, ViewConfig
 from sketchfit.database.selection import SelectionConfig
-from sketchfit.retrieval.session import entry_pixels
+from sketchfit.render.frames import CanvasFrame
 
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
@@ -52,8 +52,7 @@ def small_db():
 
 def draw_entry(db, e: int, scale: float = 1.0, offset: tuple[float, float] = (0.0, 0.0)) -> list[torch.Tensor]:
     """Entry e's stick figure as 7 mouse-like canvas strokes, in the fixed order (pelvis at 360 + offset)."""
-    px = entry_pixels(db, e)
-    px = (px - 239.5) * scale + torch.tensor([360.0 + offset[0], 360.0 + offset[1]], dtype=torch.float64)
+    px = CanvasFrame(centre_px=(360.0 + offset[0], 360.0 + offset[1]), scale=scale, image=db.frame).place(db.entry_pixels(e)[0])
     strokes = []
     for _, chain in sk.PARTS:
         pts = px[[sk.JOINT_INDEX[j] for j in chain]]

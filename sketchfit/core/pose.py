@@ -54,15 +54,16 @@ def remove_heading(joints: torch.Tensor) -> torch.Tensor:
     return torch.stack([x, rel[..., 1], z], dim=-1)
 
 
-def pose_limits(dtype: torch.dtype = torch.float64) -> tuple[torch.Tensor, torch.Tensor]:
+def pose_limits(dtype: torch.dtype = torch.float64,
+                device: torch.device | str | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """Lower and upper bounds of a pose ``(16, 3)`` each, radians (the root is free)."""
-    lim = sk.limits_tensor(dtype)
+    lim = sk.limits_tensor(dtype, device)
     return lim[..., 0], lim[..., 1]
 
 
 def clamp_pose(x: torch.Tensor) -> torch.Tensor:
-    lo, hi = pose_limits(x.dtype)
-    return torch.maximum(torch.minimum(x, hi.to(x.device)), lo.to(x.device))
+    lo, hi = pose_limits(x.dtype, x.device)
+    return torch.maximum(torch.minimum(x, hi), lo)
 
 
 def matrix_to_euler(m: np.ndarray) -> np.ndarray:

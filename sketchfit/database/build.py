@@ -149,7 +149,7 @@ def build_database(cfg: DatabaseConfig = DatabaseConfig(), progress: Callable[[s
         categories=categories, entry_pose=torch.cat(e_pose)[order], entry_yaw=torch.cat(e_yaw)[order],
         entry_pitch=torch.cat(e_pitch)[order], entry_trunk_px=trunk_px[order],
         descriptors=part_major.permute(1, 0, 2), config=cfg,
-        info={"source_files": [str(f) for _, f in files]},
+        info={"source_files": [str(f) for _, f in files]}, frame=frame,
     )
     if cfg.lsh.enabled:
         db = dataclasses.replace(db, lsh=build_lsh(db.descriptors, cfg.lsh, progress))

@@ -21,6 +21,7 @@ from ..config import from_dict, to_dict
 from ..core import skeleton as sk
 from ..errors import ConfigError
 from ..formats.atomic import atomic_open
+from ..render.frames import ImageFrame
 from .build import build_database
 from .config import DatabaseConfig
 from .lsh import RangeLSHIndex
@@ -29,7 +30,9 @@ from .table import DatabaseError, PoseDatabase
 FORMAT = "sketchfit-posedb"
 
 
-VERSION = 3  # 2: entries sorted by entry_trunk_px, descriptors part-major; 3: per-part row-range LSH
+VERSION = 4  # 2: entries sorted by entry_trunk_px, descriptors part-major; 3: per-part row-range LSH;
+#             4: the image frame stored (a version 3 file reads with the default frame it was built in)
+READABLE_VERSIONS = (3, 4)
 
 
 _TENSORS = ("rotations_aa", "joints", "pose_clip", "pose_frame", "pose_mirrored", "pose_category",
@@ -73,6 +76,7 @@ def save_database(db: PoseDatabase, path: str | Path) -> Path:
     meta = {
         "format": FORMAT, "version": VERSION, "clip_names": list(db.clip_names),
         "categories": list(db.categories), "config": to_dict(db.config), "info": db.info,
+        "frame": {"size_px": db.frame.size_px, "radius_px": db.frame.radius_px, "px_per_m": db.frame.px_per_m},
     }
     for k, index in enumerate(db.lsh or ()):
         for name, a in index.to_arrays().items():
@@ -142,9 +146,9 @@ def load_database(path: str | Path) -> PoseDatabase:
         raise DatabaseError(f"{path}: corrupt metadata") from None
     if meta.get("format") != FORMAT:
         raise DatabaseError(f"{path}: not a sketchfit pose database (format {meta.get('format')!r})")
-    if meta.get("version") != VERSION:
-        raise DatabaseError(f"{path}: database version {meta.get('version')} but this sketchfit reads version "
-                            f"{VERSION}; rebuild it with `sketchfit build-db`")
+    if meta.get("version") not in READABLE_VERSIONS:
+        raise DatabaseError(f"{path}: database version {meta.get('version')} but this sketchfit reads versions "
+                            f"{', '.join(map(str, READABLE_VERSIONS))}; rebuild it with `sketchfit build-db`")
     stored = arrays.pop("checksum").tobytes().decode("ascii", errors="replace")
     if _checksum(arrays) != stored:
         raise DatabaseError(f"{path}: checksum mismatch: the file is damaged; rebuild it")
@@ -155,6 +159,7 @@ def load_database(path: str | Path) -> PoseDatabase:
         cfg = from_dict(DatabaseConfig, meta["config"])
     except ConfigError as e:
         raise DatabaseError(f"{path}: stored build config is invalid: {e}") from None
+    frame = _stored_frame(meta.get("frame", {}), path)
     t = {k: torch.from_numpy(arrays[k]) for k in _TENSORS}
     t["descriptors"] = t["descriptors"].permute(1, 0, 2)  # stored part-major (8, P, D)
     shapes = {k: tuple(v.shape) for k, v in t.items()}
@@ -175,7 +180,17 @@ def load_database(path: str | Path) -> PoseDatabase:
         except ValueError as e:
             raise DatabaseError(f"{path}: its LSH index is invalid: {e}") from None
     return PoseDatabase(**t, clip_names=tuple(meta["clip_names"]), categories=tuple(meta["categories"]),
-                        config=cfg, info=dict(meta.get("info", {}), path=str(path)), lsh=lsh)
+                        config=cfg, info=dict(meta.get("info", {}), path=str(path)), lsh=lsh, frame=frame)
+
+
+def _stored_frame(doc, path: Path) -> ImageFrame:
+    """The image frame a file stores (a version 3 file has none: the default it was built in)."""
+    if not isinstance(doc, dict) or set(doc) - {"size_px", "radius_px", "px_per_m"}:
+        raise DatabaseError(f"{path}: its stored image frame is malformed: {doc!r}")
+    try:
+        return ImageFrame(**doc)
+    except (TypeError, ValueError) as e:
+        raise DatabaseError(f"{path}: its stored image frame is invalid: {e}") from None
 
 
 def default_database_path() -> Path:

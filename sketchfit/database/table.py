@@ -9,9 +9,12 @@ from dataclasses import dataclass, field
 
 import torch
 
+from ..core import skeleton as sk
 from ..descriptor.arp import ARPConfig
+from ..descriptor.describe import stick_pixels
 from ..errors import SketchfitError
 from ..render.frames import ImageFrame
+from ..render.views import ViewSet
 from .config import DatabaseConfig
 from .lsh import RangeLSHIndex
 
@@ -38,6 +41,10 @@ class PoseDatabase:
             rows 0..6 the parts, row 7 the whole body. A view of part-major storage
             ``(8, P, D)``: ``descriptors[:, k]`` is contiguous.
         config: the build config.
+        frame: the image frame the entries were rendered and described in (stored in the file).
+        info: what the build recorded (source files, build time, the file read).
+        lsh: one :class:`~sketchfit.database.lsh.RangeLSHIndex` per part (index k over
+            part k's descriptors), or None.
 
     Entries are sorted by ``entry_trunk_px`` (ascending), so that the entries a sketch
     compares at one scale are a contiguous run (:mod:`sketchfit.retrieval.session`).
@@ -58,7 +65,8 @@ class PoseDatabase:
     descriptors: torch.Tensor
     config: DatabaseConfig
     info: dict = field(default_factory=dict)
-    lsh: tuple[RangeLSHIndex, ...] | None = None  # index k over part k's descriptors
+    lsh: tuple[RangeLSHIndex, ...] | None = None
+    frame: ImageFrame = ImageFrame()
 
     @property
     def num_poses(self) -> int:
@@ -72,9 +80,22 @@ class PoseDatabase:
     def arp(self) -> ARPConfig:
         return self.config.descriptor
 
-    @property
-    def frame(self) -> ImageFrame:
-        return ImageFrame()
+    def entry_pixels(self, entries) -> torch.Tensor:
+        """Entries' 2D joints in :attr:`frame`'s pixels, ``(E, 16, 2)`` float64 (one projection per view).
+
+        Args:
+            entries: an entry index or ``(E,)`` indices.
+        """
+        entries = torch.as_tensor(entries, dtype=torch.long).reshape(-1)
+        out = torch.empty(entries.shape[0], sk.NUM_JOINTS, 2, dtype=torch.float64)
+        views = torch.stack([self.entry_yaw[entries], self.entry_pitch[entries]], dim=1)
+        uniq, inverse = torch.unique(views, dim=0, return_inverse=True)
+        for v in range(uniq.shape[0]):
+            sel = (inverse == v).nonzero().squeeze(1)
+            poses = self.entry_pose[entries[sel]].long()
+            vs = ViewSet((float(uniq[v, 0]),), (float(uniq[v, 1]),))
+            out[sel] = stick_pixels(self.joints[poses].double(), vs, self.frame, heading=False)[:, 0]
+        return out
 
     def entry_category(self) -> torch.Tensor:
         """``(P,)`` category index of each entry."""

@@ -38,8 +38,8 @@ from ..formats.atomic import write_atomic, write_json
 from ..formats.glb import write_glb
 from ..formats.sketch import Sketch, load_sketch
 from ..mocap.bvh import write_bvh
-from ..refine.pipeline import METHODS, RefineConfig, refine, seed_candidates
-from ..retrieval.session import RetrievalSession
+from ..refine.pipeline import METHODS, RefineConfig, refine
+from ..retrieval.session import RetrievalSession, seed_candidates
 from .overlay import overlay_png
 
 
@@ -136,7 +136,7 @@ def fit_sketch(db, sketch: Sketch, cfg: FitConfig, source: str = "") -> dict:
                alternatives=cfg.alternatives, canvas_px=session.canvas_px)
     result = {
         "sketch": source,
-        "candidates": [c.to_dict() for c in lists[-1]],
+        "candidates": [c.to_json() for c in lists[-1]],
         "pose": r.pose_dict(),
         "score": r.score,
         "method": cfg.method,

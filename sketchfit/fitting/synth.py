@@ -43,7 +43,7 @@ Sampling (all from one seed; the same seed and arguments give the same files byt
 Projection (orthographic, as in :mod:`sketchfit.descriptor.describe`)::
 
     joints_camera = camera_rotation(yaw, pitch) @ joints_heading_removed   # metres, pelvis 0
-    joints_canvas = pelvis_px + px_per_m * (x_cam, -y_cam)                 # pixels, y down
+    joints_canvas = pelvis_px + px_per_m * (x_cam, -y_cam)                 # pixels, y down (CanvasFrame.project)
 
 Noise model (:mod:`sketchfit.fitting.noise`, :class:`~sketchfit.fitting.noise.NoiseConfig`)
 ---------------------------------------------------------------------------
@@ -86,10 +86,11 @@ from ..formats.sketch import MAX_CANVAS_PX, Sketch, Stroke, save_sketch
 from ..mocap.jointmap import JointMap, load_joint_map
 from ..mocap.load import load_motion
 from ..mocap.retarget import CanonicalMotion, retarget
+from ..render.frames import CanvasFrame
 from ..render.views import ViewSet, camera_rotation
 from .noise import NoiseConfig, draw_strokes
 
-__all__ = ["TRUTH_KEYS", "ViewSampling", "camera_joints", "canvas_joints", "sketch_stem", "synthesize"]
+__all__ = ["TRUTH_KEYS", "ViewSampling", "camera_joints", "sketch_stem", "synthesize"]
 
 #: the keys of a truth file, in the order written
 TRUTH_KEYS = ("clip", "frame", "yaw_deg", "pitch_deg", "body_height_px", "joint_names", "joints_camera",
@@ -131,12 +132,6 @@ def camera_joints(joints_world: np.ndarray, yaw_deg: float, pitch_deg: float) ->
     rot = camera_rotation(torch.tensor([float(yaw_deg)], dtype=torch.float64),
                           torch.tensor([float(pitch_deg)], dtype=torch.float64))[0].numpy()
     return (j - j[:1]) @ rot.T
-
-
-def canvas_joints(joints_camera: np.ndarray, px_per_m: float, pelvis_px: tuple[float, float]) -> np.ndarray:
-    """Orthographic projection of camera-frame joints to canvas pixels (x right, y down), ``(16, 2)``."""
-    c = np.asarray(joints_camera, dtype=np.float64)
-    return np.stack([pelvis_px[0] + px_per_m * c[:, 0], pelvis_px[1] - px_per_m * c[:, 1]], axis=-1)
 
 
 def sketch_stem(clip: str, frame: int, index: int) -> str:
@@ -288,7 +283,7 @@ def synthesize(
         x0, x1 = margin - px_per_m * lo[0], size - margin - px_per_m * hi[0]
         y0, y1 = margin + px_per_m * hi[1], size - margin + px_per_m * lo[1]
         pelvis = (x0 + float(u_place) * max(x1 - x0, 0.0), y0 + float(v_place) * max(y1 - y0, 0.0))
-        canvas = canvas_joints(cam, px_per_m, pelvis)
+        canvas = CanvasFrame.at_px_per_m(canvas_px, canvas_px, pelvis, px_per_m).project(torch.from_numpy(cam)).numpy()
 
         draw = np.random.default_rng([seed, 1, i])
         strokes = []

@@ -48,10 +48,13 @@ from ..database.table import PoseDatabase
 from ..descriptor.arp import ARPConfig, normalize
 from ..descriptor.softbin import arp_from_polylines, arp_from_segments
 from ..errors import SketchfitError
+from ..formats.records import Candidate
 from ..render.frames import ImageFrame
+from ..render.polylines import chamfer as _chamfer
+from ..render.polylines import resample
 from ..render.sticks import segment_parts, stick_segments
 from ..render.views import camera_rotation
-from ..retrieval.session import Candidate, _chamfer, resample
+from ..retrieval.session import seed_candidates
 
 METHODS = ("none", "pso", "grad", "pso+grad")
 
@@ -147,19 +150,6 @@ def candidate_poses(db: PoseDatabase, candidates) -> torch.Tensor:
 def candidate_pose(db: PoseDatabase, candidate: Candidate | int) -> torch.Tensor:
     """One entry as a pose, ``(16, 3)`` (see :func:`candidate_poses`)."""
     return candidate_poses(db, [candidate])[0]
-
-
-def seed_candidates(top_lists) -> list[Candidate]:
-    """The seeds of the paper's PSO from the top lists after each stroke: the final list
-    first, then the lists after the earlier strokes, latest first; each entry once."""
-    seen: set[int] = set()
-    out = []
-    for lst in reversed(list(top_lists)):
-        for c in lst:
-            if c.entry not in seen:
-                seen.add(c.entry)
-                out.append(c)
-    return out
 
 
 # ----------------------------------------------------------------------------- objective

@@ -54,10 +54,11 @@ import torch
 from ..core import skeleton as sk
 from ..database.table import PoseDatabase
 from ..descriptor.arp import normalize
-from ..descriptor.describe import stick_pixels
 from ..descriptor.softbin import arp_from_polylines
 from ..errors import SketchfitError
-from ..render.views import ViewSet
+from ..formats.records import Candidate
+from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
+from ..render.polylines import chamfer, resample, stroke_length
 
 #: the geometric grid of scales (sketch pixels per database pixel) entries are compared at
 SCALE_GRID_STEP = 1.1
@@ -76,46 +77,6 @@ def _buffers(dim: int, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
         _LOCAL.key = key
         _LOCAL.bufs = (torch.empty(_GATHER_ROWS, dim, dtype=dtype), torch.empty(_GATHER_ROWS, dim))
     return _LOCAL.bufs
-
-
-@dataclass(frozen=True)
-class Candidate:
-    """One retrieved entry."""
-
-    entry: int
-    pose_id: int
-    clip: str
-    frame: int
-    mirrored: bool
-    yaw_deg: float
-    pitch_deg: float
-    score: float
-    scale: float
-    centre: tuple[float, float] = (0.0, 0.0)  # canvas pixel where the entry's pelvis sits
-
-    def to_dict(self) -> dict:
-        return {"pose_id": self.pose_id, "entry": self.entry, "clip": self.clip, "frame": self.frame,
-                "mirrored": self.mirrored, "view": {"yaw_deg": self.yaw_deg, "pitch_deg": self.pitch_deg},
-                "score": self.score, "scale": self.scale, "centre_px": list(self.centre)}
-
-
-def entry_pixels(db: PoseDatabase, entry: int) -> torch.Tensor:
-    """Entry ``entry``'s 2D joints in the database's 480 px frame, ``(16, 2)`` float64."""
-    return entries_pixels(db, torch.tensor([int(entry)]))[0]
-
-
-def entries_pixels(db: PoseDatabase, entries: torch.Tensor) -> torch.Tensor:
-    """:func:`entry_pixels` of many entries at once, ``(E, 16, 2)`` float64 (one projection per view)."""
-    entries = torch.as_tensor(entries, dtype=torch.long).reshape(-1)
-    out = torch.empty(entries.shape[0], sk.NUM_JOINTS, 2, dtype=torch.float64)
-    views = torch.stack([db.entry_yaw[entries], db.entry_pitch[entries]], dim=1)
-    uniq, inverse = torch.unique(views, dim=0, return_inverse=True)
-    for v in range(uniq.shape[0]):
-        sel = (inverse == v).nonzero().squeeze(1)
-        poses = db.entry_pose[entries[sel]].long()
-        vs = ViewSet((float(uniq[v, 0]),), (float(uniq[v, 1]),))
-        out[sel] = stick_pixels(db.joints[poses].double(), vs, db.frame, heading=False)[:, 0]
-    return out
 
 
 #: points per polyline when strokes are compared with database parts (free order)
@@ -142,7 +103,7 @@ def _part_geometry(db: PoseDatabase, n: int = 2048) -> _PartGeometry:
     """:class:`_PartGeometry` of ``db``, computed once per database."""
     if db not in _GEOMETRY:
         pick = torch.linspace(0, db.num_entries - 1, min(db.num_entries, n)).round().long().unique()
-        px = entries_pixels(db, pick)  # (S, 16, 2)
+        px = db.entry_pixels(pick)  # (S, 16, 2)
         pelvis = px[:, sk.JOINT_INDEX["pelvis"]]
         trunk = db.entry_trunk_px[pick].double()
         anchors, shapes = [], []
@@ -156,39 +117,20 @@ def _part_geometry(db: PoseDatabase, n: int = 2048) -> _PartGeometry:
     return _GEOMETRY[db]
 
 
-def placed_joints(db: PoseDatabase, candidates: list[Candidate]) -> torch.Tensor:
+def placed_joints(db: PoseDatabase, candidates: list[Candidate], canvas: CanvasFrame | None = None) -> torch.Tensor:
     """Retrieved entries' joints where the sketch has them on the canvas, ``(C, 16, 2)`` float64:
-    each entry's pelvis on its candidate's ``centre``, scaled by its ``scale``."""
+    each entry's pelvis on its candidate's ``centre``, scaled by its ``scale``
+    (:meth:`~sketchfit.render.frames.CanvasFrame.place`)."""
     if not candidates:
         return torch.zeros(0, sk.NUM_JOINTS, 2, dtype=torch.float64)
-    px = entries_pixels(db, torch.tensor([c.entry for c in candidates]))
-    scale = torch.tensor([c.scale for c in candidates], dtype=torch.float64)[:, None, None]
-    centre = torch.tensor([c.centre for c in candidates], dtype=torch.float64)[:, None, :]
-    return centre + (px - px[:, sk.JOINT_INDEX["pelvis"], None]) * scale
-
-
-def stroke_length(points: torch.Tensor) -> float:
-    return float((points[1:] - points[:-1]).norm(dim=-1).sum())
-
-
-def resample(polylines: torch.Tensor, n: int) -> torch.Tensor:
-    """Polylines ``(..., N, 2)`` -> ``n`` points each, evenly spaced along their length."""
-    seg = (polylines[..., 1:, :] - polylines[..., :-1, :]).norm(dim=-1)  # (..., N-1)
-    cum = torch.cat([torch.zeros_like(seg[..., :1]), seg.cumsum(-1)], dim=-1)  # (..., N)
-    total = cum[..., -1:].clamp_min(1e-12)
-    t = torch.linspace(0, 1, n, dtype=polylines.dtype) * total  # (..., n)
-    i = torch.searchsorted(cum.contiguous(), t.contiguous(), right=True).clamp(1, polylines.shape[-2] - 1)
-    c0, c1 = cum.gather(-1, i - 1), cum.gather(-1, i)
-    w = ((t - c0) / (c1 - c0).clamp_min(1e-12)).clamp(0, 1)[..., None]
-    idx = i[..., None].expand(*i.shape, 2)
-    p0, p1 = polylines.gather(-2, idx - 1), polylines.gather(-2, idx)
-    return p0 + w * (p1 - p0)
-
-
-def _chamfer(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Symmetric mean closest-point distance between point sets ``(..., n, 2)`` and ``(..., m, 2)``."""
-    d = torch.cdist(a, b)
-    return 0.5 * (d.min(-1).values.mean(-1) + d.min(-2).values.mean(-1))
+    canvas = canvas or CanvasFrame(image=db.frame)
+    px = db.entry_pixels([c.entry for c in candidates])
+    out = torch.empty_like(px)
+    for centre in dict.fromkeys(c.centre for c in candidates):  # one session: one centre
+        sel = [i for i, c in enumerate(candidates) if c.centre == centre]
+        scale = torch.tensor([candidates[i].scale for i in sel], dtype=torch.float64)[:, None, None]
+        out[sel] = canvas.moved(centre).place(px[sel], scale)
+    return out
 
 
 @dataclass
@@ -243,7 +185,7 @@ class RetrievalSession:
     weights: tuple[float, ...] = tuple([1.0 / sk.NUM_PARTS] * sk.NUM_PARTS)
     category: str | None = None
     top_k: int = 20
-    canvas_px: float = 720.0
+    canvas_px: float = float(DEFAULT_CANVAS_PX)
     index: str = "auto"
     order: str = "fixed"
     prune: bool | None = None
@@ -314,9 +256,10 @@ class RetrievalSession:
             raise SketchfitError("no stroke drawn yet")
         return float(self._implied[entry])
 
-    def entry_frame(self, entry: int) -> tuple[tuple[float, float], float]:
-        """``((cx, cy), R)``: where entry ``entry`` sits on the canvas if the sketch is it."""
-        return self._centre, self.entry_scale(entry) * self.db.frame.radius_px
+    def canvas_frame(self, entry: int) -> CanvasFrame:
+        """Where entry ``entry`` sits on the canvas if the sketch is it: the sketch's centre,
+        the entry's scale (its ARP radius on the canvas is the frame's ``radius_px``)."""
+        return CanvasFrame(self.canvas_px, self.canvas_px, self._centre, self.entry_scale(entry), image=self.db.frame)
 
     # -------------------------------------------------------------- frame
 
@@ -629,7 +572,7 @@ class RetrievalSession:
             placed = placed_joints(self.db, self.top(20))  # (C, 16, 2)
             strokes = torch.stack([resample(self._drawn[i].points, PART_SAMPLES) for i in free])  # (S, n, 2)
             cost = torch.stack([
-                _chamfer(strokes[None, :], resample(placed[:, [sk.JOINT_INDEX[c] for c in sk.PARTS[k][1]]],
+                chamfer(strokes[None, :], resample(placed[:, [sk.JOINT_INDEX[c] for c in sk.PARTS[k][1]]],
                                                     PART_SAMPLES)[:, None])
                 for k in parts], dim=-1)  # (C, S, parts)
             best, labels = math.inf, None
@@ -650,7 +593,7 @@ class RetrievalSession:
     def _infer_part(self, pts: torch.Tensor) -> int:
         """The part a stroke traces, among those not drawn yet.
 
-        With strokes drawn, the top matches are placed on the canvas (:meth:`entry_frame`)
+        With strokes drawn, the top matches are placed on the canvas (:func:`placed_joints`)
         and the stroke is the undrawn part of theirs it lies closest to (symmetric chamfer
         distance, the best of the top 20). The first stroke has no frame yet: it is the part
         whose database polylines (a sample of entries) it matches best in shape, after
@@ -665,7 +608,7 @@ class RetrievalSession:
             cost = []
             for k in remaining:
                 j = [sk.JOINT_INDEX[c] for c in sk.PARTS[k][1]]
-                cost.append(_chamfer(stroke[None], resample(placed[:, j], PART_SAMPLES)).min())
+                cost.append(chamfer(stroke[None], resample(placed[:, j], PART_SAMPLES)).min())
             return remaining[int(torch.stack(cost).argmin())]
         shapes = _part_geometry(self.db).shapes[:, remaining]  # (S, R, n, 2)
         length = (shapes[..., 1:, :] - shapes[..., :-1, :]).norm(dim=-1).sum(-1).clamp_min(1e-6)  # (S, R)
@@ -766,3 +709,16 @@ def fit_part_weights(dist2_per_part: torch.Tensor) -> tuple[float, ...]:
         raise ValueError(f"need (C >= 7, 7) dist2 values, got {tuple(a.shape)}")
     w, _ = nnls(a, [1.0] * a.shape[0])
     return tuple(float(x) for x in w)
+
+
+def seed_candidates(top_lists) -> list[Candidate]:
+    """The seeds of the paper's PSO from the top lists after each stroke: the final list
+    first, then the lists after the earlier strokes, latest first; each entry once."""
+    seen: set[int] = set()
+    out = []
+    for lst in reversed(list(top_lists)):
+        for c in lst:
+            if c.entry not in seen:
+                seen.add(c.entry)
+                out.append(c)
+    return out

@@ -24,12 +24,14 @@ from ..database.table import PoseDatabase
 from ..errors import SketchfitError
 from ..formats.atomic import write_atomic, write_json
 from ..formats.glb import write_glb
+from ..formats.records import Candidate
 from ..formats.sketch import Sketch, Stroke, dumps_sketch, parse_sketch
 from ..mocap.bvh import write_bvh
-from ..refine.pipeline import RefineConfig, objective_for, refine, seed_candidates
-from ..retrieval.session import Candidate, RetrievalSession, entries_pixels, placed_joints
+from ..refine.pipeline import RefineConfig, objective_for, refine
+from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
+from ..retrieval.session import RetrievalSession, placed_joints, seed_candidates
 
-CANVAS_PX = 720
+CANVAS_PX = DEFAULT_CANVAS_PX
 MAX_UPLOAD_BYTES = 2 * 2**20
 
 
@@ -99,9 +101,9 @@ def torsos(db: PoseDatabase, category: str = "any", n: int = 12, seed: int = 0) 
         return []
     g = torch.Generator().manual_seed(seed)
     pick = pool[torch.randperm(pool.numel(), generator=g)[:n]]
-    px = entries_pixels(db, pick).numpy()
     trunk = [sk.JOINT_INDEX[c] for c in sk.PARTS[0][1]]
-    placed = (px - px[:, sk.JOINT_INDEX["pelvis"], None]) * 1.15 + np.array([CANVAS_PX / 2, CANVAS_PX * 0.56])
+    frame = CanvasFrame(CANVAS_PX, CANVAS_PX, (CANVAS_PX / 2, CANVAS_PX * 0.56), 1.15, image=db.frame)
+    placed = frame.place(db.entry_pixels(pick)).numpy()
     return [np.round(p[trunk], 1).tolist() for p in placed]
 
 
@@ -152,7 +154,7 @@ def fit_pose(db: PoseDatabase, state: UIState | None, method: str = "pso+grad", 
     r = refine(db, strokes, seeds, method, RefineConfig(iterations=400, grad_steps=400),
                time_budget_s=budget_s, alternatives=alternatives, canvas_px=CANVAS_PX)
     sketch = current_sketch(state)
-    result = {"sketch": "sketchfit-ui", "candidates": [c.to_dict() for c in state.tops[-1]],
+    result = {"sketch": "sketchfit-ui", "candidates": [c.to_json() for c in state.tops[-1]],
               "pose": r.pose_dict(), "score": r.score, "method": method,
               "timing_ms": {"retrieval": state.last_ms, "refinement": 1e3 * r.seconds},
               "start_score": r.start_score, "history": list(r.history)}

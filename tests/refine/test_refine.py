@@ -11,8 +11,9 @@ from conftest import draw_entry
 
 from sketchfit.core import skeleton as sk
 from sketchfit.errors import SketchfitError
+from sketchfit.formats.records import Candidate
 from sketchfit.refine import pipeline as R
-from sketchfit.retrieval.session import Candidate, RetrievalSession, entry_pixels
+from sketchfit.retrieval.session import RetrievalSession
 
 J = sk.JOINT_INDEX
 LO, HI = R.pose_limits()
@@ -434,7 +435,7 @@ def test_candidate_pose_projects_to_the_entry_stick_figure(db):
     for i, e in enumerate(entries):
         scale, centre = 0.7 + 0.15 * i, (300.0 + 11.0 * i, 420.0 - 9.0 * i)
         obj = R.SketchObjective({0: torch.tensor([[0.0, 0.0], [1.0, 1.0]])}, centre, scale * db.frame.radius_px)
-        px = entry_pixels(db, e)
+        px = db.entry_pixels(e)[0]
         want = (px - px[J["pelvis"]]) * scale + torch.tensor(centre, dtype=torch.float64)
         got = obj.pixels(R.candidate_pose(db, e)[None])[0]
         assert float((got - want).norm(dim=-1).max()) < 1e-3, e
@@ -450,7 +451,7 @@ def test_candidates_and_top_score_match_the_session(db, e, scale, offset, n):
         if not in_limits(db, c.entry):
             continue
         obj = R.objective_for(db, strokes, c)
-        px = entry_pixels(db, c.entry)
+        px = db.entry_pixels(c.entry)[0]
         want = (px - px[J["pelvis"]]) * c.scale + torch.tensor(c.centre, dtype=torch.float64)
         got = obj.pixels(R.candidate_pose(db, c)[None])[0]
         assert float((got - want).norm(dim=-1).max()) < 1e-3, c.entry

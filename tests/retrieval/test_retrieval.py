@@ -17,7 +17,8 @@ from sketchfit.database.table import DatabaseError
 from sketchfit.descriptor.arp import normalize
 from sketchfit.descriptor.softbin import arp_from_polylines
 from sketchfit.errors import SketchfitError
-from sketchfit.retrieval.session import RetrievalSession, entries_pixels, entry_pixels, resample
+from sketchfit.render.polylines import resample
+from sketchfit.retrieval.session import RetrievalSession
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +36,7 @@ def test_rows_are_sorted_by_trunk_length_and_stored_part_major(db, tmp_path):
     assert again.descriptors[:, 3].is_contiguous()
     # every entry still describes its own pose and view: its stored trunk is its projected trunk
     for e in (0, db.num_entries // 2, db.num_entries - 1):
-        px = entry_pixels(db, e)
+        px = db.entry_pixels(e)[0]
         chain = [sk.JOINT_INDEX[j] for j in sk.PARTS[0][1]]
         assert float((px[chain[1:]] - px[chain[:-1]]).norm(dim=-1).sum()) == pytest.approx(float(t[e]), rel=1e-4)
 
@@ -64,7 +65,8 @@ def test_exact_session_scores_are_the_brute_force_sum(db):
     scores = s.scores()
     g = torch.Generator().manual_seed(0)
     for e in torch.randint(0, db.num_entries, (12,), generator=g).tolist() + [7]:
-        (cx, cy), r = s.entry_frame(e)
+        f = s.canvas_frame(e)
+        (cx, cy), r = f.centre_px, f.radius_px
         c, a = int(s._bin[e]), float(s._alpha[e])
         assert float(s._radii[c]) <= r * (1 + 1e-9) and r <= float(s._radii[c + 1]) * (1 + 1e-9)
         want = at_own_radius = 0.0
@@ -124,9 +126,9 @@ def test_pruning_returns_what_scoring_every_entry_returns(db, order):
 
 def test_entries_pixels_is_entry_pixels_batched(db):
     picks = torch.tensor([0, 5, db.num_entries // 3, db.num_entries - 1, 5])
-    batched = entries_pixels(db, picks)
+    batched = db.entry_pixels(picks)
     for i, e in enumerate(picks.tolist()):
-        assert torch.allclose(batched[i], entry_pixels(db, e), atol=1e-9)
+        assert torch.allclose(batched[i], db.entry_pixels(e)[0], atol=1e-9)
 
 
 def test_resample_keeps_the_polyline():

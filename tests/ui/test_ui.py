@@ -21,7 +21,8 @@ import torch
 from sketchfit.core import skeleton as sk
 from sketchfit.errors import SketchfitError
 from sketchfit.mocap.load import load_motion
-from sketchfit.retrieval.session import RetrievalSession, entry_pixels
+from sketchfit.render.frames import CanvasFrame
+from sketchfit.retrieval.session import RetrievalSession
 from sketchfit.ui import handlers as H
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -37,7 +38,7 @@ def figure(db, e: int, scale: float = 1.2, offset=(0.0, 0.0)) -> list[np.ndarray
     database, so that every figure has a trunk of a usual size to draw.
     """
     e = db.num_entries // 2 + e
-    px = (entry_pixels(db, e).numpy() - 239.5) * scale + 360.0 + np.asarray(offset)
+    px = CanvasFrame(scale=scale, image=db.frame).place(db.entry_pixels(e)[0].numpy()) + np.asarray(offset)
     return [px[[sk.JOINT_INDEX[c] for c in chain]] for _, chain in sk.PARTS]
 
 

@@ -1,0 +1,151 @@
+"""The refinement objective: how well poses fit a sketch (the paper's eq. 5 as a score to maximise).
+
+:class:`SketchObjective` is the partial-matching score over the strokes drawn, normalised
+by the weights of those strokes: the weighted mean correlation ``dist2`` between each
+drawn stroke's ARP descriptor and the same part of the pose's stick figure, both
+described on the canvas around the sketch's pelvis at the frame's radius. 1 is a perfect
+fit. It is batched (B poses in one tensor pass: FK -> projection -> raster-free ARP of the
+15 segments -> D) and differentiable.
+
+It is built from what the sketch gives, nothing else: the strokes, a
+:class:`~sketchfit.render.frames.CanvasFrame` (where the figure sits on the canvas, and at
+which scale), the part weights and the ARP settings. It is immutable and pure: scoring
+counts nothing (the stages count their evaluations).
+
+A pose here is ``(16, 3)`` intrinsic XZY Euler angles in radians (the joint-limit
+parametrisation of :mod:`sketchfit.core.skeleton`); row 0 is the root orientation in the
+sketch's camera frame (x right, y up, z towards the viewer), so a pose is rendered by
+forward kinematics and the frame's orthographic projection, without a view.
+
+Glossary: B poses, J = 16 joints, K drawn parts, D descriptor length.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from dataclasses import dataclass, field
+
+import torch
+
+from ..core import skeleton as sk
+from ..core.kinematics import forward_kinematics_euler
+from ..core.pose import pose_limits
+from ..descriptor.arp import ARPConfig, normalize
+from ..descriptor.softbin import arp_from_polylines, arp_from_segments
+from ..errors import SketchfitError
+from ..render.frames import CanvasFrame
+from ..render.polylines import chamfer, resample
+from ..render.sticks import segment_parts, stick_segments
+
+#: stroke samples the chamfer term compares with each projected part
+CHAMFER_SAMPLES = 32
+
+
+@dataclass(frozen=True, eq=False)
+class SketchObjective:
+    """The partial-matching score of poses against a sketch (see the module docstring).
+
+    Args:
+        strokes: ``{part index: (N, 2) canvas points}`` of the drawn strokes (copied, float64).
+        frame: where the sketch's figure sits on its canvas: the pelvis at ``centre_px``,
+            the ARP radius ``frame.radius_px``, ``frame.px_per_m`` pixels per metre.
+        weights: the 7 part weights (only the drawn parts' count; renormalised).
+        arp: the ARP settings (the database's).
+
+    Attributes:
+        parts: the drawn parts, ascending; w: ``(K,)`` their normalised weights.
+        queries: ``(K, D)`` the strokes' descriptors.
+    """
+
+    strokes: dict[int, torch.Tensor]
+    frame: CanvasFrame
+    weights: tuple[float, ...] = tuple([1.0 / sk.NUM_PARTS] * sk.NUM_PARTS)
+    arp: ARPConfig = field(default_factory=ARPConfig)
+
+    def __post_init__(self) -> None:
+        if not self.strokes:
+            raise SketchfitError("the sketch has no stroke: nothing to refine against")
+        strokes = {int(k): torch.as_tensor(v, dtype=torch.float64).detach().clone() for k, v in self.strokes.items()}
+        parts = tuple(sorted(strokes))
+        w = torch.tensor([self.weights[k] for k in parts], dtype=torch.float64)
+        if not (w >= 0).all() or float(w.sum()) <= 0:
+            raise ValueError(f"part weights of the drawn strokes must be >= 0 and not all 0, got {w.tolist()}")
+        # a fixed number of ink samples per segment (the longest bone's need at this radius),
+        # so that a pose's score does not depend on the other poses of its batch
+        image = self.frame.image
+        longest = max(math.dist((0.0, 0.0, 0.0), o) for o in sk.REST_OFFSETS_M) * image.px_per_m / image.radius_px
+        k = int(min(256, max(1, math.ceil(longest / (self.arp.sample_spacing * self.arp.sigma_px(1.0))))))
+        arp = dataclasses.replace(self.arp, samples_per_segment=k)
+        queries = torch.stack([
+            normalize(arp_from_polylines([strokes[p]], arp, self.frame.centre_px, self.frame.radius_px,
+                                         canvas_px=self.frame.size_px))
+            for p in parts])  # (K, D)
+        samples = {p: resample(v, CHAMFER_SAMPLES) for p, v in strokes.items()}
+        for name, value in (("strokes", strokes), ("parts", parts), ("w", w / w.sum()), ("arp", arp),
+                            ("queries", queries), ("samples", samples)):
+            object.__setattr__(self, name, value)
+
+    def joints(self, x: torch.Tensor) -> torch.Tensor:
+        """Poses ``(B, 16, 3)`` -> camera-frame joints ``(B, 16, 3)`` metres, pelvis at 0."""
+        return forward_kinematics_euler(x)
+
+    def pixels(self, x: torch.Tensor) -> torch.Tensor:
+        """Poses ``(B, 16, 3)`` -> canvas joints ``(B, 16, 2)``."""
+        return self.frame.project(self.joints(x))
+
+    def part_scores(self, x: torch.Tensor) -> torch.Tensor:
+        """dist2 of each drawn part, ``(B, K)`` (K drawn parts, ascending part index)."""
+        seg = stick_segments(self.pixels(x))
+        d = arp_from_segments(seg, self.arp, self.frame.centre_px, self.frame.radius_px, segment_parts(),
+                              sk.NUM_PARTS)
+        d = normalize(d[:, list(self.parts)])  # (B, K, D)
+        return (d * self.queries.to(d)).sum(-1)
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        """Scores ``(B,)`` of poses ``(B, 16, 3)``; higher is better, 1 is perfect."""
+        return self.part_scores(x) @ self.w.to(x)
+
+    def chamfer(self, x: torch.Tensor) -> torch.Tensor:
+        """Mean over drawn parts of the chamfer distance strokes <-> projected parts, in R, ``(B,)``."""
+        px = self.pixels(x)
+        out = []
+        for k in self.parts:
+            j = [sk.JOINT_INDEX[c] for c in sk.PARTS[k][1]]
+            out.append(chamfer(self.samples[k].to(px)[None], resample(px[:, j], CHAMFER_SAMPLES)))
+        return torch.stack(out, -1).mean(-1) / self.frame.radius_px
+
+
+def free_mask(objective: SketchObjective, start: torch.Tensor, threshold: float | None) -> torch.Tensor:
+    """Which angles ``(16, 3)`` bool the search may change: angles with a range, moving a
+    drawn part, and not all of whose drawn parts already match at least ``threshold``."""
+    lo, hi = pose_limits(start.dtype, start.device)
+    scores = objective.part_scores(start[None])[0]
+    good = {k for k, s in zip(objective.parts, scores.tolist()) if threshold is not None and s >= threshold}
+    drawn = set(objective.parts)
+    mask = torch.zeros(sk.NUM_JOINTS, 3, dtype=torch.bool, device=start.device)
+    moved = moved_parts()
+    for j in range(sk.NUM_JOINTS):
+        affected = moved[j] & drawn
+        if affected and not affected <= good:
+            mask[j] = True
+    return mask & (hi > lo)
+
+
+@functools.cache
+def moved_parts() -> tuple[frozenset[int], ...]:
+    """For each joint, the parts whose polyline changes on the canvas when it rotates (computed once)."""
+    children: list[list[int]] = [[] for _ in sk.JOINT_NAMES]
+    for j, p in enumerate(sk.PARENTS):
+        if p >= 0:
+            children[p].append(j)
+
+    def below(j: int) -> set[int]:
+        out: set[int] = set()
+        for c in children[j]:
+            out |= {c} | below(c)
+        return out
+
+    parts = [{sk.JOINT_INDEX[c] for c in chain} for _, chain in sk.PARTS]
+    return tuple(frozenset(k for k, joints in enumerate(parts) if joints & below(j)) for j in range(sk.NUM_JOINTS))
