@@ -10,9 +10,6 @@ top_k: 20
 time_budget_s: null         # seconds of refinement per sketch (null: the counts below decide)
 alternatives: 0             # depth alternatives written to each result
 refine:
-  particles: 20
-  iterations: 30
-  freeze_threshold: 0.9
-  grad_steps: 60
-  lr: 0.03
-  prior_weight: 0.02
+  freeze_threshold: 0.9     # drawn parts the start pose matches this well (dist2) keep their joints
+  pso: {particles: 20, iterations: 30}
+  polish: {steps: 60, lr: 0.03, prior_weight: 0.02}

@@ -1,6 +1,6 @@
-"""Our PSO (:func:`sketchfit.refine.pipeline.pso`) side by side with pyswarms' ``LocalBestPSO``.
+"""Our PSO (:class:`sketchfit.refine.pso.PSO`) side by side with pyswarms' ``LocalBestPSO``.
 
-Both maximise the same objective (``sketchfit.refine.pipeline.objective_for(db, strokes,
+Both maximise the same objective (``sketchfit.fitting.fitter.objective_for(db, strokes,
 candidates[0])``: the weighted mean dist2 of the drawn parts, a batched torch callable
 on ``(B, 16, 3)`` float64 poses) on the same sketches (random database entries drawn by
 hand, retrieved stroke by stroke, seeded with the candidates kept after each stroke, as
@@ -48,8 +48,10 @@ from eval_refine_grid import database_sketch, load_average, set_threads
 
 from sketchfit.core import skeleton as sk
 from sketchfit.core.pose import clamp_pose, pose_limits
+from sketchfit.database.poses import entry_poses
 from sketchfit.database.store import default_database
-from sketchfit.refine.pipeline import RefineConfig, candidate_poses, free_mask, objective_for, pso
+from sketchfit.fitting.fitter import objective_for
+from sketchfit.refine import PSO, Seeds, free_mask
 
 
 class Timed:
@@ -68,9 +70,14 @@ class Timed:
         return out
 
 
-def initial_swarm(seeds: torch.Tensor, cfg: RefineConfig, free: torch.Tensor) -> torch.Tensor:
-    """The start positions ``(P, 16, 3)`` of :func:`sketchfit.refine.pipeline.pso` (same code, same random draws)."""
-    gen = torch.Generator().manual_seed(int(cfg.seed))
+def run_pso(obj, seeds: torch.Tensor, cfg: PSO, free: torch.Tensor, seed: int):
+    """Our swarm stage from ``seeds`` (the first the start), its generator seeded by ``seed``."""
+    return cfg(obj, Seeds.of(seeds), free, torch.Generator().manual_seed(seed), None)
+
+
+def initial_swarm(seeds: torch.Tensor, cfg: PSO, free: torch.Tensor, seed: int) -> torch.Tensor:
+    """The start positions ``(P, 16, 3)`` of :class:`sketchfit.refine.pso.PSO` (same code, same random draws)."""
+    gen = torch.Generator().manual_seed(int(seed))
     n = cfg.particles
     x = clamp_pose(seeds[torch.arange(n) % seeds.shape[0]].clone())
     jitter = torch.randn(n, sk.NUM_JOINTS, 3, generator=gen, dtype=seeds.dtype) * math.radians(cfg.init_spread_deg)
@@ -78,7 +85,7 @@ def initial_swarm(seeds: torch.Tensor, cfg: RefineConfig, free: torch.Tensor) ->
     return clamp_pose(x + jitter * free.to(seeds.dtype))
 
 
-def run_pyswarms(obj: Timed, start: torch.Tensor, free: torch.Tensor, cfg: RefineConfig, k: int, seed: int):
+def run_pyswarms(obj: Timed, start: torch.Tensor, free: torch.Tensor, cfg: PSO, k: int, seed: int):
     """pyswarms LocalBestPSO from ``start`` ``(P, 16, 3)`` over the ``free`` angles -> (score, pose, seconds)."""
     from pyswarms.single import LocalBestPSO
 
@@ -120,7 +127,7 @@ def profile_pyswarms(obj: Timed, start, free, cfg, k: int, seed: int) -> None:
 
     total = cum("optimize", "single/local_best.py")
     steps = [("cost(): our objective + numpy <-> torch", "cost", "bench_pyswarms.py"),
-             ("  of which the objective itself", "__call__", "sketchfit/refine.py"),
+             ("  of which the objective itself", "__call__", "sketchfit/refine/objective.py"),
              ("compute_gbest (KD-tree neighbours)", "compute_gbest", "topology/ring.py"),
              ("compute_velocity", "compute_velocity", "topology/ring.py"),
              ("compute_position (bounds)", "compute_position", "topology/ring.py"),
@@ -169,22 +176,21 @@ def main() -> None:
     for n, e in enumerate(rng.choice(db.num_entries, size=args.sketches, replace=False)):
         strokes, cands = database_sketch(db, int(e), rng)
         base = objective_for(db, strokes, cands[0])
-        seeds = candidate_poses(db, cands)
+        seeds = entry_poses(db, [c.entry for c in cands])
         free = free_mask(base, seeds[0], None)
-        cfg = RefineConfig(particles=args.particles, iterations=args.iterations, seed=args.seed + n)
-        start = initial_swarm(seeds, cfg, free)
+        cfg, seed = PSO(particles=args.particles, iterations=args.iterations), args.seed + n
+        start = initial_swarm(seeds, cfg, free, seed)
         with torch.no_grad():
             s0 = base(start)
             top1.append(float(s0[0]))
             start_best.append(float(s0.max()))
         if n == 0:  # warm-up of both, not timed
-            pso(Timed(base), seeds, RefineConfig(particles=args.particles, iterations=2), free)
-            run_pyswarms(Timed(base), start, free, RefineConfig(particles=args.particles, iterations=2), ks[0], 0)
+            run_pso(Timed(base), seeds, PSO(particles=args.particles, iterations=2), free, 0)
+            run_pyswarms(Timed(base), start, free, PSO(particles=args.particles, iterations=2), ks[0], 0)
             profile_args = (base, start, free, cfg)
         obj = Timed(base)
         t0 = time.perf_counter()
-        with torch.no_grad():
-            r = pso(obj, seeds, cfg, free)
+        r = run_pso(obj, seeds, cfg, free, seed)
         wall["ours"].append(time.perf_counter() - t0)
         score["ours"].append(r.score)
         obj_s["ours"].append(obj.seconds)
@@ -192,8 +198,7 @@ def main() -> None:
         for k in ks:  # our swarm with pyswarms' neighbourhoods (the k nearest in angle space)
             obj = Timed(base)
             t0 = time.perf_counter()
-            with torch.no_grad():
-                r = pso(obj, seeds, dataclasses.replace(cfg, topology="nearest", neighbours=k), free)
+            r = run_pso(obj, seeds, dataclasses.replace(cfg, topology="nearest", neighbours=k), free, seed)
             label = f"ours, nearest k={k}"
             wall[label].append(time.perf_counter() - t0)
             score[label].append(r.score)

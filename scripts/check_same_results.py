@@ -34,6 +34,7 @@ import json
 import math
 import os
 import random
+import re
 import subprocess
 import sys
 import tempfile
@@ -214,13 +215,19 @@ def ui_records(api: _API) -> dict:
     return out
 
 
-def record_all() -> dict:
-    with tempfile.TemporaryDirectory() as d:
-        tmp = Path(d)
-        files = make_inputs(tmp)
-        fits = fit_records(tmp, files)
-    api = _API()
-    return {"fit": fits, "retrieval": table1_records(api), "ui": ui_records(api)}
+def record_all(only: str | None = None) -> dict:
+    out = {}
+    if only in (None, "fit"):
+        with tempfile.TemporaryDirectory() as d:
+            tmp = Path(d)
+            out["fit"] = fit_records(tmp, make_inputs(tmp))
+    if only in (None, "retrieval", "ui"):
+        api = _API()
+        if only in (None, "retrieval"):
+            out["retrieval"] = table1_records(api)
+        if only in (None, "ui"):
+            out["ui"] = ui_records(api)
+    return out
 
 
 # ----------------------------------------------------------------------------- comparison
@@ -242,10 +249,11 @@ def compare(a, b, path: str = "", out: list | None = None, limit: int = 50) -> l
         return out
     if isinstance(a, dict) and isinstance(b, dict):
         for k in sorted(set(a) | set(b)):
-            if k not in a or k not in b:
-                out.append(f"{path}.{k}: only in {'the record' if k in a else 'this run'}")
-            else:
+            if k not in b:
+                out.append(f"{path}.{k}: missing in this run")
+            elif k in a:
                 compare(a[k], b[k], f"{path}.{k}" if path else k, out, limit)
+            # a key only this run has is an addition (DESIGN.md: extra keys are welcome): see added_keys
     elif isinstance(a, list) and isinstance(b, list):
         if len(a) != len(b):
             out.append(f"{path}: {len(a)} items recorded, {len(b)} now")
@@ -262,12 +270,31 @@ def compare(a, b, path: str = "", out: list | None = None, limit: int = 50) -> l
     return out
 
 
+def added_keys(a, b, path: str = "", out: set | None = None) -> set[str]:
+    """Keys this run writes that the record does not have (their paths, list indices dropped)."""
+    out = set() if out is None else out
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in b:
+            p = f"{path}.{k}" if path else k
+            if k not in a:
+                out.add(p)
+            else:
+                added_keys(a[k], b[k], p, out)
+    elif isinstance(a, list) and isinstance(b, list):
+        for x, y in zip(a, b):
+            added_keys(x, y, path, out)
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("mode", choices=("record", "check"))
     ap.add_argument("path", nargs="?", default=str(ROOT / "report" / "same_results.json.gz"))
+    ap.add_argument("--only", choices=("fit", "retrieval", "ui"), help="check one part only (quicker)")
     args = ap.parse_args()
-    now = record_all()
+    if args.only and args.mode == "record":
+        ap.error("record writes every part")
+    now = record_all(args.only)
     if args.mode == "record":
         with gzip.open(args.path, "wt", encoding="utf-8") as fh:
             fh.write(json.dumps(now, separators=(",", ":")) + "\n")
@@ -276,16 +303,24 @@ def main() -> int:
               f"into {args.path}")
         return 0
     with gzip.open(args.path, "rt", encoding="utf-8") as fh:
-        recorded = json.load(fh)
+        recorded = {k: v for k, v in json.load(fh).items() if k in now}
     diffs = compare(recorded, now)
-    n_fit = len(recorded["fit"])
     if diffs:
         print(f"DIFFERENT: {len(diffs)}{'+' if len(diffs) >= 50 else ''} differences", *diffs, sep="\n  ")
         return 1
-    print(f"same results: {n_fit} fit results ({len(METHODS)} methods), Table 1 18x30 "
-          f"{recorded['retrieval']['table1_18x30']}, {len(recorded['retrieval']['lsh_queries'])} LSH sessions, "
-          f"{len(recorded['retrieval']['arrays_lsh'])} database arrays, "
-          f"UI hints; poses to {POSE_TOL:g}, scores to {SCORE_TOL:g}")
+    said = []
+    if "fit" in now:
+        said.append(f"{len(recorded['fit'])} fit results ({len(METHODS)} methods)")
+    if "retrieval" in now:
+        r = recorded["retrieval"]
+        said.append(f"Table 1 18x30 {r['table1_18x30']}, {len(r['lsh_queries'])} LSH sessions, "
+                    f"{len(r['arrays_lsh'])} database arrays")
+    if "ui" in now:
+        said.append("UI hints")
+    print(f"same results: {', '.join(said)}; poses to {POSE_TOL:g}, scores to {SCORE_TOL:g}")
+    extra = {re.sub(r"^fit\.[^.]+\.", "fit.*.", k) for k in added_keys(recorded, now)}
+    if extra:
+        print(f"keys this run adds (extra keys are welcome): {', '.join(sorted(extra))}")
     return 0
 
 

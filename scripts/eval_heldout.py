@@ -28,7 +28,7 @@ from sketchfit.mocap.load import load_motion
 from sketchfit.mocap.retarget import retarget
 from sketchfit.render.frames import CanvasFrame
 from sketchfit.render.views import ViewSet, camera_rotation, fixed_views, project
-from sketchfit.retrieval.session import RetrievalSession
+from sketchfit.retrieval import RetrievalSession
 
 _PAR = torch.tensor([p for p, _ in sk.bones()])
 _CHI = torch.tensor([c for _, c in sk.bones()])

@@ -30,7 +30,7 @@ from sketchfit.core import skeleton as sk
 from sketchfit.database.store import default_database, load_database
 from sketchfit.fitting.noise import NoiseConfig, draw_strokes
 from sketchfit.render.frames import CanvasFrame
-from sketchfit.retrieval.session import RetrievalSession
+from sketchfit.retrieval import RetrievalSession
 
 
 def timed(session: RetrievalSession, strokes, order, named: bool, out: list[float]):

@@ -31,10 +31,11 @@ import torch
 
 from sketchfit.core import skeleton as sk
 from sketchfit.database.store import default_database
+from sketchfit.fitting.fitter import refine_candidates
 from sketchfit.fitting.noise import NoiseConfig, draw_strokes
-from sketchfit.refine.pipeline import RefineConfig, refine
+from sketchfit.refine import PSO, RefineConfig
 from sketchfit.render.frames import CanvasFrame
-from sketchfit.retrieval.session import RetrievalSession, seed_candidates
+from sketchfit.retrieval import RetrievalSession, seed_candidates
 
 
 def place(db, px: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -204,11 +205,12 @@ def main() -> None:
         retrieval_scores.append(cands[0].score)
         n_seeds.append(len(cands))
         if n == 0:  # warm-up (first-call allocations), not timed
-            refine(db, strokes, cands, "pso", RefineConfig(particles=max(ps), iterations=2, seed=0))
+            refine_candidates(db, strokes, cands, "pso", RefineConfig(pso=PSO(particles=max(ps), iterations=2)))
         for p in ps:
             for i in its:
                 t0 = time.perf_counter()
-                r = refine(db, strokes, cands, "pso", RefineConfig(particles=p, iterations=i, seed=args.seed + n))
+                r, _ = refine_candidates(db, strokes, cands, "pso",
+                                         RefineConfig(pso=PSO(particles=p, iterations=i), seed=args.seed + n))
                 secs[(p, i)].append(time.perf_counter() - t0)
                 score[(p, i)].append(r.score)
                 if i == max(its):

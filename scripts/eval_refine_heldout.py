@@ -35,17 +35,19 @@ from sketchfit.core.kinematics import forward_kinematics_euler
 from sketchfit.core.pose import remove_heading
 from sketchfit.database.build import build_database
 from sketchfit.database.config import DatabaseConfig, SourceConfig
+from sketchfit.database.poses import entry_poses
 from sketchfit.descriptor.describe import stick_pixels
+from sketchfit.fitting.fitter import refine_candidates
 from sketchfit.fitting.noise import NoiseConfig, draw_strokes
 from sketchfit.mocap.deepmimic import default_clip_paths
 from sketchfit.mocap.load import load_motion
 from sketchfit.mocap.retarget import retarget
-from sketchfit.refine.pipeline import RefineConfig, candidate_pose, refine
+from sketchfit.refine import PSO, Polish, RefineConfig
 from sketchfit.render.views import ViewSet, fixed_views, project
 
 
 def variants(chamfer: float) -> list[tuple[str, str, dict]]:
-    """(label, method, RefineConfig overrides) of the rows."""
+    """(label, method, polish overrides) of the rows."""
     out = [("pso", "pso", {}), ("grad", "grad", {}), ("pso+grad", "pso+grad", {})]
     if chamfer > 0:
         out.append((f"pso+grad, chamfer {chamfer:g}", "pso+grad", {"chamfer_weight": chamfer}))
@@ -67,7 +69,11 @@ def main() -> None:
     rng = np.random.default_rng(args.seed)
     views = fixed_views(12, (0.0, 20.0))
     rows = variants(args.chamfer)
-    caps = {"particles": args.particles, "iterations": 1000, "grad_steps": 1000}
+
+    def config(over: dict, seed: int = 0) -> RefineConfig:  # the budget stops the counts long before
+        return RefineConfig(pso=PSO(particles=args.particles, iterations=1000), polish=Polish(steps=1000, **over),
+                            seed=seed)
+
     keys = ("improved", "before", "after", "err_before", "err_after", "seconds", "evals")
     res = {label: {k: [] for k in keys} for label, _, _ in rows}
     clip_of: list[str] = []
@@ -90,15 +96,15 @@ def main() -> None:
             truth = bone_dirs(project(joints, view.rotations(torch.float64))[0, 0])  # (15, 3)
             px = place(db, stick_pixels(joints, view, db.frame, heading=False)[0, 0].numpy(), rng)
             strokes, cands = retrieve(db, draw_strokes(px, rng, NoiseConfig()))
-            top1 = forward_kinematics_euler(candidate_pose(db, cands[0])[None])[0]
+            top1 = forward_kinematics_euler(entry_poses(db, [cands[0].entry]))[0]
             err0 = float(angle_deg(bone_dirs(top1), truth))
             if n == 0:  # warm-up of every method (first-call allocations, autograd), not recorded
                 for _, method, over in rows:
-                    refine(db, strokes, cands, method, RefineConfig(**{**caps, **over}), time_budget_s=0.05)
+                    refine_candidates(db, strokes, cands, method, config(over), time_budget_s=0.05)
             for label, method, over in rows:
                 t0 = time.perf_counter()
-                r = refine(db, strokes, cands, method, RefineConfig(**{**caps, **over, "seed": args.seed + n}),
-                           time_budget_s=args.budget)
+                r, _ = refine_candidates(db, strokes, cands, method, config(over, args.seed + n),
+                                         time_budget_s=args.budget)
                 dt = time.perf_counter() - t0
                 out = res[label]
                 out["improved"].append(r.score > r.start_score + 1e-9)

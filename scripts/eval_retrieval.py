@@ -30,7 +30,7 @@ from sketchfit.database.config import DatabaseConfig
 from sketchfit.descriptor.arp import ARPConfig
 from sketchfit.fitting.noise import NO_NOISE, NoiseConfig, draw_strokes
 from sketchfit.render.frames import CanvasFrame
-from sketchfit.retrieval.session import RetrievalSession
+from sketchfit.retrieval import RetrievalSession
 
 KS = (1, 5, 10, 20, 30)
 

@@ -24,7 +24,7 @@ from sketchfit.descriptor.softbin import arp_from_polylines
 from sketchfit.fitting.noise import NoiseConfig, draw_strokes
 from sketchfit.render.frames import CanvasFrame
 from sketchfit.render.polylines import stroke_length
-from sketchfit.retrieval.session import fit_part_weights
+from sketchfit.retrieval import fit_part_weights
 
 
 def copy_dist2(db, entry: int, rng: np.random.Generator, noise: NoiseConfig) -> np.ndarray:

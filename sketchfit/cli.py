@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 from .errors import SketchfitError
+from .progress import progress_bar
 
 
 def _add_motion_args(p: argparse.ArgumentParser) -> None:
@@ -53,29 +54,11 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     frac = outside.any(axis=2).any(axis=1).mean()
     print(f"limits:    {100 * frac:.1f}% of frames have a joint outside the skeleton's limits", file=out)
     if args.sheet:
-        from .mocap.preview import contact_sheet
+        from .render.sheet import contact_sheet
 
         path = contact_sheet(cm, args.sheet, count=args.frames)
         print(f"sheet:     {path}", file=out)
     return 0
-
-
-def _progress_bar():
-    """A tqdm progress callback ``(stage, done, total)`` for long builds (on stderr)."""
-    from tqdm import tqdm
-
-    bars: dict[str, tqdm] = {}
-
-    def update(stage: str, done: int, total: int) -> None:
-        bar = bars.get(stage)
-        if bar is None:
-            bar = bars[stage] = tqdm(total=total, desc=stage, unit="", leave=True, file=sys.stderr)
-        bar.n = done
-        bar.refresh()
-        if done >= total:
-            bar.close()
-
-    return update
 
 
 def cmd_build_db(args: argparse.Namespace) -> int:
@@ -85,7 +68,7 @@ def cmd_build_db(args: argparse.Namespace) -> int:
 
     cfg = load_database_config(args.config) if args.config else DatabaseConfig()
     out = Path(args.out) if args.out else default_database_path()
-    db = build_database(cfg, progress=None if args.quiet else _progress_bar())
+    db = build_database(cfg, progress=None if args.quiet else progress_bar())
     save_database(db, out)
     size_mb = out.stat().st_size / 1e6
     print(f"database: {out} ({size_mb:.1f} MB)")
@@ -109,9 +92,9 @@ def cmd_fit(args: argparse.Namespace) -> int:
         v = getattr(args, key)
         if v is not None:
             over[key] = v
-    refine_over = {k: getattr(args, k) for k in ("particles", "iterations") if getattr(args, k) is not None}
-    if refine_over:
-        over["refine"] = dataclasses.replace(cfg.refine, **refine_over)
+    swarm = {k: getattr(args, k) for k in ("particles", "iterations") if getattr(args, k) is not None}
+    if swarm:
+        over["refine"] = dataclasses.replace(cfg.refine, pso=dataclasses.replace(cfg.refine.pso, **swarm))
     cfg = dataclasses.replace(cfg, **over)
     if not cfg.sketches:
         raise SketchfitError("no sketch files: give them on the command line or as `sketches:` in --config")
@@ -188,8 +171,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int)
     p.add_argument("--jobs", type=int, help="worker processes")
     p.add_argument("--time-budget-s", dest="time_budget_s", type=float, help="refinement seconds per sketch")
-    p.add_argument("--particles", type=int)
-    p.add_argument("--iterations", type=int)
+    p.add_argument("--particles", type=int, help="particles of the swarm (refine.pso.particles)")
+    p.add_argument("--iterations", type=int, help="iterations of the swarm (refine.pso.iterations)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_fit)
     p = sub.add_parser("synth-sketches", help="synthetic sketch files (+ ground truth) from mocap frames")

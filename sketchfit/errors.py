@@ -43,8 +43,8 @@ class ConfigError(SketchfitError):
     """A config file or value is invalid (unknown key, wrong type, missing file)."""
 
 
-class SketchFormatError(SketchfitError):
-    """A sketch (file, dict or constructor arguments) breaks the sketch contract.
+class FormatError(SketchfitError):
+    """A file or record (sketch, result, truth) breaks its contract (DESIGN.md).
 
     The message reads ``path: key: reason`` (parts left out when unknown), e.g.
     ``walk_03.json: strokes[2].points[5]: NaN is not a finite coordinate``.
@@ -61,7 +61,7 @@ class SketchFormatError(SketchfitError):
         self.reason = reason
         super().__init__("".join(f"{p}: " for p in (self.path, key) if p) + reason)
 
-    def within(self, prefix: str | None = None, path: str | Path | None = None) -> "SketchFormatError":
+    def within(self, prefix: str | None = None, path: str | Path | None = None) -> "FormatError":
         """The same error located inside ``prefix`` (a key path) of ``path``."""
         key = ".".join(k for k in (prefix, self.key) if k) or None
-        return SketchFormatError(self.reason, path if path is not None else self.path, key)
+        return FormatError(self.reason, path if path is not None else self.path, key)

@@ -12,8 +12,8 @@ from PIL import Image
 from sketchfit.cli import main
 from sketchfit.mocap.deepmimic import default_clip_paths
 from sketchfit.mocap.load import load_motion
-from sketchfit.mocap.preview import contact_sheet
 from sketchfit.mocap.retarget import retarget
+from sketchfit.render.sheet import contact_sheet
 
 
 def test_inspect_prints_the_summary(capsys):

@@ -1,9 +1,8 @@
 """Batch fitting: sketch files in, DESIGN.md result files (+ BVH, PNG, summary CSV) out.
 
-:func:`fit_sketch` fits one sketch: retrieval (a :class:`~sketchfit.retrieval.session.RetrievalSession`
-fed the strokes in their order; free-order sketches get their parts inferred), then
-:func:`~sketchfit.refine.pipeline.refine` seeded with the final top list followed by the top
-lists after the earlier strokes (the paper's candidates kept after each stroke).
+Each sketch is fitted by the one :class:`~sketchfit.fitting.fitter.Fitter` (the path the UI
+runs too) and written as DESIGN.md's result file, a BVH, a GLB and a PNG overlay
+(:func:`write_outputs`).
 
 :func:`run_fit` fits many: every output is written atomically, a sketch whose result
 file already exists (and reads back) is skipped, so a killed run resumes where it
@@ -20,69 +19,53 @@ import csv
 import dataclasses
 import glob
 import io
-import json
 import os
-import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
 import torch
 
-from ..core import skeleton as sk
-from ..core.pose import local_rotvecs
-from ..errors import ConfigError, SketchfitError
+from ..errors import ConfigError, FormatError, SketchfitError
 from ..formats.atomic import write_atomic, write_json
 from ..formats.glb import write_glb
+from ..formats.jsonio import read_json
+from ..formats.records import FitResult
 from ..formats.sketch import Sketch, load_sketch
 from ..mocap.bvh import write_bvh
-from ..refine.pipeline import METHODS, RefineConfig, refine
-from ..retrieval.session import RetrievalSession, seed_candidates
+from .evaluate import RESULT_MAX_BYTES
+from .fitter import FitSettings, Fitter
 from .overlay import overlay_png
 
 
 @dataclass(frozen=True)
-class FitConfig:
-    """A batch-fitting run (``sketchfit fit --config``; command-line flags override).
+class FitConfig(FitSettings):
+    """A batch-fitting run (``sketchfit fit --config``; command-line flags override): the
+    :class:`~sketchfit.fitting.fitter.FitSettings` (method, seed, top_k, time_budget_s,
+    alternatives, refine) and
 
     Attributes:
         sketches: sketch files or glob patterns (relative to the config file).
         database: a database file (None: the default database, built on first use).
         out: output folder.
-        method: ``none``, ``pso``, ``grad`` or ``pso+grad``.
-        seed: random seed of the refinement (same seed, same poses).
         jobs: worker processes.
-        top_k: candidates kept per stroke (and written to the result).
-        time_budget_s: wall-clock budget of the refinement per sketch (None: the
-            iteration counts of ``refine`` decide).
-        alternatives: depth alternatives written to the result (0: none).
-        refine: the refinement settings.
     """
 
     sketches: tuple[str, ...] = ()
     database: str | None = None
     out: str = "fit_out"
-    method: str = "pso+grad"
-    seed: int = 0
     jobs: int = 1
-    top_k: int = 20
-    time_budget_s: float | None = None
-    alternatives: int = 0
-    refine: RefineConfig = field(default_factory=RefineConfig)
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ValueError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        super().__post_init__()
         if self.jobs < 1:
             raise ValueError(f"jobs must be >= 1, got {self.jobs}")
-        if self.top_k < 1:
-            raise ValueError(f"top_k must be >= 1, got {self.top_k}")
-        if self.time_budget_s is not None and not self.time_budget_s > 0:
-            raise ValueError(f"time_budget_s must be positive, got {self.time_budget_s}")
-        if self.alternatives < 0:
-            raise ValueError(f"alternatives must be >= 0, got {self.alternatives}")
+
+    @property
+    def settings(self) -> FitSettings:
+        """The fitting settings alone."""
+        return FitSettings(**{f.name: getattr(self, f.name) for f in dataclasses.fields(FitSettings)})
 
 
 def load_fit_config(path: str | Path) -> FitConfig:
@@ -119,48 +102,12 @@ def expand_sketches(patterns) -> list[Path]:
 # ----------------------------------------------------------------------------- one sketch
 
 
-def fit_sketch(db, sketch: Sketch, cfg: FitConfig, source: str = "") -> dict:
-    """Fit one sketch; returns the DESIGN.md result record (plus extra keys)."""
-    t0 = time.perf_counter()
-    session = RetrievalSession(db, category=sketch.category, top_k=cfg.top_k,
-                               canvas_px=float(max(sketch.canvas_width, sketch.canvas_height)),
-                               order="free" if sketch.free_order else "fixed", index="exact")
-    lists = []
-    for s in sketch.strokes:
-        lists.append(session.add_stroke(s.points, s.part))
-    t_ret = time.perf_counter() - t0
-    seeds = seed_candidates(lists)
-    strokes = dict(session.drawn_strokes())
-    rcfg = dataclasses.replace(cfg.refine, seed=cfg.seed)
-    r = refine(db, strokes, seeds, cfg.method, rcfg, time_budget_s=cfg.time_budget_s,
-               alternatives=cfg.alternatives, canvas_px=session.canvas_px)
-    result = {
-        "sketch": source,
-        "candidates": [c.to_json() for c in lists[-1]],
-        "pose": r.pose_dict(),
-        "score": r.score,
-        "method": cfg.method,
-        "timing_ms": {"retrieval": 1e3 * t_ret, "refinement": 1e3 * r.seconds},
-        "start_score": r.start_score,
-        "part_scores": {sk.PART_NAMES[k]: s for k, s in enumerate(r.part_scores) if s == s},
-        "parts": session.parts,
-        "seed": cfg.seed,
-        "evaluations": r.evaluations,
-        "frozen_joints": list(r.frozen),
-        "history": list(r.history),
-    }
-    if r.alternatives:
-        result["alternatives"] = [{"flipped": list(fl), "score": s, "joint_rotations": local_rotvecs(p).tolist()}
-                                  for p, s, fl in r.alternatives[1:]]
-    return result
-
-
-def write_outputs(sketch: Sketch, result: dict, out: Path, stem: str) -> None:
+def write_outputs(sketch: Sketch, result: FitResult, out: Path, stem: str) -> None:
     """``<stem>.png``, ``.bvh``, ``.glb``, then ``<stem>.result.json`` last (its presence marks the sketch done)."""
     write_atomic(out / f"{stem}.png", overlay_png(sketch, result))
-    write_bvh(out / f"{stem}.bvh", np.asarray(result["pose"]["joint_rotations"]))
-    write_glb(out / f"{stem}.glb", np.asarray(result["pose"]["joints_camera"]))
-    write_json(out / f"{stem}.result.json", result)
+    write_bvh(out / f"{stem}.bvh", result.pose.joint_rotations)
+    write_glb(out / f"{stem}.glb", result.pose.joints_camera)
+    write_json(out / f"{stem}.result.json", result.to_json())
 
 
 # ----------------------------------------------------------------------------- many sketches
@@ -186,7 +133,7 @@ def _fit_file(path: str, cfg: FitConfig, out: str, db=None) -> tuple[str, str | 
     p = Path(path)
     try:
         sketch = load_sketch(p)
-        result = fit_sketch(db, sketch, cfg, str(p))
+        result = Fitter(db, cfg.settings).fit(sketch, str(p))
         write_outputs(sketch, result, Path(out), p.stem)
         return path, None
     except (SketchfitError, ValueError, OSError) as e:
@@ -195,13 +142,14 @@ def _fit_file(path: str, cfg: FitConfig, out: str, db=None) -> tuple[str, str | 
         return path, f"{type(e).__name__}: {e}"
 
 
-def _done(out: Path, stem: str) -> dict | None:
+def _done(out: Path, stem: str) -> FitResult | None:
+    """The result a previous run wrote for ``stem``, or None (none, or not a readable result: fit again)."""
     f = out / f"{stem}.result.json"
     if not f.is_file():
         return None
     try:
-        return json.loads(f.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError):
+        return FitResult.from_json(read_json(f, RESULT_MAX_BYTES, what="result file"), f)
+    except FormatError:
         return None
 
 
@@ -262,12 +210,11 @@ def run_fit(cfg: FitConfig, progress: Callable[[int, int], None] | None = None,
         if res is None:
             rows.append({"file": str(f), "status": "failed", "error": failed.get(str(f), "no result")})
             continue
-        top = (res.get("candidates") or [{}])[0]
-        rows.append({"file": str(f), "status": "ok", "score": f"{res['score']:.6f}",
-                     "start_score": f"{res.get('start_score', float('nan')):.6f}", "method": res["method"],
-                     "retrieval_ms": f"{res['timing_ms']['retrieval']:.1f}",
-                     "refinement_ms": f"{res['timing_ms']['refinement']:.1f}",
-                     "top1_clip": top.get("clip", ""), "top1_frame": top.get("frame", ""), "error": ""})
+        top = res.candidates[0] if res.candidates else None
+        rows.append({"file": str(f), "status": "ok", "score": f"{res.score:.6f}",
+                     "start_score": f"{res.start_score:.6f}", "method": res.method,
+                     "retrieval_ms": f"{res.retrieval_ms:.1f}", "refinement_ms": f"{res.refinement_ms:.1f}",
+                     "top1_clip": top.clip if top else "", "top1_frame": top.frame if top else "", "error": ""})
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=SUMMARY_COLUMNS, restval="")
     w.writeheader()

@@ -22,17 +22,16 @@ Every result and truth file found is read and checked, matched or not. Results w
 a truth and truths without a result are listed in the report (and as
 rows of the CSV with ``status`` ``no_truth`` / ``no_result`` and empty metrics). A
 result or truth file that is not strict JSON, lacks a required key or has a value of the
-wrong type or shape is a :class:`ResultFormatError` (a
-:class:`~sketchfit.errors.SketchfitError`) naming the file and the key
-(``walk_00012_003.result.json: pose.joints_canvas: expected 16 [x, y] pairs, got 15``).
+wrong type or shape is a :class:`~sketchfit.errors.FormatError` naming the file and the
+key (``walk_00012_003.result.json: pose.joints_canvas: expected 16 [x, y] lists (one per
+canonical joint), got 15``): files are read through the records of
+:mod:`sketchfit.formats.records` (``FitResult.from_json``, ``Truth.from_json``).
 """
 
 from __future__ import annotations
 
 import csv
 import io
-import json
-import math
 import statistics
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,16 +39,18 @@ from typing import Any
 
 import numpy as np
 
-from ..core import skeleton as sk
 from ..errors import SketchfitError
 from ..formats.atomic import write_atomic
+from ..formats.jsonio import read_json
+from ..formats.records import FitResult, Truth
 from ..mocap.retarget import bone_direction_errors_deg
 
-__all__ = ["CSV_COLUMNS", "METRICS", "ResultFormatError", "ScoreReport", "SketchScore", "load_result",
-           "load_truth", "score_pair", "score_results"]
+__all__ = ["CSV_COLUMNS", "METRICS", "RESULT_MAX_BYTES", "ScoreReport", "SketchScore", "load_result", "load_truth",
+           "score_pair", "score_results"]
 
 RESULT_SUFFIX = ".result.json"
-MAX_FILE_BYTES = 50 * 1024 * 1024
+#: the largest result or truth file read
+RESULT_MAX_BYTES = 50 * 1024 * 1024
 
 #: the per-sketch numbers summarised per method, in table order
 METRICS = ("err2d_px", "err2d_pct", "err3d_deg", "err3d_flip_deg", "score", "timing_ms")
@@ -60,184 +61,24 @@ CSV_COLUMNS = ("stem", "status", "method", "clip", "frame", "yaw_deg", "pitch_de
                "retrieval_ms", "refinement_ms", "result_file", "truth_file")
 
 
-class ResultFormatError(SketchfitError):
-    """A result or truth file cannot be scored; the message reads ``path: key: reason``.
-
-    Attributes:
-        path: the file; key: the key path at fault (or ``None``); reason: the bare reason.
-    """
-
-    def __init__(self, reason: str, path: str | Path | None = None, key: str | None = None):
-        self.path = None if path is None else str(path)
-        self.key = key
-        self.reason = reason
-        super().__init__("".join(f"{p}: " for p in (self.path, key) if p) + reason)
-
-
-# ----------------------------------------------------------------------------- reading
-
-
-def _read_json(path: Path) -> Any:
-    def no_dupes(pairs):
-        out = {}
-        for k, v in pairs:
-            if k in out:
-                raise ResultFormatError(f"not valid JSON: duplicate key {k!r}", path)
-            out[k] = v
-        return out
-
-    def no_constants(name):
-        raise ResultFormatError(f"not valid JSON: {name} is not a JSON number", path)
-
-    try:
-        if path.stat().st_size > MAX_FILE_BYTES:
-            raise ResultFormatError(f"file is larger than {MAX_FILE_BYTES // 2**20} MiB", path)
-        text = path.read_bytes().decode("utf-8-sig")
-    except OSError as e:
-        raise ResultFormatError(f"cannot read: {e.strerror or e}", path) from None
-    except UnicodeDecodeError as e:
-        raise ResultFormatError(f"not UTF-8 text (byte {e.start})", path) from None
-    try:
-        return json.loads(text, object_pairs_hook=no_dupes, parse_constant=no_constants)
-    except json.JSONDecodeError as e:
-        raise ResultFormatError(f"not valid JSON (line {e.lineno}, column {e.colno}): {e.msg}", path) from None
-    except (RecursionError, ValueError) as e:
-        if isinstance(e, ResultFormatError):
-            raise
-        raise ResultFormatError(f"not valid JSON: {e}", path) from None
-
-
-def _kind(v: Any) -> str:
-    if v is None:
-        return "null"
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return f"the string {v[:30]!r}"
-    if isinstance(v, list):
-        return f"a list of {len(v)}"
-    if isinstance(v, dict):
-        return "an object"
-    return repr(v)
-
-
-def _get(obj: Any, key: str, where: str | None, path: Path) -> Any:
-    if not isinstance(obj, dict):
-        raise ResultFormatError(f"expected an object, got {_kind(obj)}", path, where)
-    if key not in obj:
-        raise ResultFormatError(f"missing key {key!r}", path, where)
-    return obj[key]
-
-
-def _number(v: Any, key: str, path: Path, *, nonneg: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ResultFormatError(f"expected a number, got {_kind(v)}", path, key)
-    try:
-        f = float(v)
-    except OverflowError:
-        f = math.inf
-    if not math.isfinite(f):
-        raise ResultFormatError("expected a finite number", path, key)
-    if nonneg and f < 0:
-        raise ResultFormatError(f"expected a number >= 0, got {f:g}", path, key)
-    return f
-
-
-def _array(v: Any, width: int, key: str, path: Path) -> np.ndarray:
-    what = "[x, y]" if width == 2 else "[x, y, z]"
-    n = sk.NUM_JOINTS
-    if not isinstance(v, list):
-        raise ResultFormatError(f"expected {n} {what} lists, got {_kind(v)}", path, key)
-    if len(v) != n:
-        raise ResultFormatError(f"expected {n} {what} lists (one per canonical joint), got {len(v)}", path, key)
-    for i, row in enumerate(v):
-        if not isinstance(row, list) or len(row) != width:
-            raise ResultFormatError(f"expected {what}, got {_kind(row)}", path, f"{key}[{i}]")
-        for k, c in enumerate(row):
-            _number(c, f"{key}[{i}][{k}]", path)
-    return np.asarray(v, dtype=np.float64)
-
-
-def _read_object(path: Path) -> dict:
-    doc = _read_json(path)
-    if not isinstance(doc, dict):
-        raise ResultFormatError(f"expected a JSON object, got {_kind(doc)}", path)
-    return doc
-
-
-def _joint_names(v: Any, key: str, path: Path) -> None:
-    if v != list(sk.JOINT_NAMES):
-        raise ResultFormatError(f"expected the 16 canonical joints in order ({', '.join(sk.JOINT_NAMES)}), "
-                                f"got {_kind(v) if not isinstance(v, list) else v}", path, key)
-
-
-def load_result(path: str | Path) -> dict:
-    """Read and check a result file; the values scoring needs, as a dict.
-
-    Returns:
-        ``{"method", "score", "timing_ms", "retrieval_ms", "refinement_ms", "joints_camera" (16, 3),
-        "joints_canvas" (16, 2)}``.
+def load_result(path: str | Path) -> FitResult:
+    """Read and check a result file (:meth:`~sketchfit.formats.records.FitResult.from_json`).
 
     Raises:
-        ResultFormatError: naming the file and the key at fault.
+        FormatError: naming the file and the key at fault.
     """
     p = Path(path)
-    doc = _read_object(p)
-    sketch = _get(doc, "sketch", None, p)
-    if not isinstance(sketch, str):
-        raise ResultFormatError(f"expected the sketch file's path, got {_kind(sketch)}", p, "sketch")
-    if not isinstance(_get(doc, "candidates", None, p), list):
-        raise ResultFormatError(f"expected a list, got {_kind(doc['candidates'])}", p, "candidates")
-    pose = _get(doc, "pose", None, p)
-    if not isinstance(pose, dict):
-        raise ResultFormatError(f"expected an object, got {_kind(pose)}", p, "pose")
-    _joint_names(_get(pose, "joint_names", "pose", p), "pose.joint_names", p)
-    cam = _array(_get(pose, "joints_camera", "pose", p), 3, "pose.joints_camera", p)
-    can = _array(_get(pose, "joints_canvas", "pose", p), 2, "pose.joints_canvas", p)
-    for k in ("root_orientation", "joint_rotations"):
-        if not isinstance(_get(pose, k, "pose", p), list):
-            raise ResultFormatError(f"expected a list, got {_kind(pose[k])}", p, f"pose.{k}")
-    score = _number(_get(doc, "score", None, p), "score", p)
-    method = _get(doc, "method", None, p)
-    if not isinstance(method, str) or not method.strip():
-        raise ResultFormatError(f"expected the method's name, got {_kind(method)}", p, "method")
-    timing = _get(doc, "timing_ms", None, p)
-    if not isinstance(timing, dict):
-        raise ResultFormatError(f"expected an object, got {_kind(timing)}", p, "timing_ms")
-    ret = _number(_get(timing, "retrieval", "timing_ms", p), "timing_ms.retrieval", p, nonneg=True)
-    ref = _number(_get(timing, "refinement", "timing_ms", p), "timing_ms.refinement", p, nonneg=True)
-    return {"method": method, "score": score, "timing_ms": ret + ref, "retrieval_ms": ret,
-            "refinement_ms": ref, "joints_camera": cam, "joints_canvas": can}
+    return FitResult.from_json(read_json(p, RESULT_MAX_BYTES, what="result file"), p)
 
 
-def load_truth(path: str | Path) -> dict:
-    """Read and check a truth file (see :mod:`sketchfit.fitting.synth`).
-
-    Returns:
-        ``{"clip", "frame", "yaw_deg", "pitch_deg", "body_height_px", "joints_camera" (16, 3),
-        "joints_canvas" (16, 2)}``.
+def load_truth(path: str | Path) -> Truth:
+    """Read and check a truth file (:meth:`~sketchfit.formats.records.Truth.from_json`).
 
     Raises:
-        ResultFormatError: naming the file and the key at fault.
+        FormatError: naming the file and the key at fault.
     """
     p = Path(path)
-    doc = _read_object(p)
-    clip = _get(doc, "clip", None, p)
-    if not isinstance(clip, str):
-        raise ResultFormatError(f"expected the clip's name, got {_kind(clip)}", p, "clip")
-    frame = _get(doc, "frame", None, p)
-    if isinstance(frame, bool) or not isinstance(frame, int) or frame < 0:
-        raise ResultFormatError(f"expected a frame index >= 0, got {_kind(frame)}", p, "frame")
-    out = {"clip": clip, "frame": frame}
-    for k in ("yaw_deg", "pitch_deg"):
-        out[k] = _number(_get(doc, k, None, p), k, p)
-    out["body_height_px"] = _number(_get(doc, "body_height_px", None, p), "body_height_px", p)
-    if out["body_height_px"] <= 0:
-        raise ResultFormatError(f"expected a positive size, got {out['body_height_px']:g}", p, "body_height_px")
-    _joint_names(_get(doc, "joint_names", None, p), "joint_names", p)
-    out["joints_camera"] = _array(_get(doc, "joints_camera", None, p), 3, "joints_camera", p)
-    out["joints_canvas"] = _array(_get(doc, "joints_canvas", None, p), 2, "joints_canvas", p)
-    return out
+    return Truth.from_json(read_json(p, RESULT_MAX_BYTES, what="truth file"), p)
 
 
 # ----------------------------------------------------------------------------- scoring
@@ -272,19 +113,20 @@ class SketchScore:
         return d
 
 
-def score_pair(result: dict, truth: dict, stem: str = "", result_file: str = "", truth_file: str = "") -> SketchScore:
-    """The scores of one result against its truth (the dicts of :func:`load_result` and :func:`load_truth`)."""
-    d2 = np.linalg.norm(result["joints_canvas"] - truth["joints_canvas"], axis=-1).mean()
-    cam = result["joints_camera"]
-    e3 = bone_direction_errors_deg(cam[None], truth["joints_camera"][None])[0].mean()
+def score_pair(result: FitResult, truth: Truth, stem: str = "", result_file: str = "",
+               truth_file: str = "") -> SketchScore:
+    """The scores of one result against its truth (:func:`load_result`, :func:`load_truth`)."""
+    d2 = np.linalg.norm(result.pose.joints_canvas - truth.joints_canvas, axis=-1).mean()
+    cam = result.pose.joints_camera
+    e3 = bone_direction_errors_deg(cam[None], truth.joints_camera[None])[0].mean()
     flipped = cam * np.array([1.0, 1.0, -1.0])
-    e3f = bone_direction_errors_deg(flipped[None], truth["joints_camera"][None])[0].mean()
+    e3f = bone_direction_errors_deg(flipped[None], truth.joints_camera[None])[0].mean()
     return SketchScore(
-        stem=stem, method=result["method"], clip=truth["clip"], frame=truth["frame"], yaw_deg=truth["yaw_deg"],
-        pitch_deg=truth["pitch_deg"], body_height_px=truth["body_height_px"], err2d_px=float(d2),
-        err2d_pct=float(100.0 * d2 / truth["body_height_px"]), err3d_deg=float(e3),
-        err3d_flip_deg=float(min(e3, e3f)), score=result["score"], timing_ms=result["timing_ms"],
-        retrieval_ms=result["retrieval_ms"], refinement_ms=result["refinement_ms"],
+        stem=stem, method=result.method, clip=truth.clip, frame=truth.frame, yaw_deg=truth.yaw_deg,
+        pitch_deg=truth.pitch_deg, body_height_px=truth.body_height_px, err2d_px=float(d2),
+        err2d_pct=float(100.0 * d2 / truth.body_height_px), err3d_deg=float(e3),
+        err3d_flip_deg=float(min(e3, e3f)), score=result.score, timing_ms=result.timing_ms,
+        retrieval_ms=result.retrieval_ms, refinement_ms=result.refinement_ms,
         result_file=result_file, truth_file=truth_file)
 
 

@@ -82,6 +82,7 @@ from ..core import skeleton as sk
 from ..core.pose import remove_heading
 from ..errors import MotionFormatError, SketchfitError
 from ..formats.atomic import write_json
+from ..formats.records import TRUTH_KEYS, Truth
 from ..formats.sketch import MAX_CANVAS_PX, Sketch, Stroke, save_sketch
 from ..mocap.jointmap import JointMap, load_joint_map
 from ..mocap.load import load_motion
@@ -91,10 +92,6 @@ from ..render.views import ViewSet, camera_rotation
 from .noise import NoiseConfig, draw_strokes
 
 __all__ = ["TRUTH_KEYS", "ViewSampling", "camera_joints", "sketch_stem", "synthesize"]
-
-#: the keys of a truth file, in the order written
-TRUTH_KEYS = ("clip", "frame", "yaw_deg", "pitch_deg", "body_height_px", "joint_names", "joints_camera",
-              "joints_canvas", "source")
 
 
 @dataclass(frozen=True)
@@ -294,12 +291,7 @@ def synthesize(
         sketch = Sketch(canvas_px, canvas_px, tuple(strokes))
 
         stem = sketch_stem(clip.name, frame, i)
-        truth = {
-            "clip": clip.name, "frame": frame, "yaw_deg": yaw, "pitch_deg": pitch,
-            "body_height_px": height_px, "joint_names": list(sk.JOINT_NAMES),
-            "joints_camera": cam.tolist(), "joints_canvas": canvas.tolist(),
-            "source": str(files[c]),
-        }
+        truth = Truth(clip.name, frame, yaw, pitch, height_px, cam, canvas, str(files[c])).to_json()
         sketch_path = out / f"{stem}.json"
         try:
             write_json(truth_dir / f"{stem}.json", truth)

@@ -34,7 +34,7 @@ Reading is strict JSON: duplicate keys, a top level that is not an object, and a
 number that is not a plain JSON number (``true`` for a coordinate, ``"3"``) are errors;
 ``NaN``/``Infinity`` literals are read so that the error can name the point that holds
 them. Files over ``MAX_FILE_BYTES`` are refused before they are parsed. Every error a
-file can cause is a :class:`~sketchfit.errors.SketchFormatError` that names the file
+file can cause is a :class:`~sketchfit.errors.FormatError` that names the file
 and the key path (``walk_03.json: strokes[2].points[5]: NaN is not a finite coordinate``).
 """
 
@@ -52,7 +52,7 @@ import numpy as np
 import torch
 
 from ..core.skeleton import NUM_PARTS, PART_MIRROR, PART_NAMES
-from ..errors import SketchFormatError
+from ..errors import FormatError
 from .atomic import atomic_open
 
 MAX_CANVAS_PX = 10_000
@@ -100,9 +100,9 @@ def _describe(v: Any) -> str:
 
 def _canvas_size(v: Any, key: str) -> int:
     if isinstance(v, bool) or not isinstance(v, numbers.Integral):
-        raise SketchFormatError(f"expected a whole number of pixels, got {_describe(v)}", key=key)
+        raise FormatError(f"expected a whole number of pixels, got {_describe(v)}", key=key)
     if not 1 <= v <= MAX_CANVAS_PX:
-        raise SketchFormatError(f"canvas size must lie in 1 .. {MAX_CANVAS_PX} px, got {int(v)}", key=key)
+        raise FormatError(f"canvas size must lie in 1 .. {MAX_CANVAS_PX} px, got {int(v)}", key=key)
     return int(v)
 
 
@@ -110,9 +110,9 @@ def _check_part(part: Any, key: str = "part") -> None:
     if part is None or (isinstance(part, str) and part in PART_NAMES):
         return
     if not isinstance(part, str):
-        raise SketchFormatError(f"expected a part name or null, got {_describe(part)}", key=key)
+        raise FormatError(f"expected a part name or null, got {_describe(part)}", key=key)
     hint = " (write null for a part to be inferred later)" if part.strip() in ("?", "", "unknown") else ""
-    raise SketchFormatError(f"unknown part {part!r}{hint}; parts are {_FIXED_ORDER}", key=key)
+    raise FormatError(f"unknown part {part!r}{hint}; parts are {_FIXED_ORDER}", key=key)
 
 
 def _points_array(points: Any) -> np.ndarray:
@@ -122,13 +122,13 @@ def _points_array(points: Any) -> np.ndarray:
     try:
         arr = np.asarray(points)
     except (ValueError, TypeError):  # ragged nesting
-        raise SketchFormatError("points must be a list of [x, y] pairs", key="points") from None
+        raise FormatError("points must be a list of [x, y] pairs", key="points") from None
     if arr.dtype.kind not in "iuf":
-        raise SketchFormatError(f"points must be numbers, got dtype {arr.dtype}", key="points")
+        raise FormatError(f"points must be numbers, got dtype {arr.dtype}", key="points")
     if arr.ndim != 2 or arr.shape[1] != 2:
-        raise SketchFormatError(f"points must be (N, 2), got shape {tuple(arr.shape)}", key="points")
+        raise FormatError(f"points must be (N, 2), got shape {tuple(arr.shape)}", key="points")
     if arr.shape[0] > MAX_POINTS_PER_STROKE:
-        raise SketchFormatError(
+        raise FormatError(
             f"{arr.shape[0]} points in one stroke; at most {MAX_POINTS_PER_STROKE} are accepted "
             "(resample the stroke)", key="points")
     out = np.array(arr, dtype=np.float64, order="C", copy=True)
@@ -157,12 +157,12 @@ class Stroke:
         _check_part(self.part)
         pts = _points_array(self.points)
         if pts.shape[0] < 2:
-            raise SketchFormatError(f"a stroke needs at least 2 points, got {pts.shape[0]}", key="points")
+            raise FormatError(f"a stroke needs at least 2 points, got {pts.shape[0]}", key="points")
         bad = ~np.isfinite(pts).all(axis=1)
         if bad.any():
             i = int(np.argmax(bad))
             v = pts[i][~np.isfinite(pts[i])][0]
-            raise SketchFormatError(f"{_json_float(v)} is not a finite coordinate", key=f"points[{i}]")
+            raise FormatError(f"{_json_float(v)} is not a finite coordinate", key=f"points[{i}]")
         object.__setattr__(self, "points", pts)
 
     def __eq__(self, other: object) -> bool:
@@ -188,7 +188,7 @@ def _check_bounds(pts: np.ndarray, width: int, height: int) -> None:
     if bad.any():
         i = int(np.argmax(bad))
         x, y = pts[i]
-        raise SketchFormatError(
+        raise FormatError(
             f"({x:g}, {y:g}) lies more than a canvas size outside the {width}x{height} canvas "
             f"(x must lie in [{-width}, {2 * width}], y in [{-height}, {2 * height}])", key=f"points[{i}]")
 
@@ -205,7 +205,7 @@ class Sketch:
         free_order: strokes in any order, parts unique, ``None`` parts allowed.
 
     Raises:
-        SketchFormatError: the arguments break the contract; its key names the field
+        FormatError: the arguments break the contract; its key names the field
             (``canvas_width``, ``strokes[2].points[5]``).
     """
 
@@ -219,11 +219,11 @@ class Sketch:
         object.__setattr__(self, "canvas_width", _canvas_size(self.canvas_width, "canvas_width"))
         object.__setattr__(self, "canvas_height", _canvas_size(self.canvas_height, "canvas_height"))
         if not isinstance(self.free_order, bool):
-            raise SketchFormatError(f"expected true or false, got {_describe(self.free_order)}", key="free_order")
+            raise FormatError(f"expected true or false, got {_describe(self.free_order)}", key="free_order")
         if self.category is not None and not (isinstance(self.category, str) and self.category.strip()):
-            raise SketchFormatError(f"expected a non-empty string, got {_describe(self.category)}", key="category")
+            raise FormatError(f"expected a non-empty string, got {_describe(self.category)}", key="category")
         if isinstance(self.strokes, (str, bytes, Mapping)) or not isinstance(self.strokes, Iterable):
-            raise SketchFormatError(f"expected a sequence of strokes, got {_describe(self.strokes)}", key="strokes")
+            raise FormatError(f"expected a sequence of strokes, got {_describe(self.strokes)}", key="strokes")
         strokes = tuple(self.strokes)
         object.__setattr__(self, "strokes", strokes)
         _check_count(len(strokes))
@@ -231,21 +231,21 @@ class Sketch:
         for k, s in enumerate(strokes):
             key = f"strokes[{k}]"
             if not isinstance(s, Stroke):
-                raise SketchFormatError(f"expected a Stroke, got {_describe(s)}", key=key)
+                raise FormatError(f"expected a Stroke, got {_describe(s)}", key=key)
             try:
                 _check_bounds(s.points, self.canvas_width, self.canvas_height)
-            except SketchFormatError as e:
+            except FormatError as e:
                 raise e.within(key) from None
             if not self.free_order:
                 if s.part != PART_NAMES[k]:
                     got = "null (an unknown part, allowed only in free-order sketches)" if s.part is None \
                         else repr(s.part)
-                    raise SketchFormatError(
+                    raise FormatError(
                         f"expected {PART_NAMES[k]!r} (strokes come in the fixed order {_FIXED_ORDER}), got {got}",
                         key=f"{key}.part")
             elif s.part is not None:
                 if s.part in seen:
-                    raise SketchFormatError(f"part {s.part!r} is drawn twice (first as strokes[{seen[s.part]}])",
+                    raise FormatError(f"part {s.part!r} is drawn twice (first as strokes[{seen[s.part]}])",
                                             key=f"{key}.part")
                 seen[s.part] = k
 
@@ -359,7 +359,7 @@ class Sketch:
 def _check_count(n: int) -> None:
     if not 1 <= n <= NUM_PARTS:
         got = "none" if n == 0 else str(n)
-        raise SketchFormatError(f"a sketch holds 1 to {NUM_PARTS} strokes (one per part), got {got}", key="strokes")
+        raise FormatError(f"a sketch holds 1 to {NUM_PARTS} strokes (one per part), got {got}", key="strokes")
 
 
 # ----------------------------------------------------------------------------- reading
@@ -368,23 +368,23 @@ def _check_count(n: int) -> None:
 def _object(v: Any, key: str | None, keys: tuple[str, ...], required: tuple[str, ...],
             strict: bool) -> Mapping:
     if not isinstance(v, Mapping):
-        raise SketchFormatError(f"expected an object, got {_describe(v)}", key=key)
+        raise FormatError(f"expected an object, got {_describe(v)}", key=key)
     for k in required:
         if k not in v:
-            raise SketchFormatError(f"missing key {k!r}", key=key)
+            raise FormatError(f"missing key {k!r}", key=key)
     if strict:
         for k in v:
             if k not in keys:
-                raise SketchFormatError(f"unknown key {k!r} (allowed: {', '.join(keys)})", key=key)
+                raise FormatError(f"unknown key {k!r} (allowed: {', '.join(keys)})", key=key)
     return v
 
 
 def _coordinates(raw: Any, key: str) -> list:
     """Type-check a JSON point list (fast path for lists of two floats); return it."""
     if not isinstance(raw, list):
-        raise SketchFormatError(f"expected a list of [x, y] pairs, got {_describe(raw)}", key=key)
+        raise FormatError(f"expected a list of [x, y] pairs, got {_describe(raw)}", key=key)
     if len(raw) > MAX_POINTS_PER_STROKE:
-        raise SketchFormatError(
+        raise FormatError(
             f"{len(raw)} points in one stroke; at most {MAX_POINTS_PER_STROKE} are accepted (resample the stroke)",
             key=key)
     for i, p in enumerate(raw):
@@ -392,15 +392,15 @@ def _coordinates(raw: Any, key: str) -> list:
             continue
         if not isinstance(p, list) or len(p) != 2:
             what = f"{len(p)} values" if isinstance(p, list) else _describe(p)
-            raise SketchFormatError(f"expected an [x, y] pair, got {what}", key=f"{key}[{i}]")
+            raise FormatError(f"expected an [x, y] pair, got {what}", key=f"{key}[{i}]")
         for j, c in enumerate(p):
             if isinstance(c, bool) or not isinstance(c, (int, float)):
-                raise SketchFormatError(f"expected a number, got {_describe(c)}", key=f"{key}[{i}][{j}]")
+                raise FormatError(f"expected a number, got {_describe(c)}", key=f"{key}[{i}][{j}]")
             if isinstance(c, int):
                 try:
                     float(c)
                 except OverflowError:
-                    raise SketchFormatError(f"{_describe(c)} is not a finite coordinate", key=f"{key}[{i}]") from None
+                    raise FormatError(f"{_describe(c)} is not a finite coordinate", key=f"{key}[{i}]") from None
     return raw
 
 
@@ -412,20 +412,20 @@ def parse_sketch(doc: Any, source: str | Path | None = None) -> Sketch:
         source: the file (or other origin) named in error messages.
 
     Raises:
-        SketchFormatError: naming ``source`` and the key path at fault.
+        FormatError: naming ``source`` and the key path at fault.
     """
     try:
         top = _object(doc, None, _TOP_KEYS, ("canvas", "strokes"), strict=False)
         order = top.get("order", "fixed")
         if order not in _ORDERS:
-            raise SketchFormatError(f"expected 'fixed' or 'free', got {_describe(order)}", key="order")
+            raise FormatError(f"expected 'fixed' or 'free', got {_describe(order)}", key="order")
         free = order == "free"
         canvas = _object(top["canvas"], "canvas", _CANVAS_KEYS, _CANVAS_KEYS, strict=True)
         width = _canvas_size(canvas["width"], "canvas.width")
         height = _canvas_size(canvas["height"], "canvas.height")
         raw_strokes = top["strokes"]
         if not isinstance(raw_strokes, list):
-            raise SketchFormatError(f"expected a list of strokes, got {_describe(raw_strokes)}", key="strokes")
+            raise FormatError(f"expected a list of strokes, got {_describe(raw_strokes)}", key="strokes")
         _check_count(len(raw_strokes))
         strokes = []
         for k, raw in enumerate(raw_strokes):
@@ -436,12 +436,12 @@ def parse_sketch(doc: Any, source: str | Path | None = None) -> Sketch:
             pts = _coordinates(rec["points"], f"{key}.points")
             try:
                 strokes.append(Stroke(part, np.array(pts, dtype=np.float64) if pts else np.zeros((0, 2))))
-            except SketchFormatError as e:
+            except FormatError as e:
                 raise e.within(key) from None
         category = top.get("category")
         # the canvas and the order were checked above, so the constructor's keys are the file's
         return Sketch(width, height, tuple(strokes), category, free)
-    except SketchFormatError as e:
+    except FormatError as e:
         raise e.within(path=source) from None
 
 
@@ -462,39 +462,39 @@ def load_sketch(path: str | Path) -> Sketch:
     """Read a sketch file (see the module docstring for the rules).
 
     Raises:
-        SketchFormatError: naming the file and, where it applies, the line and column or
+        FormatError: naming the file and, where it applies, the line and column or
             the key path at fault.
     """
     p = Path(path)
     try:
         size = p.stat().st_size
         if size > MAX_FILE_BYTES:
-            raise SketchFormatError(f"file of {size / 2**20:.1f} MiB is larger than the "
+            raise FormatError(f"file of {size / 2**20:.1f} MiB is larger than the "
                                     f"{MAX_FILE_BYTES // 2**20} MiB a sketch may be", p)
         with p.open("rb") as f:
             raw = f.read(MAX_FILE_BYTES + 1)
     except FileNotFoundError:
-        raise SketchFormatError("no such sketch file", p) from None
+        raise FormatError("no such sketch file", p) from None
     except IsADirectoryError:
-        raise SketchFormatError("is a folder, not a sketch file", p) from None
+        raise FormatError("is a folder, not a sketch file", p) from None
     except OSError as e:
-        raise SketchFormatError(f"cannot read: {e.strerror or e}", p) from None
+        raise FormatError(f"cannot read: {e.strerror or e}", p) from None
     if len(raw) > MAX_FILE_BYTES:
-        raise SketchFormatError(f"file is larger than the {MAX_FILE_BYTES // 2**20} MiB a sketch may be", p)
+        raise FormatError(f"file is larger than the {MAX_FILE_BYTES // 2**20} MiB a sketch may be", p)
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as e:
-        raise SketchFormatError(f"not UTF-8 text (byte {e.start})", p) from None
+        raise FormatError(f"not UTF-8 text (byte {e.start})", p) from None
     try:
         doc = json.loads(text, object_pairs_hook=_no_duplicates)
     except json.JSONDecodeError as e:
-        raise SketchFormatError(f"not valid JSON (line {e.lineno}, column {e.colno}): {e.msg}", p) from None
+        raise FormatError(f"not valid JSON (line {e.lineno}, column {e.colno}): {e.msg}", p) from None
     except _DuplicateKey as e:
-        raise SketchFormatError(f"not valid JSON: duplicate key {e.args[0]!r}", p) from None
+        raise FormatError(f"not valid JSON: duplicate key {e.args[0]!r}", p) from None
     except RecursionError:
-        raise SketchFormatError("not valid JSON: nested too deeply", p) from None
+        raise FormatError("not valid JSON: nested too deeply", p) from None
     except ValueError as e:  # e.g. an integer with too many digits
-        raise SketchFormatError(f"not valid JSON: {e}", p) from None
+        raise FormatError(f"not valid JSON: {e}", p) from None
     return parse_sketch(doc, p)
 
 
@@ -519,7 +519,7 @@ def save_sketch(sketch: Sketch | Mapping, path: str | Path) -> None:
 
     Args:
         sketch: a :class:`Sketch`, or a dict in the file's format (validated first, so an
-            invalid dict raises :class:`SketchFormatError` and touches no file).
+            invalid dict raises :class:`FormatError` and touches no file).
         path: the file to write; an existing file is replaced only once the new one is
             completely written. The new file gets the default permissions (umask).
     """
@@ -531,4 +531,4 @@ def save_sketch(sketch: Sketch | Mapping, path: str | Path) -> None:
         with atomic_open(p) as f:
             f.write(data)
     except OSError as e:
-        raise SketchFormatError(f"cannot write: {e.strerror or e}", p) from None
+        raise FormatError(f"cannot write: {e.strerror or e}", p) from None

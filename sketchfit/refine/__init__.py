@@ -1,7 +1,15 @@
-"""Pose refinement seeded from retrieval: the paper's particle swarm and gradient polish."""
+"""Pose refinement seeded from retrieval: an objective built from the sketch, and methods as
+sequences of stages (the paper's particle swarm, gradient polish) that a researcher extends
+by writing one stage."""
 
 from __future__ import annotations
 
-from .pipeline import METHODS, RefineConfig, refine
+from .depth import Alternative, depth_alternatives
+from .objective import SketchObjective, free_mask
+from .pipeline import METHODS, RefineConfig, RefineResult, refine
+from .polish import Polish
+from .pso import PSO
+from .stage import Seeds, Stage, StageResult
 
-__all__ = ["METHODS", "RefineConfig", "refine"]
+__all__ = ["METHODS", "PSO", "Alternative", "Polish", "RefineConfig", "RefineResult", "Seeds", "SketchObjective",
+           "Stage", "StageResult", "depth_alternatives", "free_mask", "refine"]

@@ -3,9 +3,10 @@
 // here (the page owns them); the server only ever sends hints, a fitted pose, or a whole new
 // stroke list (load / mirror), so a hint update can never lose or redraw a user's stroke.
 (() => {
-  const SIZE = 720;
-  const COLOURS = ["#222222", "#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b"];
   const root = element.querySelector(".sf-root");
+  // the canvas size and the part palette come from the page template (the presets, sketchfit.render.palette)
+  const SIZE = Number(root.dataset.size) || 720;
+  const COLOURS = (root.dataset.palette || "#222222").split(",");
   const hintCanvas = element.querySelector("canvas.sf-hints");
   const inkCanvas = element.querySelector("canvas.sf-ink");
   const hctx = hintCanvas.getContext("2d");

@@ -9,6 +9,7 @@ under the strokes: the closer the pose, the wider and brighter.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import tempfile
 import time
@@ -19,34 +20,46 @@ import numpy as np
 import torch
 
 from ..core import skeleton as sk
-from ..core.pose import local_rotvecs
 from ..database.table import PoseDatabase
 from ..errors import SketchfitError
+from ..fitting.fitter import Fitter
 from ..formats.atomic import write_atomic, write_json
 from ..formats.glb import write_glb
-from ..formats.records import Candidate
+from ..formats.jsonio import parse_json
+from ..formats.records import Candidate, FitResult
 from ..formats.sketch import Sketch, Stroke, dumps_sketch, parse_sketch
 from ..mocap.bvh import write_bvh
-from ..refine.pipeline import RefineConfig, objective_for, refine
-from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
-from ..retrieval.session import RetrievalSession, placed_joints, seed_candidates
+from ..render.frames import CanvasFrame
+from ..render.palette import PART_HEX
+from ..retrieval import RetrievalSession, placed_joints
+from .presets import UIPresets, default_presets
 
-CANVAS_PX = DEFAULT_CANVAS_PX
 MAX_UPLOAD_BYTES = 2 * 2**20
 
 
 @dataclass
 class UIState:
-    """One user's state (a ``gr.State``: every page load has its own)."""
+    """One user's state (a ``gr.State``: every page load has its own).
+
+    Attributes:
+        category, free: the page's category and free-hand mode.
+        strokes: the page's strokes; session: the hint session fed them; tops: its top list
+            after each stroke; last_ms: the server time of the last update.
+        fit: the fitted result; result: the result shown (the fit, or a depth alternative of it).
+        files: the downloads of ``result``.
+        presets: the app's presets (canvas size, hints per stroke, fitting settings).
+    """
 
     category: str = "any"
     free: bool = False
     strokes: list[np.ndarray] = field(default_factory=list)
     session: RetrievalSession | None = None
-    tops: list[list[Candidate]] = field(default_factory=list)  # top list after each stroke
-    result: dict | None = None
+    tops: list[list[Candidate]] = field(default_factory=list)
+    fit: FitResult | None = None
+    result: FitResult | None = None
     files: dict[str, str] = field(default_factory=dict)
     last_ms: float = 0.0
+    presets: UIPresets = field(default_factory=default_presets)
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> bool:
@@ -66,14 +79,17 @@ def parse_strokes(payload) -> list[np.ndarray]:
 
 
 def update_strokes(db: PoseDatabase, state: UIState | None, strokes: list[np.ndarray], category: str = "any",
-                   free: bool = False) -> UIState:
+                   free: bool = False, presets: UIPresets | None = None) -> UIState:
     """Bring ``state`` to ``strokes`` (see the module docstring); returns the (new) state."""
     t0 = time.perf_counter()
     cat = category or "any"
-    if state is None or state.category != cat or state.free != free or state.session is None:
-        state = UIState(category=cat, free=free)
-        state.session = RetrievalSession(db, category=None if cat == "any" else cat, canvas_px=CANVAS_PX,
-                                         order="free" if free else "fixed", index="auto")  # LSH if built
+    presets = presets or (state.presets if state is not None else default_presets())
+    if (state is None or state.category != cat or state.free != free or state.session is None
+            or state.presets != presets):
+        state = UIState(category=cat, free=free, presets=presets)
+        state.session = RetrievalSession(db, category=None if cat == "any" else cat, top_k=presets.top_k,
+                                         canvas_px=float(presets.canvas_px), order="free" if free else "fixed",
+                                         index="auto")  # LSH if built
     keep = 0
     while keep < min(len(state.strokes), len(strokes)) and _same(state.strokes[keep], strokes[keep]):
         keep += 1
@@ -84,7 +100,7 @@ def update_strokes(db: PoseDatabase, state: UIState | None, strokes: list[np.nda
     for pts in strokes[len(state.strokes):]:
         state.tops.append(state.session.add_stroke(pts))
         state.strokes.append(pts)
-    state.result = None
+    state.fit = state.result = None
     state.last_ms = 1e3 * (time.perf_counter() - t0)
     return state
 
@@ -93,7 +109,8 @@ def _lines(joints: np.ndarray) -> list[list[list[float]]]:
     return [np.round(joints[[sk.JOINT_INDEX[c] for c in chain]], 1).tolist() for _, chain in sk.PARTS]
 
 
-def torsos(db: PoseDatabase, category: str = "any", n: int = 12, seed: int = 0) -> list[list[list[float]]]:
+def torsos(db: PoseDatabase, category: str = "any", n: int = 12, seed: int = 0,
+           canvas_px: int | None = None) -> list[list[list[float]]]:
     """Trunk polylines of random poses of a category, where a sketch of usual size would sit."""
     mask = db.category_mask(None if category in (None, "", "any") else category)
     pool = torch.arange(db.num_entries) if mask is None else mask.nonzero().squeeze(1)
@@ -102,16 +119,18 @@ def torsos(db: PoseDatabase, category: str = "any", n: int = 12, seed: int = 0) 
     g = torch.Generator().manual_seed(seed)
     pick = pool[torch.randperm(pool.numel(), generator=g)[:n]]
     trunk = [sk.JOINT_INDEX[c] for c in sk.PARTS[0][1]]
-    frame = CanvasFrame(CANVAS_PX, CANVAS_PX, (CANVAS_PX / 2, CANVAS_PX * 0.56), 1.15, image=db.frame)
+    size = canvas_px or default_presets().canvas_px
+    frame = CanvasFrame(size, size, (size / 2, size * 0.56), 1.15 * (size / 720), image=db.frame)
     placed = frame.place(db.entry_pixels(pick)).numpy()
     return [np.round(p[trunk], 1).tolist() for p in placed]
 
 
-def hints(db: PoseDatabase, state: UIState | None, category: str = "any", fit: np.ndarray | None = None) -> str:
+def hints(db: PoseDatabase, state: UIState | None, category: str = "any", fit: np.ndarray | None = None,
+          presets: UIPresets | None = None) -> str:
     """The hint layer as JSON: ``{"poses": [{"w", "lines"}], "torsos", "fit", "parts", "message"}``."""
     out: dict = {"poses": [], "torsos": [], "parts": [], "message": ""}
     if state is None or not state.strokes:
-        out["torsos"] = torsos(db, category)
+        out["torsos"] = torsos(db, category, canvas_px=(presets or default_presets()).canvas_px)
         out["message"] = ("Draw the trunk first: head to pelvis (then shoulders, arms, legs)"
                           if not (state and state.free) else "Free hand: draw the body parts in any order")
         return json.dumps(out)
@@ -140,106 +159,101 @@ def current_sketch(state: UIState | None) -> Sketch:
     if state is None or not state.strokes:
         raise SketchfitError("draw at least one stroke first")
     parts = state.session.parts
-    return Sketch(CANVAS_PX, CANVAS_PX, [Stroke(p, s) for p, s in zip(parts, state.strokes)],
+    size = state.presets.canvas_px
+    return Sketch(size, size, [Stroke(p, s) for p, s in zip(parts, state.strokes)],
                   None if state.category == "any" else state.category, free_order=state.free)
 
 
-def fit_pose(db: PoseDatabase, state: UIState | None, method: str = "pso+grad", budget_s: float = 1.0,
-             alternatives: int = 4, out_dir: str | None = None) -> UIState:
-    """Refine the top match; writes BVH, GLB and JSON downloads; returns the state with the result."""
+def fit_pose(db: PoseDatabase, state: UIState | None, method: str | None = None, budget_s: float | None = 1.0,
+             alternatives: int | None = None, out_dir: str | None = None) -> UIState:
+    """Fit the sketch on the page with the one :class:`~sketchfit.fitting.fitter.Fitter` (the
+    path ``sketchfit fit`` runs: the same sketch, method and seed give the same result);
+    writes the BVH, GLB and JSON downloads; returns the state with the result.
+
+    Args:
+        method: default: the presets' method.
+        budget_s: seconds of refinement (None: the presets' iteration counts decide).
+        alternatives: depth alternatives (default: the presets'; the fitted pose counts).
+    """
     if state is None or not state.strokes:
         raise SketchfitError("draw at least one stroke first")
-    seeds = seed_candidates(state.tops)
-    strokes = dict(state.session.drawn_strokes())
-    r = refine(db, strokes, seeds, method, RefineConfig(iterations=400, grad_steps=400),
-               time_budget_s=budget_s, alternatives=alternatives, canvas_px=CANVAS_PX)
+    pre = state.presets
+    settings = pre.fit_settings(method or pre.method, budget_s, alternatives)
     sketch = current_sketch(state)
-    result = {"sketch": "sketchfit-ui", "candidates": [c.to_json() for c in state.tops[-1]],
-              "pose": r.pose_dict(), "score": r.score, "method": method,
-              "timing_ms": {"retrieval": state.last_ms, "refinement": 1e3 * r.seconds},
-              "start_score": r.start_score, "history": list(r.history)}
-    alts = []
-    obj = objective_for(db, strokes, seeds[0], canvas_px=CANVAS_PX)  # the frame refine used
-    for pose, score, flipped in r.alternatives:
-        with torch.no_grad():
-            joints = obj.joints(pose[None])[0].numpy()
-            canvas = obj.pixels(pose[None])[0].numpy()
-        alts.append({"flipped": list(flipped), "score": score, "joint_rotations": local_rotvecs(pose).tolist(),
-                     "joints_camera": joints.tolist(), "joints_canvas": canvas.tolist()})
-    result["alternatives"] = alts
-    state.result = result
-    folder = Path(out_dir or tempfile.mkdtemp(prefix="sketchfit-"))
-    state.files = write_downloads(sketch, result, folder)
+    state.fit = state.result = Fitter(db, settings).fit(sketch, "sketchfit-ui")
+    state.files = write_downloads(sketch, state.result, Path(out_dir or tempfile.mkdtemp(prefix="sketchfit-")))
     return state
 
 
 def choose_alternative(state: UIState, index: int, out_dir: str | None = None) -> UIState:
-    """Make depth alternative ``index`` (0 = the fitted pose) the result; rewrites the downloads."""
-    if state is None or state.result is None:
+    """Show depth alternative ``index`` (0: the fitted pose; i: the fit's i-th alternative);
+    rewrites the downloads."""
+    if state is None or state.fit is None:
         raise SketchfitError("fit a pose first")
-    alts = state.result.get("alternatives") or []
-    if not 0 <= index < len(alts):
+    fit = state.fit
+    if not 0 <= index <= len(fit.alternatives):
         raise SketchfitError(f"no alternative {index}")
-    a = alts[index]
-    pose = dict(state.result["pose"], joints_camera=a["joints_camera"], joints_canvas=a["joints_canvas"],
-                joint_rotations=a["joint_rotations"], root_orientation=a["joint_rotations"][0])
-    state.result = dict(state.result, pose=pose, score=a["score"], chosen_alternative=index)
+    if index == 0:
+        state.result = fit
+    else:
+        a = fit.alternatives[index - 1]
+        state.result = dataclasses.replace(fit, pose=a.pose, score=a.score, chosen_alternative=index)
     folder = Path(out_dir or tempfile.mkdtemp(prefix="sketchfit-"))
     state.files = write_downloads(current_sketch(state), state.result, folder)
     return state
 
 
-def write_downloads(sketch: Sketch, result: dict, folder: Path) -> dict[str, str]:
+def write_downloads(sketch: Sketch, result: FitResult, folder: Path) -> dict[str, str]:
     folder.mkdir(parents=True, exist_ok=True)
     files = {
-        "bvh": str(write_bvh(folder / "pose.bvh", np.asarray(result["pose"]["joint_rotations"]))),
-        "glb": str(write_glb(folder / "pose.glb", np.asarray(result["pose"]["joints_camera"]))),
-        "result": str(write_json(folder / "pose.result.json", result)),
+        "bvh": str(write_bvh(folder / "pose.bvh", result.pose.joint_rotations)),
+        "glb": str(write_glb(folder / "pose.glb", result.pose.joints_camera)),
+        "result": str(write_json(folder / "pose.result.json", result.to_json())),
         "sketch": str(write_atomic(folder / "sketch.json", dumps_sketch(sketch))),
     }
     return files
 
 
 def thumbnails(state: UIState, size: int = 160) -> list:
-    """PIL images of the depth alternatives seen from the side (their difference is depth)."""
+    """PIL images of the fitted pose and its depth alternatives, front and side (their
+    difference is depth)."""
     from PIL import Image, ImageDraw
 
+    fit = state.fit if state is not None else None
+    if fit is None:
+        return []
+    poses = [(fit.pose, fit.score, ())] + [(a.pose, a.score, a.flipped) for a in fit.alternatives]
     out = []
-    for a in (state.result or {}).get("alternatives", []):
-        j = np.asarray(a["joints_camera"])
+    for pose, score, flipped in poses:
+        j = pose.joints_camera
         img = Image.new("RGB", (size, size), "white")
         d = ImageDraw.Draw(img)
         # front view (x, y) on the left half, side view (z, y) on the right half
         s = size * 0.45 / max(1e-6, float(np.ptp(j[:, 1])) or 1.0)
-        for half, (ax, sign) in enumerate(((0, 1.0), (2, 1.0))):
+        for half, ax in enumerate((0, 2)):
             cx = size * (0.25 + 0.5 * half)
             for k, (_, chain) in enumerate(sk.PARTS):
-                pts = [(cx + sign * s * j[sk.JOINT_INDEX[c], ax], size * 0.5 - s * j[sk.JOINT_INDEX[c], 1])
-                       for c in chain]
-                d.line(pts, fill=("#222", "#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b")[k],
-                       width=2)
-        d.text((3, 3), f"{a['score']:.3f} {'+'.join(a['flipped']) or 'fit'}", fill=(0, 0, 0))
+                pts = [(cx + s * j[sk.JOINT_INDEX[c], ax], size * 0.5 - s * j[sk.JOINT_INDEX[c], 1]) for c in chain]
+                d.line(pts, fill=PART_HEX[k], width=2)
+        d.text((3, 3), f"{score:.3f} {'+'.join(flipped) or 'fit'}", fill=(0, 0, 0))
         out.append(img)
     return out
 
 
-def load_payload(text: bytes | str, serial: int) -> str:
-    """A sketch file's strokes as the page's ``load`` prop (JSON); raises SketchFormatError."""
+def load_payload(text: bytes | str, serial: int, canvas_px: int | None = None) -> str:
+    """A sketch file's strokes as the page's ``load`` prop (JSON); raises FormatError."""
     if isinstance(text, bytes):
         if len(text) > MAX_UPLOAD_BYTES:
             raise SketchfitError(f"the file is {len(text) / 2**20:.1f} MiB; a sketch may be at most "
                                  f"{MAX_UPLOAD_BYTES // 2**20} MiB")
         text = text.decode("utf-8", errors="replace")
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise SketchfitError(f"not a sketch file: not valid JSON ({e.msg}, line {e.lineno})") from None
-    sketch = parse_sketch(doc, "upload")
-    return sketch_payload(sketch, serial)
+    sketch = parse_sketch(parse_json(text, "upload", constants=True), "upload")
+    return sketch_payload(sketch, serial, canvas_px)
 
 
-def sketch_payload(sketch: Sketch, serial: int) -> str:
-    f = CANVAS_PX / max(sketch.canvas_width, sketch.canvas_height)
+def sketch_payload(sketch: Sketch, serial: int, canvas_px: int | None = None) -> str:
+    """A sketch's strokes as the page's ``load`` prop, scaled onto the page's canvas."""
+    f = (canvas_px or default_presets().canvas_px) / max(sketch.canvas_width, sketch.canvas_height)
     return json.dumps({"serial": serial, "strokes": [{"part": s.part, "points": (np.asarray(s.points) * f).round(2)
                                                       .tolist()} for s in sketch.strokes]})
 
@@ -248,6 +262,6 @@ def mirror_payload(state: UIState | None, serial: int) -> str:
     """The sketch mirrored left <-> right (fixed order: only with both sides of every pair drawn)."""
     sketch = current_sketch(state)
     try:
-        return sketch_payload(sketch.mirrored(allow_free_order=state.free), serial)
+        return sketch_payload(sketch.mirrored(allow_free_order=state.free), serial, state.presets.canvas_px)
     except ValueError as e:
         raise SketchfitError(f"{e} (or switch to free hand)") from None

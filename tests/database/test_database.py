@@ -29,7 +29,7 @@ from sketchfit.database.selection import (
 from sketchfit.database.store import load_database, save_database
 from sketchfit.database.table import DatabaseError
 from sketchfit.errors import ConfigError, SketchfitError
-from sketchfit.retrieval.session import RetrievalSession, fit_part_weights
+from sketchfit.retrieval import RetrievalSession, fit_part_weights
 
 
 @pytest.fixture(scope="module")

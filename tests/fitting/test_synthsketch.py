@@ -15,8 +15,8 @@ import torch
 from sketchfit.core import skeleton as sk
 from sketchfit.core.kinematics import forward_kinematics
 from sketchfit.core.pose import heading
-from sketchfit.errors import MotionFormatError, SketchfitError
-from sketchfit.fitting.evaluate import CSV_COLUMNS, ResultFormatError, score_results
+from sketchfit.errors import FormatError, MotionFormatError, SketchfitError
+from sketchfit.fitting.evaluate import CSV_COLUMNS, score_results
 from sketchfit.fitting.noise import NO_NOISE
 from sketchfit.fitting.synth import TRUTH_KEYS, ViewSampling, synthesize
 from sketchfit.formats.sketch import load_sketch
@@ -299,7 +299,7 @@ def test_broken_result_file_is_named(tmp_path, breakage, key):
     p = tmp_path / "res" / "a.result.json"
     p.parent.mkdir()
     p.write_text(doc if isinstance(doc, str) else json.dumps(doc))
-    with pytest.raises(ResultFormatError, match=r"a\.result\.json: " + key) as e:
+    with pytest.raises(FormatError, match=r"a\.result\.json: " + key) as e:
         score_results(p.parent, tmp_path / "truth")
     assert isinstance(e.value, SketchfitError)
 

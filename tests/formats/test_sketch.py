@@ -19,7 +19,7 @@ import torch
 
 from sketchfit.core.skeleton import PART_MIRROR, PART_NAMES
 from sketchfit.descriptor.softbin import check_polyline
-from sketchfit.errors import SketchfitError, SketchFormatError
+from sketchfit.errors import FormatError, SketchfitError
 from sketchfit.formats.sketch import (
     MAX_FILE_BYTES,
     MAX_POINTS_PER_STROKE,
@@ -59,7 +59,7 @@ def write_doc(tmp_path: Path, doc, name: str = "walk_03.json") -> Path:
 
 def load_error(tmp_path: Path, doc, name: str = "walk_03.json") -> str:
     p = write_doc(tmp_path, doc, name)
-    with pytest.raises(SketchFormatError) as info:
+    with pytest.raises(FormatError) as info:
         load_sketch(p)
     msg = str(info.value)
     assert msg.startswith(f"{p}: "), msg  # every error names the file first
@@ -126,7 +126,7 @@ def test_invalid_dict_does_not_clobber(tmp_path):
     before = p.read_bytes()
     bad = base_doc(2)
     bad["strokes"][1]["part"] = "arm_l"
-    with pytest.raises(SketchFormatError, match=r"s\.json: strokes\[1\]\.part: expected 'shoulder_l'"):
+    with pytest.raises(FormatError, match=r"s\.json: strokes\[1\]\.part: expected 'shoulder_l'"):
         save_sketch(bad, p)
     assert p.read_bytes() == before
     assert sorted(os.listdir(tmp_path)) == ["s.json"]
@@ -141,14 +141,14 @@ def test_failed_replace_keeps_old_file_and_removes_temp(tmp_path, monkeypatch):
         raise PermissionError(13, "Permission denied")
 
     monkeypatch.setattr(os, "replace", broken_replace)  # the atomic writer renames through os.replace
-    with pytest.raises(SketchFormatError, match=r"s\.json: cannot write: Permission denied"):
+    with pytest.raises(FormatError, match=r"s\.json: cannot write: Permission denied"):
         save_sketch(base_sketch(7), p)
     assert p.read_bytes() == before
     assert sorted(os.listdir(tmp_path)) == ["s.json"]
 
 
 def test_save_into_missing_folder(tmp_path):
-    with pytest.raises(SketchFormatError, match="cannot write"):
+    with pytest.raises(FormatError, match="cannot write"):
         save_sketch(base_sketch(1), tmp_path / "nope" / "s.json")
 
 
@@ -228,7 +228,7 @@ def test_file_errors(tmp_path, mutate, expected):
 
 def test_error_attributes(tmp_path):
     doc = _set("strokes[2].points[5][0]", math.nan)(base_doc())
-    with pytest.raises(SketchFormatError) as info:
+    with pytest.raises(FormatError) as info:
         load_sketch(write_doc(tmp_path, doc))
     e = info.value
     assert isinstance(e, SketchfitError)
@@ -281,7 +281,7 @@ def test_bad_json(tmp_path, text, expected):
 def test_not_utf8(tmp_path):
     p = tmp_path / "latin1.json"
     p.write_bytes(b'{"category": "d\xe9j\xe0"}')
-    with pytest.raises(SketchFormatError, match=r"latin1\.json: not UTF-8 text \(byte 15\)"):
+    with pytest.raises(FormatError, match=r"latin1\.json: not UTF-8 text \(byte 15\)"):
         load_sketch(p)
 
 
@@ -295,22 +295,22 @@ def test_large_file_refused_before_parsing(tmp_path):
     p = tmp_path / "huge.json"
     with p.open("wb") as f:
         f.truncate(MAX_FILE_BYTES + 1)  # sparse: no 20 MiB actually written
-    with pytest.raises(SketchFormatError, match=r"huge\.json: file of 20\.0 MiB is larger than the 20 MiB"):
+    with pytest.raises(FormatError, match=r"huge\.json: file of 20\.0 MiB is larger than the 20 MiB"):
         load_sketch(p)
 
 
 def test_missing_file_and_folder(tmp_path):
-    with pytest.raises(SketchFormatError, match=r"nope\.json: no such sketch file"):
+    with pytest.raises(FormatError, match=r"nope\.json: no such sketch file"):
         load_sketch(tmp_path / "nope.json")
-    with pytest.raises(SketchFormatError, match="is a folder"):
+    with pytest.raises(FormatError, match="is a folder"):
         load_sketch(tmp_path)
 
 
 def test_parse_sketch_names_its_source():
     doc = _set("strokes[1].part", "arm_l")(base_doc())
-    with pytest.raises(SketchFormatError, match=r"^ui upload: strokes\[1\]\.part: expected 'shoulder_l'"):
+    with pytest.raises(FormatError, match=r"^ui upload: strokes\[1\]\.part: expected 'shoulder_l'"):
         parse_sketch(doc, "ui upload")
-    with pytest.raises(SketchFormatError, match=r"^strokes\[1\]\.part: "):
+    with pytest.raises(FormatError, match=r"^strokes\[1\]\.part: "):
         parse_sketch(doc)
     assert parse_sketch(base_doc()) == base_sketch()
 
@@ -339,22 +339,22 @@ def test_stroke_record():
     ([[0.0, 0.0], [1.0, 1.0], [np.nan, 1.0]], "points[2]: NaN is not a finite coordinate"),
 ])
 def test_stroke_errors(points, expected):
-    with pytest.raises(SketchFormatError) as info:
+    with pytest.raises(FormatError) as info:
         Stroke("trunk", points)
     assert str(info.value).startswith(expected), str(info.value)
 
 
 def test_sketch_constructor_errors():
     t = Stroke("trunk", stroke_points(0))
-    with pytest.raises(SketchFormatError, match=r"^canvas_width: canvas size must lie in 1 \.\. 10000 px, got -5"):
+    with pytest.raises(FormatError, match=r"^canvas_width: canvas size must lie in 1 \.\. 10000 px, got -5"):
         Sketch(-5, 720, (t,))
-    with pytest.raises(SketchFormatError, match=r"^canvas_height: expected a whole number of pixels, got 720\.5"):
+    with pytest.raises(FormatError, match=r"^canvas_height: expected a whole number of pixels, got 720\.5"):
         Sketch(720, 720.5, (t,))
-    with pytest.raises(SketchFormatError, match=r"^strokes\[1\]: expected a Stroke, got an object"):
+    with pytest.raises(FormatError, match=r"^strokes\[1\]: expected a Stroke, got an object"):
         Sketch(720, 720, (t, {"part": "shoulder_l"}))
-    with pytest.raises(SketchFormatError, match=r"^strokes: a sketch holds 1 to 7 strokes .* got none"):
+    with pytest.raises(FormatError, match=r"^strokes: a sketch holds 1 to 7 strokes .* got none"):
         Sketch(720, 720, ())
-    with pytest.raises(SketchFormatError, match=r"^strokes\[0\]\.points\[0\]: \(100, 100\) lies more than"):
+    with pytest.raises(FormatError, match=r"^strokes\[0\]\.points\[0\]: \(100, 100\) lies more than"):
         Sketch(40, 40, (t,))  # the stroke fits a 720 canvas, not a 40 px one
     assert Sketch(720, 720, [t]).strokes == (t,)  # a list is stored as a tuple
     assert Sketch(np.int64(720), 720, (t,)).canvas_width == 720
@@ -366,7 +366,7 @@ def test_bounds_agree_with_check_polyline():
     Sketch(w, w, (Stroke("trunk", edge),))
     check_polyline(torch.tensor(edge, dtype=torch.float64), canvas_px=w)
     beyond = [[-w - 0.01, 0.0], [0.0, 0.0]]
-    with pytest.raises(SketchFormatError):
+    with pytest.raises(FormatError):
         Sketch(w, w, (Stroke("trunk", beyond),))
     with pytest.raises(ValueError):
         check_polyline(torch.tensor(beyond), canvas_px=w)
@@ -374,7 +374,7 @@ def test_bounds_agree_with_check_polyline():
 
 def test_non_square_canvas_bounds_per_axis():
     Sketch(100, 400, (Stroke("trunk", [[0.0, 800.0], [200.0, -400.0]]),))  # each axis by its own size
-    with pytest.raises(SketchFormatError, match=r"lies more than a canvas size outside the 100x400 canvas "
+    with pytest.raises(FormatError, match=r"lies more than a canvas size outside the 100x400 canvas "
                                                 r"\(x must lie in \[-100, 200\], y in \[-400, 800\]\)"):
         Sketch(100, 400, (Stroke("trunk", [[0.0, 0.0], [201.0, 0.0]]),))
 
@@ -389,14 +389,14 @@ def test_free_order():
     assert sk.parts == ("leg_l", None, None, "trunk") and sk.next_part is None
     sk = sk.with_stroke(Stroke("arm_r", pts))
     assert sk.without_last().parts == ("leg_l", None, None, "trunk")
-    with pytest.raises(SketchFormatError,
+    with pytest.raises(FormatError,
                        match=r"^strokes\[5\]\.part: part 'leg_l' is drawn twice \(first as strokes\[0\]\)"):
         sk.with_stroke(Stroke("leg_l", pts))
-    with pytest.raises(SketchFormatError, match=r"got 8"):
+    with pytest.raises(FormatError, match=r"got 8"):
         Sketch(720, 720, tuple(Stroke(None, pts) for _ in range(8)), free_order=True)
-    with pytest.raises(SketchFormatError, match=r"^part: unknown part '\?' \(write null"):
+    with pytest.raises(FormatError, match=r"^part: unknown part '\?' \(write null"):
         Stroke("?", pts)
-    with pytest.raises(SketchFormatError, match=r"^free_order: expected true or false, got the string 'yes'"):
+    with pytest.raises(FormatError, match=r"^free_order: expected true or false, got the string 'yes'"):
         Sketch(720, 720, (Stroke("trunk", pts),), free_order="yes")
 
 
@@ -419,9 +419,9 @@ def test_build_up_and_undo():
         sk = sk.with_stroke(Stroke(sk.next_part, stroke_points(k)))
     assert sk == base_sketch() and sk.next_part is None
     assert sk.without_last() == base_sketch(6)
-    with pytest.raises(SketchFormatError, match=r"^strokes: a sketch holds 1 to 7 strokes \(one per part\), got 8"):
+    with pytest.raises(FormatError, match=r"^strokes: a sketch holds 1 to 7 strokes \(one per part\), got 8"):
         sk.with_stroke(Stroke("trunk", stroke_points(0)))
-    with pytest.raises(SketchFormatError, match=r"^strokes\[2\]\.part: expected 'shoulder_r'"):
+    with pytest.raises(FormatError, match=r"^strokes\[2\]\.part: expected 'shoulder_r'"):
         base_sketch(2).with_stroke(Stroke("arm_l", stroke_points(3)))
     with pytest.raises(ValueError, match="cannot undo the only stroke"):
         base_sketch(1).without_last()
@@ -438,7 +438,7 @@ def test_translated_and_scaled_golden():
             sk.scaled(bad)
     with pytest.raises(ValueError, match="translation must be finite"):
         sk.translated(math.nan, 0)
-    with pytest.raises(SketchFormatError, match="lies more than a canvas size outside"):
+    with pytest.raises(FormatError, match="lies more than a canvas size outside"):
         sk.translated(1000, 0)
 
 

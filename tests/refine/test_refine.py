@@ -1,8 +1,11 @@
-"""Pose refinement (sketchfit.refine.pipeline): PSO, gradient polish, freezing, limits, depth alternatives, bad input.
+"""Pose refinement (sketchfit.refine): the PSO and polish stages, methods as stage sequences,
+freezing, limits, depth alternatives, bad input; and the step from retrieved candidates to a
+refined pose (sketchfit.fitting.fitter.refine_candidates).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -10,17 +13,52 @@ import torch
 from conftest import draw_entry
 
 from sketchfit.core import skeleton as sk
+from sketchfit.core.pose import clamp_pose, pose_limits
+from sketchfit.database.poses import entry_poses
 from sketchfit.errors import SketchfitError
+from sketchfit.fitting.fitter import objective_for, refine_candidates
 from sketchfit.formats.records import Candidate
-from sketchfit.refine import pipeline as R
-from sketchfit.retrieval.session import RetrievalSession
+from sketchfit.refine import PSO, Polish, RefineConfig, Seeds, SketchObjective, depth_alternatives, free_mask
+from sketchfit.refine.depth import LIMBS
+from sketchfit.render.frames import CanvasFrame
+from sketchfit.retrieval import RetrievalSession
 
 J = sk.JOINT_INDEX
-LO, HI = R.pose_limits()
+LO, HI = pose_limits()
 RANGED = HI > LO  # (16, 3) the angles with a range
 TOL = 1e-12
 #: light settings: the tests share a 2-core machine
-FAST = R.RefineConfig(particles=8, iterations=6, grad_steps=12, freeze_threshold=None)
+_PSO_KEYS = {f.name for f in dataclasses.fields(PSO)}
+_POLISH_KEYS = {"grad_steps": "steps", "lr": "lr", "prior_weight": "prior_weight", "chamfer_weight": "chamfer_weight"}
+
+
+def make_config(**kw) -> RefineConfig:
+    """A RefineConfig from flat keywords: the swarm's, the polish's (``grad_steps`` its steps) and the rest."""
+    pso = {k: kw.pop(k) for k in list(kw) if k in _PSO_KEYS}
+    polish = {_POLISH_KEYS[k]: kw.pop(k) for k in list(kw) if k in _POLISH_KEYS}
+    return RefineConfig(pso=PSO(**pso), polish=Polish(**polish), **kw)
+
+
+def run_pso(objective, seeds: torch.Tensor, config: RefineConfig = RefineConfig(), free=None, budget=None):
+    """The swarm stage from ``seeds`` (the first is the start), its generator seeded by ``config.seed``."""
+    return config.pso(objective, Seeds.of(seeds), free, torch.Generator().manual_seed(config.seed), budget)
+
+
+def run_polish(objective, start: torch.Tensor, config: RefineConfig = RefineConfig(), free=None, prior_poses=None):
+    """The polish stage from ``start``; without ``prior_poses`` there is no prior term."""
+    polish = config.polish if prior_poses is not None else dataclasses.replace(config.polish, prior_weight=0.0)
+    return polish(objective, Seeds(start, prior_poses if prior_poses is not None else start[None]), free, None, None)
+
+
+def fit(db, strokes, cands, method="pso+grad", config: RefineConfig = RefineConfig(), **kw):
+    return refine_candidates(db, strokes, cands, method, config, **kw)[0]
+
+
+def candidate_pose(db, c) -> torch.Tensor:
+    return entry_poses(db, [c.entry if isinstance(c, Candidate) else int(c)])[0]
+
+
+FAST = make_config(particles=8, iterations=6, grad_steps=12, freeze_threshold=None)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -124,18 +162,18 @@ def test_pso_converges_on_a_toy_objective():
     assert within(target)
     g = torch.Generator().manual_seed(1)
     step = torch.where(torch.rand(3, 16, 3, generator=g, dtype=torch.float64) < 0.5, -0.6, 0.6).double()
-    seeds = R.clamp_pose(target + step)
+    seeds = clamp_pose(target + step)
     start = dist(seeds, target)
     assert float(start.min()) > 2.0  # the seeds are far from the optimum
-    cfg = R.RefineConfig(particles=16, iterations=200, seed=0)  # 25 free angles: a ring swarm needs a while
-    r = R.pso(toy(target), seeds, cfg)
+    cfg = make_config(particles=16, iterations=200, seed=0)  # 25 free angles: a ring swarm needs a while
+    r = run_pso(toy(target), seeds, cfg)
     assert float(dist(r.pose, target)) < 0.1 * float(start.min())
     assert r.score > float(toy(target)(seeds).max())
     assert r.score == pytest.approx(float(toy(target)(r.pose[None])[0]), abs=1e-12)
     h = torch.tensor(r.history)
-    assert len(r.history) == cfg.iterations + 1 and bool((h[1:] >= h[:-1]).all())
+    assert len(r.history) == cfg.pso.iterations + 1 and bool((h[1:] >= h[:-1]).all())
     assert r.history[-1] == r.score and r.history[-1] > r.history[0]
-    assert r.evaluations == cfg.particles * (cfg.iterations + 1) and r.nan_evaluations == 0
+    assert r.evaluations == cfg.pso.particles * (cfg.pso.iterations + 1) and r.nan_evaluations == 0
     assert within(r.pose)
 
 
@@ -149,7 +187,7 @@ def test_pso_particles_follow_the_best_of_their_ring():
     seeds = target + offsets[:, None, None] * direction * RANGED
     assert within(seeds)
     rec = Recorder(toy(target))
-    R.pso(rec, seeds, R.RefineConfig(particles=6, iterations=1, inertia=0.0, c1=0.0, c2=1.0, velocity_clamp=None))
+    run_pso(rec, seeds, make_config(particles=6, iterations=1, inertia=0.0, c1=0.0, c2=1.0, velocity_clamp=None))
     x0, x1, f0 = rec.inputs[0], rec.inputs[1], rec.outputs[0]
     assert torch.equal(x0, seeds)
     n = 6
@@ -173,9 +211,9 @@ def test_nearest_topology_follows_the_best_of_the_particles_nearest_in_angle_spa
     g = torch.Generator().manual_seed(9)
     seeds = target + offsets[:, None, None] * torch.randn(6, 16, 3, generator=g, dtype=torch.float64).sign() * RANGED
     rec = Recorder(toy(target))
-    cfg = R.RefineConfig(particles=6, iterations=1, inertia=0.0, c1=0.0, c2=1.0, velocity_clamp=None,
+    cfg = make_config(particles=6, iterations=1, inertia=0.0, c1=0.0, c2=1.0, velocity_clamp=None,
                          topology="nearest", neighbours=3)
-    R.pso(rec, seeds, cfg)
+    run_pso(rec, seeds, cfg)
     x0, x1, f0 = rec.inputs[0], rec.inputs[1], rec.outputs[0]
     flat = x0.reshape(6, -1)
     differs = 0
@@ -190,7 +228,7 @@ def test_nearest_topology_follows_the_best_of_the_particles_nearest_in_angle_spa
             assert torch.equal(x1[i], x0[i])
     assert differs > 0  # the case tells the two topologies apart
     with pytest.raises(ValueError, match="topology"):
-        R.RefineConfig(topology="star")
+        make_config(topology="star")
 
 
 def test_reflect_bounces_off_the_bound_where_clamp_stops_on_it():
@@ -201,7 +239,7 @@ def test_reflect_bounces_off_the_bound_where_clamp_stops_on_it():
     runs = {}
     for limits in ("clamp", "reflect"):
         rec = Recorder(toy(target))
-        R.pso(rec, seeds, R.RefineConfig(particles=2, iterations=1, inertia=0.0, c1=0.0, c2=2.0, velocity_clamp=None,
+        run_pso(rec, seeds, make_config(particles=2, iterations=1, inertia=0.0, c1=0.0, c2=2.0, velocity_clamp=None,
                                          limits=limits))
         runs[limits] = rec.inputs[1][0]  # particle 0 after one step
     clamp, reflect = runs["clamp"], runs["reflect"]
@@ -218,9 +256,9 @@ def test_reflect_bounces_off_the_bound_where_clamp_stops_on_it():
 def test_every_particle_stays_within_the_joint_limits(limits):
     """A target beyond the bounds presses the swarm onto them; no particle may cross."""
     target = HI + 1.0  # out of reach: the swarm piles up at the upper bounds
-    seeds = R.clamp_pose(LO + (HI - LO) * torch.tensor([0.2, 0.5, 0.8], dtype=torch.float64)[:, None, None])
+    seeds = clamp_pose(LO + (HI - LO) * torch.tensor([0.2, 0.5, 0.8], dtype=torch.float64)[:, None, None])
     rec = Recorder(toy(target))
-    r = R.pso(rec, seeds, R.RefineConfig(particles=10, iterations=25, velocity_clamp=None, limits=limits, seed=2))
+    r = run_pso(rec, seeds, make_config(particles=10, iterations=25, velocity_clamp=None, limits=limits, seed=2))
     xs = torch.cat(rec.inputs)
     assert xs.shape[0] == 10 * 26
     assert within(xs)
@@ -231,12 +269,12 @@ def test_every_particle_stays_within_the_joint_limits(limits):
 
 def test_swarm_on_a_sketch_stays_within_the_joint_limits(db, case):
     strokes, cands = case
-    obj = R.objective_for(db, strokes, cands[0])
-    seeds = torch.stack([R.candidate_pose(db, c) for c in cands])
+    obj = objective_for(db, strokes, cands[0])
+    seeds = torch.stack([candidate_pose(db, c) for c in cands])
     for limits in ("clamp", "reflect"):
         rec = Recorder(obj)
         with torch.no_grad():
-            R.pso(rec, seeds, R.RefineConfig(particles=6, iterations=4, velocity_clamp=None, inertia=1.0,
+            run_pso(rec, seeds, make_config(particles=6, iterations=4, velocity_clamp=None, inertia=1.0,
                                              limits=limits, init_spread_deg=60.0))
         assert within(torch.cat(rec.inputs))
 
@@ -245,15 +283,15 @@ def test_swarm_on_a_sketch_stays_within_the_joint_limits(db, case):
                                            ("pso", "reflect"), ("pso+grad", "reflect")])
 def test_refined_poses_respect_the_joint_limits(db, case, method, limits):
     strokes, cands = case
-    cfg = R.RefineConfig(particles=8, iterations=6, grad_steps=8, lr=0.2, freeze_threshold=None, limits=limits,
+    cfg = make_config(particles=8, iterations=6, grad_steps=8, lr=0.2, freeze_threshold=None, limits=limits,
                          velocity_clamp=None, init_spread_deg=40.0)
-    r = R.refine(db, strokes, cands, method, cfg)
+    r = fit(db, strokes, cands, method, cfg)
     assert r.method == method
     assert within(r.pose) and torch.isfinite(r.pose).all()
     assert r.score >= r.start_score
     h = torch.tensor(r.history)
     assert bool((h[1:] >= h[:-1]).all())
-    obj = R.objective_for(db, strokes, cands[0])
+    obj = objective_for(db, strokes, cands[0])
     with torch.no_grad():
         assert r.score == pytest.approx(float(obj(r.pose[None])[0]), abs=1e-12)
         assert torch.allclose(r.joints_canvas, obj.pixels(r.pose[None])[0], atol=1e-9)
@@ -261,7 +299,7 @@ def test_refined_poses_respect_the_joint_limits(db, case, method, limits):
 
 def test_candidate_poses_are_within_the_limits(db):
     for e in range(0, db.num_entries, 41):
-        assert within(R.candidate_pose(db, e))
+        assert within(candidate_pose(db, e))
 
 
 # ----------------------------------------------------------------------------- determinism
@@ -270,10 +308,10 @@ def test_candidate_poses_are_within_the_limits(db):
 @pytest.mark.parametrize("method", ["pso", "pso+grad"])
 def test_same_seed_same_pose_other_seed_other_pose(db, case, method):
     strokes, cands = case
-    cfg = R.RefineConfig(particles=8, iterations=5, grad_steps=5, freeze_threshold=None, init_spread_deg=15.0, seed=3)
-    a = R.refine(db, strokes, cands, method, cfg)
-    b = R.refine(db, strokes, cands, method, cfg)
-    c = R.refine(db, strokes, cands, method, R.RefineConfig(**{**cfg.__dict__, "seed": 4}))
+    config = make_config(particles=8, iterations=5, grad_steps=5, freeze_threshold=None, init_spread_deg=15.0, seed=3)
+    a = fit(db, strokes, cands, method, config)
+    b = fit(db, strokes, cands, method, config)
+    c = fit(db, strokes, cands, method, dataclasses.replace(config, seed=4))
     assert a.score > a.start_score  # the search moved away from the seed pose
     assert torch.equal(a.pose, b.pose) and a.score == b.score and a.history == b.history
     assert not torch.equal(a.pose, c.pose)
@@ -292,23 +330,23 @@ def test_pso_keeps_frozen_angles_bit_identical(db, case):
     strokes, cands = case
     free = arm_l_free()
     g = torch.Generator().manual_seed(5)
-    seed = R.clamp_pose(LO + (HI - LO) * torch.rand(16, 3, generator=g, dtype=torch.float64))  # odd values
+    seed = clamp_pose(LO + (HI - LO) * torch.rand(16, 3, generator=g, dtype=torch.float64))  # odd values
     target = LO + (HI - LO) * 0.5
     for limits in ("clamp", "reflect"):
         rec = Recorder(toy(target))
-        r = R.pso(rec, seed[None], R.RefineConfig(particles=8, iterations=10, limits=limits), free)
+        r = run_pso(rec, seed[None], make_config(particles=8, iterations=10, limits=limits), free)
         assert torch.equal(r.pose[~free], seed[~free])
         assert (r.pose[free] != seed[free]).all()
         for x in rec.inputs:  # every particle, every iteration
             assert torch.equal(x[:, ~free], seed[~free].expand(x.shape[0], -1))
     # several seeds: every particle holds the best (first) seed's frozen angles, so that the
     # parts it matches well stay matched whichever particle wins
-    seeds = torch.stack([R.candidate_pose(db, c) for c in cands[:3]])
+    seeds = torch.stack([candidate_pose(db, c) for c in cands[:3]])
     assert not torch.equal(seeds[1][~free], seeds[0][~free])
-    obj = R.objective_for(db, strokes, cands[0])
+    obj = objective_for(db, strokes, cands[0])
     rec = Recorder(obj)
     with torch.no_grad():
-        r = R.pso(rec, seeds, R.RefineConfig(particles=7, iterations=4, init_spread_deg=20.0), free)
+        r = run_pso(rec, seeds, make_config(particles=7, iterations=4, init_spread_deg=20.0), free)
     for x in rec.inputs:
         assert torch.equal(x[:, ~free], seeds[0][~free].expand(x.shape[0], -1))
     assert torch.equal(r.pose[~free], seeds[0][~free])
@@ -316,10 +354,10 @@ def test_pso_keeps_frozen_angles_bit_identical(db, case):
 
 def test_polish_keeps_frozen_angles_bit_identical(db, case):
     strokes, cands = case
-    obj = R.objective_for(db, strokes, cands[0])
-    start = R.candidate_pose(db, cands[1])
+    obj = objective_for(db, strokes, cands[0])
+    start = candidate_pose(db, cands[1])
     free = arm_l_free()
-    r = R.polish(obj, start, R.RefineConfig(grad_steps=15, lr=0.05), free, start[None])
+    r = run_polish(obj, start, make_config(grad_steps=15, lr=0.05), free, start[None])
     assert torch.equal(r.pose[~free], start[~free])
     assert (r.pose[free] != start[free]).any()
     assert r.score > float(obj(start[None])[0])
@@ -331,18 +369,18 @@ def bad_arm_sketch(db, e: int = 300) -> dict[int, torch.Tensor]:
     return strokes
 
 
-def entry_objective(db, strokes: dict, scale: float = 1.0, offset=(0.0, 0.0)) -> R.SketchObjective:
+def entry_objective(db, strokes: dict, scale: float = 1.0, offset=(0.0, 0.0)) -> SketchObjective:
     """The objective in the frame draw_entry put entry e in (no retrieval)."""
-    return R.SketchObjective(strokes, (360.0 + offset[0], 360.0 + offset[1]), scale * db.frame.radius_px,
-                             cfg=db.arp)
+    return SketchObjective(strokes, CanvasFrame(centre_px=(360.0 + offset[0], 360.0 + offset[1]), scale=scale,
+                                                image=db.frame), arp=db.arp)
 
 
 def test_free_mask_freezes_the_joints_of_parts_that_match(db):
     obj = entry_objective(db, bad_arm_sketch(db))
-    start = R.candidate_pose(db, 300)
+    start = candidate_pose(db, 300)
     scores = dict(zip(obj.parts, obj.part_scores(start[None])[0].tolist()))
     assert scores[3] < 0.9 and all(s >= 0.9 for k, s in scores.items() if k != 3)  # precondition
-    m = R.free_mask(obj, start, 0.9)
+    m = free_mask(obj, start, 0.9)
     # moving only well-matched parts: frozen
     for name in ("elbow_r", "shoulder_r", "neck", "hip_l", "knee_l", "hip_r", "knee_r"):
         assert not m[J[name]].any(), name
@@ -351,23 +389,23 @@ def test_free_mask_freezes_the_joints_of_parts_that_match(db):
         assert torch.equal(m[J[name]], RANGED[J[name]]), name
     assert not m[~RANGED].any()
     # a threshold everything passes freezes everything; one nothing passes frees every ranged angle
-    assert not R.free_mask(obj, start, -1.0).any()
-    assert torch.equal(R.free_mask(obj, start, 1.5), RANGED)
+    assert not free_mask(obj, start, -1.0).any()
+    assert torch.equal(free_mask(obj, start, 1.5), RANGED)
 
 
 def test_free_mask_without_threshold_frees_every_joint_of_a_drawn_part(db):
     strokes = dict(enumerate(draw_entry(db, 300)))
-    start = R.candidate_pose(db, 300)
-    assert torch.equal(R.free_mask(entry_objective(db, strokes), start, None), RANGED)
+    start = candidate_pose(db, 300)
+    assert torch.equal(free_mask(entry_objective(db, strokes), start, None), RANGED)
     # only the trunk and the shoulder lines drawn: arms and legs move nothing drawn
     part = entry_objective(db, {k: strokes[k] for k in (0, 1, 2)})
-    m = R.free_mask(part, start, None)
+    m = free_mask(part, start, None)
     for name in ("pelvis", "chest", "neck"):
         assert torch.equal(m[J[name]], RANGED[J[name]]), name
     for name in ("shoulder_l", "shoulder_r", "elbow_l", "elbow_r", "hip_l", "hip_r", "knee_l", "knee_r"):
         assert not m[J[name]].any(), name
     # legs only: the hips and knees are free, the arms and the upper body are not
-    legs = R.free_mask(entry_objective(db, {k: strokes[k] for k in (5, 6)}), start, None)
+    legs = free_mask(entry_objective(db, {k: strokes[k] for k in (5, 6)}), start, None)
     assert legs[[J["hip_l"], J["knee_l"], J["hip_r"], J["knee_r"], J["pelvis"]]].any(-1).all()
     assert not legs[[J["chest"], J["neck"], J["shoulder_l"], J["elbow_l"], J["shoulder_r"], J["elbow_r"]]].any()
 
@@ -375,12 +413,12 @@ def test_free_mask_without_threshold_frees_every_joint_of_a_drawn_part(db):
 def test_refine_holds_the_frozen_joints_of_the_seed(db):
     strokes = bad_arm_sketch(db)
     cands = [candidate_for(db, e) for e in (300, 1200, 2500)]
-    cfg = R.RefineConfig(particles=6, iterations=4, grad_steps=5, freeze_threshold=0.9)
-    obj = R.objective_for(db, strokes, cands[0])
-    seed = R.candidate_pose(db, cands[0])
-    free = R.free_mask(obj, seed, cfg.freeze_threshold)
+    cfg = make_config(particles=6, iterations=4, grad_steps=5, freeze_threshold=0.9)
+    obj = objective_for(db, strokes, cands[0])
+    seed = candidate_pose(db, cands[0])
+    free = free_mask(obj, seed, cfg.freeze_threshold)
     assert free.any() and (RANGED & ~free).any()  # some joints free, some frozen
-    r = R.refine(db, strokes, cands, "pso+grad", cfg)
+    r = fit(db, strokes, cands, "pso+grad", cfg)
     assert torch.equal(r.pose[~free], seed[~free])
     assert (r.pose[free] != seed[free]).any() and r.score > r.start_score  # the free ones did move
     movable = RANGED.any(-1)
@@ -392,33 +430,33 @@ def test_refine_holds_the_frozen_joints_of_the_seed(db):
 
 def test_polish_never_scores_below_its_start(db, case):
     strokes, cands = case
-    obj = R.objective_for(db, strokes, cands[0])
-    seeds = torch.stack([R.candidate_pose(db, c) for c in cands[:3]])
+    obj = objective_for(db, strokes, cands[0])
+    seeds = torch.stack([candidate_pose(db, c) for c in cands[:3]])
     g = torch.Generator().manual_seed(7)
-    perturbed = R.clamp_pose(seeds[0] + 0.4 * torch.randn(16, 3, generator=g, dtype=torch.float64))
-    random_pose = R.clamp_pose(LO + (HI - LO) * torch.rand(16, 3, generator=g, dtype=torch.float64))
-    settings = [R.RefineConfig(grad_steps=8),
+    perturbed = clamp_pose(seeds[0] + 0.4 * torch.randn(16, 3, generator=g, dtype=torch.float64))
+    random_pose = clamp_pose(LO + (HI - LO) * torch.rand(16, 3, generator=g, dtype=torch.float64))
+    settings = [make_config(grad_steps=8),
                 # overshoots, and other terms dominate the loss: the last step is not the best
-                R.RefineConfig(grad_steps=8, lr=0.5, prior_weight=5.0, chamfer_weight=1.0)]
+                make_config(grad_steps=8, lr=0.5, prior_weight=5.0, chamfer_weight=1.0)]
     for start in (seeds[0], seeds[2], perturbed, random_pose):
         with torch.no_grad():
             f0 = float(obj(start[None])[0])
         for cfg in settings:
-            r = R.polish(obj, start, cfg, prior_poses=seeds)
+            r = run_polish(obj, start, cfg, prior_poses=seeds)
             assert r.score >= f0
             assert within(r.pose)
             with torch.no_grad():
                 assert r.score == float(obj(r.pose[None])[0])
             h = torch.tensor(r.history)
-            assert h[0] == f0 and bool((h[1:] >= h[:-1]).all()) and len(r.history) <= cfg.grad_steps + 1
+            assert h[0] == f0 and bool((h[1:] >= h[:-1]).all()) and len(r.history) <= cfg.polish.steps + 1
 
 
 def test_refine_grad_scores_at_least_its_start(db, case):
     strokes, cands = case
     improved = []
-    for cfg in (R.RefineConfig(grad_steps=4, freeze_threshold=None),
-                R.RefineConfig(grad_steps=4, lr=0.5, prior_weight=5.0, freeze_threshold=None)):
-        r = R.refine(db, strokes, cands, "grad", cfg)
+    for cfg in (make_config(grad_steps=4, freeze_threshold=None),
+                make_config(grad_steps=4, lr=0.5, prior_weight=5.0, freeze_threshold=None)):
+        r = fit(db, strokes, cands, "grad", cfg)
         assert r.score >= r.start_score and math.isfinite(r.score)
         improved.append(r.score > r.start_score)
     assert improved[0]  # it does improve
@@ -434,10 +472,10 @@ def test_candidate_pose_projects_to_the_entry_stick_figure(db):
     assert len(entries) == 8
     for i, e in enumerate(entries):
         scale, centre = 0.7 + 0.15 * i, (300.0 + 11.0 * i, 420.0 - 9.0 * i)
-        obj = R.SketchObjective({0: torch.tensor([[0.0, 0.0], [1.0, 1.0]])}, centre, scale * db.frame.radius_px)
+        obj = SketchObjective({0: torch.tensor([[0.0, 0.0], [1.0, 1.0]])}, CanvasFrame(centre_px=centre, scale=scale))
         px = db.entry_pixels(e)[0]
         want = (px - px[J["pelvis"]]) * scale + torch.tensor(centre, dtype=torch.float64)
-        got = obj.pixels(R.candidate_pose(db, e)[None])[0]
+        got = obj.pixels(candidate_pose(db, e)[None])[0]
         assert float((got - want).norm(dim=-1).max()) < 1e-3, e
 
 
@@ -450,26 +488,26 @@ def test_candidates_and_top_score_match_the_session(db, e, scale, offset, n):
     for c in cands:
         if not in_limits(db, c.entry):
             continue
-        obj = R.objective_for(db, strokes, c)
+        obj = objective_for(db, strokes, c)
         px = db.entry_pixels(c.entry)[0]
         want = (px - px[J["pelvis"]]) * c.scale + torch.tensor(c.centre, dtype=torch.float64)
-        got = obj.pixels(R.candidate_pose(db, c)[None])[0]
+        got = obj.pixels(candidate_pose(db, c)[None])[0]
         assert float((got - want).norm(dim=-1).max()) < 1e-3, c.entry
-    top = R.objective_for(db, strokes, cands[0], weights=w)
+    top = objective_for(db, strokes, cands[0], weights=w)
     with torch.no_grad():
-        f = float(top(R.candidate_pose(db, cands[0])[None])[0])
+        f = float(top(candidate_pose(db, cands[0])[None])[0])
     # the session interpolates the stroke's descriptor between grid radii; the objective
     # describes it at the entry's own scale
     assert f == pytest.approx(cands[0].score / sum(w[:n]), abs=3e-3)
-    assert R.refine(db, strokes, cands, "none", weights=w).start_score == pytest.approx(f, abs=1e-12)
+    assert fit(db, strokes, cands, "none", weights=w).start_score == pytest.approx(f, abs=1e-12)
 
 
 def batch_case(db, case):
     strokes, cands = case
-    obj = R.objective_for(db, strokes, cands[0])
+    obj = objective_for(db, strokes, cands[0])
     g = torch.Generator().manual_seed(8)
-    base = torch.stack([R.candidate_pose(db, c) for c in cands[:3]])
-    poses = torch.cat([base, R.clamp_pose(base + 0.3 * torch.randn(base.shape, generator=g, dtype=torch.float64))])
+    base = torch.stack([candidate_pose(db, c) for c in cands[:3]])
+    poses = torch.cat([base, clamp_pose(base + 0.3 * torch.randn(base.shape, generator=g, dtype=torch.float64))])
     return obj, poses
 
 
@@ -488,7 +526,8 @@ def test_the_objective_is_batched(db, case):
             assert torch.allclose(obj(one.repeat(3, 1, 1)), obj(one).expand(3), atol=1e-12, rtol=0)
     assert float((batch[:, None] - batch[None]).abs().max()) > 0.01  # distinct poses, distinct scores
     assert torch.allclose(batch, parts @ obj.w, atol=1e-12) and float(batch.max()) <= 1.0 + 1e-9
-    assert obj.evaluations >= poses.shape[0] * 3
+    with pytest.raises(dataclasses.FrozenInstanceError):  # immutable: scoring counts nothing, changes nothing
+        obj.parts = ()
 
 
 def test_a_pose_scores_the_same_alone_and_in_a_batch(db, case):
@@ -513,7 +552,7 @@ def check_alternatives(obj, pose, alts, k, px_tol=3.0, z_min=0.01):
             assert limbs and s >= 0.97 * s0 and within(p)
             assert s == pytest.approx(float(obj(p[None])[0]), abs=1e-12)
             j, px = obj.joints(p[None])[0], obj.pixels(p[None])[0]
-            flipped = {J[n] for limb in limbs for n in R._LIMBS[[x[0] for x in R._LIMBS].index(limb)][2:]}
+            flipped = {J[n] for limb in limbs for n in LIMBS[[x[0] for x in LIMBS].index(limb)][2:]}
             others = [i for i in range(16) if i not in flipped]
             assert float((j[:, 2] - base_j[:, 2]).abs().max()) > z_min, limbs  # a different 3D pose
             assert float((px - base_px).norm(dim=-1).max()) < px_tol, limbs  # the same drawing
@@ -523,16 +562,16 @@ def check_alternatives(obj, pose, alts, k, px_tol=3.0, z_min=0.01):
 def test_depth_alternatives_keep_the_drawing_and_change_the_depth(db):
     strokes = dict(enumerate(draw_entry(db, 1200, 1.0, (10.0, -20.0))))
     cands = [candidate_for(db, 1200, 1.0, (10.0, -20.0))]
-    r = R.refine(db, strokes, cands, "none", alternatives=4)
-    assert torch.equal(r.pose, R.candidate_pose(db, 1200))
-    obj = R.objective_for(db, strokes, cands[0])
+    r = fit(db, strokes, cands, "none", alternatives=4)
+    assert torch.equal(r.pose, candidate_pose(db, 1200))
+    obj = objective_for(db, strokes, cands[0])
     check_alternatives(obj, r.pose, r.alternatives, 4)
-    alts = R.depth_alternatives(obj, r.pose, 3)
+    alts = depth_alternatives(obj, r.pose, 3)
     check_alternatives(obj, r.pose, alts, 3)
     # all 15 flips are tried; the score ratio keeps only those that still fit, best first
-    every = R.depth_alternatives(obj, r.pose, 16, min_score_ratio=0.0, max_shift_px=math.inf, min_depth_change_m=0.0)
+    every = depth_alternatives(obj, r.pose, 16, min_score_ratio=0.0, max_shift_px=math.inf, min_depth_change_m=0.0)
     assert len(every) == 16 and len({limbs for _, _, limbs in every}) == 16
-    kept = R.depth_alternatives(obj, r.pose, 16)
+    kept = depth_alternatives(obj, r.pose, 16)
     assert 2 <= len(kept) < 16 and all(s >= 0.97 * kept[0][1] for _, s, _ in kept)
     scores = [s for _, s, _ in kept[1:]]
     assert scores == sorted(scores, reverse=True)
@@ -541,20 +580,20 @@ def test_depth_alternatives_keep_the_drawing_and_change_the_depth(db):
 def test_depth_alternatives_k1_is_the_pose_alone(db):
     strokes = dict(enumerate(draw_entry(db, 1200)))
     obj = entry_objective(db, strokes)
-    assert len(R.depth_alternatives(obj, R.candidate_pose(db, 1200), 1, steps=5)) == 1
+    assert len(depth_alternatives(obj, candidate_pose(db, 1200), 1, steps=5)) == 1
 
 
 def test_depth_alternatives_are_never_the_pose_again(db):
     strokes = dict(enumerate(draw_entry(db, 4000)))
-    obj, pose = entry_objective(db, strokes), R.candidate_pose(db, 4000)
-    check_alternatives(obj, pose, R.depth_alternatives(obj, pose, 4), 4, px_tol=math.inf)
+    obj, pose = entry_objective(db, strokes), candidate_pose(db, 4000)
+    check_alternatives(obj, pose, depth_alternatives(obj, pose, 4), 4, px_tol=math.inf)
 
 
 @pytest.mark.parametrize("e", [300, 2500])
 def test_depth_alternatives_keep_the_drawing_within_a_few_pixels(db, e):
     strokes = dict(enumerate(draw_entry(db, e)))
-    obj, pose = entry_objective(db, strokes), R.candidate_pose(db, e)
-    check_alternatives(obj, pose, R.depth_alternatives(obj, pose, 4), 4, z_min=0.0)
+    obj, pose = entry_objective(db, strokes), candidate_pose(db, e)
+    check_alternatives(obj, pose, depth_alternatives(obj, pose, 4), 4, z_min=0.0)
 
 
 # ----------------------------------------------------------------------------- bad input
@@ -563,18 +602,18 @@ def test_depth_alternatives_keep_the_drawing_within_a_few_pixels(db, e):
 def test_an_empty_sketch_is_an_error(db, case):
     _, cands = case
     with pytest.raises(SketchfitError, match="no stroke"):
-        R.refine(db, {}, cands, "pso", FAST)
+        fit(db, {}, cands, "pso", FAST)
     with pytest.raises(SketchfitError, match="no stroke"):
-        R.SketchObjective({}, (360.0, 360.0), 240.0)
+        SketchObjective({}, CanvasFrame())
     with pytest.raises(SketchfitError, match="no retrieved candidates"):
-        R.refine(db, {0: draw_entry(db, 300)[0]}, [], "pso", FAST)
+        fit(db, {0: draw_entry(db, 300)[0]}, [], "pso", FAST)
 
 
 def test_one_stroke_is_enough(db):
     trunk = {0: draw_entry(db, 300, 1.0, (5.0, 5.0))[0]}
     cands = retrieve(db, trunk, k=5)
     for method in ("pso", "grad", "pso+grad"):
-        r = R.refine(db, trunk, cands, method, R.RefineConfig(particles=6, iterations=4, grad_steps=6))
+        r = fit(db, trunk, cands, method, make_config(particles=6, iterations=4, grad_steps=6))
         assert math.isfinite(r.score) and r.score >= r.start_score and within(r.pose)
         assert math.isfinite(r.part_scores[0]) and all(math.isnan(s) for s in r.part_scores[1:])
         assert {"elbow_l", "elbow_r", "knee_l", "knee_r", "hip_l", "shoulder_r"} <= set(r.frozen)
@@ -582,32 +621,34 @@ def test_one_stroke_is_enough(db):
 
 def test_bad_method_and_work_counts_are_value_errors(db, case):
     strokes, cands = case
-    for cfg in (R.RefineConfig(particles=0), R.RefineConfig(iterations=0)):
+    for cfg in (make_config(particles=0), make_config(iterations=0)):
         for method in ("pso", "pso+grad"):
             with pytest.raises(ValueError, match="PSO"):
-                R.refine(db, strokes, cands, method, cfg)
+                fit(db, strokes, cands, method, cfg)
     for method in ("grad", "pso+grad"):
-        with pytest.raises(ValueError, match="grad_steps"):
-            R.refine(db, strokes, cands, method, R.RefineConfig(particles=4, iterations=2, grad_steps=0))
+        with pytest.raises(ValueError, match="polish.steps"):
+            fit(db, strokes, cands, method, make_config(particles=4, iterations=2, grad_steps=0))
     with pytest.raises(ValueError, match="method"):
-        R.refine(db, strokes, cands, "annealing", FAST)
+        fit(db, strokes, cands, "annealing", FAST)
     with pytest.raises(ValueError, match="PSO"):
-        R.pso(toy(torch.zeros(16, 3, dtype=torch.float64)), torch.zeros(1, 16, 3, dtype=torch.float64),
-              R.RefineConfig(particles=0))
+        run_pso(toy(torch.zeros(16, 3, dtype=torch.float64)), torch.zeros(1, 16, 3, dtype=torch.float64),
+              make_config(particles=0))
     with pytest.raises(ValueError, match="seeds"):
-        R.pso(toy(torch.zeros(16, 3, dtype=torch.float64)), torch.zeros(0, 16, 3, dtype=torch.float64))
+        run_pso(toy(torch.zeros(16, 3, dtype=torch.float64)), torch.zeros(0, 16, 3, dtype=torch.float64))
     # "none" does no search: zero counts are fine there
-    r = R.refine(db, strokes, cands, "none", R.RefineConfig(particles=0, iterations=0, grad_steps=0))
-    assert torch.equal(r.pose, R.candidate_pose(db, cands[0])) and r.score == r.start_score
+    r = fit(db, strokes, cands, "none", make_config(particles=0, iterations=0, grad_steps=0))
+    assert torch.equal(r.pose, candidate_pose(db, cands[0])) and r.score == r.start_score
 
 
-@pytest.mark.parametrize("bad", [{"particles": -1}, {"iterations": -3}, {"grad_steps": -1}, {"particles": 2.5},
-                                 {"particles": True}, {"limits": "bounce"}, {"velocity_clamp": 0},
-                                 {"velocity_clamp": -0.1}, {"velocity_clamp": math.inf}, {"inertia": -0.5},
-                                 {"lr": math.nan}, {"c1": math.inf}, {"prior_weight": -1.0}])
-def test_invalid_refine_config_values_are_value_errors(bad):
+@pytest.mark.parametrize("stage,bad", [
+    (PSO, {"particles": -1}), (PSO, {"iterations": -3}), (Polish, {"steps": -1}), (PSO, {"particles": 2.5}),
+    (PSO, {"particles": True}), (PSO, {"limits": "bounce"}), (PSO, {"velocity_clamp": 0}),
+    (PSO, {"velocity_clamp": -0.1}), (PSO, {"velocity_clamp": math.inf}), (PSO, {"inertia": -0.5}),
+    (Polish, {"lr": math.nan}), (PSO, {"c1": math.inf}), (Polish, {"prior_weight": -1.0}),
+    (RefineConfig, {"seed": -1}), (RefineConfig, {"freeze_threshold": math.nan})])
+def test_invalid_refine_config_values_are_value_errors(stage, bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
-        R.RefineConfig(**bad)
+        stage(**bad)
 
 
 def test_nan_scores_are_counted_and_never_returned():
@@ -621,10 +662,10 @@ def test_nan_scores_are_counted_and_never_returned():
         return f
 
     rec = Recorder(flaky)
-    seeds = R.clamp_pose(target + torch.tensor([0.5, -0.5], dtype=torch.float64)[:, None, None])
-    cfg = R.RefineConfig(particles=6, iterations=8)
-    r = R.pso(rec, seeds, cfg)
-    assert r.nan_evaluations == 2 * (cfg.iterations + 1)
+    seeds = clamp_pose(target + torch.tensor([0.5, -0.5], dtype=torch.float64)[:, None, None])
+    cfg = make_config(particles=6, iterations=8)
+    r = run_pso(rec, seeds, cfg)
+    assert r.nan_evaluations == 2 * (cfg.pso.iterations + 1)
     assert math.isfinite(r.score) and torch.isfinite(r.pose).all()
     xs, fs = torch.cat(rec.inputs), torch.cat(rec.outputs)
     best = int(torch.where(torch.isnan(fs), -math.inf, fs).argmax())
@@ -634,7 +675,7 @@ def test_nan_scores_are_counted_and_never_returned():
 
 def test_nan_in_the_polish_is_counted_and_the_best_finite_pose_kept(db, case):
     strokes, cands = case
-    obj = R.objective_for(db, strokes, cands[0])
+    obj = objective_for(db, strokes, cands[0])
     calls = []
 
     def late_nan(x):
@@ -642,8 +683,8 @@ def test_nan_in_the_polish_is_counted_and_the_best_finite_pose_kept(db, case):
         f = obj(x)
         return f * math.nan if len(calls) > 4 else f
 
-    start = R.candidate_pose(db, cands[0])
-    r = R.polish(late_nan, start, R.RefineConfig(grad_steps=20))
+    start = candidate_pose(db, cands[0])
+    r = run_polish(late_nan, start, make_config(grad_steps=20))
     assert r.nan_evaluations == 1 and len(calls) == 5  # stops at the first NaN
     assert math.isfinite(r.score) and torch.isfinite(r.pose).all() and r.score >= float(obj(start[None])[0])
 
@@ -654,11 +695,11 @@ def test_an_objective_that_is_nan_everywhere_is_an_error(db, case):
     def nowhere(x):
         return torch.full(x.shape[:1], math.nan, dtype=x.dtype)
 
-    seeds = torch.stack([R.candidate_pose(db, c) for c in cands[:2]])
+    seeds = torch.stack([candidate_pose(db, c) for c in cands[:2]])
     with pytest.raises(SketchfitError, match="NaN"):
-        R.pso(nowhere, seeds, R.RefineConfig(particles=5, iterations=5))
+        run_pso(nowhere, seeds, make_config(particles=5, iterations=5))
     with pytest.raises(SketchfitError, match="NaN"):
-        R.polish(nowhere, seeds[0], R.RefineConfig(grad_steps=5))
+        run_polish(nowhere, seeds[0], make_config(grad_steps=5))
 
 
 @pytest.mark.filterwarnings("ignore:The given NumPy array is not writable")
@@ -668,6 +709,6 @@ def test_a_sketch_object_brings_its_canvas_size(db):
     big = [s + 1200.0 for s in draw_entry(db, 300)]  # beyond 2 x 720 px: "far outside" a 720 px canvas
     sketch = Sketch(2000, 2000, [Stroke(sk.PART_NAMES[k], big[k].numpy()) for k in range(7)])
     cands = [candidate_for(db, 300, 1.0, (1200.0, 1200.0))]
-    want = R.refine(db, sketch, cands, "none", canvas_px=2000.0).score  # works when told the size
+    want = fit(db, sketch, cands, "none", canvas=(2000, 2000)).score  # works when told the size
     assert want > 0.99
-    assert R.refine(db, sketch, cands, "none").score == want  # ValueError: "far outside the 720 px canvas"
+    assert fit(db, sketch, cands, "none").score == want  # ValueError: "far outside the 720 px canvas"

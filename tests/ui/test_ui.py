@@ -18,11 +18,15 @@ import numpy as np
 import pytest
 import torch
 
+from sketchfit.cli import main as cli_main
 from sketchfit.core import skeleton as sk
+from sketchfit.database import save_database
 from sketchfit.errors import SketchfitError
+from sketchfit.formats.records import FitResult
 from sketchfit.mocap.load import load_motion
+from sketchfit.refine import PSO, Polish, RefineConfig
 from sketchfit.render.frames import CanvasFrame
-from sketchfit.retrieval.session import RetrievalSession
+from sketchfit.retrieval import RetrievalSession
 from sketchfit.ui import handlers as H
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -87,18 +91,51 @@ def test_hints_widen_with_the_match_and_show_torsos_first(db):
 def test_fit_writes_downloads_that_re_import(db, tmp_path):
     st = H.update_strokes(db, None, [densify(s) for s in figure(db, 25)])
     st = H.fit_pose(db, st, "pso+grad", 0.5, alternatives=3, out_dir=str(tmp_path))
-    assert st.result["score"] >= st.result["start_score"] - 1e-9
+    assert st.result.score >= st.result.start_score - 1e-9
     back = load_motion(st.files["bvh"])
     names = back.skeleton.joint_names
     pos = back.joint_positions()[0][[names.index(n) for n in sk.JOINT_NAMES]]
-    assert np.allclose(pos, np.asarray(st.result["pose"]["joints_camera"]), atol=1e-5)
+    assert np.allclose(pos, st.result.pose.joints_camera, atol=1e-5)
     sketch = json.loads(Path(st.files["sketch"]).read_text())
     assert [s["part"] for s in sketch["strokes"]] == list(sk.PART_NAMES)
-    assert len(H.thumbnails(st)) == len(st.result["alternatives"]) >= 1
-    st = H.choose_alternative(st, len(st.result["alternatives"]) - 1, out_dir=str(tmp_path / "alt"))
-    assert st.result["chosen_alternative"] == len(st.result["alternatives"]) - 1
+    assert FitResult.from_json(json.loads(Path(st.files["result"]).read_text())).score == st.result.score
+    n = len(st.fit.alternatives)
+    assert len(H.thumbnails(st)) == n + 1 and n >= 1  # the fitted pose, then its alternatives
+    st = H.choose_alternative(st, n, out_dir=str(tmp_path / "alt"))
+    assert st.result.chosen_alternative == n and st.result.score == st.fit.alternatives[-1].score
+    assert np.array_equal(st.result.pose.joints_camera, st.fit.alternatives[-1].pose.joints_camera)
+    st = H.choose_alternative(st, 0, out_dir=str(tmp_path / "back"))  # back to the fit
+    assert st.result is st.fit
     with pytest.raises(SketchfitError):
         H.choose_alternative(st, 99)
+
+
+@pytest.mark.parametrize("free", [False, True])
+def test_the_ui_and_sketchfit_fit_give_the_same_result(db, tmp_path, free):
+    """The page's fit and the command line's, for the same sketch, method and seed: one Fitter,
+    the same candidates and the same pose (the iteration counts decide: no time budget)."""
+    strokes = [densify(s) for s in figure(db, 31)]
+    presets = H.default_presets().replace(refine=RefineConfig(pso=PSO(particles=6, iterations=4),
+                                                              polish=Polish(steps=5)), seed=3)
+    st = H.update_strokes(db, None, strokes, "any", free, presets)
+    st = H.fit_pose(db, st, "pso+grad", None, alternatives=2, out_dir=str(tmp_path / "ui"))
+    db_file = tmp_path / "db.npz"
+    save_database(db, db_file)
+    sketch = tmp_path / "sketch.json"
+    sketch.write_bytes(Path(st.files["sketch"]).read_bytes())  # the sketch the page saves
+    (tmp_path / "fit.yaml").write_text(
+        "method: pso+grad\nseed: 3\nalternatives: 2\n"
+        "refine: {pso: {particles: 6, iterations: 4}, polish: {steps: 5}}\n")
+    rc = cli_main(["fit", str(sketch), "--config", str(tmp_path / "fit.yaml"), "--database", str(db_file),
+                   "--out", str(tmp_path / "cli"), "--quiet"])
+    assert rc == 0
+    cli = FitResult.from_json(json.loads((tmp_path / "cli" / "sketch.result.json").read_text()))
+    ui = st.result
+    assert [c.entry for c in cli.candidates] == [c.entry for c in ui.candidates] and len(ui.candidates) == 20
+    assert np.array_equal(cli.pose.euler_xzy_rad, ui.pose.euler_xzy_rad)
+    assert np.array_equal(cli.pose.joints_canvas, ui.pose.joints_canvas)
+    assert cli.score == ui.score and cli.history == ui.history and cli.parts == ui.parts
+    assert [a.flipped for a in cli.alternatives] == [a.flipped for a in ui.alternatives]
 
 
 def test_loading_and_mirroring_sketches(db):

@@ -2,7 +2,8 @@
 
 Each figure is turned so that the character faces the viewer in the front row (its
 heading removed) and shows its left side in the side row. The character's left limbs
-are blue, its right limbs red, the trunk and shoulders black; the source skeleton's
+are blue and cyan, its right limbs red and orange, the trunk near-black (the one palette of
+:mod:`sketchfit.render.palette`); the source skeleton's
 mapped joints are grey dots under the lines. In the front view the character's left
 therefore appears on the image's right.
 """
@@ -17,17 +18,8 @@ from PIL import Image, ImageDraw
 
 from ..core import skeleton as sk
 from ..core.pose import heading
-from .retarget import CanonicalMotion
-
-PART_COLOURS: dict[str, tuple[int, int, int]] = {
-    "trunk": (20, 20, 20),
-    "shoulder_l": (60, 60, 60),
-    "shoulder_r": (60, 60, 60),
-    "arm_l": (30, 90, 230),
-    "leg_l": (30, 90, 230),
-    "arm_r": (220, 40, 40),
-    "leg_r": (220, 40, 40),
-}
+from ..mocap.retarget import CanonicalMotion
+from .palette import rgb
 
 
 def heading_rad(joints: np.ndarray) -> np.ndarray:
@@ -56,7 +48,7 @@ def _draw_figure(draw: ImageDraw.ImageDraw, pts2d: np.ndarray, dots: np.ndarray 
             draw.ellipse((x - 2.5, y - 2.5, x + 2.5, y + 2.5), fill=(170, 170, 170))
     for name, chain in sk.PARTS:
         pts = [px(pts2d[sk.JOINT_INDEX[j]]) for j in chain]
-        draw.line(pts, fill=PART_COLOURS[name], width=3, joint="curve")
+        draw.line(pts, fill=rgb(name), width=3, joint="curve")
     # the head: a circle hanging from the head top towards the neck
     top, neck = pts2d[sk.JOINT_INDEX["head"]], pts2d[sk.JOINT_INDEX["neck"]]
     r = 0.09

@@ -1,0 +1,175 @@
+"""The one sketch -> result path: :class:`Fitter`. ``sketchfit fit``, the UI and the evaluation
+scripts all run it.
+
+:meth:`Fitter.fit` feeds the sketch's strokes, in their order, to an exact
+:class:`~sketchfit.retrieval.RetrievalSession` (free-order sketches get their unknown parts
+inferred), then refines (:func:`refine_candidates`) seeded with the final top list followed
+by the top lists after the earlier strokes (the paper's candidates kept after each stroke),
+and returns a :class:`~sketchfit.formats.records.FitResult`.
+
+:func:`refine_candidates` is the step from retrieved candidates to a refined pose: the
+objective in the frame of the top candidate (:func:`objective_for`), the candidates as
+poses (:func:`~sketchfit.database.poses.entry_poses`), then
+:func:`~sketchfit.refine.pipeline.refine`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from ..core import skeleton as sk
+from ..core.pose import local_rotvecs
+from ..database.poses import entry_poses
+from ..database.table import PoseDatabase
+from ..errors import SketchfitError
+from ..formats.records import Candidate, DepthAlternative, FitResult, PoseRecord
+from ..formats.sketch import Sketch
+from ..refine.objective import SketchObjective
+from ..refine.pipeline import METHODS, RefineConfig, RefineResult, refine
+from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
+from ..retrieval import RetrievalSession, seed_candidates
+
+EQUAL_WEIGHTS = tuple([1.0 / sk.NUM_PARTS] * sk.NUM_PARTS)
+
+
+def stroke_parts(strokes) -> tuple[dict[int, torch.Tensor], tuple[int, int] | None]:
+    """A sketch's strokes by part: ``({part index: (N, 2) float64 points}, canvas (w, h) or None)``.
+
+    Args:
+        strokes: a :class:`~sketchfit.formats.sketch.Sketch` (every part known), or
+            ``{part name or index: (N, 2) points}``.
+    """
+    canvas = None
+    if isinstance(strokes, Sketch):
+        if any(s.part is None for s in strokes.strokes):
+            raise SketchfitError("the sketch has strokes without a part; infer them first (free-order session)")
+        canvas = (strokes.canvas_width, strokes.canvas_height)
+        strokes = {s.part: s.points for s in strokes.strokes}
+    parts = {}
+    for name, pts in strokes.items():
+        k = sk.PART_NAMES.index(name) if isinstance(name, str) else int(name)
+        parts[k] = (pts.detach().double().clone() if torch.is_tensor(pts)
+                    else torch.from_numpy(np.array(pts, dtype=np.float64)))
+    return parts, canvas
+
+
+def objective_for(db: PoseDatabase, strokes, candidate: Candidate, weights=None,
+                  canvas: tuple[int, int] | None = None) -> SketchObjective:
+    """The objective of a sketch in the frame of a retrieved candidate: the sketch's pelvis at
+    the candidate's centre, the database's image frame at the candidate's scale.
+
+    Args:
+        strokes: see :func:`stroke_parts`.
+        canvas: the canvas ``(width, height)`` (default: the sketch's, else the default canvas).
+    """
+    parts, sketch_canvas = stroke_parts(strokes)
+    w, h = canvas or sketch_canvas or (DEFAULT_CANVAS_PX, DEFAULT_CANVAS_PX)
+    frame = CanvasFrame(w, h, tuple(candidate.centre), candidate.scale, image=db.frame)
+    return SketchObjective(parts, frame, tuple(weights) if weights is not None else EQUAL_WEIGHTS, db.arp)
+
+
+def refine_candidates(db: PoseDatabase, strokes, candidates: list[Candidate], method="pso+grad",
+                      cfg: RefineConfig = RefineConfig(), *, time_budget_s: float | None = None, weights=None,
+                      alternatives: int = 0,
+                      canvas: tuple[int, int] | None = None) -> tuple[RefineResult, SketchObjective]:
+    """Refine the top retrieved pose to fit a sketch (see the module docstring).
+
+    Args:
+        strokes: the sketch (see :func:`stroke_parts`).
+        candidates: retrieved entries, best first (each entry once is used).
+        method: a name of :data:`~sketchfit.refine.pipeline.METHODS` or a sequence of stages.
+        time_budget_s: wall-clock budget, the setup here included.
+
+    Returns:
+        the result and the objective it was refined against (its frame places the poses).
+    """
+    t0 = time.perf_counter()
+    if isinstance(method, str) and method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    if not candidates:
+        raise SketchfitError("no retrieved candidates to start from")
+    obj = objective_for(db, strokes, candidates[0], weights, canvas)
+    seeds = entry_poses(db, [c.entry for c in seed_candidates([candidates])])
+    budget = None if time_budget_s is None else time_budget_s - (time.perf_counter() - t0)
+    return refine(obj, seeds, method, cfg, time_budget_s=budget, alternatives=alternatives), obj
+
+
+def pose_record(objective: SketchObjective, pose: torch.Tensor) -> PoseRecord:
+    """A pose ``(16, 3)`` as a record: its joints in the camera frame and on the objective's canvas."""
+    with torch.no_grad():
+        joints = objective.joints(pose[None])[0]
+        canvas = objective.pixels(pose[None])[0]
+    return PoseRecord(joints.numpy(), canvas.numpy(), local_rotvecs(pose), pose.detach().numpy())
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    """How sketches are fitted (the non-file part of a fitting config).
+
+    Attributes:
+        method: ``none``, ``pso``, ``grad`` or ``pso+grad``.
+        seed: random seed of the refinement (same seed, same poses; overrides ``refine.seed``).
+        top_k: candidates kept per stroke (and written to the result).
+        time_budget_s: wall-clock budget of the refinement per sketch (None: the
+            iteration counts of ``refine`` decide).
+        alternatives: depth alternatives written to the result (0: none).
+        refine: the refinement settings.
+    """
+
+    method: str = "pso+grad"
+    seed: int = 0
+    top_k: int = 20
+    time_budget_s: float | None = None
+    alternatives: int = 0
+    refine: RefineConfig = field(default_factory=RefineConfig)
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.top_k < 1:
+            raise ValueError(f"top_k must be >= 1, got {self.top_k}")
+        if self.time_budget_s is not None and not (math.isfinite(self.time_budget_s) and self.time_budget_s > 0):
+            raise ValueError(f"time_budget_s must be positive, got {self.time_budget_s}")
+        if self.alternatives < 0:
+            raise ValueError(f"alternatives must be >= 0, got {self.alternatives}")
+
+
+class Fitter:
+    """Fits sketches against one database with one set of :class:`FitSettings`."""
+
+    def __init__(self, db: PoseDatabase, settings: FitSettings = FitSettings()):
+        self.db, self.settings = db, settings
+        self.refine_config = dataclasses.replace(settings.refine, seed=settings.seed)
+
+    def retrieve(self, sketch: Sketch) -> tuple[RetrievalSession, list[list[Candidate]]]:
+        """The exact session fed the sketch's strokes, and its top list after each stroke."""
+        session = RetrievalSession(self.db, category=sketch.category, top_k=self.settings.top_k,
+                                   canvas_px=float(max(sketch.canvas_width, sketch.canvas_height)),
+                                   order="free" if sketch.free_order else "fixed", index="exact")
+        return session, [session.add_stroke(s.points, s.part) for s in sketch.strokes]
+
+    def fit(self, sketch: Sketch, source: str = "") -> FitResult:
+        """Retrieve and refine one sketch (see the module docstring)."""
+        s = self.settings
+        t0 = time.perf_counter()
+        session, lists = self.retrieve(sketch)
+        t1 = time.perf_counter()
+        r, obj = refine_candidates(self.db, dict(session.drawn_strokes()), seed_candidates(lists), s.method,
+                                   self.refine_config, time_budget_s=s.time_budget_s, alternatives=s.alternatives,
+                                   canvas=(sketch.canvas_width, sketch.canvas_height))
+        t2 = time.perf_counter()
+        return FitResult(
+            sketch=source, candidates=tuple(lists[-1]), pose=pose_record(obj, r.pose), score=r.score,
+            method=s.method, retrieval_ms=1e3 * (t1 - t0), refinement_ms=1e3 * (t2 - t1),
+            start_score=r.start_score,
+            part_scores={sk.PART_NAMES[k]: v for k, v in enumerate(r.part_scores) if v == v},
+            parts=tuple(session.parts), seed=s.seed, evaluations=r.evaluations, frozen_joints=r.frozen,
+            history=r.history,
+            alternatives=tuple(DepthAlternative(a.flipped, a.score, pose_record(obj, a.pose))
+                               for a in r.alternatives[1:]))

@@ -1,0 +1,95 @@
+"""Depth alternatives: other 3D poses with the same drawing (limbs flipped front <-> back).
+
+An orthographic drawing does not say whether a limb reaches towards the viewer or away;
+:func:`depth_alternatives` offers the plausible flips of a fitted pose, best first.
+
+Glossary: J = 16 joints, C flip combinations.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from typing import NamedTuple
+
+import torch
+
+from ..core import skeleton as sk
+from ..core.pose import clamp_pose, pose_limits
+from .objective import SketchObjective
+from .polish import masked_step
+
+
+class Alternative(NamedTuple):
+    """One depth alternative of a fitted pose.
+
+    Attributes:
+        pose: ``(16, 3)`` Euler angles (root in the camera frame).
+        score: its objective value.
+        flipped: the limbs flipped (``()`` for the fitted pose itself).
+    """
+
+    pose: torch.Tensor
+    score: float
+    flipped: tuple[str, ...]
+
+
+#: the four limbs: (part, root joint, middle joint, end joint)
+LIMBS = (("arm_l", "shoulder_l", "elbow_l", "wrist_l"), ("arm_r", "shoulder_r", "elbow_r", "wrist_r"),
+          ("leg_l", "hip_l", "knee_l", "ankle_l"), ("leg_r", "hip_r", "knee_r", "ankle_r"))
+
+
+def depth_alternatives(objective: SketchObjective, pose: torch.Tensor, k: int = 4, steps: int = 300,
+                       min_score_ratio: float = 0.97, max_shift_px: float = 3.0,
+                       min_depth_change_m: float = 0.01) -> list[Alternative]:
+    """Other 3D poses with the same 2D fit: limbs flipped front <-> back.
+
+    Every combination of the four limbs is flipped by mirroring the limb's joints through
+    the image-parallel plane of its root joint (the drawing does not change), and the
+    limb's angles are solved for the flipped joints (batched Adam IK within the limits).
+    A solution counts when its joints stay within ``max_shift_px`` of the drawing's on the
+    canvas, some joint moves in depth by at least ``min_depth_change_m`` (a limb lying in
+    the image plane has no other side) and it keeps ``min_score_ratio`` of the score.
+    Returned best first, at most k in all, the input pose first (no flip).
+
+    Returns:
+        :class:`Alternative` s, best first.
+    """
+    base = objective.joints(pose[None])[0]
+    combos = [c for r in range(1, 5) for c in itertools.combinations(range(4), r)]
+    targets, masks = [], []
+    lo, hi = pose_limits(pose.dtype, pose.device)
+    for combo in combos:
+        t = base.clone()
+        m = torch.zeros(sk.NUM_JOINTS, 3, dtype=torch.bool, device=pose.device)
+        for li in combo:
+            _, root, mid, end = LIMBS[li]
+            r, a, b = sk.JOINT_INDEX[root], sk.JOINT_INDEX[mid], sk.JOINT_INDEX[end]
+            for j in (a, b):
+                t[j, 2] = 2 * base[r, 2] - base[j, 2]
+            m[r] = True
+            m[a] = True
+        targets.append(t)
+        masks.append(m & (hi > lo))
+    targets_t, masks_t = torch.stack(targets), torch.stack(masks)
+    x = pose.detach()[None].repeat(len(combos), 1, 1).clone().requires_grad_(True)
+    opt = torch.optim.Adam([x], lr=0.05)
+    for _ in range(steps):
+        loss = ((objective.joints(x) - targets_t) ** 2).sum()
+        masked_step(opt, x, loss, masks_t)
+        with torch.no_grad():
+            x.copy_(clamp_pose(x))
+    with torch.no_grad():
+        scores = objective(x)
+        base_score = float(objective(pose[None])[0])
+        shift = (objective.pixels(x) - objective.pixels(pose[None])).norm(dim=-1).amax(-1)  # (C,)
+        depth = (objective.joints(x) - base[None])[..., 2].abs().amax(-1)
+    out = [Alternative(pose.detach().clone(), base_score, ())]
+    for i in scores.argsort(descending=True).tolist():
+        if len(out) >= k:
+            break
+        s = float(scores[i])
+        if (math.isfinite(s) and s >= min_score_ratio * base_score and float(shift[i]) <= max_shift_px
+                and float(depth[i]) >= min_depth_change_m):
+            out.append(Alternative(x[i].detach().clone(), s, tuple(LIMBS[li][0] for li in combos[i])))
+    return out

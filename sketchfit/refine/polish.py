@@ -1,0 +1,103 @@
+"""Gradient polish as a refinement stage: :class:`Polish`.
+
+Adam on the angles of one pose through the differentiable objective, projected onto the
+joint limits after every step, with a prior pulling towards the nearest retrieved pose
+(the data) and an optional 2D term pulling the projected bones onto the strokes
+(chamfer). The best pose seen is returned, so it never scores below its start.
+
+Glossary: S seed poses, F free angles, J = 16 joints.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import torch
+
+from ..core.pose import clamp_pose, pose_limits
+from ..errors import SketchfitError
+from .stage import Seeds, StageResult, check_count, check_nonneg
+
+
+def wrap_angle(a: torch.Tensor) -> torch.Tensor:
+    """Angles to ``(-pi, pi]``."""
+    return torch.atan2(torch.sin(a), torch.cos(a))
+
+
+def masked_step(opt: torch.optim.Optimizer, x: torch.Tensor, loss: torch.Tensor, keep: torch.Tensor) -> None:
+    """One optimiser step on ``x`` that moves only the angles where ``keep`` is True."""
+    opt.zero_grad()
+    loss.backward()
+    with torch.no_grad():
+        x.grad[~keep] = 0
+    opt.step()
+
+
+@dataclass(frozen=True)
+class Polish:
+    """Gradient polish settings; calling it runs Adam (see :mod:`sketchfit.refine.stage`).
+
+    Attributes:
+        steps: Adam steps; lr: its learning rate.
+        prior_weight: weight of the squared angle distance (radians^2, mean over the
+            free angles, the root's excluded) to the nearest retrieved pose.
+        chamfer_weight: weight of the 2D chamfer distance between strokes and projected
+            parts (in units of the ARP radius; needs an objective with ``chamfer``); 0 turns it off.
+    """
+
+    steps: int = 60
+    lr: float = 0.03
+    prior_weight: float = 0.02
+    chamfer_weight: float = 0.0
+
+    name = "grad"
+
+    def __post_init__(self) -> None:
+        check_count("polish", steps=self.steps)
+        check_nonneg("polish", lr=self.lr, prior_weight=self.prior_weight, chamfer_weight=self.chamfer_weight)
+
+    def __call__(self, objective, seeds: Seeds, free: torch.Tensor | None, generator: torch.Generator | None = None,
+                 budget_s: float | None = None) -> StageResult:
+        """Adam from ``seeds.start``, the prior towards ``seeds.poses``; the best pose seen
+        (no randomness: ``generator`` is unused)."""
+        if self.steps < 1:
+            raise ValueError(f"gradient polish needs polish.steps >= 1, got {self.steps}")
+        t0 = time.perf_counter()
+        start, prior_poses = seeds.start, seeds.poses
+        lo, hi = pose_limits(start.dtype, start.device)
+        if free is None:
+            free = hi > lo
+        fixed = clamp_pose(start.detach().clone())
+        x = fixed.clone().requires_grad_(True)
+        opt = torch.optim.Adam([x], lr=self.lr)
+        best, f_best = x.detach().clone(), -math.inf
+        history, evals, nan = [], 0, 0
+        joints_free = free.clone()
+        joints_free[0] = False  # the prior leaves the root orientation (the view) alone
+        for step in range(self.steps + 1):
+            f = objective(x[None])[0]
+            evals += 1
+            fv = float(f.detach())
+            if math.isfinite(fv) and fv > f_best:
+                best, f_best = x.detach().clone(), fv
+            elif not math.isfinite(fv):
+                nan += 1
+            history.append(f_best)
+            if step == self.steps or (budget_s is not None and time.perf_counter() - t0 >= budget_s):
+                break
+            if not math.isfinite(fv):
+                break
+            loss = -f
+            if self.prior_weight > 0 and joints_free.any():
+                d = wrap_angle(x[None] - prior_poses.to(x))[:, joints_free]  # (S, F)
+                loss = loss + self.prior_weight * (d ** 2).mean(-1).min()
+            if self.chamfer_weight > 0:
+                loss = loss + self.chamfer_weight * objective.chamfer(x[None])[0]
+            masked_step(opt, x, loss, free)
+            with torch.no_grad():
+                x.copy_(torch.where(free, clamp_pose(x), fixed))
+        if not math.isfinite(f_best):
+            raise SketchfitError("the start pose of the gradient polish scores NaN")
+        return StageResult(best, f_best, tuple(history), evals, nan)

@@ -1,0 +1,105 @@
+"""What a refinement stage is: one call signature, and the records stages hand each other.
+
+A method is a sequence of stages (:mod:`sketchfit.refine.pipeline`); a stage is a small
+frozen dataclass of its settings with one call::
+
+    stage(objective, seeds, free, generator, budget_s) -> StageResult
+
+* ``objective``: a callable ``(B, 16, 3) -> (B,)`` scoring poses (higher is better; e.g.
+  :class:`~sketchfit.refine.objective.SketchObjective`);
+* ``seeds``: :class:`Seeds`: the pose to start from and the retrieved poses (the data);
+* ``free``: ``(16, 3)`` bool, the angles the stage may change (the others stay bit identical);
+* ``generator``: a ``torch.Generator`` on the seeds' device, the stage's only randomness;
+* ``budget_s``: wall-clock seconds, or None (the stage's own counts decide).
+
+A researcher adds an optimiser by writing one such dataclass (see :class:`~sketchfit.refine.pso.PSO`
+and :class:`~sketchfit.refine.polish.Polish`).
+
+Glossary: S seed poses, J = 16 joints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Protocol
+
+import torch
+
+from ..core import skeleton as sk
+
+
+@dataclass(frozen=True, eq=False)
+class Seeds:
+    """Where a stage starts.
+
+    Attributes:
+        start: ``(16, 3)`` the best pose so far (before any stage: ``poses[0]``).
+        poses: ``(S, 16, 3)`` the retrieved poses, best first (the data, fixed through a method).
+    """
+
+    start: torch.Tensor
+    poses: torch.Tensor
+
+    def __post_init__(self) -> None:
+        if self.poses.dim() != 3 or self.poses.shape[1:] != (sk.NUM_JOINTS, 3) or self.poses.shape[0] < 1:
+            raise ValueError(f"seeds must be (S >= 1, 16, 3), got {tuple(self.poses.shape)}")
+        if self.start.shape != (sk.NUM_JOINTS, 3):
+            raise ValueError(f"the start pose must be (16, 3), got {tuple(self.start.shape)}")
+
+    @classmethod
+    def of(cls, poses: torch.Tensor) -> Seeds:
+        """Seeds that start from the first of ``poses`` ``(S, 16, 3)``."""
+        if poses.dim() != 3 or poses.shape[0] < 1:
+            raise ValueError(f"seeds must be (S >= 1, 16, 3), got {tuple(poses.shape)}")
+        return cls(poses[0], poses)
+
+    def starting_at(self, pose: torch.Tensor) -> Seeds:
+        """The same data, starting from ``pose``."""
+        return Seeds(pose, self.poses)
+
+    @property
+    def swarm(self) -> torch.Tensor:
+        """``(S, 16, 3)``: the start pose, then the other retrieved poses (a swarm's seeds)."""
+        return torch.cat([self.start[None], self.poses[1:]])
+
+
+@dataclass(frozen=True, eq=False)
+class StageResult:
+    """The best pose a stage found.
+
+    Attributes:
+        pose: ``(16, 3)``; score: its objective value.
+        history: the best score after each iteration / step.
+        evaluations: poses scored; nan_evaluations: of which scored NaN.
+    """
+
+    pose: torch.Tensor
+    score: float
+    history: tuple[float, ...]
+    evaluations: int
+    nan_evaluations: int
+
+
+class Stage(Protocol):
+    """A refinement stage (see the module docstring)."""
+
+    name: str
+
+    def __call__(self, objective: Callable[[torch.Tensor], torch.Tensor], seeds: Seeds, free: torch.Tensor | None,
+                 generator: torch.Generator, budget_s: float | None) -> StageResult: ...
+
+
+def check_count(owner: str, **values) -> None:
+    """Whole numbers >= 0 (not bools), named ``owner.name`` in the error."""
+    for name, v in values.items():
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise ValueError(f"{owner}.{name} must be a whole number >= 0, got {v!r}")
+
+
+def check_nonneg(owner: str, **values) -> None:
+    """Finite numbers >= 0, named ``owner.name`` in the error."""
+    import math
+
+    for name, v in values.items():
+        if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0):
+            raise ValueError(f"{owner}.{name} must be a finite number >= 0, got {v!r}")

@@ -1,0 +1,76 @@
+"""The sketching interface's presets, read from a config file (``presets.yaml`` beside this
+module by default; ``python app.py --presets FILE`` for others): canvas size, hints per
+stroke, the fitting methods offered, the budget slider, depth alternatives, refinement counts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+from ..config import load_config
+from ..fitting.fitter import FitSettings
+from ..refine.pipeline import METHODS, RefineConfig
+
+
+@dataclass(frozen=True)
+class UIPresets:
+    """See ``presets.yaml`` for the values the app starts with.
+
+    Attributes:
+        canvas_px: the canvas is ``canvas_px`` x ``canvas_px`` pixels.
+        top_k: hints per stroke.
+        methods: the refinement methods offered, the first the default unless ``method`` says.
+        method: the method selected at start.
+        budget_s, budget_min_s, budget_max_s, budget_step_s: the refinement budget slider.
+        alternatives: depth alternatives offered after a fit (the fitted pose counts).
+        seed: the refinement's seed.
+        refine: the refinement settings (the budget ends the search first).
+    """
+
+    canvas_px: int = 720
+    top_k: int = 20
+    methods: tuple[str, ...] = tuple(METHODS)
+    method: str = "pso+grad"
+    budget_s: float = 1.0
+    budget_min_s: float = 0.2
+    budget_max_s: float = 5.0
+    budget_step_s: float = 0.1
+    alternatives: int = 4
+    seed: int = 0
+    refine: RefineConfig = field(default_factory=RefineConfig)
+
+    def __post_init__(self) -> None:
+        if not 64 <= self.canvas_px <= 4096:
+            raise ValueError(f"canvas_px must lie in 64 .. 4096, got {self.canvas_px}")
+        bad = [m for m in self.methods if m not in METHODS]
+        if bad or not self.methods:
+            raise ValueError(f"methods must be some of {', '.join(METHODS)}, got {list(self.methods)}")
+        if self.method not in self.methods:
+            raise ValueError(f"method {self.method!r} is not among methods {list(self.methods)}")
+        if not 0 < self.budget_min_s <= self.budget_s <= self.budget_max_s or not self.budget_step_s > 0:
+            raise ValueError("the budget slider needs 0 < budget_min_s <= budget_s <= budget_max_s and a step > 0")
+
+    def fit_settings(self, method: str, budget_s: float | None, alternatives: int | None = None) -> FitSettings:
+        """The fitting settings of one fit from the page (``budget_s`` None: the counts decide)."""
+        return FitSettings(method=method, seed=self.seed, top_k=self.top_k, time_budget_s=budget_s,
+                           alternatives=self.alternatives if alternatives is None else alternatives,
+                           refine=self.refine)
+
+    def replace(self, **changes) -> UIPresets:
+        return dataclasses.replace(self, **changes)
+
+
+@functools.cache
+def default_presets() -> UIPresets:
+    """The presets shipped with the package (``presets.yaml``)."""
+    with resources.as_file(resources.files("sketchfit.ui") / "presets.yaml") as p:
+        return load_presets(p)
+
+
+def load_presets(path: str | Path) -> UIPresets:
+    """Read presets strictly (an unknown key is an error naming it)."""
+    return load_config(path, UIPresets)
