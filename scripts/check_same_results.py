@@ -22,8 +22,9 @@ wall-clock budget, so that the numbers are deterministic):
 
 ``check`` recomputes everything and compares: poses and joints to 1e-5, scores to 1e-6,
 candidates (entries, poses, views) equal, ranks equal. It prints each difference and exits
-1 when there is one. The computations through the package API (Table 1, the UI's hints)
-name the package's current modules; the command-line part is the same command on both sides.
+1 when there is one; keys a run adds are listed apart (DESIGN.md: extra keys are welcome).
+The computations through the package API (Table 1, the UI's hints) name the package's
+current modules; the command-line part is the same command on both sides.
 """
 
 from __future__ import annotations
@@ -108,34 +109,24 @@ def fit_records(tmp: Path, files: list[Path]) -> dict:
 
 
 class _API:
-    """The package names this script needs, from the current layout or the one before it."""
+    """The package names this script needs. (The record was made before the restructuring, by
+    this script as of commit a29e8da, whose _API took the same functions from the flat layout;
+    the computations are the same.)"""
 
     def __init__(self):
         import torch
 
         torch.set_num_threads(1)
-        try:
-            from sketchfit.core import skeleton as sk
-            from sketchfit.database import DatabaseConfig, LSHConfig, build_database, default_database
-            from sketchfit.fitting.noise import NoiseConfig, draw_strokes
-            from sketchfit.formats import load_sketch
-            from sketchfit.render.frames import CanvasFrame
-            from sketchfit.retrieval import RetrievalSession
-
-            def place(db, entry, scale, offset):
-                return CanvasFrame(scale=scale, image=db.frame).place(db.entry_pixels(entry)[0].numpy()) + offset
-        except ImportError:
-            from sketchfit.core import skeleton as sk
-            from sketchfit.database.build import build_database
-            from sketchfit.database.config import DatabaseConfig, LSHConfig
-            from sketchfit.database.store import default_database
-            from sketchfit.fitting.noise import NoiseConfig, draw_strokes
-            from sketchfit.formats.sketch import load_sketch
-            from sketchfit.retrieval.session import RetrievalSession, entry_pixels
-
-            def place(db, entry, scale, offset):
-                return ((entry_pixels(db, entry).numpy() - 239.5) * scale + 360.0 + offset)
+        from sketchfit.core import skeleton as sk
+        from sketchfit.database import DatabaseConfig, LSHConfig, build_database, default_database
+        from sketchfit.fitting.noise import NoiseConfig, draw_strokes
+        from sketchfit.formats import load_sketch
+        from sketchfit.render.frames import CanvasFrame
+        from sketchfit.retrieval import RetrievalSession
         from sketchfit.ui import handlers
+
+        def place(db, entry, scale, offset):
+            return CanvasFrame(scale=scale, image=db.frame).place(db.entry_pixels(entry)[0].numpy()) + offset
 
         self.sk, self.DatabaseConfig, self.LSHConfig = sk, DatabaseConfig, LSHConfig
         self.build_database, self.default_database = build_database, default_database

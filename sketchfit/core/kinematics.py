@@ -179,7 +179,7 @@ def forward_kinematics(
 
 
 def forward_kinematics_euler(
-    euler_xyz: torch.Tensor,
+    euler_xzy: torch.Tensor,
     *,
     order: str = sk.EULER_ORDER,
     offsets: torch.Tensor | None = None,
@@ -189,12 +189,13 @@ def forward_kinematics_euler(
     """Canonical skeleton FK from intrinsic Euler angles (the joint-limit parametrisation).
 
     Args:
-        euler_xyz: ``(B, 16, 3)`` radians, indexed by axis; row 0 is the root orientation.
+        euler_xzy: ``(B, 16, 3)`` radians, indexed by axis (x, y, z) and composed in ``order``
+            (default the skeleton's intrinsic XZY); row 0 is the root orientation.
 
     Returns:
         ``(B, 16, 3)`` world joint positions, metres.
     """
-    _check_batch(euler_xyz, "euler_xyz")
-    rot = euler_to_matrix(euler_xyz, order)
-    t = _canonical_translations(euler_xyz, offsets, bone_scale, root_translation)
+    _check_batch(euler_xzy, "euler_xzy")
+    rot = euler_to_matrix(euler_xzy, order)
+    t = _canonical_translations(euler_xzy, offsets, bone_scale, root_translation)
     return forward_kinematics_matrices(rot, t, sk.PARENTS)[0]

@@ -44,11 +44,11 @@ def elementary_rotation(axis: str, angle: torch.Tensor) -> torch.Tensor:
     return torch.stack(rows, dim=-1).reshape(*angle.shape, 3, 3)
 
 
-def euler_to_matrix(angles_xyz: torch.Tensor, order: str = "XZY") -> torch.Tensor:
+def euler_to_matrix(angles: torch.Tensor, order: str = "XZY") -> torch.Tensor:
     """Intrinsic Euler angles to rotation matrices.
 
     Args:
-        angles_xyz: ``(*, 3)`` radians, indexed by axis (``[..., 0]`` is the x angle
+        angles: ``(*, 3)`` radians, indexed by axis (``[..., 0]`` is the x angle
             whatever the order).
         order: intrinsic order, e.g. ``"XZY"`` means ``R = Rx @ Rz @ Ry``.
 
@@ -56,9 +56,9 @@ def euler_to_matrix(angles_xyz: torch.Tensor, order: str = "XZY") -> torch.Tenso
         ``(*, 3, 3)``.
     """
     order = _check_order(order)
-    if angles_xyz.shape[-1] != 3:
-        raise ValueError(f"angles must have shape (*, 3), got {tuple(angles_xyz.shape)}")
-    mats = [elementary_rotation(a, angles_xyz[..., _AXES[a]]) for a in order]
+    if angles.shape[-1] != 3:
+        raise ValueError(f"angles must have shape (*, 3), got {tuple(angles.shape)}")
+    mats = [elementary_rotation(a, angles[..., _AXES[a]]) for a in order]
     return mats[0] @ mats[1] @ mats[2]
 
 
@@ -130,7 +130,7 @@ def kabsch(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) 
     return (u * fix[..., None, :]) @ vt
 
 
-def rotvec_to_euler_xyz(rotvec: np.ndarray, order: str = "XZY") -> np.ndarray:
+def rotvec_to_euler(rotvec: np.ndarray, order: str = "XZY") -> np.ndarray:
     """Axis-angle ``(*, 3)`` to intrinsic Euler angles in radians, indexed by axis (x, y, z).
 
     The inverse of :func:`euler_to_matrix` (numpy, through scipy). Near gimbal lock the

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .rotations import rotvec_to_euler_xyz
+from .rotations import rotvec_to_euler
 
 JOINT_NAMES: tuple[str, ...] = (
     "pelvis", "chest", "neck", "head",
@@ -212,7 +212,7 @@ def limit_violations(local_rotations_aa: np.ndarray, tol_deg: float = 1e-6) -> n
     Returns:
         ``(T, 16, 3)`` booleans per Euler axis (x, y, z).
     """
-    euler = np.degrees(rotvec_to_euler_xyz(local_rotations_aa, EULER_ORDER))
+    euler = np.degrees(rotvec_to_euler(local_rotations_aa, EULER_ORDER))
     lim = np.asarray(LIMITS_DEG)
     return (euler < lim[None, :, :, 0] - tol_deg) | (euler > lim[None, :, :, 1] + tol_deg)
 

@@ -11,7 +11,7 @@ import torch
 from ..core import skeleton as sk
 from ..core.kinematics import forward_kinematics
 from ..core.pose import clamp_pose, heading, matrix_to_euler
-from ..core.rotations import rotvec_to_euler_xyz
+from ..core.rotations import rotvec_to_euler
 from ..render.views import camera_rotation
 from .table import PoseDatabase
 
@@ -37,5 +37,5 @@ def entry_poses(db: PoseDatabase, entries) -> torch.Tensor:
     root = r_cam @ r_h @ Rotation.from_rotvec(rot[:, 0].numpy()).as_matrix()
     out = np.empty((e.shape[0], sk.NUM_JOINTS, 3))
     out[:, 0] = matrix_to_euler(root)
-    out[:, 1:] = rotvec_to_euler_xyz(rot[:, 1:].numpy())
+    out[:, 1:] = rotvec_to_euler(rot[:, 1:].numpy())
     return clamp_pose(torch.from_numpy(out))

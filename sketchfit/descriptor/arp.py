@@ -1,8 +1,8 @@
 """The angular-radial partition (ARP) descriptor with Gaussian soft binning.
 
-M radial x N angular sectors around a centre, out to the radius R of the outermost
-circle (Chalechale et al. 2005); ring i spans ``[i R/M, (i+1) R/M)``, sector j spans the
-angles ``[2 pi j/N, 2 pi (j+1)/N)`` counter-clockwise from the image's +x axis (as seen,
+M radial x A angular sectors (the paper's M x N) around a centre, out to the radius R of
+the outermost circle (Chalechale et al. 2005); ring i spans ``[i R/M, (i+1) R/M)``, sector
+j spans the angles ``[2 pi j/A, 2 pi (j+1)/A)`` counter-clockwise from the image's +x axis (as seen,
 i.e. with y up). Each sector sums the ink of a stick drawing after a Gaussian blur,
 which is the paper's soft binning: a window of 17 taps (the paper's 16x16, made odd to
 stay centred) and sigma 8 at R = 240 px (a 480 px image), both scaled with R, so a
@@ -23,7 +23,7 @@ Descriptors are compared by the correlation coefficient :func:`dist2` (1 = same 
 0 = unrelated); :func:`normalize` makes ``a @ b == dist2(a, b)`` and
 ``|a - b|^2 == 2 - 2 dist2`` for nearest-neighbour search.
 
-Glossary: B batch, S segments, K parts, M x N bins, D = M N.
+Glossary: B batch, S segments, K parts, M x A bins (rings x sectors), D = M A.
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ class ARPConfig:
 
     Attributes:
         radial: M, rings.
-        angular: N, sectors.
+        angular: A, sectors.
         sigma_ref_px: blur sigma at R = 240 px (scaled with R).
         window_ref_px: blur window (odd taps) at R = 240 px (scaled with R, kept odd).
         samples_per_segment: K, ink samples per segment in the raster-free path; None

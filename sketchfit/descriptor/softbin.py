@@ -6,7 +6,7 @@ bins in polar coordinates (:func:`bin_weights`). Smooth in the sample positions,
 the differentiable path that refinement uses, and about 300 times faster than blurring
 480 px rasters; it agrees with :func:`sketchfit.descriptor.arp.arp_from_image` (tests).
 
-Glossary: B batch, S segments, n samples, K parts, M x N bins, D = M N, G radii.
+Glossary: B batch, S segments, n samples, K parts, M x A bins (rings x sectors), D = M A, G radii.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ def bin_weights(xy: torch.Tensor, centre: torch.Tensor, radius: torch.Tensor,
     Returns:
         ring shares ``(*, n, 2, M)`` (row 0 on the sample's side of the centre, row 1 the
         ink blurred across it, which lands in the opposite sectors: see :func:`combine`)
-        and sector shares ``(*, n, N)``.
+        and sector shares ``(*, n, A)``.
     """
     m, n = cfg.radial, cfg.angular
     radius = torch.as_tensor(radius, dtype=xy.dtype, device=xy.device)
@@ -69,7 +69,7 @@ def bin_weights(xy: torch.Tensor, centre: torch.Tensor, radius: torch.Tensor,
     # opposite the sample (where the offsets wrap from +pi to -pi) gets both tails
     width = 2 * math.pi / n
     starts = torch.arange(n, dtype=xy.dtype, device=xy.device) * width
-    delta = torch.remainder(starts - theta + math.pi, 2 * math.pi) - math.pi  # (*, n, N) in [-pi, pi)
+    delta = torch.remainder(starts - theta + math.pi, 2 * math.pi) - math.pi  # (*, n, A) in [-pi, pi)
     a = r * inv
     e = cdf2(a * delta)
     wrap = torch.roll(delta, -1, dims=-1) < delta
@@ -79,7 +79,7 @@ def bin_weights(xy: torch.Tensor, centre: torch.Tensor, radius: torch.Tensor,
 
 
 def combine(weight: torch.Tensor, w_r: torch.Tensor, w_a: torch.Tensor) -> torch.Tensor:
-    """Sum samples' ink into bins: ``(*, n)``, ``(*, n, 2, M)``, ``(*, n, N)`` -> ``(*, M, N)``.
+    """Sum samples' ink into bins: ``(*, n)``, ``(*, n, 2, M)``, ``(*, n, A)`` -> ``(*, M, A)``.
 
     The ink blurred across the centre goes to the sectors opposite the sample (half a
     turn on: exact for an even N).
@@ -97,7 +97,7 @@ def soft_bin(xy: torch.Tensor, weight: torch.Tensor, centre: torch.Tensor, radiu
         xy: ``(*, n, 2)`` sample positions in pixels; weight: ``(*, n)`` their ink.
 
     Returns:
-        ``(*, M, N)``.
+        ``(*, M, A)``.
     """
     w_r, w_a = bin_weights(xy, centre, radius, cfg)
     return combine(weight, w_r, w_a)
@@ -144,7 +144,7 @@ def arp_from_segments(seg: torch.Tensor, cfg: ARPConfig, centre, radius, parts: 
             paper's rasters have; False for uniform ink (rotation invariant).
 
     Returns:
-        ``(B, D)``, or ``(B, P, D)`` with parts.
+        ``(B, D)``, or ``(B, K, D)`` with parts.
     """
     if seg.dim() != 4 or seg.shape[-2:] != (2, 2):
         raise ValueError(f"segments must be (B, S, 2, 2), got {tuple(seg.shape)}")

@@ -32,7 +32,8 @@ from ..formats.atomic import write_atomic, write_json
 from ..formats.glb import write_glb
 from ..formats.jsonio import read_json
 from ..formats.records import FitResult
-from ..formats.sketch import Sketch, load_sketch
+from ..formats.sketch import Sketch
+from ..formats.sketchfile import load_sketch
 from ..mocap.bvh import write_bvh
 from .evaluate import RESULT_MAX_BYTES
 from .fitter import FitSettings, Fitter

@@ -83,7 +83,8 @@ from ..core.pose import remove_heading
 from ..errors import MotionFormatError, SketchfitError
 from ..formats.atomic import write_json
 from ..formats.records import TRUTH_KEYS, Truth
-from ..formats.sketch import MAX_CANVAS_PX, Sketch, Stroke, save_sketch
+from ..formats.sketch import MAX_CANVAS_PX, Sketch, Stroke
+from ..formats.sketchfile import save_sketch
 from ..mocap.jointmap import JointMap, load_joint_map
 from ..mocap.load import load_motion
 from ..mocap.retarget import CanonicalMotion, retarget

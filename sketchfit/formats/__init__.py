@@ -4,7 +4,8 @@ sketch file, atomic writes, GLB."""
 from __future__ import annotations
 
 from .records import Candidate, DepthAlternative, FitResult, PoseRecord, Truth
-from .sketch import Sketch, Stroke, load_sketch, save_sketch
+from .sketch import Sketch, Stroke
+from .sketchfile import dumps_sketch, load_sketch, parse_sketch, save_sketch
 
-__all__ = ["Candidate", "DepthAlternative", "FitResult", "PoseRecord", "Sketch", "Stroke", "Truth", "load_sketch",
-           "save_sketch"]
+__all__ = ["Candidate", "DepthAlternative", "FitResult", "PoseRecord", "Sketch", "Stroke", "Truth", "dumps_sketch",
+           "load_sketch", "parse_sketch", "save_sketch"]

@@ -40,12 +40,10 @@ and the key path (``walk_03.json: strokes[2].points[5]: NaN is not a finite coor
 
 from __future__ import annotations
 
-import json
 import math
 import numbers
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -53,7 +51,7 @@ import torch
 
 from ..core.skeleton import NUM_PARTS, PART_MIRROR, PART_NAMES
 from ..errors import FormatError
-from .atomic import atomic_open
+from .jsonio import describe, json_float
 
 MAX_CANVAS_PX = 10_000
 MAX_POINTS_PER_STROKE = 100_000
@@ -69,38 +67,9 @@ _FIXED_ORDER = ", ".join(PART_NAMES)
 # ----------------------------------------------------------------------------- values
 
 
-def _json_float(v: float) -> str:
-    """A float as JSON spells it (``NaN``, ``Infinity``) or as Python's shortest repr."""
-    if math.isnan(v):
-        return "NaN"
-    if math.isinf(v):
-        return "Infinity" if v > 0 else "-Infinity"
-    return repr(float(v))
-
-
-def _describe(v: Any) -> str:
-    """A JSON value, named for an error message."""
-    if v is None:
-        return "null"
-    if v is True or v is False:
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return f"the string {v[:40]!r}" + ("..." if len(v) > 40 else "")
-    if isinstance(v, float):
-        return _json_float(v)
-    if isinstance(v, int):
-        s = str(v)
-        return s if len(s) <= 20 else s[:8] + f"... ({len(s)} digits)"
-    if isinstance(v, (list, tuple)):
-        return f"a list of {len(v)}"
-    if isinstance(v, Mapping):
-        return "an object"
-    return type(v).__name__
-
-
 def _canvas_size(v: Any, key: str) -> int:
     if isinstance(v, bool) or not isinstance(v, numbers.Integral):
-        raise FormatError(f"expected a whole number of pixels, got {_describe(v)}", key=key)
+        raise FormatError(f"expected a whole number of pixels, got {describe(v)}", key=key)
     if not 1 <= v <= MAX_CANVAS_PX:
         raise FormatError(f"canvas size must lie in 1 .. {MAX_CANVAS_PX} px, got {int(v)}", key=key)
     return int(v)
@@ -110,7 +79,7 @@ def _check_part(part: Any, key: str = "part") -> None:
     if part is None or (isinstance(part, str) and part in PART_NAMES):
         return
     if not isinstance(part, str):
-        raise FormatError(f"expected a part name or null, got {_describe(part)}", key=key)
+        raise FormatError(f"expected a part name or null, got {describe(part)}", key=key)
     hint = " (write null for a part to be inferred later)" if part.strip() in ("?", "", "unknown") else ""
     raise FormatError(f"unknown part {part!r}{hint}; parts are {_FIXED_ORDER}", key=key)
 
@@ -162,7 +131,7 @@ class Stroke:
         if bad.any():
             i = int(np.argmax(bad))
             v = pts[i][~np.isfinite(pts[i])][0]
-            raise FormatError(f"{_json_float(v)} is not a finite coordinate", key=f"points[{i}]")
+            raise FormatError(f"{json_float(v)} is not a finite coordinate", key=f"points[{i}]")
         object.__setattr__(self, "points", pts)
 
     def __eq__(self, other: object) -> bool:
@@ -219,11 +188,11 @@ class Sketch:
         object.__setattr__(self, "canvas_width", _canvas_size(self.canvas_width, "canvas_width"))
         object.__setattr__(self, "canvas_height", _canvas_size(self.canvas_height, "canvas_height"))
         if not isinstance(self.free_order, bool):
-            raise FormatError(f"expected true or false, got {_describe(self.free_order)}", key="free_order")
+            raise FormatError(f"expected true or false, got {describe(self.free_order)}", key="free_order")
         if self.category is not None and not (isinstance(self.category, str) and self.category.strip()):
-            raise FormatError(f"expected a non-empty string, got {_describe(self.category)}", key="category")
+            raise FormatError(f"expected a non-empty string, got {describe(self.category)}", key="category")
         if isinstance(self.strokes, (str, bytes, Mapping)) or not isinstance(self.strokes, Iterable):
-            raise FormatError(f"expected a sequence of strokes, got {_describe(self.strokes)}", key="strokes")
+            raise FormatError(f"expected a sequence of strokes, got {describe(self.strokes)}", key="strokes")
         strokes = tuple(self.strokes)
         object.__setattr__(self, "strokes", strokes)
         _check_count(len(strokes))
@@ -231,7 +200,7 @@ class Sketch:
         for k, s in enumerate(strokes):
             key = f"strokes[{k}]"
             if not isinstance(s, Stroke):
-                raise FormatError(f"expected a Stroke, got {_describe(s)}", key=key)
+                raise FormatError(f"expected a Stroke, got {describe(s)}", key=key)
             try:
                 _check_bounds(s.points, self.canvas_width, self.canvas_height)
             except FormatError as e:
@@ -360,175 +329,3 @@ def _check_count(n: int) -> None:
     if not 1 <= n <= NUM_PARTS:
         got = "none" if n == 0 else str(n)
         raise FormatError(f"a sketch holds 1 to {NUM_PARTS} strokes (one per part), got {got}", key="strokes")
-
-
-# ----------------------------------------------------------------------------- reading
-
-
-def _object(v: Any, key: str | None, keys: tuple[str, ...], required: tuple[str, ...],
-            strict: bool) -> Mapping:
-    if not isinstance(v, Mapping):
-        raise FormatError(f"expected an object, got {_describe(v)}", key=key)
-    for k in required:
-        if k not in v:
-            raise FormatError(f"missing key {k!r}", key=key)
-    if strict:
-        for k in v:
-            if k not in keys:
-                raise FormatError(f"unknown key {k!r} (allowed: {', '.join(keys)})", key=key)
-    return v
-
-
-def _coordinates(raw: Any, key: str) -> list:
-    """Type-check a JSON point list (fast path for lists of two floats); return it."""
-    if not isinstance(raw, list):
-        raise FormatError(f"expected a list of [x, y] pairs, got {_describe(raw)}", key=key)
-    if len(raw) > MAX_POINTS_PER_STROKE:
-        raise FormatError(
-            f"{len(raw)} points in one stroke; at most {MAX_POINTS_PER_STROKE} are accepted (resample the stroke)",
-            key=key)
-    for i, p in enumerate(raw):
-        if type(p) is list and len(p) == 2 and type(p[0]) is float and type(p[1]) is float:
-            continue
-        if not isinstance(p, list) or len(p) != 2:
-            what = f"{len(p)} values" if isinstance(p, list) else _describe(p)
-            raise FormatError(f"expected an [x, y] pair, got {what}", key=f"{key}[{i}]")
-        for j, c in enumerate(p):
-            if isinstance(c, bool) or not isinstance(c, (int, float)):
-                raise FormatError(f"expected a number, got {_describe(c)}", key=f"{key}[{i}][{j}]")
-            if isinstance(c, int):
-                try:
-                    float(c)
-                except OverflowError:
-                    raise FormatError(f"{_describe(c)} is not a finite coordinate", key=f"{key}[{i}]") from None
-    return raw
-
-
-def parse_sketch(doc: Any, source: str | Path | None = None) -> Sketch:
-    """A sketch from its JSON document (the dict :meth:`Sketch.to_dict` gives).
-
-    Args:
-        doc: the parsed JSON.
-        source: the file (or other origin) named in error messages.
-
-    Raises:
-        FormatError: naming ``source`` and the key path at fault.
-    """
-    try:
-        top = _object(doc, None, _TOP_KEYS, ("canvas", "strokes"), strict=False)
-        order = top.get("order", "fixed")
-        if order not in _ORDERS:
-            raise FormatError(f"expected 'fixed' or 'free', got {_describe(order)}", key="order")
-        free = order == "free"
-        canvas = _object(top["canvas"], "canvas", _CANVAS_KEYS, _CANVAS_KEYS, strict=True)
-        width = _canvas_size(canvas["width"], "canvas.width")
-        height = _canvas_size(canvas["height"], "canvas.height")
-        raw_strokes = top["strokes"]
-        if not isinstance(raw_strokes, list):
-            raise FormatError(f"expected a list of strokes, got {_describe(raw_strokes)}", key="strokes")
-        _check_count(len(raw_strokes))
-        strokes = []
-        for k, raw in enumerate(raw_strokes):
-            key = f"strokes[{k}]"
-            rec = _object(raw, key, _STROKE_KEYS, _STROKE_KEYS, strict=True)
-            part = rec["part"]
-            _check_part(part, f"{key}.part")
-            pts = _coordinates(rec["points"], f"{key}.points")
-            try:
-                strokes.append(Stroke(part, np.array(pts, dtype=np.float64) if pts else np.zeros((0, 2))))
-            except FormatError as e:
-                raise e.within(key) from None
-        category = top.get("category")
-        # the canvas and the order were checked above, so the constructor's keys are the file's
-        return Sketch(width, height, tuple(strokes), category, free)
-    except FormatError as e:
-        raise e.within(path=source) from None
-
-
-class _DuplicateKey(Exception):
-    pass
-
-
-def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict:
-    out: dict = {}
-    for k, v in pairs:
-        if k in out:
-            raise _DuplicateKey(k)
-        out[k] = v
-    return out
-
-
-def load_sketch(path: str | Path) -> Sketch:
-    """Read a sketch file (see the module docstring for the rules).
-
-    Raises:
-        FormatError: naming the file and, where it applies, the line and column or
-            the key path at fault.
-    """
-    p = Path(path)
-    try:
-        size = p.stat().st_size
-        if size > MAX_FILE_BYTES:
-            raise FormatError(f"file of {size / 2**20:.1f} MiB is larger than the "
-                                    f"{MAX_FILE_BYTES // 2**20} MiB a sketch may be", p)
-        with p.open("rb") as f:
-            raw = f.read(MAX_FILE_BYTES + 1)
-    except FileNotFoundError:
-        raise FormatError("no such sketch file", p) from None
-    except IsADirectoryError:
-        raise FormatError("is a folder, not a sketch file", p) from None
-    except OSError as e:
-        raise FormatError(f"cannot read: {e.strerror or e}", p) from None
-    if len(raw) > MAX_FILE_BYTES:
-        raise FormatError(f"file is larger than the {MAX_FILE_BYTES // 2**20} MiB a sketch may be", p)
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as e:
-        raise FormatError(f"not UTF-8 text (byte {e.start})", p) from None
-    try:
-        doc = json.loads(text, object_pairs_hook=_no_duplicates)
-    except json.JSONDecodeError as e:
-        raise FormatError(f"not valid JSON (line {e.lineno}, column {e.colno}): {e.msg}", p) from None
-    except _DuplicateKey as e:
-        raise FormatError(f"not valid JSON: duplicate key {e.args[0]!r}", p) from None
-    except RecursionError:
-        raise FormatError("not valid JSON: nested too deeply", p) from None
-    except ValueError as e:  # e.g. an integer with too many digits
-        raise FormatError(f"not valid JSON: {e}", p) from None
-    return parse_sketch(doc, p)
-
-
-# ----------------------------------------------------------------------------- writing
-
-
-def dumps_sketch(sketch: Sketch) -> str:
-    """The sketch file's text: one stroke per line, floats in shortest round-trip form."""
-    doc = sketch.to_dict()
-    lines = ["{", f'  "canvas": {json.dumps(doc["canvas"])},', '  "strokes": [']
-    strokes = [json.dumps(s, allow_nan=False) for s in doc["strokes"]]
-    lines += [f"    {s}," for s in strokes[:-1]] + [f"    {strokes[-1]}"]
-    rest = [f"  {json.dumps(k)}: {json.dumps(doc[k])}" for k in ("category", "order") if k in doc]
-    lines.append("  ]" + ("," if rest else ""))
-    lines += [r + "," for r in rest[:-1]] + rest[-1:]
-    lines.append("}")
-    return "\n".join(lines) + "\n"
-
-
-def save_sketch(sketch: Sketch | Mapping, path: str | Path) -> None:
-    """Write a sketch file atomically: to a temporary file beside ``path``, then ``os.replace``.
-
-    Args:
-        sketch: a :class:`Sketch`, or a dict in the file's format (validated first, so an
-            invalid dict raises :class:`FormatError` and touches no file).
-        path: the file to write; an existing file is replaced only once the new one is
-            completely written. The new file gets the default permissions (umask).
-    """
-    p = Path(path)
-    if not isinstance(sketch, Sketch):
-        sketch = parse_sketch(sketch, p)
-    data = dumps_sketch(sketch).encode("utf-8")
-    try:
-        with atomic_open(p) as f:
-            f.write(data)
-    except OSError as e:
-        raise FormatError(f"cannot write: {e.strerror or e}", p) from None

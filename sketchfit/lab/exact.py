@@ -28,10 +28,10 @@ def _topk_by_index(scores: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Te
     """The k largest of each row, best first, equal scores by lower column.
 
     Args:
-        scores: ``(Q, n)``, ``-inf`` for excluded entries.
+        scores: ``(B, n)``, ``-inf`` for excluded entries.
 
     Returns:
-        values and columns, ``(Q, min(k, n))``.
+        values and columns, ``(B, min(k, n))``.
     """
     k = min(k, scores.shape[1])
     vals, pos = scores.topk(k, dim=1)
@@ -82,7 +82,7 @@ def _pair_scores(vectors: torch.Tensor, queries: torch.Tensor, qid: torch.Tensor
 
 
 def _gather_scores(vectors: torch.Tensor, queries: torch.Tensor, indices: torch.Tensor) -> torch.Tensor:
-    """``(Q, C)`` inner products of queries ``(Q, D)`` with ``vectors[indices]``, -inf at -1."""
+    """``(B, C)`` inner products of queries ``(B, D)`` with ``vectors[indices]``, -inf at -1."""
     out = torch.full(indices.shape, -math.inf, dtype=vectors.dtype, device=vectors.device)
     qid, col = (indices >= 0).nonzero(as_tuple=True)  # row-major: qid ascending
     out[qid, col] = _pair_scores(vectors, queries, qid, indices[qid, col])
@@ -102,7 +102,7 @@ def _check_indices(indices: torch.Tensor, q: int, size: int, device: torch.devic
 
 
 def recall(found: torch.Tensor, truth: torch.Tensor) -> float:
-    """Mean share of each row of ``truth`` that ``found`` holds (both ``(Q, k)``, -1 ignored)."""
+    """Mean share of each row of ``truth`` that ``found`` holds (both ``(B, k)``, -1 ignored)."""
     if found.shape[0] != truth.shape[0]:
         raise ValueError(f"found has {found.shape[0]} rows, truth {truth.shape[0]}")
     hit = ((found[:, :, None] == truth[:, None, :]) & (truth[:, None, :] >= 0)).any(1)
@@ -141,12 +141,12 @@ class ExactIndex:
         """The k entries with the largest inner product with each query.
 
         Args:
-            queries: ``(Q, D)``.
+            queries: ``(B, D)``.
             k: neighbours per query.
             mask: optional bool ``(P,)``, True for the entries allowed.
 
         Returns:
-            scores ``(Q, k)`` and indices ``(Q, k)`` (long), best first, equal scores by
+            scores ``(B, k)`` and indices ``(B, k)`` (long), best first, equal scores by
             lower index; padded with -inf / -1 where fewer than k entries are allowed.
         """
         q = self._queries(queries)
@@ -177,10 +177,10 @@ class ExactIndex:
         return scores, index
 
     def scores_for(self, queries: torch.Tensor, indices: torch.Tensor) -> torch.Tensor:
-        """Exact inner products of queries ``(Q, D)`` with entries ``indices`` ``(Q, C)``.
+        """Exact inner products of queries ``(B, D)`` with entries ``indices`` ``(B, C)``.
 
         Returns:
-            ``(Q, C)``; -inf where an index is -1.
+            ``(B, C)``; -inf where an index is -1.
         """
         q = self._queries(queries)
         idx = _check_indices(indices, q.shape[0], len(self), self.vectors.device)

@@ -23,7 +23,7 @@ is often most of the database: LSH speeds up single queries (the interactive cas
 much more than large batches, where brute force is a well-tuned matmul.
 
 Glossary: P database entries, D descriptor length, B queries, L tables, k functions per
-table, C candidates.
+table, E buckets probed per table, C candidates.
 """
 
 from __future__ import annotations
@@ -80,8 +80,8 @@ def _probe_keys(h: torch.Tensor, frac: torch.Tensor, coeffs: torch.Tensor, probe
 
 
 def _ranges(sorted_keys: torch.Tensor, keys: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Where keys ``(Q, L, B)`` lie in each table's ``sorted_keys`` ``(L, N)``: start and
-    count, ``(L, Q, B)`` each."""
+    """Where keys ``(B, L, E)`` lie in each table's ``sorted_keys`` ``(L, N)``: start and
+    count, ``(L, B, E)`` each."""
     n_q, n_t, b = keys.shape
     looked = keys.permute(1, 0, 2).reshape(n_t, n_q * b).contiguous()
     lo = torch.searchsorted(sorted_keys, looked, side="left")
@@ -93,7 +93,7 @@ def _pairs(order: torch.Tensor, lo: torch.Tensor, cnt: torch.Tensor) -> tuple[to
     """The (query, entry) pairs of :func:`_ranges`' ranges, unique, sorted by query then entry.
 
     Args:
-        order: ``(L, N)`` the entries of the sorted keys; lo, cnt: ``(L, Q, B)``.
+        order: ``(L, N)`` the entries of the sorted keys; lo, cnt: ``(L, B, E)``.
 
     Returns:
         query indices and entry indices, ``(n,)`` each.
@@ -192,7 +192,7 @@ class LSHIndex:
             qq = q[outer:outer + 4096]
             codes, frac = self.family.codes(qq)
             keys = _probe_keys(hash_pairs(codes, self.hash_coeffs), frac, self.hash_coeffs, probes)
-            lo, cnt = _ranges(self.sorted_keys, keys)  # (L, Q, B)
+            lo, cnt = _ranges(self.sorted_keys, keys)  # (L, B, E)
             per_query = cnt.sum((0, 2)).tolist()
             start, n_q = 0, qq.shape[0]
             while start < n_q:
@@ -208,7 +208,7 @@ class LSHIndex:
         """Entries sharing a bucket with each query in any table (plus probed neighbours).
 
         Args:
-            queries: ``(Q, D)``.
+            queries: ``(B, D)``.
             probes: neighbouring buckets per table (default: the index's ``probes``).
 
         Returns:
@@ -226,13 +226,13 @@ class LSHIndex:
         """Candidates re-ranked by exact inner product; as :meth:`ExactIndex.search`.
 
         Args:
-            queries: ``(Q, D)``.
+            queries: ``(B, D)``.
             k: neighbours per query.
             mask: optional bool ``(P,)``, True for the entries allowed.
             probes: neighbouring buckets per table (default: the index's ``probes``).
 
         Returns:
-            scores ``(Q, k)`` and indices ``(Q, k)`` (long), best first, equal scores by
+            scores ``(B, k)`` and indices ``(B, k)`` (long), best first, equal scores by
             lower index; padded with -inf / -1 where fewer than k candidates are allowed.
         """
         self._need_vectors()
@@ -265,7 +265,7 @@ class LSHIndex:
         return scores, index
 
     def scores_for(self, queries: torch.Tensor, indices: torch.Tensor) -> torch.Tensor:
-        """Exact inner products of queries ``(Q, D)`` with entries ``indices`` ``(Q, C)``; -inf at -1."""
+        """Exact inner products of queries ``(B, D)`` with entries ``indices`` ``(B, C)``; -inf at -1."""
         self._need_vectors()
         q = self._queries(queries)
         idx = _check_indices(indices, q.shape[0], len(self), self.vectors.device)

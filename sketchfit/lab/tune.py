@@ -95,7 +95,7 @@ def tune_lsh(vectors: torch.Tensor, target_recall: float = 0.9, k_nn: int = 20,
         vectors: ``(P, D)`` database.
         target_recall: in (0, 1].
         k_nn: neighbours the recall counts.
-        queries: optional ``(Q, D)`` tuning queries.
+        queries: optional ``(B, D)`` tuning queries.
         ks: functions per table to try; max_tables: the largest L.
         Us: bucket widths to try (default 24 values from 0.05 to 4, geometric).
         probes: multi-probe counts to try.
@@ -129,7 +129,7 @@ def tune_lsh(vectors: torch.Tensor, target_recall: float = 0.9, k_nn: int = 20,
     q = check_vectors(queries, "queries", d).to(vectors)
     if q.shape[0] == 0:
         raise ValueError("no tuning queries")
-    truth = ExactIndex(vectors).search(q, k_nn)[1]  # (Q, k_nn)
+    truth = ExactIndex(vectors).search(q, k_nn)[1]  # (B, k_nn)
     valid = truth >= 0
     samp = torch.randperm(p, generator=gen)[:sample].to(vectors.device)
 
@@ -163,8 +163,8 @@ def tune_lsh(vectors: torch.Tensor, target_recall: float = 0.9, k_nn: int = 20,
                 if b > 2 * k:
                     continue
                 tried += 1
-                kq = _probe_keys(hq, fq[..., :k], ak, b)  # (Q, Lmax, B)
-                hit = (kn[..., None] == kq[:, None]).any(-1)  # (Q, k_nn, Lmax)
+                kq = _probe_keys(hq, fq[..., :k], ak, b)  # (B, Lmax, E)
+                hit = (kn[..., None] == kq[:, None]).any(-1)  # (B, k_nn, Lmax)
                 found = torch.cummax(hit.to(torch.uint8), dim=-1).values.bool() & valid[..., None]
                 rec = (found.sum(1) / valid.sum(1, keepdim=True).clamp_min(1)).mean(0)  # (Lmax,)
                 ok = (rec >= target_recall).nonzero()

@@ -27,7 +27,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..core import skeleton as sk
-from ..core.rotations import rotvec_to_euler_xyz
+from ..core.rotations import rotvec_to_euler
 from ..core.skeleton import Skeleton
 from ..errors import MotionFormatError
 from ..formats.atomic import write_atomic
@@ -330,7 +330,7 @@ def bvh_text(local_rotations_aa: np.ndarray, root_translation_m: np.ndarray | No
         lines.append(f"{pad}}}")
 
     emit(0, 0)
-    euler = np.degrees(rotvec_to_euler_xyz(rot.reshape(-1, 3), _ORDER)).reshape(t, sk.NUM_JOINTS, 3)
+    euler = np.degrees(rotvec_to_euler(rot.reshape(-1, 3), _ORDER)).reshape(t, sk.NUM_JOINTS, 3)
     axis = ["XYZ".index(a) for a in _ORDER]
     lines += ["MOTION", f"Frames: {t}", f"Frame Time: {1.0 / fps:.8f}"]
     for f in range(t):

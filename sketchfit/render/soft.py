@@ -37,7 +37,7 @@ def render_segments_soft(seg: torch.Tensor, size: int, parts: tuple[int, ...], n
         spacing: sample spacing as a share of sigma.
 
     Returns:
-        ``(B, P, H, W)``, ink density per pixel (an image's sum is its ink).
+        ``(B, K, H, W)``, ink density per pixel (an image's sum is its ink).
     """
     _check_segments(seg)
     if size <= 0:
@@ -58,11 +58,11 @@ def render_segments_soft(seg: torch.Tensor, size: int, parts: tuple[int, ...], n
     w = length * pixel_ink(seg) / k  # (B, S)
     n = width * k
     pts_p = pts[:, table].reshape(b, num_parts, n, 2)
-    w_p = (w[:, table] * live).repeat_interleave(k, dim=-1)  # (B, P, n)
+    w_p = (w[:, table] * live).repeat_interleave(k, dim=-1)  # (B, K, n)
     coords = torch.arange(size, device=dev, dtype=dt)
     norm = 1.0 / (sigma_px * math.sqrt(2.0 * math.pi))
-    gx = torch.exp(-((coords - pts_p[..., 0:1]) ** 2) / (2 * sigma_px ** 2)) * norm  # (B, P, n, W)
-    gy = torch.exp(-((coords - pts_p[..., 1:2]) ** 2) / (2 * sigma_px ** 2)) * norm  # (B, P, n, H)
+    gx = torch.exp(-((coords - pts_p[..., 0:1]) ** 2) / (2 * sigma_px ** 2)) * norm  # (B, K, n, W)
+    gy = torch.exp(-((coords - pts_p[..., 1:2]) ** 2) / (2 * sigma_px ** 2)) * norm  # (B, K, n, H)
     # image[y, x] = sum_n w_n gy[n, y] gx[n, x]
     img = (gy * w_p[..., None]).transpose(-1, -2) @ gx
     return img

@@ -13,7 +13,7 @@ Both draw segments given in image pixels (x right, y down, pixel centres at inte
 :func:`stick_segments` turns 2D joints into the 15 part segments of the seven strokes;
 the whole-body image is the union of the parts (DESIGN.md).
 
-Glossary: B images, S segments, P parts, H x W image.
+Glossary: B images, S segments, K parts, H x W image.
 """
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ def render_segments_hard(seg: torch.Tensor, size: int | tuple[int, int], parts: 
         num_parts: number of part images (default ``max(parts) + 1``).
 
     Returns:
-        ``(B, H, W)`` (or ``(B, P, H, W)`` with ``parts``) float masks, 1 on the lines.
+        ``(B, H, W)`` (or ``(B, K, H, W)`` with ``parts``) float masks, 1 on the lines.
         Pixels outside the image are dropped.
     """
     _check_segments(seg)
@@ -101,7 +101,7 @@ def part_table(parts: tuple[int, ...], num_parts: int, dtype: torch.dtype = torc
     """The segments of each part, padded to the part with most segments.
 
     Returns:
-        ``(P, W)`` segment indices (padding points at segment 0) and ``(P, W)`` 1/0
+        ``(K, W)`` segment indices (padding points at segment 0) and ``(K, W)`` 1/0
         weights that switch the padding off.
     """
     members = [[i for i, q in enumerate(parts) if q == p] for p in range(num_parts)]

@@ -27,7 +27,8 @@ from ..formats.atomic import write_atomic, write_json
 from ..formats.glb import write_glb
 from ..formats.jsonio import parse_json
 from ..formats.records import Candidate, FitResult
-from ..formats.sketch import Sketch, Stroke, dumps_sketch, parse_sketch
+from ..formats.sketch import Sketch, Stroke
+from ..formats.sketchfile import dumps_sketch, parse_sketch
 from ..mocap.bvh import write_bvh
 from ..render.frames import CanvasFrame
 from ..render.palette import PART_HEX

@@ -19,7 +19,7 @@ from sketchfit.errors import FormatError, MotionFormatError, SketchfitError
 from sketchfit.fitting.evaluate import CSV_COLUMNS, score_results
 from sketchfit.fitting.noise import NO_NOISE
 from sketchfit.fitting.synth import TRUTH_KEYS, ViewSampling, synthesize
-from sketchfit.formats.sketch import load_sketch
+from sketchfit.formats.sketchfile import load_sketch
 from sketchfit.mocap.deepmimic import default_clip_paths
 from sketchfit.mocap.load import load_motion
 from sketchfit.render.views import camera_rotation

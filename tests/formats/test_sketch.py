@@ -20,16 +20,8 @@ import torch
 from sketchfit.core.skeleton import PART_MIRROR, PART_NAMES
 from sketchfit.descriptor.softbin import check_polyline
 from sketchfit.errors import FormatError, SketchfitError
-from sketchfit.formats.sketch import (
-    MAX_FILE_BYTES,
-    MAX_POINTS_PER_STROKE,
-    Sketch,
-    Stroke,
-    dumps_sketch,
-    load_sketch,
-    parse_sketch,
-    save_sketch,
-)
+from sketchfit.formats.sketch import MAX_FILE_BYTES, MAX_POINTS_PER_STROKE, Sketch, Stroke
+from sketchfit.formats.sketchfile import dumps_sketch, load_sketch, parse_sketch, save_sketch
 
 # --------------------------------------------------------------------------- base sketches
 
