@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 _LOADER = """
 import json, sys, time
 from sketchfit.render.frames import CanvasFrame
-from sketchfit.database.build import load_database  # imports (torch) are not part of the load
+from sketchfit.database.store import load_database  # imports (torch) are not part of the load
 
 
 def rss_mb():
@@ -49,8 +49,8 @@ t1 = time.perf_counter()
 loaded = rss_mb() - before
 # then one brute-force sketch (every part of every entry read once) and one LSH sketch
 import numpy as np
-from sketchfit import skeleton as sk
-from sketchfit.retrieval.session import RetrievalSession
+from sketchfit.core import skeleton as sk
+from sketchfit.retrieval import RetrievalSession
 from sketchfit.fitting.noise import NoiseConfig, draw_strokes
 px = CanvasFrame(scale=1.2, image=db.frame).place(db.entry_pixels(7)[0].numpy())
 strokes = draw_strokes(px, np.random.default_rng(0), NoiseConfig())
@@ -80,7 +80,7 @@ def main() -> None:
     from sketchfit.database.store import load_database, save_database
     from sketchfit.fitting.noise import NoiseConfig, draw_strokes
     from sketchfit.render.frames import CanvasFrame
-    from sketchfit.retrieval.session import RetrievalSession
+    from sketchfit.retrieval import RetrievalSession
 
     if args.db:
         path, build_s = args.db, float("nan")
@@ -118,8 +118,8 @@ def main() -> None:
                 tops[name].append({c.entry for c in top})
                 scored[name].append(s.rows_scored)
                 if name == backends[0][0]:
-                    d = s._drawn[-1]
-                    queries.append((d.part, d.query[d.query.shape[0] // 2].numpy()))
+                    q = s.queries[-1].desc  # (G + 1, D)
+                    queries.append((s.strokes[-1].part, q[q.shape[0] // 2].numpy()))
     print("| entries | build s | file MB | load s (fresh process) | RSS MB after load | RSS MB after a brute-force "
           "and an LSH sketch |")
     print("|---:|---:|---:|---:|---:|---:|")

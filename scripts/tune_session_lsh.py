@@ -4,7 +4,7 @@ the share of entries let in, for a grid of (k, U, L).
     python scripts/tune_session_lsh.py [--db FILE] [--sketches 40] [--grid 12:2.0:16,14:2.0:16,...]
                                        [--target 0.95]
 
-The retrieval session in LSH mode (:class:`sketchfit.retrieval.session.RetrievalSession`,
+The retrieval session in LSH mode (:class:`sketchfit.retrieval.RetrievalSession`,
 ``index="lsh"``) lets an entry compete once some stroke's part index puts it in a bucket
 with that stroke; among those, the top 20 are exact (threshold pruning is lossless). So
 after stroke n its recall is that of the exact top 20 within the union of the buckets of
@@ -27,12 +27,11 @@ import numpy as np
 import torch
 
 from sketchfit.core import skeleton as sk
-from sketchfit.database.lsh import draw_functions
+from sketchfit.database.lsh import bucket_keys, draw_functions, hash_pairs, project_codes
 from sketchfit.database.store import default_database, load_database
 from sketchfit.fitting.noise import NoiseConfig, draw_strokes
-from sketchfit.lab.lsh import _hash_pair, _keys, _project
 from sketchfit.render.frames import CanvasFrame
-from sketchfit.retrieval.session import RetrievalSession
+from sketchfit.retrieval import RetrievalSession
 
 
 def main() -> None:
@@ -56,9 +55,7 @@ def main() -> None:
         px = CanvasFrame(scale=rng.uniform(0.8, 1.5), image=db.frame).place(db.entry_pixels(int(e))[0].numpy()) + rng.uniform(-60, 60, 2)
         s = RetrievalSession(db, index="exact")
         tops = [{c.entry for c in s.add_stroke(st, part)} for part, st in zip(sk.PART_NAMES, draw_strokes(px, rng, NoiseConfig()))]
-        if s._rows is not None:
-            raise SystemExit("the database's rows are not sorted by trunk length; rebuild it")
-        runs.append(([s._query(d).clone() for d in s._drawn], list(s._near_runs), tops))
+        runs.append(([q.desc.clone() for q in s.queries], list(s.grid.near_runs), tops))
 
     k_max = max(k for k, _, _ in grid)
     l_max = max(n for _, _, n in grid)
@@ -70,8 +67,8 @@ def main() -> None:
         g, r, a = funcs[part]
         sel = x_proj.reshape(-1, l_max, k_max)[:, :n_t, :k].reshape(x_proj.shape[0], -1)
         off = (U * r[:n_t, :k]).float().reshape(-1)
-        codes = _project(sel, off, U, (n_t, k))[0]
-        return _keys(_hash_pair(codes, a[:n_t, :k]))  # (N, n_t)
+        codes = project_codes(sel, off, U, (n_t, k))[0]
+        return bucket_keys(hash_pairs(codes, a[:n_t, :k]))  # (N, n_t)
 
     print(f"database: {p:,} entries; {args.sketches} sketches; recall@20 against the exact session "
           "and the share of entries let in, after strokes 1..7\n")

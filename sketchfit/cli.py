@@ -12,6 +12,7 @@ from pathlib import Path
 
 from .errors import SketchfitError
 from .progress import progress_bar
+from .render.frames import DEFAULT_CANVAS_PX
 
 
 def _add_motion_args(p: argparse.ArgumentParser) -> None:
@@ -180,7 +181,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder (sketches; ground truth in OUT/truth)")
     p.add_argument("--count", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--canvas", type=int, default=720, help="canvas size in pixels (default 720)")
+    p.add_argument("--canvas", type=int, default=DEFAULT_CANVAS_PX,
+                   help=f"canvas size in pixels (default {DEFAULT_CANVAS_PX})")
     p.add_argument("--noise", help="hand-drawing noise: a YAML of sketchfit.fitting.noise.NoiseConfig fields "
                                    "(e.g. configs/noise_default.yaml), or 'none' for exact strokes")
     _add_motion_args(p)

@@ -1,9 +1,12 @@
 """Building a pose database from mocap sources (default: the DeepMimic clips inside pybullet).
 
-:func:`build_database`: retarget every clip, keep representative frames
-(:mod:`sketchfit.database.selection`), optionally add every pose's mirror image, remove
-the root translation and heading, render every pose from the configured views, and
-describe the 7 part images and the whole body (:mod:`sketchfit.descriptor.describe`).
+:func:`build_database` runs the stages, each a function of the config that hands the next
+a small frozen record: :func:`read_poses` (retarget every clip, keep representative
+frames (:mod:`sketchfit.database.selection`), optionally add every pose's mirror image,
+remove the root translation and heading, label categories) -> :class:`PoseSet`;
+:func:`describe_entries` (render every pose from the configured views and describe the 7
+part images and the whole body, :mod:`sketchfit.descriptor.describe`; sort the entries)
+-> :class:`EntrySet`; :func:`build_lsh` (one index per part, when enabled).
 
 Glossary: Q poses, P (pose, view) entries, D descriptor length.
 """
@@ -12,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -52,15 +56,48 @@ def _source_files(src: SourceConfig) -> list[Path]:
     return files
 
 
-def build_database(cfg: DatabaseConfig = DatabaseConfig(), progress: Callable[[str, int, int], None] | None = None,
-                   batch: int = 512) -> PoseDatabase:
-    """Build a database from the config's sources (see the module docstring).
+@dataclass(frozen=True, eq=False)
+class PoseSet:
+    """The first stage's output: the representative poses of every source clip.
 
-    Args:
-        progress: optional ``callback(stage, done, total)``.
-        batch: poses described at a time.
+    Attributes:
+        rotations_aa: ``(Q, 16, 3)`` float32 canonical local rotations (row 0 the root, heading kept).
+        joints: ``(Q, 16, 3)`` float32 joint positions, pelvis at the origin, heading removed.
+        clip, frame: ``(Q,)`` int32 source clip and frame; mirrored: ``(Q,)`` bool.
+        category: ``(Q,)`` int32 index into ``categories`` (-1: none).
+        clip_names, categories: names; files: the source files read, in order.
     """
-    t0 = time.perf_counter()
+
+    rotations_aa: torch.Tensor
+    joints: torch.Tensor
+    clip: torch.Tensor
+    frame: torch.Tensor
+    mirrored: torch.Tensor
+    category: torch.Tensor
+    clip_names: tuple[str, ...]
+    categories: tuple[str, ...]
+    files: tuple[Path, ...]
+
+
+@dataclass(frozen=True, eq=False)
+class EntrySet:
+    """The second stage's output: every (pose, view) entry, sorted by projected trunk length.
+
+    Attributes:
+        pose: ``(P,)`` int32; yaw, pitch: ``(P,)`` float32 degrees; trunk_px: ``(P,)`` float32.
+        descriptors: ``(P, 8, D)`` float16, a view of part-major storage ``(8, P, D)``.
+    """
+
+    pose: torch.Tensor
+    yaw: torch.Tensor
+    pitch: torch.Tensor
+    trunk_px: torch.Tensor
+    descriptors: torch.Tensor
+
+
+def read_poses(cfg: DatabaseConfig, progress: Callable[[str, int, int], None] | None = None) -> PoseSet:
+    """Stage 1: every source clip retargeted, its representative frames kept (and mirrored),
+    the heading removed; categories from clip names, propagated to unlabelled clips."""
     rots, joints, clip_of, frame_of, mirrored = [], [], [], [], []
     clip_names: list[str] = []
     clip_labels: list[str | None] = []
@@ -98,23 +135,29 @@ def build_database(cfg: DatabaseConfig = DatabaseConfig(), progress: Callable[[s
     categories = tuple(sorted({lab for lab in labels if lab is not None}))
     pose_cat = torch.tensor([categories.index(labels[c]) if labels[c] is not None else -1 for c in clip_of],
                             dtype=torch.int32)
+    return PoseSet(rot, jnt, pose_clip, torch.tensor(frame_of, dtype=torch.int32), torch.tensor(mirrored), pose_cat,
+                   tuple(clip_names), categories, tuple(f for _, f in files))
 
-    # views and descriptors
-    q = jnt.shape[0]
+
+def describe_entries(joints: torch.Tensor, cfg: DatabaseConfig, frame: ImageFrame,
+                     progress: Callable[[str, int, int], None] | None = None, batch: int = 512) -> EntrySet:
+    """Stage 2: every pose ``(Q, 16, 3)`` seen from the configured views and described (7 parts
+    and the whole body); entries sorted by projected trunk length (a sketch's scale bins are
+    then contiguous runs of entries), descriptors part-major (each part's rows contiguous)."""
+    q = joints.shape[0]
     if cfg.views.mode == "fixed":
         views_per_pose = None
         vs = fixed_views(cfg.views.yaws, cfg.views.pitches)
         nv = len(vs)
     else:
-        views_per_pose = optimal_views(jnt.double(), cfg.views.k)
+        views_per_pose = optimal_views(joints.double(), cfg.views.k)
         nv = cfg.views.k
-    frame = ImageFrame()
     trunk = [sk.JOINT_INDEX[j] for j in dict(sk.PARTS)["trunk"]]
     descs, e_pose, e_yaw, e_pitch, e_trunk = [], [], [], [], []
     for start in range(0, q, batch):
         if progress:
             progress("describing poses", start, q)
-        jb = jnt[start:start + batch]
+        jb = joints[start:start + batch]
         if views_per_pose is None:
             d = pose_descriptors(jb, vs, cfg.descriptor, frame)  # (b, V, 8, D)
             px = stick_pixels(jb, vs, frame, heading=False)  # (b, V, 16, 2)
@@ -134,8 +177,6 @@ def build_database(cfg: DatabaseConfig = DatabaseConfig(), progress: Callable[[s
         e_trunk.append((px[:, :, trunk[1:]] - px[:, :, trunk[:-1]]).norm(dim=-1).sum(-1).reshape(-1).float())
     if progress:
         progress("describing poses", q, q)
-    # entries sorted by their projected trunk length: a sketch's scale bins (retrieval) are then
-    # contiguous runs of entries; descriptors part-major, so that each part's rows are contiguous
     trunk_px = torch.cat(e_trunk)
     order = torch.argsort(trunk_px, stable=True)
     desc = torch.cat(descs)
@@ -143,13 +184,29 @@ def build_database(cfg: DatabaseConfig = DatabaseConfig(), progress: Callable[[s
     for k in range(desc.shape[1]):
         part_major[k] = desc[order, k]
     del desc, descs
+    return EntrySet(torch.cat(e_pose)[order], torch.cat(e_yaw)[order], torch.cat(e_pitch)[order], trunk_px[order],
+                    part_major.permute(1, 0, 2))
+
+
+def build_database(cfg: DatabaseConfig = DatabaseConfig(), progress: Callable[[str, int, int], None] | None = None,
+                   batch: int = 512) -> PoseDatabase:
+    """Build a database from the config's sources, stage by stage: :func:`read_poses`,
+    :func:`describe_entries`, then (when enabled) :func:`build_lsh`.
+
+    Args:
+        progress: optional ``callback(stage, done, total)``.
+        batch: poses described at a time.
+    """
+    t0 = time.perf_counter()
+    frame = ImageFrame()
+    poses = read_poses(cfg, progress)
+    entries = describe_entries(poses.joints, cfg, frame, progress, batch)
     db = PoseDatabase(
-        rotations_aa=rot, joints=jnt, pose_clip=pose_clip, pose_frame=torch.tensor(frame_of, dtype=torch.int32),
-        pose_mirrored=torch.tensor(mirrored), pose_category=pose_cat, clip_names=tuple(clip_names),
-        categories=categories, entry_pose=torch.cat(e_pose)[order], entry_yaw=torch.cat(e_yaw)[order],
-        entry_pitch=torch.cat(e_pitch)[order], entry_trunk_px=trunk_px[order],
-        descriptors=part_major.permute(1, 0, 2), config=cfg,
-        info={"source_files": [str(f) for _, f in files]}, frame=frame,
+        rotations_aa=poses.rotations_aa, joints=poses.joints, pose_clip=poses.clip, pose_frame=poses.frame,
+        pose_mirrored=poses.mirrored, pose_category=poses.category, clip_names=poses.clip_names,
+        categories=poses.categories, entry_pose=entries.pose, entry_yaw=entries.yaw, entry_pitch=entries.pitch,
+        entry_trunk_px=entries.trunk_px, descriptors=entries.descriptors, config=cfg,
+        info={"source_files": [str(f) for f in poses.files]}, frame=frame,
     )
     if cfg.lsh.enabled:
         db = dataclasses.replace(db, lsh=build_lsh(db.descriptors, cfg.lsh, progress))

@@ -45,7 +45,7 @@ def _part_major(descriptors: torch.Tensor) -> torch.Tensor:
     return pm if pm.is_contiguous() else pm.contiguous()
 
 
-def _checksum(arrays: dict[str, np.ndarray]) -> str:
+def array_checksum(arrays: dict[str, np.ndarray]) -> str:
     """CRC-32 over every array's name, dtype, shape and bytes (fast: about 1 GB/s, no copies)."""
     crc = 0
     for k in sorted(arrays):
@@ -82,7 +82,7 @@ def save_database(db: PoseDatabase, path: str | Path) -> Path:
         for name, a in index.to_arrays().items():
             arrays[f"lsh{k}.{name}"] = a
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8)
-    arrays["checksum"] = np.frombuffer(_checksum(arrays).encode("ascii"), dtype=np.uint8)
+    arrays["checksum"] = np.frombuffer(array_checksum(arrays).encode("ascii"), dtype=np.uint8)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_open(path) as fh:
         np.savez(fh, **arrays)
@@ -150,7 +150,7 @@ def load_database(path: str | Path) -> PoseDatabase:
         raise DatabaseError(f"{path}: database version {meta.get('version')} but this sketchfit reads versions "
                             f"{', '.join(map(str, READABLE_VERSIONS))}; rebuild it with `sketchfit build-db`")
     stored = arrays.pop("checksum").tobytes().decode("ascii", errors="replace")
-    if _checksum(arrays) != stored:
+    if array_checksum(arrays) != stored:
         raise DatabaseError(f"{path}: checksum mismatch: the file is damaged; rebuild it")
     missing = [k for k in _TENSORS if k not in arrays]
     if missing:

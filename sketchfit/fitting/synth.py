@@ -88,7 +88,7 @@ from ..formats.sketchfile import save_sketch
 from ..mocap.jointmap import JointMap, load_joint_map
 from ..mocap.load import load_motion
 from ..mocap.retarget import CanonicalMotion, retarget
-from ..render.frames import CanvasFrame
+from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
 from ..render.views import ViewSet, camera_rotation
 from .noise import NoiseConfig, draw_strokes
 
@@ -180,7 +180,7 @@ def synthesize(
     count: int = 20,
     seed: int = 0,
     noise: NoiseConfig = NoiseConfig(),
-    canvas_px: int = 720,
+    canvas_px: int = DEFAULT_CANVAS_PX,
     views: ViewSampling | ViewSet = ViewSampling(),
     joint_map: JointMap | str | Path | None = None,
     asf: str | Path | None = None,

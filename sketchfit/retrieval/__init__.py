@@ -1,7 +1,18 @@
-"""Retrieval by partial matching, stroke by stroke: :class:`RetrievalSession`."""
+"""Retrieval by partial matching, stroke by stroke: :class:`RetrievalSession`.
+
+Modules, in the order they build on each other: :mod:`.scale` (the scale grid),
+:mod:`.kernel` (one stroke against one part of the entries), :mod:`.prune` (the score
+table and lossless threshold pruning), :mod:`.parts` (free-order part inference),
+:mod:`.weights` (the part weights) and :mod:`.session` (the session).
+"""
 
 from __future__ import annotations
 
-from .session import RetrievalSession
+from .kernel import StrokeQuery
+from .parts import PART_SAMPLES, placed_joints
+from .scale import SCALE_GRID_STEP, SCALE_RANGE, ScaleGrid
+from .session import RetrievalSession, Stroke, seed_candidates
+from .weights import UNIFORM_WEIGHTS, fit_part_weights
 
-__all__ = ["RetrievalSession"]
+__all__ = ["PART_SAMPLES", "SCALE_GRID_STEP", "SCALE_RANGE", "UNIFORM_WEIGHTS", "RetrievalSession", "ScaleGrid",
+           "Stroke", "StrokeQuery", "fit_part_weights", "placed_joints", "seed_candidates"]

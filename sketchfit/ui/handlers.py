@@ -30,7 +30,7 @@ from ..formats.records import Candidate, FitResult
 from ..formats.sketch import Sketch, Stroke
 from ..formats.sketchfile import dumps_sketch, parse_sketch
 from ..mocap.bvh import write_bvh
-from ..render.frames import CanvasFrame
+from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
 from ..render.palette import PART_HEX
 from ..retrieval import RetrievalSession, placed_joints
 from .presets import UIPresets, default_presets
@@ -121,7 +121,8 @@ def torsos(db: PoseDatabase, category: str = "any", n: int = 12, seed: int = 0,
     pick = pool[torch.randperm(pool.numel(), generator=g)[:n]]
     trunk = [sk.JOINT_INDEX[c] for c in sk.PARTS[0][1]]
     size = canvas_px or default_presets().canvas_px
-    frame = CanvasFrame(size, size, (size / 2, size * 0.56), 1.15 * (size / 720), image=db.frame)
+    # a usual sketch: the pelvis a little below the middle, the figure a little larger than the database's
+    frame = CanvasFrame(size, size, (size / 2, size * 0.56), 1.15 * (size / DEFAULT_CANVAS_PX), image=db.frame)
     placed = frame.place(db.entry_pixels(pick)).numpy()
     return [np.round(p[trunk], 1).tolist() for p in placed]
 

@@ -14,6 +14,7 @@ from pathlib import Path
 from ..config import load_config
 from ..fitting.fitter import FitSettings
 from ..refine.pipeline import METHODS, RefineConfig
+from ..render.frames import DEFAULT_CANVAS_PX
 
 
 @dataclass(frozen=True)
@@ -31,7 +32,7 @@ class UIPresets:
         refine: the refinement settings (the budget ends the search first).
     """
 
-    canvas_px: int = 720
+    canvas_px: int = DEFAULT_CANVAS_PX
     top_k: int = 20
     methods: tuple[str, ...] = tuple(METHODS)
     method: str = "pso+grad"

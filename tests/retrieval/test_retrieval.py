@@ -12,13 +12,13 @@ from conftest import SMALL, draw_entry
 from sketchfit.core import skeleton as sk
 from sketchfit.database.build import build_database
 from sketchfit.database.config import LSHConfig
-from sketchfit.database.store import _checksum, load_database, save_database
+from sketchfit.database.store import array_checksum, load_database, save_database
 from sketchfit.database.table import DatabaseError
 from sketchfit.descriptor.arp import normalize
 from sketchfit.descriptor.softbin import arp_from_polylines
 from sketchfit.errors import SketchfitError
 from sketchfit.render.polylines import resample
-from sketchfit.retrieval.session import RetrievalSession
+from sketchfit.retrieval import RetrievalSession
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +47,7 @@ def test_a_file_with_unsorted_rows_is_refused(db, tmp_path):
         arrays = {k: z[k] for k in z.files}
     del arrays["checksum"]
     arrays["entry_trunk_px"] = arrays["entry_trunk_px"][::-1].copy()
-    arrays["checksum"] = np.frombuffer(_checksum(arrays).encode("ascii"), dtype=np.uint8)
+    arrays["checksum"] = np.frombuffer(array_checksum(arrays).encode("ascii"), dtype=np.uint8)
     bad = tmp_path / "unsorted.npz"
     np.savez(bad, **arrays)
     with pytest.raises(DatabaseError, match="not sorted"):
@@ -67,11 +67,11 @@ def test_exact_session_scores_are_the_brute_force_sum(db):
     for e in torch.randint(0, db.num_entries, (12,), generator=g).tolist() + [7]:
         f = s.canvas_frame(e)
         (cx, cy), r = f.centre_px, f.radius_px
-        c, a = int(s._bin[e]), float(s._alpha[e])
-        assert float(s._radii[c]) <= r * (1 + 1e-9) and r <= float(s._radii[c + 1]) * (1 + 1e-9)
+        c, a = int(s.grid.bin[e]), float(s.grid.alpha[e])
+        assert float(s.grid.radii[c]) <= r * (1 + 1e-9) and r <= float(s.grid.radii[c + 1]) * (1 + 1e-9)
         want = at_own_radius = 0.0
         for k, st in enumerate(strokes[:5]):
-            q0, q1 = normalize(arp_from_polylines([st], db.arp, (cx, cy), s._radii[c:c + 2], canvas_px=720.0))
+            q0, q1 = normalize(arp_from_polylines([st], db.arp, (cx, cy), s.grid.radii[c:c + 2], canvas_px=720.0))
             qi = (1 - a) * q0 + a * q1  # the descriptor interpolated between the grid radii around r
             want += float(w[k]) * float((qi / qi.norm().clamp_min(1e-12)).float() @ db.descriptors[e, k].float())
             q = normalize(arp_from_polylines([st], db.arp, (cx, cy), r, canvas_px=720.0)).float()
@@ -220,17 +220,43 @@ def test_lsh_session_uses_the_buckets_and_scores_exactly(db):
         top = s.add_stroke(strokes[k], sk.PART_NAMES[k])
         exact.add_stroke(strokes[k], sk.PART_NAMES[k])
         assert 0 < s.num_scored < ldb.num_entries and len(top) == 20
-    pool = s._sc.pool
+    pool = s.pool
     # the pool is the union of each stroke's buckets, at each entry's own radius
     want = torch.zeros_like(pool)
-    for d in s._drawn:
-        q = s._query(d)
-        for a, b, g in s._near_runs:  # each entry asked for with the stroke at its nearest grid radius
-            assert bool((s._bin[a:b] + (s._alpha[a:b] >= 0.5) == g).all())
-            want[ldb.lsh[d.part].candidates(q[g:g + 1], [a], [b])] = True
+    grid = s.grid
+    for d, q in zip(s.strokes, s.queries):
+        for a, b, g in grid.near_runs:  # each entry asked for with the stroke at its nearest grid radius
+            assert bool((grid.bin[a:b] + (grid.alpha[a:b] >= 0.5) == g).all())
+            want[ldb.lsh[d.part].candidates(q.desc[g:g + 1], [a], [b])] = True
     assert torch.equal(pool, want)
     sc, ex = s.scores(), exact.scores()
     assert torch.isinf(sc[~pool]).all()
     assert torch.allclose(sc[pool], ex[pool], atol=1e-6)
     # the top 20 are the best of the pool by exact score
     assert [c.entry for c in top] == torch.topk(ex.masked_fill(~pool, -float("inf")), 20).indices.tolist()
+
+
+def test_the_session_state_is_rebuilt_by_one_rule(db):
+    """Same frame: the grid and the strokes' queries are kept; a new frame rebuilds them;
+    a stroke that fails leaves the session as it was."""
+    strokes = draw_entry(db, 9, 1.0, (0.0, 0.0))
+    s = RetrievalSession(db, index="exact", order="free")
+    assert s.grid is None and s.strokes == () and s.queries == () and s.centre is None
+    with pytest.raises(SketchfitError, match="no stroke"):
+        s.top()
+    s.add_stroke(strokes[3], "arm_l")
+    grid, q0 = s.grid, s.queries[0]
+    assert q0.desc.shape == (grid.num_bins + 1, db.descriptors.shape[-1]) and q0.qq.shape == (grid.num_bins, 3)
+    s.add_stroke(strokes[5], "leg_l")  # the frame still comes from the first stroke
+    assert s.grid is grid and s.queries[0] is q0 and len(s.queries) == 2
+    s.add_stroke(strokes[0], "trunk")  # the trunk re-anchors the frame: everything is rebuilt
+    assert s.grid is not grid and s.queries[0] is not q0 and s.centre == tuple(strokes[0][-1].tolist())
+    grid, qs = s.grid, s.queries
+    far = strokes[1] + 5000.0
+    with pytest.raises(ValueError, match="outside"):
+        s.add_stroke(far, "arm_r")
+    assert s.grid is grid and s.queries == qs and s.parts == ["arm_l", "leg_l", "trunk"]
+    s.undo()  # the frame comes from the first stroke again
+    assert s.grid is not grid and [st.part for st in s.strokes] == [3, 5]
+    s.clear()
+    assert s.grid is None and s.num_strokes == 0

@@ -1,0 +1,167 @@
+"""The scoring kernel: one stroke against one part of the database's entries.
+
+A stroke is described once per grid radius (:class:`StrokeQuery`); entry j, between grid
+radii c and c + 1 (``alpha`` of the way, :class:`~sketchfit.retrieval.scale.ScaleGrid`), is
+compared with the descriptor interpolated between the two, ``(1 - a) q_c + a q_(c+1)``,
+renormalised. Its dist2 (the correlation: descriptors are normalised) is then two dot
+products with the same float16 row and the norms of :attr:`StrokeQuery.qq`
+(:func:`combine`). Two ways to compute it, the same numbers: :func:`scan` streams every row
+of the part (the rows of one bin are a contiguous run), :func:`score_rows` gathers the
+rows asked for. :func:`reference_scores` is the slow float64 definition they are tested
+against.
+
+Glossary: P entries, G grid bins (G + 1 radii), D descriptor length, n rows scored.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass
+
+import torch
+
+from ..descriptor.arp import ARPConfig, normalize
+from ..descriptor.softbin import arp_from_polylines
+from .scale import SCALE_GRID_STEP, ScaleGrid
+
+_BLOCK_ROWS = 2048  # database rows widened to float32 at a time (full scan)
+_GATHER_ROWS = 4096  # scattered rows widened at a time
+_LOCAL = threading.local()
+
+
+@dataclass(frozen=True, eq=False)
+class StrokeQuery:
+    """One stroke described at every radius of a scale grid.
+
+    Attributes:
+        desc: ``(G + 1, D)`` float32 normalised descriptors, one per grid radius.
+        qq: ``(G, 3)`` float32 ``|q_c|^2, |q_(c+1)|^2, q_c . q_(c+1)`` of neighbouring
+            radii (norms are 1, or 0 where the stroke lies outside the radius).
+    """
+
+    desc: torch.Tensor
+    qq: torch.Tensor
+
+    @classmethod
+    def describe(cls, points: torch.Tensor, arp: ARPConfig, centre: tuple[float, float], radii: torch.Tensor,
+                 canvas_px: float) -> StrokeQuery:
+        """The query of a stroke ``(N, 2)`` (canvas pixels) at ``centre`` and grid ``radii`` ``(G + 1,)``.
+
+        Raises:
+            ValueError: points far outside the canvas.
+        """
+        # float32 points: twice as fast as float64, and far finer than the float16 database
+        q = normalize(arp_from_polylines([points.float()], arp, centre, radii, canvas_px=canvas_px)).float()
+        n2 = (q * q).sum(1)
+        return cls(q, torch.stack([n2[:-1], n2[1:], (q[:-1] * q[1:]).sum(1)], dim=1))
+
+
+def combine(dots: torch.Tensor, alpha: torch.Tensor, qq: torch.Tensor) -> torch.Tensor:
+    """dist2 against the stroke described at an entry's own radius, from its dot products
+    with the stroke at the grid radii around it: the descriptor interpolated between the
+    two, ``(1 - a) q_c + a q_(c+1)``, renormalised.
+
+    Args:
+        dots: ``(2, n)`` each entry's dot products with ``q_c`` and ``q_(c+1)``.
+        alpha: ``(n,)`` float32, each entry's place between the two radii.
+        qq: ``(n, 3)`` (or ``(3,)``) the pair dots of each entry's radii (:attr:`StrokeQuery.qq`).
+
+    Returns:
+        ``(n,)`` float32.
+    """
+    b = 1.0 - alpha
+    qq = qq.reshape(-1, 3)
+    norm2 = b * b * qq[:, 0] + alpha * alpha * qq[:, 1] + 2.0 * alpha * b * qq[:, 2]
+    return (b * dots[0] + alpha * dots[1]) / norm2.clamp_min(1e-12).sqrt()
+
+
+def scan(part_db: torch.Tensor, query: StrokeQuery, grid: ScaleGrid) -> torch.Tensor:
+    """dist2 of a stroke against its part of every entry, each at its own scale (brute force).
+
+    Args:
+        part_db: ``(P, D)`` float16, the part's descriptors (contiguous rows, sorted as
+            the grid's).
+
+    Returns:
+        ``(P,)`` float32.
+    """
+    q = query.desc
+    dots = torch.empty(2, part_db.shape[0])  # each entry against the two radii around it
+    # float16 rows are widened a block at a time into one reused buffer (cache-sized,
+    # and no fresh pages to fault in per call)
+    buf = torch.empty(_BLOCK_ROWS, part_db.shape[1])
+    for g, (a, b) in enumerate(grid.runs):
+        q2 = q[g:g + 2]  # (2, D): the radii around bin g
+        for s in range(a, b, _BLOCK_ROWS):
+            e = min(s + _BLOCK_ROWS, b)
+            block = buf[:e - s]
+            block.copy_(part_db[s:e])
+            torch.mm(q2, block.T, out=dots[:, s:e])  # (2, D) @ (D, n): as fast as one mv
+    return combine(dots, grid.alpha, query.qq[grid.bin])
+
+
+def _buffers(dim: int, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(_GATHER_ROWS, dim)`` buffers (database dtype, float32) kept per thread: fresh large
+    tensors cost their page faults on every call."""
+    key = (dim, dtype)
+    if getattr(_LOCAL, "key", None) != key:
+        _LOCAL.key = key
+        _LOCAL.bufs = (torch.empty(_GATHER_ROWS, dim, dtype=dtype), torch.empty(_GATHER_ROWS, dim))
+    return _LOCAL.bufs
+
+
+def score_rows(part_db: torch.Tensor, query: StrokeQuery, grid: ScaleGrid, rows: torch.Tensor) -> torch.Tensor:
+    """dist2 of a stroke against its part of entries ``rows`` (what :func:`scan` gives them).
+
+    Args:
+        part_db: ``(P, D)`` float16, the part's descriptors.
+        rows: ``(n,)`` long, ascending (the rows of one bin are then consecutive: one
+            matrix product per bin).
+
+    Returns:
+        ``(n,)`` float32.
+    """
+    q, qq = query.desc, query.qq
+    out = torch.empty(rows.numel())
+    half, full = _buffers(part_db.shape[1], part_db.dtype)
+    for s in range(0, rows.numel(), _GATHER_ROWS):  # through buffers this thread reuses
+        chunk = rows[s:s + _GATHER_ROWS]
+        n = chunk.numel()
+        torch.index_select(part_db, 0, chunk, out=half[:n])
+        block = full[:n].copy_(half[:n])
+        bins = grid.bin[chunk]
+        g, counts = torch.unique_consecutive(bins, return_counts=True)
+        dots = torch.empty(2, n)
+        start = 0
+        for gi, c in zip(g.tolist(), counts.tolist()):
+            torch.mm(q[gi:gi + 2], block[start:start + c].T, out=dots[:, start:start + c])
+            start += c
+        out[s:s + n] = combine(dots, grid.alpha[chunk], qq[bins])
+    return out
+
+
+def reference_scores(part_db: torch.Tensor, query: StrokeQuery, grid: ScaleGrid,
+                     radius_px: float, rows: torch.Tensor | None = None) -> torch.Tensor:
+    """The definition :func:`scan` and :func:`score_rows` compute, slowly, in float64.
+
+    For each entry: where its own radius (its implied scale times ``radius_px``) lies
+    between the grid radii around it, in log scale (not the grid's float32 ``alpha``),
+    the stroke's descriptor interpolated there, ``(1 - a) q_c + a q_(c+1)``, renormalised,
+    and its dot product with the entry's float16 row widened to float64.
+
+    Args:
+        part_db: ``(P, D)`` float16; radius_px: the image frame's ARP radius (image pixels);
+        rows: ``(n,)`` the entries (default all).
+
+    Returns:
+        ``(n,)`` float64.
+    """
+    rows = torch.arange(part_db.shape[0]) if rows is None else rows
+    q = query.desc.double()
+    c = grid.bin[rows]
+    own = grid.implied[rows].double() * radius_px  # (n,) the entries' own radii, canvas pixels
+    a = (torch.log(own / grid.radii[c]) / math.log(SCALE_GRID_STEP))[:, None]
+    qi = (1 - a) * q[c] + a * q[c + 1]  # (n, D)
+    qi = qi / qi.norm(dim=1, keepdim=True).clamp_min(1e-12)
+    return (qi * part_db[rows].double()).sum(1)
