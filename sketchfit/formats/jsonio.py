@@ -126,6 +126,20 @@ def obj(v: Any, key: str | None = None, path: str | Path | None = None) -> Mappi
     return v
 
 
+def document(v: Any, path: str | Path | None = None) -> dict:
+    """``v`` if it is a JSON object at the top level of a file."""
+    if not isinstance(v, dict):
+        raise FormatError(f"expected a JSON object, got {describe(v)}", path)
+    return v
+
+
+def string(v: Any, key: str, path: str | Path | None = None, *, what: str = "a string") -> str:
+    """A JSON string (possibly empty)."""
+    if not isinstance(v, str):
+        raise FormatError(f"expected {what}, got {describe(v)}", path, key)
+    return v
+
+
 def field(o: Any, name: str, where: str | None = None, path: str | Path | None = None) -> Any:
     """``o[name]``; ``o`` must be an object holding it (``where`` is its key path)."""
     o = obj(o, where, path)

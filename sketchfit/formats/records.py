@@ -231,11 +231,8 @@ class FitResult:
     @classmethod
     def from_json(cls, doc: Any, path: PathLike = None) -> FitResult:
         """A result document; the keys DESIGN.md requires must be there, the others may."""
-        if not isinstance(doc, dict):
-            raise FormatError(f"expected a JSON object, got {J.describe(doc)}", path)
-        sketch = J.field(doc, "sketch", None, path)
-        if not isinstance(sketch, str):
-            raise FormatError(f"expected the sketch file's path, got {J.describe(sketch)}", path, "sketch")
+        J.document(doc, path)
+        sketch = J.string(J.field(doc, "sketch", None, path), "sketch", path, what="the sketch file's path")
         cands = J.array_of(J.field(doc, "candidates", None, path), "candidates", path)
         pose = PoseRecord.from_json(J.field(doc, "pose", None, path), "pose", path)
         score = J.number(J.field(doc, "score", None, path), "score", path)
@@ -314,11 +311,8 @@ class Truth:
 
     @classmethod
     def from_json(cls, doc: Any, path: PathLike = None) -> Truth:
-        if not isinstance(doc, dict):
-            raise FormatError(f"expected a JSON object, got {J.describe(doc)}", path)
-        clip = J.field(doc, "clip", None, path)
-        if not isinstance(clip, str):
-            raise FormatError(f"expected the clip's name, got {J.describe(clip)}", path, "clip")
+        J.document(doc, path)
+        clip = J.string(J.field(doc, "clip", None, path), "clip", path, what="the clip's name")
         frame = J.field(doc, "frame", None, path)
         if isinstance(frame, bool) or not isinstance(frame, int) or frame < 0:
             raise FormatError(f"expected a frame index >= 0, got {J.describe(frame)}", path, "frame")

@@ -183,26 +183,6 @@ class LSHIndex:
             return self.probes
         return check_params(self.k, self.L, self.U, probes)[3]
 
-    def _candidate_blocks(self, q: torch.Tensor,
-                          probes: int) -> Iterator[tuple[int, int, torch.Tensor, torch.Tensor]]:
-        """Yield ``(start, stop, qid, entry)`` over blocks of queries: every (query, entry)
-        sharing a probed bucket, unique, sorted by query (``qid`` counts from ``start``)
-        then entry. A block holds at most 256 queries and about ``_MAX_PAIRS`` pairs."""
-        for outer in range(0, q.shape[0], 4096):
-            qq = q[outer:outer + 4096]
-            codes, frac = self.family.codes(qq)
-            keys = _probe_keys(hash_pairs(codes, self.hash_coeffs), frac, self.hash_coeffs, probes)
-            lo, cnt = _ranges(self.sorted_keys, keys)  # (L, B, E)
-            per_query = cnt.sum((0, 2)).tolist()
-            start, n_q = 0, qq.shape[0]
-            while start < n_q:
-                stop, widest = start + 1, per_query[start]
-                while (stop < n_q and stop - start < 256
-                       and (stop + 1 - start) * max(widest, per_query[stop]) <= _MAX_PAIRS):
-                    widest = max(widest, per_query[stop])
-                    stop += 1
-                yield (outer + start, outer + stop, *_pairs(self.order, lo[:, start:stop], cnt[:, start:stop]))
-                start = stop
 
     def candidates(self, queries: torch.Tensor, probes: int | None = None) -> list[torch.Tensor]:
         """Entries sharing a bucket with each query in any table (plus probed neighbours).
@@ -217,7 +197,7 @@ class LSHIndex:
         q = self._queries(queries)
         probes = self._probes(probes)
         out: list[torch.Tensor] = []
-        for s, e, qid, entry in self._candidate_blocks(q, probes):
+        for s, e, qid, entry in _candidate_blocks(self, q, probes):
             out.extend(torch.split(entry, torch.bincount(qid, minlength=e - s).tolist()))
         return out
 
@@ -243,7 +223,7 @@ class LSHIndex:
         n_q = q.shape[0]
         scores = torch.full((n_q, k), -math.inf, dtype=q.dtype, device=q.device)
         index = torch.full((n_q, k), -1, dtype=torch.long, device=q.device)
-        for s, e, qid, entry in self._candidate_blocks(q, probes):
+        for s, e, qid, entry in _candidate_blocks(self, q, probes):
             qq = q[s:e]
             if mask is not None:
                 keep = mask[entry]
@@ -331,3 +311,25 @@ class LSHIndex:
         self._set(None if keys_only else vectors.to(dev, family.projections.dtype), family,
                   keys.long().to(dev).contiguous(), order.long().to(dev).contiguous(), probes)
         return self
+
+
+def _candidate_blocks(index: LSHIndex, q: torch.Tensor,
+                      probes: int) -> Iterator[tuple[int, int, torch.Tensor, torch.Tensor]]:
+    """Yield ``(start, stop, qid, entry)`` over blocks of queries: every (query, entry)
+    sharing a probed bucket, unique, sorted by query (``qid`` counts from ``start``)
+    then entry. A block holds at most 256 queries and about ``_MAX_PAIRS`` pairs."""
+    for outer in range(0, q.shape[0], 4096):
+        qq = q[outer:outer + 4096]
+        codes, frac = index.family.codes(qq)
+        keys = _probe_keys(hash_pairs(codes, index.hash_coeffs), frac, index.hash_coeffs, probes)
+        lo, cnt = _ranges(index.sorted_keys, keys)  # (L, B, E)
+        per_query = cnt.sum((0, 2)).tolist()
+        start, n_q = 0, qq.shape[0]
+        while start < n_q:
+            stop, widest = start + 1, per_query[start]
+            while (stop < n_q and stop - start < 256
+                   and (stop + 1 - start) * max(widest, per_query[stop]) <= _MAX_PAIRS):
+                widest = max(widest, per_query[stop])
+                stop += 1
+            yield (outer + start, outer + stop, *_pairs(index.order, lo[:, start:stop], cnt[:, start:stop]))
+            start = stop
