@@ -651,6 +651,22 @@ def test_invalid_refine_config_values_are_value_errors(stage, bad):
         stage(**bad)
 
 
+def test_stages_follow_the_dtype_of_their_seeds_and_draw_only_from_their_generator():
+    """float32 seeds give float32 poses (masks, jitter and random numbers are made like the
+    seeds), and the one generator passed in is the only randomness: the same generator state,
+    the same swarm; the global generator untouched."""
+    target = (LO + (HI - LO) * 0.4).float()
+    seeds = clamp_pose(target + torch.tensor([0.3, -0.3], dtype=torch.float32)[:, None, None])
+    objective = toy(target, RANGED)
+    before = torch.random.get_rng_state()
+    a = PSO(particles=5, iterations=3)(objective, Seeds.of(seeds), None, torch.Generator().manual_seed(7), None)
+    b = PSO(particles=5, iterations=3)(objective, Seeds.of(seeds), None, torch.Generator().manual_seed(7), None)
+    assert torch.equal(torch.random.get_rng_state(), before)
+    assert a.pose.dtype == torch.float32 and torch.equal(a.pose, b.pose)
+    p = Polish(steps=3, prior_weight=0.1)(objective, Seeds.of(seeds), None, None, None)
+    assert p.pose.dtype == torch.float32 and p.score >= float(objective(seeds[:1])[0])
+
+
 def test_nan_scores_are_counted_and_never_returned():
     """Rows 1 and 3 of every batch score NaN; the best finite pose wins."""
     target = LO + (HI - LO) * 0.4
