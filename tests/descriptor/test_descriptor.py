@@ -41,6 +41,13 @@ def real_pixels() -> torch.Tensor:
     return px[torch.arange(100), torch.randint(0, 24, (100,), generator=g)]
 
 
+@pytest.fixture(scope="module")
+def hard_descriptors(real_pixels) -> torch.Tensor:
+    """The paper's path for those poses: one-pixel 480 px images, blurred, binned: (100, 8, D)
+    (the slow reference both raster-free and soft paths are compared with; computed once)."""
+    return descriptors_from_pixels(real_pixels, CFG, FRAME, "hard")
+
+
 # ----------------------------------------------------------------------------- golden
 
 
@@ -153,8 +160,8 @@ def test_720_canvas_and_480_image_agree(real_pixels):
         assert CFG.window_px(360.0) == 25 and CFG.sigma_px(360.0) == 12.0
 
 
-def test_raster_free_path_agrees_with_the_raster_path(real_pixels):
-    hard = descriptors_from_pixels(real_pixels, CFG, FRAME, "hard")
+def test_raster_free_path_agrees_with_the_raster_path(real_pixels, hard_descriptors):
+    hard = hard_descriptors
     seg = descriptors_from_pixels(real_pixels, CFG, FRAME, "segments")
     d = dist2(hard, seg)  # (100, 8): whole body and every part of every pose
     assert d.min() >= 0.99, d.min()
@@ -164,8 +171,8 @@ def test_raster_free_path_agrees_with_the_raster_path(real_pixels):
     assert dist2(poly, seg[0, WHOLE]) > 0.999
 
 
-def test_soft_raster_agrees_with_the_hard_raster(real_pixels):
-    hard = descriptors_from_pixels(real_pixels, CFG, FRAME, "hard")
+def test_soft_raster_agrees_with_the_hard_raster(real_pixels, hard_descriptors):
+    hard = hard_descriptors
     soft = descriptors_from_pixels(real_pixels, CFG, FRAME, "soft")
     d = dist2(hard, soft)
     assert d.min() >= 0.98, d.min()
