@@ -141,12 +141,29 @@ def cmd_synth_sketches(args: argparse.Namespace) -> int:
 def cmd_score(args: argparse.Namespace) -> int:
     from .fitting.evaluate import score_results
 
-    report = score_results(args.results, args.truth)
+    db = None if args.no_decomposition else _score_database(args)
+    report = score_results(args.results, args.truth, db)
     print(report.markdown())
     if args.csv:
         report.to_csv(args.csv)
         print(f"\nper sketch: {args.csv}")
     return 0
+
+
+def _score_database(args: argparse.Namespace):
+    """The database the error decomposition needs: ``--database``, else the one the results
+    name (the first result that names an existing file), else the default database."""
+    from .database import default_database, load_database
+    from .fitting.evaluate import RESULT_SUFFIX, load_result
+
+    if args.database:
+        return load_database(args.database)
+    for f in sorted(Path(args.results).glob(f"*{RESULT_SUFFIX}")):
+        named = load_result(f).database
+        if named and named != "default" and Path(named).is_file():
+            return load_database(named)
+        break
+    return default_database()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -191,6 +208,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("results", help="folder of <stem>.result.json files")
     p.add_argument("truth", help="folder of <stem>.json truth files (or a synth-sketches output folder)")
     p.add_argument("--csv", help="also write the per-sketch table as CSV")
+    p.add_argument("--database", help="the database the results were fitted against, for the error decomposition "
+                                      "(default: the one the results name, else the built-in database)")
+    p.add_argument("--no-decomposition", action="store_true",
+                   help="scores only: no error decomposition (no database is read)")
     p.set_defaults(func=cmd_score)
     return parser
 

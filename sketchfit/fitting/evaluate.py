@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import statistics
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,7 +44,9 @@ from ..errors import SketchfitError
 from ..formats.atomic import write_atomic
 from ..formats.jsonio import read_json
 from ..formats.records import FitResult, Truth
+from ..database.table import PoseDatabase
 from ..mocap.retarget import bone_direction_errors_deg
+from .decompose import decompose, err2d_pct
 
 __all__ = ["CSV_COLUMNS", "METRICS", "RESULT_MAX_BYTES", "ScoreReport", "SketchScore", "load_result", "load_truth",
            "score_pair", "score_results"]
@@ -54,11 +57,14 @@ RESULT_MAX_BYTES = 50 * 1024 * 1024
 
 #: the per-sketch numbers summarised per method, in table order
 METRICS = ("err2d_px", "err2d_pct", "err3d_deg", "err3d_flip_deg", "score", "timing_ms")
+#: the error decomposition's numbers (:mod:`sketchfit.fitting.decompose`; NaN without a database)
+DECOMPOSITION = ("floor_3d_deg", "best_3d_deg", "top1_3d_deg", "seed_3d_deg",
+                 "floor_2d_pct", "best_2d_pct", "top1_2d_pct", "seed_2d_pct", "drawn_2d_pct")
 
 #: the columns of :meth:`ScoreReport.to_csv`
 CSV_COLUMNS = ("stem", "status", "method", "clip", "frame", "yaw_deg", "pitch_deg", "body_height_px",
                "err2d_px", "err2d_pct", "err3d_deg", "err3d_flip_deg", "score", "timing_ms",
-               "retrieval_ms", "refinement_ms", "result_file", "truth_file")
+               "retrieval_ms", "refinement_ms", *DECOMPOSITION, "result_file", "truth_file")
 
 
 def load_result(path: str | Path) -> FitResult:
@@ -105,6 +111,15 @@ class SketchScore:
     refinement_ms: float
     result_file: str = ""
     truth_file: str = ""
+    floor_3d_deg: float = math.nan
+    best_3d_deg: float = math.nan
+    top1_3d_deg: float = math.nan
+    seed_3d_deg: float = math.nan
+    floor_2d_pct: float = math.nan
+    best_2d_pct: float = math.nan
+    top1_2d_pct: float = math.nan
+    seed_2d_pct: float = math.nan
+    drawn_2d_pct: float = math.nan
 
     def row(self) -> dict[str, Any]:
         """The CSV row (``status`` ``ok``)."""
@@ -114,8 +129,16 @@ class SketchScore:
 
 
 def score_pair(result: FitResult, truth: Truth, stem: str = "", result_file: str = "",
-               truth_file: str = "") -> SketchScore:
-    """The scores of one result against its truth (:func:`load_result`, :func:`load_truth`)."""
+               truth_file: str = "", db: PoseDatabase | None = None) -> SketchScore:
+    """The scores of one result against its truth (:func:`load_result`, :func:`load_truth`);
+    with the database it was fitted against, its error decomposition too."""
+    extra = {}
+    if db is not None:
+        d = decompose(db, result, truth)
+        extra = {f"{stage}_3d_deg": d.err3d[stage] for stage in ("floor", "best", "top1", "seed")}
+        extra |= {f"{stage}_2d_pct": d.err2d[stage] for stage in ("floor", "best", "top1", "seed", "drawn")}
+    elif truth.joints_drawn is not None:
+        extra["drawn_2d_pct"] = err2d_pct(truth.joints_drawn, truth)
     d2 = np.linalg.norm(result.pose.joints_canvas - truth.joints_canvas, axis=-1).mean()
     cam = result.pose.joints_camera
     e3 = bone_direction_errors_deg(cam[None], truth.joints_camera[None])[0].mean()
@@ -127,7 +150,7 @@ def score_pair(result: FitResult, truth: Truth, stem: str = "", result_file: str
         err2d_pct=float(100.0 * d2 / truth.body_height_px), err3d_deg=float(e3),
         err3d_flip_deg=float(min(e3, e3f)), score=result.score, timing_ms=result.timing_ms,
         retrieval_ms=result.retrieval_ms, refinement_ms=result.refinement_ms,
-        result_file=result_file, truth_file=truth_file)
+        result_file=result_file, truth_file=truth_file, **extra)
 
 
 def _fmt(v: Any) -> str:
@@ -165,15 +188,28 @@ class ScoreReport:
         for method in sorted(groups):
             rs = groups[method]
             entry: dict[str, Any] = {"count": len(rs)}
-            for m in METRICS:
-                vals = [getattr(r, m) for r in rs]
-                entry[m] = {"mean": float(statistics.fmean(vals)), "median": float(statistics.median(vals))}
+            for m in METRICS + DECOMPOSITION:
+                vals = [getattr(r, m) for r in rs if not math.isnan(getattr(r, m))]
+                entry[m] = ({"mean": float(statistics.fmean(vals)), "median": float(statistics.median(vals))} if vals
+                            else {"mean": math.nan, "median": math.nan})
             out[method] = entry
         return out
 
     @property
     def methods(self) -> tuple[str, ...]:
         return tuple(self.summary)
+
+    def _decomposition_markdown(self) -> list[str]:
+        """Per method, where the error comes from (:mod:`sketchfit.fitting.decompose`), when scored
+        with a database."""
+        lines = []
+        for method, e in self.summary.items():
+            if math.isnan(e["floor_3d_deg"]["mean"]):
+                continue
+            lines += ["", f"Error decomposition, {method} ({e['count']} sketches; mean / median):", "",
+                      "| stage | 3D deg | 2D % height |", "|---|---:|---:|"]
+            lines += [f"| {a} | {b} | {c} |" for a, b, c in _decomposition_rows(e)]
+        return lines
 
     def to_dict(self) -> dict[str, Any]:
         """Everything as plain JSON values: summary, rows and the unmatched stems."""
@@ -221,6 +257,7 @@ class ScoreReport:
                 lines.append(f"| {method} | {e['count']} | " + " | ".join(cells) + " |")
         else:
             lines.append("No result matched a truth file.")
+        lines += self._decomposition_markdown()
         for what, stems in (("results without truth", self.missing_truth),
                             ("truths without a result", self.missing_results)):
             if stems:
@@ -228,6 +265,23 @@ class ScoreReport:
                 lines.append("")
                 lines.append(f"{len(stems)} {what}: " + ", ".join(stems[:max_listed]) + more)
         return "\n".join(lines) + "\n"
+
+
+def _decomposition_rows(entry: dict) -> list[tuple[str, str, str]]:
+    """``(stage, 3D cell, 2D cell)`` of one method's summary, mean / median."""
+    def cell(m: str, digits: int) -> str:
+        v = entry[m]
+        return "-" if math.isnan(v["mean"]) else f"{v['mean']:.{digits}f} / {v['median']:.{digits}f}"
+
+    names = {"floor": "database floor (best pose x view in 3D)", "best": "best of the candidates",
+             "top1": "top-1 of the descriptor ranking", "seed": "the seed refined from",
+             "refined": "refined", "drawn": "the drawn joints (the sketch's own error)"}
+    rows = []
+    for stage in ("floor", "best", "top1", "seed", "refined", "drawn"):
+        c3 = cell("err3d_deg", 1) if stage == "refined" else "-" if stage == "drawn" else cell(f"{stage}_3d_deg", 1)
+        c2 = cell("err2d_pct", 2) if stage == "refined" else cell(f"{stage}_2d_pct", 2)
+        rows.append((names[stage], c3, c2))
+    return rows
 
 
 def _folder(p: Path, what: str) -> Path:
@@ -238,8 +292,9 @@ def _folder(p: Path, what: str) -> Path:
     return p
 
 
-def score_results(results_dir: str | Path, truth_dir: str | Path) -> ScoreReport:
-    """Score every result file of ``results_dir`` against the truth of the same stem in ``truth_dir``.
+def score_results(results_dir: str | Path, truth_dir: str | Path, db: PoseDatabase | None = None) -> ScoreReport:
+    """Score every result file of ``results_dir`` against the truth of the same stem in ``truth_dir``
+    (with ``db``, the database the results were fitted against, their error decomposition too).
 
     Raises:
         SketchfitError: a folder is missing; ResultFormatError: a result or truth file
@@ -257,6 +312,6 @@ def score_results(results_dir: str | Path, truth_dir: str | Path) -> ScoreReport
     # every file is checked, matched or not, so that a broken file is never passed over
     res = {stem: load_result(q) for stem, q in sorted(results.items())}
     tru = {stem: load_truth(q) for stem, q in sorted(truths.items())}
-    rows = [score_pair(res[s], tru[s], s, str(results[s]), str(truths[s])) for s in sorted(res.keys() & tru.keys())]
+    rows = [score_pair(res[s], tru[s], s, str(results[s]), str(truths[s]), db) for s in sorted(res.keys() & tru.keys())]
     return ScoreReport(tuple(rows), tuple(sorted(results.keys() - truths.keys())),
                        tuple(sorted(truths.keys() - results.keys())), str(rdir), str(tdir))

@@ -172,4 +172,5 @@ class Fitter:
             parts=tuple(session.parts), seed=s.seed, evaluations=r.evaluations, frozen_joints=r.frozen,
             history=r.history,
             alternatives=tuple(DepthAlternative(a.flipped, a.score, pose_record(obj, a.pose))
-                               for a in r.alternatives[1:]))
+                               for a in r.alternatives[1:]),
+            database=str(self.db.info.get("path", "default")))

@@ -97,5 +97,13 @@ def draw_strokes(joints_px: np.ndarray, rng: np.random.Generator, noise: NoiseCo
     Returns:
         7 polylines ``(N_k, 2)``.
     """
+    return draw_sketch(joints_px, rng, noise)[0]
+
+
+def draw_sketch(joints_px: np.ndarray, rng: np.random.Generator,
+                noise: NoiseConfig = NoiseConfig()) -> tuple[list[np.ndarray], np.ndarray]:
+    """:func:`draw_strokes` (the same random draws), and the ``(16, 2)`` joints the strokes
+    were drawn through (after the proportion error and the jitter: the sketch's own error
+    against the true joints)."""
     j = perturb_joints(joints_px, rng, noise)
-    return [draw_polyline(j[[sk.JOINT_INDEX[n] for n in chain]], rng, noise) for _, chain in sk.PARTS]
+    return [draw_polyline(j[[sk.JOINT_INDEX[n] for n in chain]], rng, noise) for _, chain in sk.PARTS], j

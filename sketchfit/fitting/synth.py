@@ -90,7 +90,7 @@ from ..mocap.load import load_motion
 from ..mocap.retarget import CanonicalMotion, retarget
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
 from ..render.views import ViewSet, camera_rotation
-from .noise import NoiseConfig, draw_strokes
+from .noise import NoiseConfig, draw_sketch
 
 __all__ = ["TRUTH_KEYS", "ViewSampling", "camera_joints", "sketch_stem", "synthesize"]
 
@@ -285,14 +285,15 @@ def synthesize(
 
         draw = np.random.default_rng([seed, 1, i])
         strokes = []
-        for (part, _), pts in zip(sk.PARTS, draw_strokes(canvas, draw, noise)):
+        drawn_strokes, drawn_joints = draw_sketch(canvas, draw, noise)
+        for (part, _), pts in zip(sk.PARTS, drawn_strokes):
             if len(pts) < 2:  # a part seen exactly end-on: a dot
                 pts = np.concatenate([pts, pts[-1:]])
             strokes.append(Stroke(part, pts))
         sketch = Sketch(canvas_px, canvas_px, tuple(strokes))
 
         stem = sketch_stem(clip.name, frame, i)
-        truth = Truth(clip.name, frame, yaw, pitch, height_px, cam, canvas, str(files[c])).to_json()
+        truth = Truth(clip.name, frame, yaw, pitch, height_px, cam, canvas, str(files[c]), drawn_joints).to_json()
         sketch_path = out / f"{stem}.json"
         try:
             write_json(truth_dir / f"{stem}.json", truth)

@@ -29,7 +29,7 @@ PathLike = str | Path | None
 
 #: the keys of a truth file, in the order written
 TRUTH_KEYS = ("clip", "frame", "yaw_deg", "pitch_deg", "body_height_px", "joint_names", "joints_camera",
-              "joints_canvas", "source")
+              "joints_canvas", "source", "joints_drawn")
 
 
 def _floats(a: np.ndarray) -> list:
@@ -191,6 +191,9 @@ class FitResult:
         frozen_joints: joints held fixed; history: best score after each step.
         alternatives: depth alternatives other than the fitted pose, best first.
         chosen_alternative: set when the pose is one of the alternatives (the UI's pick).
+        retrieved: the descriptor ranking's top list when ``candidates`` is another order
+            (re-ranked); empty when they are the same.
+        database: the database file fitted against (``"default"``: the default database).
     """
 
     sketch: str
@@ -209,6 +212,8 @@ class FitResult:
     history: tuple[float, ...] = ()
     alternatives: tuple[DepthAlternative, ...] = ()
     chosen_alternative: int | None = None
+    retrieved: tuple[Candidate, ...] = ()
+    database: str | None = None
 
     @property
     def timing_ms(self) -> float:
@@ -226,6 +231,10 @@ class FitResult:
         }
         if self.chosen_alternative is not None:
             out["chosen_alternative"] = self.chosen_alternative
+        if self.retrieved:
+            out["retrieved"] = [c.to_json() for c in self.retrieved]
+        if self.database is not None:
+            out["database"] = self.database
         return out
 
     @classmethod
@@ -251,7 +260,10 @@ class FitResult:
             frozen_joints=opt.names("frozen_joints"), history=opt.numbers("history"),
             alternatives=tuple(DepthAlternative.from_json(a, f"alternatives[{i}]", path)
                                for i, a in enumerate(J.array_of(doc.get("alternatives", []), "alternatives", path))),
-            chosen_alternative=opt.whole("chosen_alternative"))
+            chosen_alternative=opt.whole("chosen_alternative"),
+            retrieved=tuple(Candidate.from_json(c, f"retrieved[{i}]", path)
+                            for i, c in enumerate(J.array_of(doc.get("retrieved", []), "retrieved", path))),
+            database=opt.string("database"))
 
 
 class _Optional:
@@ -267,6 +279,10 @@ class _Optional:
     def whole(self, key: str) -> int | None:
         v = self.doc.get(key)
         return None if v is None else J.whole(v, key, self.path, low=0)
+
+    def string(self, key: str) -> str | None:
+        v = self.doc.get(key)
+        return None if v is None else J.string(v, key, self.path)
 
     def names(self, key: str) -> tuple[str, ...]:
         return tuple(J.text(v, f"{key}[{i}]", self.path)
@@ -292,6 +308,8 @@ class Truth:
         joints_camera: ``(16, 3)`` metres in the view's camera frame, pelvis at 0.
         joints_canvas: ``(16, 2)`` canvas pixels.
         source: the motion file.
+        joints_drawn: ``(16, 2)`` the joints the strokes were drawn through (after the drawing
+            noise's proportion error and jitter: the sketch's own 2D error), or None.
     """
 
     clip: str
@@ -302,12 +320,13 @@ class Truth:
     joints_camera: np.ndarray
     joints_canvas: np.ndarray
     source: str = ""
+    joints_drawn: np.ndarray | None = None
 
     def to_json(self) -> dict:
         return {"clip": self.clip, "frame": self.frame, "yaw_deg": self.yaw_deg, "pitch_deg": self.pitch_deg,
                 "body_height_px": self.body_height_px, "joint_names": list(sk.JOINT_NAMES),
                 "joints_camera": _floats(self.joints_camera), "joints_canvas": _floats(self.joints_canvas),
-                "source": self.source}
+                "source": self.source, **({} if self.joints_drawn is None else {"joints_drawn": _floats(self.joints_drawn)})}
 
     @classmethod
     def from_json(cls, doc: Any, path: PathLike = None) -> Truth:
@@ -325,4 +344,6 @@ class Truth:
         cam = J.joint_array(J.field(doc, "joints_camera", None, path), 3, "joints_camera", path)
         can = J.joint_array(J.field(doc, "joints_canvas", None, path), 2, "joints_canvas", path)
         source = doc.get("source", "")
-        return cls(clip, frame, yaw, pitch, height, cam, can, source if isinstance(source, str) else "")
+        drawn = doc.get("joints_drawn")
+        drawn = None if drawn is None else J.joint_array(drawn, 2, "joints_drawn", path)
+        return cls(clip, frame, yaw, pitch, height, cam, can, source if isinstance(source, str) else "", drawn)

@@ -129,7 +129,10 @@ def test_same_seed_same_bytes_other_seed_differs(tmp_path, dm_run):
     # the noise has its own random stream: switching it off keeps poses, views and sizes
     clean = synthesize(src, tmp_path / "c", count=6, seed=1, noise=NO_NOISE)
     for f, g in zip(first, clean):
-        assert (f.parent / "truth" / f.name).read_bytes() == (g.parent / "truth" / g.name).read_bytes()
+        noisy, exact = (json.loads((h.parent / "truth" / h.name).read_text()) for h in (f, g))
+        assert noisy.pop("joints_drawn") != exact["joints_drawn"]  # the joints the strokes went through
+        assert exact.pop("joints_drawn") == exact["joints_canvas"]  # no noise: the true joints
+        assert noisy == exact
         assert f.read_bytes() != g.read_bytes()
 
 
