@@ -40,11 +40,11 @@ from typing import Any
 
 import numpy as np
 
+from ..database.table import PoseDatabase
 from ..errors import SketchfitError
 from ..formats.atomic import write_atomic
 from ..formats.jsonio import read_json
 from ..formats.records import FitResult, Truth
-from ..database.table import PoseDatabase
 from ..mocap.retarget import bone_direction_errors_deg
 from .decompose import decompose, err2d_pct
 
