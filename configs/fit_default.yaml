@@ -13,3 +13,8 @@ refine:
   freeze_threshold: 0.9     # drawn parts the start pose matches this well (dist2) keep their joints
   pso: {particles: 20, iterations: 30}
   polish: {steps: 60, lr: 0.03, prior_weight: 0.02}
+rerank:                     # the final candidates and the seeds: the descriptor's best `pool`, re-ranked
+  pool: 200                 # by how well their placed bones follow the strokes (null: the descriptor order)
+  direction: 1.0
+  length: 0.15
+  position: 0.25

@@ -3,9 +3,11 @@ scripts all run it.
 
 :meth:`Fitter.fit` feeds the sketch's strokes, in their order, to an exact
 :class:`~sketchfit.retrieval.RetrievalSession` (free-order sketches get their unknown parts
-inferred), then refines (:func:`refine_candidates`) seeded with the final top list followed
-by the top lists after the earlier strokes (the paper's candidates kept after each stroke),
-and returns a :class:`~sketchfit.formats.records.FitResult`.
+inferred), re-ranks the descriptor's best entries by how well their placed bones follow the
+strokes (:mod:`sketchfit.retrieval.rerank`: the final candidates), then refines
+(:func:`refine_candidates`) seeded with the final candidates followed by the top lists
+after the earlier strokes (the paper's candidates kept after each stroke), and returns a
+:class:`~sketchfit.formats.records.FitResult`.
 
 :func:`refine_candidates` is the step from retrieved candidates to a refined pose: the
 objective in the frame of the top candidate (:func:`objective_for`), the candidates as
@@ -33,7 +35,7 @@ from ..formats.sketch import Sketch
 from ..refine.objective import SketchObjective
 from ..refine.pipeline import METHODS, RefineConfig, RefineResult, refine
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
-from ..retrieval import RetrievalSession, seed_candidates
+from ..retrieval import RerankConfig, RetrievalSession, rerank, seed_candidates
 
 EQUAL_WEIGHTS = tuple([1.0 / sk.NUM_PARTS] * sk.NUM_PARTS)
 
@@ -120,6 +122,9 @@ class FitSettings:
             iteration counts of ``refine`` decide).
         alternatives: depth alternatives written to the result (0: none).
         refine: the refinement settings.
+        rerank: the geometric re-ranking of the descriptor's best ``rerank.pool`` entries
+            (:mod:`sketchfit.retrieval.rerank`) that orders the final candidates and the
+            seeds; None keeps the descriptor's order (the paper's).
     """
 
     method: str = "pso+grad"
@@ -128,6 +133,7 @@ class FitSettings:
     time_budget_s: float | None = None
     alternatives: int = 0
     refine: RefineConfig = field(default_factory=RefineConfig)
+    rerank: RerankConfig | None = field(default_factory=RerankConfig)
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -159,13 +165,18 @@ class Fitter:
         s = self.settings
         t0 = time.perf_counter()
         session, lists = self.retrieve(sketch)
+        strokes = dict(session.drawn_strokes())
+        final = lists[-1]
+        if s.rerank is not None:  # the best of a larger pool by the strokes' geometry
+            pool = session.top(max(s.rerank.pool, s.top_k))
+            final = rerank(self.db, stroke_parts(strokes)[0], pool, s.rerank)[:s.top_k]
         t1 = time.perf_counter()
-        r, obj = refine_candidates(self.db, dict(session.drawn_strokes()), seed_candidates(lists), s.method,
+        r, obj = refine_candidates(self.db, strokes, seed_candidates(lists[:-1] + [final]), s.method,
                                    self.refine_config, time_budget_s=s.time_budget_s, alternatives=s.alternatives,
                                    canvas=(sketch.canvas_width, sketch.canvas_height))
         t2 = time.perf_counter()
         return FitResult(
-            sketch=source, candidates=tuple(lists[-1]), pose=pose_record(obj, r.pose), score=r.score,
+            sketch=source, candidates=tuple(final), pose=pose_record(obj, r.pose), score=r.score,
             method=s.method, retrieval_ms=1e3 * (t1 - t0), refinement_ms=1e3 * (t2 - t1),
             start_score=r.start_score,
             part_scores={sk.PART_NAMES[k]: v for k, v in enumerate(r.part_scores) if v == v},
@@ -173,4 +184,5 @@ class Fitter:
             history=r.history,
             alternatives=tuple(DepthAlternative(a.flipped, a.score, pose_record(obj, a.pose))
                                for a in r.alternatives[1:]),
-            database=str(self.db.info.get("path", "default")))
+            database=str(self.db.info.get("path", "default")),
+            retrieved=tuple(lists[-1]) if final is not lists[-1] else ())

@@ -107,6 +107,23 @@ class SketchObjective:
         """Scores ``(B,)`` of poses ``(B, 16, 3)``; higher is better, 1 is perfect."""
         return self.part_scores(x) @ self.w.to(x)
 
+    def evidence(self, x: torch.Tensor, eps_px: float = 2.0) -> torch.Tensor:
+        """How far the projected joints lie from where the strokes put them, in R, ``(B,)``.
+
+        Each stroke is a known chain of joints: it is cut at the arc-length fractions of the
+        pose's own projected bone lengths (:func:`joint_evidence`), and every joint of the
+        chain is pulled towards its cut. The distance is robust (Charbonnier,
+        ``sqrt(d^2 + eps^2) - eps``) and averaged over the drawn chains' joints.
+        """
+        px = self.pixels(x)
+        out = []
+        for k in self.parts:
+            j = [sk.JOINT_INDEX[c] for c in sk.PARTS[k][1]]
+            target = joint_evidence(self.samples[k].to(px), px[:, j])  # (B, m + 1, 2)
+            d2 = ((px[:, j] - target) ** 2).sum(-1)
+            out.append((torch.sqrt(d2 + eps_px ** 2) - eps_px).mean(-1))
+        return torch.stack(out, -1).mean(-1) / self.frame.radius_px
+
     def chamfer(self, x: torch.Tensor) -> torch.Tensor:
         """Mean over drawn parts of the chamfer distance strokes <-> projected parts, in R, ``(B,)``."""
         px = self.pixels(x)
@@ -115,6 +132,22 @@ class SketchObjective:
             j = [sk.JOINT_INDEX[c] for c in sk.PARTS[k][1]]
             out.append(chamfer(self.samples[k].to(px)[None], resample(px[:, j], CHAMFER_SAMPLES)))
         return torch.stack(out, -1).mean(-1) / self.frame.radius_px
+
+
+def joint_evidence(stroke: torch.Tensor, chain: torch.Tensor) -> torch.Tensor:
+    """Where a stroke puts the joints of its chain: the stroke ``(n, 2)`` cut at the arc-length
+    fractions of each chain's bone lengths, ``(B, m + 1, 2)`` for chains ``(B, m + 1, 2)``
+    (its ends are the chain's end joints; differentiable in the chain)."""
+    blen = (chain[:, 1:] - chain[:, :-1]).norm(dim=-1)
+    cum = torch.cat([blen.new_zeros(blen.shape[0], 1), blen.cumsum(-1)], dim=-1)
+    frac = cum / cum[:, -1:].clamp_min(1e-9)
+    seg = (stroke[1:] - stroke[:-1]).norm(dim=-1)
+    at = torch.cat([seg.new_zeros(1), seg.cumsum(0)])
+    t = frac * at[-1]
+    i = torch.searchsorted(at, t.detach().contiguous(), right=True).clamp(1, stroke.shape[0] - 1)
+    c0, c1 = at[i - 1], at[i]
+    w = ((t - c0) / (c1 - c0).clamp_min(1e-12)).clamp(0, 1)[..., None]
+    return stroke[i - 1] + w * (stroke[i] - stroke[i - 1])
 
 
 def free_mask(objective: SketchObjective, start: torch.Tensor, threshold: float | None) -> torch.Tensor:

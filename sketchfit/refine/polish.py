@@ -45,18 +45,24 @@ class Polish:
             free angles, the root's excluded) to the nearest retrieved pose.
         chamfer_weight: weight of the 2D chamfer distance between strokes and projected
             parts (in units of the ARP radius; needs an objective with ``chamfer``); 0 turns it off.
+        evidence_weight: weight of the distance of the projected joints to where the
+            strokes put them (in units of the ARP radius; taken where the objective has an
+            ``evidence`` method, as :class:`~sketchfit.refine.objective.SketchObjective`); 0 turns it off. 8 measured best of 0, 2 and 8 on held-out
+            sketches (``scripts/eval_fidelity.py``).
     """
 
     steps: int = 60
     lr: float = 0.03
     prior_weight: float = 0.02
     chamfer_weight: float = 0.0
+    evidence_weight: float = 8.0
 
     name = "grad"
 
     def __post_init__(self) -> None:
         check_count("polish", steps=self.steps)
-        check_nonneg("polish", lr=self.lr, prior_weight=self.prior_weight, chamfer_weight=self.chamfer_weight)
+        check_nonneg("polish", lr=self.lr, prior_weight=self.prior_weight, chamfer_weight=self.chamfer_weight,
+                     evidence_weight=self.evidence_weight)
 
     def __call__(self, objective, seeds: Seeds, free: torch.Tensor | None, generator: torch.Generator | None = None,
                  budget_s: float | None = None) -> StageResult:
@@ -76,6 +82,8 @@ class Polish:
         history, evals, nan = [], 0, 0
         joints_free = free.clone()
         joints_free[0] = False  # the prior leaves the root orientation (the view) alone
+        # the 2D term where the objective has one (a sketch's; a plain callable scores only)
+        evidence = getattr(objective, "evidence", None) if self.evidence_weight > 0 else None
         for step in range(self.steps + 1):
             f = objective(x[None])[0]
             evals += 1
@@ -95,6 +103,8 @@ class Polish:
                 loss = loss + self.prior_weight * (d ** 2).mean(-1).min()
             if self.chamfer_weight > 0:
                 loss = loss + self.chamfer_weight * objective.chamfer(x[None])[0]
+            if evidence is not None:
+                loss = loss + self.evidence_weight * evidence(x[None])[0]
             masked_step(opt, x, loss, free)
             with torch.no_grad():
                 x.copy_(torch.where(free, clamp_pose(x), fixed))

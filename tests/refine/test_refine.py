@@ -651,6 +651,23 @@ def test_invalid_refine_config_values_are_value_errors(stage, bad):
         stage(**bad)
 
 
+def test_joint_evidence_puts_the_joints_where_an_exact_stroke_has_them(db):
+    """Strokes drawn exactly through entry e: its pose's evidence distance is ~0, a pose with the
+    left arm turned is far off on that arm, and the evidence of a chain is the chain itself."""
+    from sketchfit.refine.objective import joint_evidence
+
+    strokes = dict(enumerate(draw_entry(db, 1200, 1.0, (5.0, 5.0))))
+    obj = entry_objective(db, strokes, 1.0, (5.0, 5.0))
+    pose = candidate_pose(db, 1200)
+    bent = pose.clone()
+    bent[J["shoulder_l"], 0] += 0.8
+    with torch.no_grad():
+        near, far = obj.evidence(torch.stack([pose, bent])).tolist()
+        chain = obj.pixels(pose[None])[:, [J[c] for c in sk.PARTS[3][1]]]
+        assert torch.allclose(joint_evidence(obj.samples[3], chain), chain, atol=1.0)
+    assert near < 2e-3 and far > 10 * near
+
+
 def test_stages_follow_the_dtype_of_their_seeds_and_draw_only_from_their_generator():
     """float32 seeds give float32 poses (masks, jitter and random numbers are made like the
     seeds), and the one generator passed in is the only randomness: the same generator state,
