@@ -102,11 +102,12 @@ def refine_candidates(db: PoseDatabase, strokes, candidates: list[Candidate], me
     return refine(obj, seeds, method, cfg, time_budget_s=budget, alternatives=alternatives), obj
 
 
-def pose_record(objective: SketchObjective, pose: torch.Tensor) -> PoseRecord:
-    """A pose ``(16, 3)`` as a record: its joints in the camera frame and on the objective's canvas."""
+def pose_record(objective: SketchObjective, pose: torch.Tensor, placement: torch.Tensor | None = None) -> PoseRecord:
+    """A pose ``(16, 3)`` as a record: its joints in the camera frame and on the objective's canvas
+    (at the sketch's own ``placement``, when refinement found one)."""
     with torch.no_grad():
         joints = objective.joints(pose[None])[0]
-        canvas = objective.pixels(pose[None])[0]
+        canvas = objective.pixels(pose[None], placement)[0]
     return PoseRecord(joints.numpy(), canvas.numpy(), local_rotvecs(pose), pose.detach().numpy())
 
 
@@ -176,13 +177,13 @@ class Fitter:
                                    canvas=(sketch.canvas_width, sketch.canvas_height))
         t2 = time.perf_counter()
         return FitResult(
-            sketch=source, candidates=tuple(final), pose=pose_record(obj, r.pose), score=r.score,
+            sketch=source, candidates=tuple(final), pose=pose_record(obj, r.pose, r.placement), score=r.score,
             method=s.method, retrieval_ms=1e3 * (t1 - t0), refinement_ms=1e3 * (t2 - t1),
             start_score=r.start_score,
             part_scores={sk.PART_NAMES[k]: v for k, v in enumerate(r.part_scores) if v == v},
             parts=tuple(session.parts), seed=s.seed, evaluations=r.evaluations, frozen_joints=r.frozen,
             history=r.history,
-            alternatives=tuple(DepthAlternative(a.flipped, a.score, pose_record(obj, a.pose))
+            alternatives=tuple(DepthAlternative(a.flipped, a.score, pose_record(obj, a.pose, r.placement))
                                for a in r.alternatives[1:]),
             database=str(self.db.info.get("path", "default")),
             retrieved=tuple(lists[-1]) if final is not lists[-1] else ())

@@ -41,7 +41,7 @@ LIMBS = (("arm_l", "shoulder_l", "elbow_l", "wrist_l"), ("arm_r", "shoulder_r", 
 
 def depth_alternatives(objective: SketchObjective, pose: torch.Tensor, k: int = 4, steps: int = 300,
                        min_score_ratio: float = 0.97, max_shift_px: float = 3.0,
-                       min_depth_change_m: float = 0.01) -> list[Alternative]:
+                       min_depth_change_m: float = 0.01, placement: torch.Tensor | None = None) -> list[Alternative]:
     """Other 3D poses with the same 2D fit: limbs flipped front <-> back.
 
     Every combination of the four limbs is flipped by mirroring the limb's joints through
@@ -51,6 +51,9 @@ def depth_alternatives(objective: SketchObjective, pose: torch.Tensor, k: int = 
     canvas, some joint moves in depth by at least ``min_depth_change_m`` (a limb lying in
     the image plane has no other side) and it keeps ``min_score_ratio`` of the score.
     Returned best first, at most k in all, the input pose first (no flip).
+
+    Args:
+        placement: the sketch's own scale and shift the pose is scored at (None: none).
 
     Returns:
         :class:`Alternative` s, best first.
@@ -80,8 +83,8 @@ def depth_alternatives(objective: SketchObjective, pose: torch.Tensor, k: int = 
         with torch.no_grad():
             x.copy_(clamp_pose(x))
     with torch.no_grad():
-        scores = objective(x)
-        base_score = float(objective(pose[None])[0])
+        scores = objective(x, placement) if placement is not None else objective(x)
+        base_score = float((objective(pose[None], placement) if placement is not None else objective(pose[None]))[0])
         shift = (objective.pixels(x) - objective.pixels(pose[None])).norm(dim=-1).amax(-1)  # (C,)
         depth = (objective.joints(x) - base[None])[..., 2].abs().amax(-1)
     out = [Alternative(pose.detach().clone(), base_score, ())]

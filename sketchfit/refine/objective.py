@@ -91,23 +91,34 @@ class SketchObjective:
         """Poses ``(B, 16, 3)`` -> camera-frame joints ``(B, 16, 3)`` metres, pelvis at 0."""
         return forward_kinematics_euler(x)
 
-    def pixels(self, x: torch.Tensor) -> torch.Tensor:
-        """Poses ``(B, 16, 3)`` -> canvas joints ``(B, 16, 2)``."""
-        return self.frame.project(self.joints(x))
+    def pixels(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:
+        """Poses ``(B, 16, 3)`` -> canvas joints ``(B, 16, 2)``.
 
-    def part_scores(self, x: torch.Tensor) -> torch.Tensor:
+        Args:
+            placement: optional ``(3,)`` or ``(B, 3)``: ``(log scale, dx, dy)`` of the figure
+                about the frame's centre (canvas px): the sketch's own scale and shift, beside
+                the retrieved entry's (None: none, as zeros).
+        """
+        px = self.frame.project(self.joints(x))
+        if placement is None:
+            return px
+        pl = placement.to(px).reshape(-1, 3)
+        c = px.new_tensor(self.frame.centre_px)
+        return c + (px - c) * torch.exp(pl[:, 0])[:, None, None] + pl[:, None, 1:]
+
+    def part_scores(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:
         """dist2 of each drawn part, ``(B, K)`` (K drawn parts, ascending part index)."""
-        seg = stick_segments(self.pixels(x))
+        seg = stick_segments(self.pixels(x, placement))
         d = arp_from_segments(seg, self.arp, self.frame.centre_px, self.frame.radius_px, segment_parts(),
                               sk.NUM_PARTS)
         d = normalize(d[:, list(self.parts)])  # (B, K, D)
         return (d * self.queries.to(d)).sum(-1)
 
-    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+    def __call__(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:
         """Scores ``(B,)`` of poses ``(B, 16, 3)``; higher is better, 1 is perfect."""
-        return self.part_scores(x) @ self.w.to(x)
+        return self.part_scores(x, placement) @ self.w.to(x)
 
-    def evidence(self, x: torch.Tensor, eps_px: float = 2.0) -> torch.Tensor:
+    def evidence(self, x: torch.Tensor, placement: torch.Tensor | None = None, eps_px: float = 2.0) -> torch.Tensor:
         """How far the projected joints lie from where the strokes put them, in R, ``(B,)``.
 
         Each stroke is a known chain of joints: it is cut at the arc-length fractions of the
@@ -115,7 +126,7 @@ class SketchObjective:
         chain is pulled towards its cut. The distance is robust (Charbonnier,
         ``sqrt(d^2 + eps^2) - eps``) and averaged over the drawn chains' joints.
         """
-        px = self.pixels(x)
+        px = self.pixels(x, placement)
         out = []
         for k in self.parts:
             j = [sk.JOINT_INDEX[c] for c in sk.PARTS[k][1]]
@@ -124,9 +135,9 @@ class SketchObjective:
             out.append((torch.sqrt(d2 + eps_px ** 2) - eps_px).mean(-1))
         return torch.stack(out, -1).mean(-1) / self.frame.radius_px
 
-    def chamfer(self, x: torch.Tensor) -> torch.Tensor:
+    def chamfer(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:
         """Mean over drawn parts of the chamfer distance strokes <-> projected parts, in R, ``(B,)``."""
-        px = self.pixels(x)
+        px = self.pixels(x, placement)
         out = []
         for k in self.parts:
             j = [sk.JOINT_INDEX[c] for c in sk.PARTS[k][1]]

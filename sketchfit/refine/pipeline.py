@@ -84,6 +84,8 @@ class RefineResult:
         frozen: the movable joints held fixed.
         alternatives: depth alternatives (:func:`~sketchfit.refine.depth.depth_alternatives`,
             the fitted pose first) when asked for.
+        placement: ``(3,)`` the sketch's own ``(log scale, dx, dy)`` the pose is scored and
+            placed at (:meth:`~sketchfit.refine.objective.SketchObjective.pixels`), or None.
     """
 
     method: str
@@ -99,6 +101,7 @@ class RefineResult:
     seconds: float
     frozen: tuple[str, ...]
     alternatives: tuple[Alternative, ...] = ()
+    placement: torch.Tensor | None = None
 
 
 def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequence[Stage] = "pso+grad",
@@ -127,27 +130,28 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
     free = free_mask(objective, seeds[0], cfg.freeze_threshold)
     generator = torch.Generator(device=seeds.device).manual_seed(int(cfg.seed))
     pose, best, history, evals, nan = seeds[0], start_score, [start_score], 1, 0
+    placement = None
     for i, stage in enumerate(stages):
         budget = None
         if time_budget_s is not None:  # an equal share of what is left
             budget = max(0.0, (time_budget_s - (time.perf_counter() - t0)) / (len(stages) - i))
-        r = stage(objective, start.starting_at(pose), free, generator, budget)
+        r = stage(objective, start.starting_at(pose, placement), free, generator, budget)
         if r.score > best:
-            pose, best = r.pose, r.score
+            pose, best, placement = r.pose, r.score, r.placement
         history += list(r.history)
         evals += r.evaluations
         nan += r.nan_evaluations
     with torch.no_grad():
-        parts = objective.part_scores(pose[None])[0]
+        parts = (objective.part_scores(pose[None]) if placement is None else objective.part_scores(pose[None], placement))[0]
         score = float(parts @ objective.w)
         joints = objective.joints(pose[None])[0]
-        canvas = objective.pixels(pose[None])[0]
+        canvas = (objective.pixels(pose[None]) if placement is None else objective.pixels(pose[None], placement))[0]
     per_part = [math.nan] * sk.NUM_PARTS
     for k, s in zip(objective.parts, parts.tolist()):
         per_part[k] = s
     lo, hi = pose_limits(seeds.dtype, seeds.device)
     movable = (hi > lo).any(-1)
     frozen = tuple(sk.JOINT_NAMES[j] for j in range(sk.NUM_JOINTS) if movable[j] and not free[j].any())
-    alts = tuple(depth_alternatives(objective, pose, alternatives)) if alternatives > 0 else ()
+    alts = tuple(depth_alternatives(objective, pose, alternatives, placement=placement)) if alternatives > 0 else ()
     return RefineResult(name, pose.detach(), joints, canvas, score, start_score, tuple(per_part), tuple(history),
-                        evals, nan, time.perf_counter() - t0, frozen, alts)
+                        evals, nan, time.perf_counter() - t0, frozen, alts, placement)

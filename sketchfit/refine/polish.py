@@ -35,6 +35,16 @@ def masked_step(opt: torch.optim.Optimizer, x: torch.Tensor, loss: torch.Tensor,
     opt.step()
 
 
+def _takes_placement(objective) -> bool:
+    """Whether ``objective`` scores poses at a placement (``objective(x, placement)``)."""
+    import inspect
+
+    try:
+        return "placement" in inspect.signature(objective).parameters
+    except (TypeError, ValueError):
+        return False
+
+
 @dataclass(frozen=True)
 class Polish:
     """Gradient polish settings; calling it runs Adam (see :mod:`sketchfit.refine.stage`).
@@ -47,7 +57,11 @@ class Polish:
             parts (in units of the ARP radius; needs an objective with ``chamfer``); 0 turns it off.
         evidence_weight: weight of the distance of the projected joints to where the
             strokes put them (in units of the ARP radius; taken where the objective has an
-            ``evidence`` method, as :class:`~sketchfit.refine.objective.SketchObjective`); 0 turns it off. 8 measured best of 0, 2 and 8 on held-out
+            ``evidence`` method, as :class:`~sketchfit.refine.objective.SketchObjective`); 0 turns it off.
+        placement: also fit the sketch's own scale and shift of the figure (people draw
+            bone lengths 10-15 % off, and the trunk that sets the retrieved scale is no
+            exception), where the objective takes a placement; False keeps the retrieved one.
+        scale_prior: weight of ``(log scale / 0.1)^2``: how far the scale may stray. 8 measured best of 0, 2 and 8 on held-out
             sketches (``scripts/eval_fidelity.py``).
     """
 
@@ -56,13 +70,17 @@ class Polish:
     prior_weight: float = 0.02
     chamfer_weight: float = 0.0
     evidence_weight: float = 8.0
+    placement: bool = True
+    scale_prior: float = 0.01
 
     name = "grad"
 
     def __post_init__(self) -> None:
         check_count("polish", steps=self.steps)
         check_nonneg("polish", lr=self.lr, prior_weight=self.prior_weight, chamfer_weight=self.chamfer_weight,
-                     evidence_weight=self.evidence_weight)
+                     evidence_weight=self.evidence_weight, scale_prior=self.scale_prior)
+        if not isinstance(self.placement, bool):
+            raise ValueError(f"polish.placement must be true or false, got {self.placement!r}")
 
     def __call__(self, objective, seeds: Seeds, free: torch.Tensor | None, generator: torch.Generator | None = None,
                  budget_s: float | None = None) -> StageResult:
@@ -77,19 +95,26 @@ class Polish:
             free = hi > lo
         fixed = clamp_pose(start.detach().clone())
         x = fixed.clone().requires_grad_(True)
-        opt = torch.optim.Adam([x], lr=self.lr)
-        best, f_best = x.detach().clone(), -math.inf
+        placed = self.placement and _takes_placement(objective)
+        pl = (seeds.placement.detach().clone().to(start) if seeds.placement is not None
+              else torch.zeros(3, dtype=start.dtype, device=start.device))
+        if placed:
+            pl.requires_grad_(True)
+        opt = torch.optim.Adam([x, pl] if placed else [x], lr=self.lr)
+        best, f_best, pl_best = x.detach().clone(), -math.inf, seeds.placement
         history, evals, nan = [], 0, 0
         joints_free = free.clone()
         joints_free[0] = False  # the prior leaves the root orientation (the view) alone
         # the 2D term where the objective has one (a sketch's; a plain callable scores only)
         evidence = getattr(objective, "evidence", None) if self.evidence_weight > 0 else None
+        score = (lambda v: objective(v, pl)) if placed or seeds.placement is not None else objective
         for step in range(self.steps + 1):
-            f = objective(x[None])[0]
+            f = score(x[None])[0]
             evals += 1
             fv = float(f.detach())
             if math.isfinite(fv) and fv > f_best:
                 best, f_best = x.detach().clone(), fv
+                pl_best = pl.detach().clone() if placed else seeds.placement
             elif not math.isfinite(fv):
                 nan += 1
             history.append(f_best)
@@ -102,12 +127,18 @@ class Polish:
                 d = wrap_angle(x[None] - prior_poses.to(x))[:, joints_free]  # (S, F)
                 loss = loss + self.prior_weight * (d ** 2).mean(-1).min()
             if self.chamfer_weight > 0:
-                loss = loss + self.chamfer_weight * objective.chamfer(x[None])[0]
+                loss = loss + self.chamfer_weight * (objective.chamfer(x[None], pl) if placed else objective.chamfer(x[None]))[0]
             if evidence is not None:
-                loss = loss + self.evidence_weight * evidence(x[None])[0]
-            masked_step(opt, x, loss, free)
+                loss = loss + self.evidence_weight * (evidence(x[None], pl)[0] if placed else evidence(x[None])[0])
+            if placed:
+                loss = loss + self.scale_prior * (pl[0] / 0.1) ** 2
+            opt.zero_grad()
+            loss.backward()
+            with torch.no_grad():
+                x.grad[~free] = 0
+            opt.step()
             with torch.no_grad():
                 x.copy_(torch.where(free, clamp_pose(x), fixed))
         if not math.isfinite(f_best):
             raise SketchfitError("the start pose of the gradient polish scores NaN")
-        return StageResult(best, f_best, tuple(history), evals, nan)
+        return StageResult(best, f_best, tuple(history), evals, nan, pl_best)

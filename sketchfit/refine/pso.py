@@ -87,6 +87,9 @@ class PSO:
             raise ValueError(f"PSO needs particles >= 1 and iterations >= 1, got {self.particles} particles, "
                              f"{self.iterations} iterations")
         t0 = time.perf_counter()
+        if seeds.placement is not None:  # the sketch's own scale and shift found by an earlier stage
+            placement, base = seeds.placement, objective
+            objective = lambda x: base(x, placement)  # noqa: E731
         start = seeds.swarm
         dt, dev = start.dtype, start.device
         lo, hi = pose_limits(dt, dev)
@@ -135,7 +138,7 @@ class PSO:
         i = int(f_own.argmax())
         if not math.isfinite(float(f_own[i])):
             raise SketchfitError("every pose the swarm tried scored NaN: the objective is broken")
-        return StageResult(best_own[i].clone(), float(f_own[i]), tuple(history), evals, nan)
+        return StageResult(best_own[i].clone(), float(f_own[i]), tuple(history), evals, nan, seeds.placement)
 
     def _neighbour_best(self, x: torch.Tensor, f_own: torch.Tensor) -> torch.Tensor:
         """``(B,)``: for each particle, the particle whose own best pulls it."""

@@ -35,10 +35,13 @@ class Seeds:
     Attributes:
         start: ``(16, 3)`` the best pose so far (before any stage: ``poses[0]``).
         poses: ``(S, 16, 3)`` the retrieved poses, best first (the data, fixed through a method).
+        placement: ``(3,)`` the sketch's own ``(log scale, dx, dy)`` found so far
+            (:meth:`~sketchfit.refine.objective.SketchObjective.pixels`), or None (none yet).
     """
 
     start: torch.Tensor
     poses: torch.Tensor
+    placement: torch.Tensor | None = None
 
     def __post_init__(self) -> None:
         if self.poses.dim() != 3 or self.poses.shape[1:] != (sk.NUM_JOINTS, 3) or self.poses.shape[0] < 1:
@@ -53,9 +56,9 @@ class Seeds:
             raise ValueError(f"seeds must be (S >= 1, 16, 3), got {tuple(poses.shape)}")
         return cls(poses[0], poses)
 
-    def starting_at(self, pose: torch.Tensor) -> Seeds:
-        """The same data, starting from ``pose``."""
-        return Seeds(pose, self.poses)
+    def starting_at(self, pose: torch.Tensor, placement: torch.Tensor | None = None) -> Seeds:
+        """The same data, starting from ``pose`` (and ``placement``)."""
+        return Seeds(pose, self.poses, placement)
 
     @property
     def swarm(self) -> torch.Tensor:
@@ -71,6 +74,7 @@ class StageResult:
         pose: ``(16, 3)``; score: its objective value.
         history: the best score after each iteration / step.
         evaluations: poses scored; nan_evaluations: of which scored NaN.
+        placement: ``(3,)`` the placement the pose scores with (see :class:`Seeds`), or None.
     """
 
     pose: torch.Tensor
@@ -78,6 +82,7 @@ class StageResult:
     history: tuple[float, ...]
     evaluations: int
     nan_evaluations: int
+    placement: torch.Tensor | None = None
 
 
 class Stage(Protocol):

@@ -293,8 +293,8 @@ def test_refined_poses_respect_the_joint_limits(db, case, method, limits):
     assert bool((h[1:] >= h[:-1]).all())
     obj = objective_for(db, strokes, cands[0])
     with torch.no_grad():
-        assert r.score == pytest.approx(float(obj(r.pose[None])[0]), abs=1e-12)
-        assert torch.allclose(r.joints_canvas, obj.pixels(r.pose[None])[0], atol=1e-9)
+        assert r.score == pytest.approx(float(obj(r.pose[None], r.placement)[0]), abs=1e-12)
+        assert torch.allclose(r.joints_canvas, obj.pixels(r.pose[None], r.placement)[0], atol=1e-9)
 
 
 def test_candidate_poses_are_within_the_limits(db):
@@ -446,7 +446,7 @@ def test_polish_never_scores_below_its_start(db, case):
             assert r.score >= f0
             assert within(r.pose)
             with torch.no_grad():
-                assert r.score == float(obj(r.pose[None])[0])
+                assert r.score == float(obj(r.pose[None], r.placement)[0])
             h = torch.tensor(r.history)
             assert h[0] == f0 and bool((h[1:] >= h[:-1]).all()) and len(r.history) <= cfg.polish.steps + 1
 
@@ -666,6 +666,21 @@ def test_joint_evidence_puts_the_joints_where_an_exact_stroke_has_them(db):
         chain = obj.pixels(pose[None])[:, [J[c] for c in sk.PARTS[3][1]]]
         assert torch.allclose(joint_evidence(obj.samples[3], chain), chain, atol=1.0)
     assert near < 2e-3 and far > 10 * near
+
+
+def test_polish_finds_the_sketch_own_scale(db):
+    """Limbs drawn 15 % larger than the trunk implies: the polish's placement grows the figure
+    (instead of bending the limbs to reach), and follows the strokes closer than without it."""
+    e, centre = 1200, torch.tensor([360.0, 360.0], dtype=torch.float64)
+    strokes = {k: (v if k == 0 else centre + (v - centre) * 1.15) for k, v in enumerate(draw_entry(db, e))}
+    obj = entry_objective(db, strokes)
+    start = candidate_pose(db, e)
+    fixed = Polish(steps=40, placement=False)(obj, Seeds.of(start[None]), None, None, None)
+    placed = Polish(steps=40)(obj, Seeds.of(start[None]), None, None, None)
+    assert placed.placement is not None and math.exp(float(placed.placement[0])) > 1.05
+    with torch.no_grad():
+        assert float(obj.evidence(placed.pose[None], placed.placement)[0]) < float(obj.evidence(fixed.pose[None])[0])
+    assert fixed.placement is None
 
 
 def test_stages_follow_the_dtype_of_their_seeds_and_draw_only_from_their_generator():
