@@ -119,8 +119,8 @@ class FitSettings:
         method: ``none``, ``pso``, ``grad`` or ``pso+grad``.
         seed: random seed of the refinement (same seed, same poses; overrides ``refine.seed``).
         top_k: candidates kept per stroke (and written to the result).
-        time_budget_s: wall-clock budget of the refinement per sketch (None: the
-            iteration counts of ``refine`` decide).
+        time_budget_s: wall-clock budget of the whole fit of a sketch, retrieval and depth
+            alternatives included (None: the iteration counts of ``refine`` decide).
         alternatives: depth alternatives written to the result (0: none).
         refine: the refinement settings.
         rerank: the geometric re-ranking of the descriptor's best ``rerank.pool`` entries
@@ -172,8 +172,9 @@ class Fitter:
             pool = session.top(max(s.rerank.pool, s.top_k))
             final = rerank(self.db, stroke_parts(strokes)[0], pool, s.rerank)[:s.top_k]
         t1 = time.perf_counter()
+        budget = None if s.time_budget_s is None else max(0.0, s.time_budget_s - (t1 - t0))  # retrieval counts
         r, obj = refine_candidates(self.db, strokes, seed_candidates(lists[:-1] + [final]), s.method,
-                                   self.refine_config, time_budget_s=s.time_budget_s, alternatives=s.alternatives,
+                                   self.refine_config, time_budget_s=budget, alternatives=s.alternatives,
                                    canvas=(sketch.canvas_width, sketch.canvas_height))
         t2 = time.perf_counter()
         return FitResult(

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import time
 from typing import NamedTuple
 
 import torch
@@ -41,7 +42,8 @@ LIMBS = (("arm_l", "shoulder_l", "elbow_l", "wrist_l"), ("arm_r", "shoulder_r", 
 
 def depth_alternatives(objective: SketchObjective, pose: torch.Tensor, k: int = 4, steps: int = 300,
                        min_score_ratio: float = 0.97, max_shift_px: float = 3.0,
-                       min_depth_change_m: float = 0.01, placement: torch.Tensor | None = None) -> list[Alternative]:
+                       min_depth_change_m: float = 0.01, placement: torch.Tensor | None = None,
+                       budget_s: float | None = None) -> list[Alternative]:
     """Other 3D poses with the same 2D fit: limbs flipped front <-> back.
 
     Every combination of the four limbs is flipped by mirroring the limb's joints through
@@ -54,6 +56,8 @@ def depth_alternatives(objective: SketchObjective, pose: torch.Tensor, k: int = 
 
     Args:
         placement: the sketch's own scale and shift the pose is scored at (None: none).
+        budget_s: wall-clock seconds for the inverse kinematics (checked every step; the
+            flips solved so far are judged when it runs out).
 
     Returns:
         :class:`Alternative` s, best first.
@@ -77,7 +81,10 @@ def depth_alternatives(objective: SketchObjective, pose: torch.Tensor, k: int = 
     targets_t, masks_t = torch.stack(targets), torch.stack(masks)
     x = pose.detach()[None].repeat(len(combos), 1, 1).clone().requires_grad_(True)
     opt = torch.optim.Adam([x], lr=0.05)
+    t0 = time.perf_counter()
     for _ in range(steps):
+        if budget_s is not None and time.perf_counter() - t0 >= budget_s:
+            break
         loss = ((objective.joints(x) - targets_t) ** 2).sum()
         masked_step(opt, x, loss, masks_t)
         with torch.no_grad():

@@ -34,6 +34,9 @@ from .polish import Polish
 from .pso import PSO
 from .stage import Seeds, Stage
 
+#: the share of a time budget kept for the depth alternatives when they are asked for
+ALTERNATIVES_SHARE = 0.2
+
 #: the named methods: the stages each runs, by stage name
 METHODS: dict[str, tuple[str, ...]] = {"none": (), "pso": ("pso",), "grad": ("grad",), "pso+grad": ("pso", "grad")}
 
@@ -115,8 +118,9 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
             candidates kept after each stroke).
         method: a name of :data:`METHODS`, or a sequence of stages.
         cfg: the stages' settings, the freezing threshold and the seed.
-        time_budget_s: wall-clock budget shared by the stages; each stage's own counts
-            still cap its work.
+        time_budget_s: wall-clock budget of everything here, the depth alternatives
+            included (they get :data:`ALTERNATIVES_SHARE` of it; the stages share the rest
+            equally); each stage's own counts still cap its work.
         alternatives: also return up to this many depth alternatives.
     """
     t0 = time.perf_counter()
@@ -131,10 +135,12 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
     generator = torch.Generator(device=seeds.device).manual_seed(int(cfg.seed))
     pose, best, history, evals, nan = seeds[0], start_score, [start_score], 1, 0
     placement = None
+    # the budget bounds everything: the stages share what the depth alternatives leave them
+    stage_budget = None if time_budget_s is None else time_budget_s * (1.0 - ALTERNATIVES_SHARE * (alternatives > 0))
     for i, stage in enumerate(stages):
         budget = None
-        if time_budget_s is not None:  # an equal share of what is left
-            budget = max(0.0, (time_budget_s - (time.perf_counter() - t0)) / (len(stages) - i))
+        if stage_budget is not None:  # an equal share of what is left
+            budget = max(0.0, (stage_budget - (time.perf_counter() - t0)) / (len(stages) - i))
         r = stage(objective, start.starting_at(pose, placement), free, generator, budget)
         if r.score > best:
             pose, best, placement = r.pose, r.score, r.placement
@@ -152,6 +158,8 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
     lo, hi = pose_limits(seeds.dtype, seeds.device)
     movable = (hi > lo).any(-1)
     frozen = tuple(sk.JOINT_NAMES[j] for j in range(sk.NUM_JOINTS) if movable[j] and not free[j].any())
-    alts = tuple(depth_alternatives(objective, pose, alternatives, placement=placement)) if alternatives > 0 else ()
+    alts_budget = None if time_budget_s is None else max(0.0, time_budget_s - (time.perf_counter() - t0))
+    alts = tuple(depth_alternatives(objective, pose, alternatives, placement=placement, budget_s=alts_budget)
+                 ) if alternatives > 0 else ()
     return RefineResult(name, pose.detach(), joints, canvas, score, start_score, tuple(per_part), tuple(history),
                         evals, nan, time.perf_counter() - t0, frozen, alts, placement)

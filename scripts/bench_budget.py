@@ -1,0 +1,73 @@
+"""Do fits end within their time budget? The whole fit, retrieval and depth alternatives included.
+
+For ``--sketches`` held-out sketches (the shared CMU and endorphin clips, drawn with the
+synthesiser's default noise) against the default database, every budget of ``--budgets``
+is given to ``Fitter.fit`` (the library and ``sketchfit fit``) and to the UI's handler
+(``ui.handlers.fit_pose``: the same fit, plus the downloads it writes), with the UI's
+presets (``pso+grad``, 4 depth alternatives). Printed: wall time over budget, median / p95
+/ max, per path and budget, and the machine's load. One torch thread.
+
+    python scripts/bench_budget.py [--sketches 50] [--budgets 0.5,1.0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from sketchfit.database import default_database
+from sketchfit.fitting.evaluate import load_truth
+from sketchfit.fitting.fitter import Fitter
+from sketchfit.fitting.synth import synthesize
+from sketchfit.formats import load_sketch
+from sketchfit.ui import handlers as H
+from sketchfit.ui.presets import default_presets
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sketches", type=int, default=50)
+    ap.add_argument("--budgets", default="0.5,1.0")
+    ap.add_argument("--seed", type=int, default=3)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    db = default_database()
+    presets = default_presets()
+    files = sorted(SHARED.glob("cmu_bvh/*.bvh")) + sorted(SHARED.glob("cmu_asf_amc/*.amc")) \
+        + sorted(SHARED.glob("asf_amc_endorphin/*.amc"))
+    rows = []
+    with tempfile.TemporaryDirectory() as d:
+        paths = synthesize(files, Path(d) / "sk", count=args.sketches, seed=args.seed)
+        sketches = [load_sketch(p) for p in paths]
+        assert all(load_truth(Path(d) / "sk" / "truth" / p.name) for p in paths)
+        for budget in (float(b) for b in args.budgets.split(",")):
+            fitter = Fitter(db, presets.fit_settings(presets.method, budget))
+            lib, ui = [], []
+            for i, sketch in enumerate(sketches):
+                t0 = time.perf_counter()
+                fitter.fit(sketch)
+                lib.append((time.perf_counter() - t0) / budget)
+                state = H.update_strokes(db, None, [np.asarray(s.points) for s in sketch.strokes], "any", False, presets)
+                t0 = time.perf_counter()
+                H.fit_pose(db, state, presets.method, budget, out_dir=str(Path(d) / f"ui{i}"))
+                ui.append((time.perf_counter() - t0) / budget)
+            for name, r in (("library (Fitter.fit)", lib), ("UI handler (fit_pose)", ui)):
+                r = np.array(r)
+                rows.append((name, budget, np.median(r), np.percentile(r, 95), r.max()))
+    print(f"{args.sketches} held-out sketches, default database, {presets.method}, {presets.alternatives} depth "
+          f"alternatives, one torch thread; load average at the end {os.getloadavg()[0]:.2f}\n")
+    print("| path | budget s | wall / budget, median | p95 | max |\n|---|---:|---:|---:|---:|")
+    for name, b, med, p95, mx in rows:
+        print(f"| {name} | {b:g} | {med:.3f} | {p95:.3f} | {mx:.3f} |")
+
+
+if __name__ == "__main__":
+    main()
