@@ -70,15 +70,17 @@ def main() -> None:
     ap.add_argument("--methods", default="none,pso+grad")
     ap.add_argument("--budget", type=float, default=None, help="time_budget_s of every fit (default: the counts)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--polish", default="", help="polish settings, e.g. 'evidence_weight=1,steps=100'")
+    ap.add_argument("--polish", default="", help="polish settings, e.g. 'steps=100,lr=0.05'")
+    ap.add_argument("--evidence", type=float, default=None, help="RefineConfig.evidence_weight (default: its default)")
     ap.add_argument("--no-rerank", action="store_true", help="the descriptor's order (the paper's)")
     ap.add_argument("--csv", default=None, help="per-sketch rows")
     args = ap.parse_args()
     torch.set_num_threads(1)
     methods = args.methods.split(",")
-    over = {k: float(v) if "." in v or k.endswith("weight") or k == "lr" else int(v)
-            for k, v in (kv.split("=") for kv in args.polish.split(",") if kv)}
-    refine_cfg = RefineConfig(polish=Polish(**over))
+    over = {k: (v == "true") if v in ("true", "false") else float(v) if "." in v or k.endswith("weight") or k == "lr"
+            else int(v) for k, v in (kv.split("=") for kv in args.polish.split(",") if kv)}
+    refine_cfg = RefineConfig(polish=Polish(**over), **({} if args.evidence is None else
+                                                          {"evidence_weight": args.evidence}))
     rows, per_set = [], {}
     with tempfile.TemporaryDirectory() as d:
         for name, db, pairs in cases(args, Path(d)):
@@ -98,7 +100,8 @@ def main() -> None:
     n = len(rows) // len(methods)
     print(f"{n} held-out sketches ({', '.join(f'{k}: {v}' for k, v in per_set.items())}), synthesiser's default "
           f"noise, one torch thread; budget {args.budget if args.budget else 'none (the counts)'}; "
-          f"{'descriptor order' if args.no_rerank else 're-ranked'}; polish {refine_cfg.polish}\n")
+          f"{'descriptor order' if args.no_rerank else 're-ranked'}; evidence weight {refine_cfg.evidence_weight:g}; "
+          f"polish {refine_cfg.polish}\n")
     print("Mean (median) error per stage; 3D: mean bone-direction error in the camera frame, degrees; "
           "2D: mean joint distance, % of body height\n")
     print("| method | " + " | ".join(f"{r} 3D | {r} 2D" if r != "drawn" else "drawn 2D" for r in ROWS)

@@ -5,11 +5,11 @@ by writing one stage."""
 from __future__ import annotations
 
 from .depth import Alternative, depth_alternatives
-from .objective import SketchObjective, free_mask
+from .objective import Fitness, SketchObjective, free_mask
 from .pipeline import METHODS, RefineConfig, RefineResult, refine
 from .polish import Polish
 from .pso import PSO
 from .stage import Seeds, Stage, StageResult
 
-__all__ = ["METHODS", "PSO", "Alternative", "Polish", "RefineConfig", "RefineResult", "Seeds", "SketchObjective",
+__all__ = ["METHODS", "PSO", "Alternative", "Fitness", "Polish", "RefineConfig", "RefineResult", "Seeds", "SketchObjective",
            "Stage", "StageResult", "depth_alternatives", "free_mask", "refine"]

@@ -145,6 +145,31 @@ class SketchObjective:
         return torch.stack(out, -1).mean(-1) / self.frame.radius_px
 
 
+@dataclass(frozen=True, eq=False)
+class Fitness:
+    """What refinement maximises: the objective's score less ``evidence_weight`` times its 2D
+    evidence distance (:meth:`SketchObjective.evidence`: the projected joints against where
+    the strokes put them, in R). The ARP score alone barely pulls limbs onto the strokes;
+    the evidence term makes the fit follow the drawing. With ``evidence_weight`` 0 it is the
+    score itself (the paper's objective).
+
+    Callable as ``fitness(x, placement=None) -> (B,)``; the objective's other methods are
+    reachable through :attr:`objective`.
+    """
+
+    objective: SketchObjective
+    evidence_weight: float = 0.0
+
+    def __call__(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:
+        f = self.objective(x) if placement is None else self.objective(x, placement)
+        if self.evidence_weight > 0:
+            f = f - self.evidence_weight * self.objective.evidence(x, placement)
+        return f
+
+    def chamfer(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:
+        return self.objective.chamfer(x, placement)
+
+
 def joint_evidence(stroke: torch.Tensor, chain: torch.Tensor) -> torch.Tensor:
     """Where a stroke puts the joints of its chain: the stroke ``(n, 2)`` cut at the arc-length
     fractions of each chain's bone lengths, ``(B, m + 1, 2)`` for chains ``(B, m + 1, 2)``

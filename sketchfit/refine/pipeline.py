@@ -8,10 +8,12 @@ a researcher passes a tuple of stages of their own instead of a name.
 
 :func:`refine` scores the start pose (the top retrieved one), decides which angles are
 free (the joints of parts that already match well are frozen), then runs the stages in
-order: each starts from the best pose so far, sees the same retrieved poses, gets an
-equal share of the wall-clock budget left, and draws its randomness from one generator
-seeded by ``RefineConfig.seed`` on the seeds' device. A stage's pose replaces the best
-only when it scores higher.
+order: each maximises the same fitness (:class:`~sketchfit.refine.objective.Fitness`: the
+ARP score less the weighted 2D evidence), starts from the best pose so far (and the
+sketch's own scale and shift found so far), sees the same retrieved poses, gets an equal
+share of the wall-clock budget left, and draws its randomness from one generator seeded by
+``RefineConfig.seed`` on the seeds' device. A stage's pose replaces the best only when its
+fitness is higher; the result reports the ARP score (dist2) of the chosen pose.
 
 Glossary: S seed poses, J = 16 joints.
 """
@@ -29,7 +31,7 @@ from ..core import skeleton as sk
 from ..core.pose import pose_limits
 from ..errors import SketchfitError
 from .depth import Alternative, depth_alternatives
-from .objective import SketchObjective, free_mask
+from .objective import Fitness, SketchObjective, free_mask
 from .polish import Polish
 from .pso import PSO
 from .stage import Seeds, Stage
@@ -50,17 +52,25 @@ class RefineConfig:
         polish: the gradient stage's settings (:class:`~sketchfit.refine.polish.Polish`).
         freeze_threshold: a drawn part whose start pose matches at least this well
             (dist2) has its joints held fixed (None: nothing frozen).
+        evidence_weight: the weight of the 2D evidence term in what every stage maximises
+            and the stages' poses are chosen by (:class:`~sketchfit.refine.objective.Fitness`;
+            0: the ARP score alone, the paper's objective). 20 measured best of 0, 3, 8, 20
+            and 50 on held-out sketches (``scripts/eval_fidelity.py``; 50 is no better).
         seed: random seed; the same seed gives the same pose.
     """
 
     pso: PSO = field(default_factory=PSO)
     polish: Polish = field(default_factory=Polish)
     freeze_threshold: float | None = 0.9
+    evidence_weight: float = 20.0
     seed: int = 0
 
     def __post_init__(self) -> None:
         if self.freeze_threshold is not None and not math.isfinite(self.freeze_threshold):
             raise ValueError(f"refine.freeze_threshold must be a finite number or null, got {self.freeze_threshold!r}")
+        if not (isinstance(self.evidence_weight, (int, float)) and math.isfinite(self.evidence_weight)
+                and self.evidence_weight >= 0):
+            raise ValueError(f"refine.evidence_weight must be a finite number >= 0, got {self.evidence_weight!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"refine.seed must be a whole number >= 0, got {self.seed!r}")
 
@@ -81,7 +91,8 @@ class RefineResult:
         joints_camera: ``(16, 3)`` metres, pelvis at 0; joints_canvas: ``(16, 2)`` pixels.
         score: the objective (weighted mean dist2 of the drawn parts, 1 = perfect);
             start_score: the top retrieval's; part_scores: per part, NaN if not drawn.
-        history: the best score so far: the start, then after each iteration / step of each stage.
+        history: the best fitness so far (the score less the weighted 2D evidence, see
+            ``RefineConfig.evidence_weight``): the start, then after each iteration / step.
         evaluations, nan_evaluations: poses scored, of which NaN.
         seconds: wall-clock time of :func:`refine`.
         frozen: the movable joints held fixed.
@@ -129,11 +140,13 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
     if seeds.dim() == 3 and seeds.shape[0] == 0:
         raise SketchfitError("no retrieved candidates to start from")
     start = Seeds.of(seeds)
+    fitness = Fitness(objective, cfg.evidence_weight)
     with torch.no_grad():
         start_score = float(objective(seeds[:1])[0])
+        best = start_score if cfg.evidence_weight == 0 else float(fitness(seeds[:1])[0])
     free = free_mask(objective, seeds[0], cfg.freeze_threshold)
     generator = torch.Generator(device=seeds.device).manual_seed(int(cfg.seed))
-    pose, best, history, evals, nan = seeds[0], start_score, [start_score], 1, 0
+    pose, history, evals, nan = seeds[0], [best], 1, 0
     placement = None
     # the budget bounds everything: the stages share what the depth alternatives leave them
     stage_budget = None if time_budget_s is None else time_budget_s * (1.0 - ALTERNATIVES_SHARE * (alternatives > 0))
@@ -141,7 +154,7 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
         budget = None
         if stage_budget is not None:  # an equal share of what is left
             budget = max(0.0, (stage_budget - (time.perf_counter() - t0)) / (len(stages) - i))
-        r = stage(objective, start.starting_at(pose, placement), free, generator, budget)
+        r = stage(fitness, start.starting_at(pose, placement), free, generator, budget)
         if r.score > best:
             pose, best, placement = r.pose, r.score, r.placement
         history += list(r.history)

@@ -1,9 +1,11 @@
 """Gradient polish as a refinement stage: :class:`Polish`.
 
-Adam on the angles of one pose through the differentiable objective, projected onto the
-joint limits after every step, with a prior pulling towards the nearest retrieved pose
-(the data) and an optional 2D term pulling the projected bones onto the strokes
-(chamfer). The best pose seen is returned, so it never scores below its start.
+Adam on the angles of one pose through the differentiable objective (the refinement's
+fitness: :class:`~sketchfit.refine.objective.Fitness`), projected onto the joint limits
+after every step, and on the sketch's own scale and shift where the objective takes a
+placement; with a prior pulling towards the nearest retrieved pose (the data) and an
+optional 2D chamfer term. The best pose seen (by the objective) is returned, so it never
+scores below its start.
 
 Glossary: S seed poses, F free angles, J = 16 joints.
 """
@@ -55,9 +57,6 @@ class Polish:
             free angles, the root's excluded) to the nearest retrieved pose.
         chamfer_weight: weight of the 2D chamfer distance between strokes and projected
             parts (in units of the ARP radius; needs an objective with ``chamfer``); 0 turns it off.
-        evidence_weight: weight of the distance of the projected joints to where the
-            strokes put them (in units of the ARP radius; taken where the objective has an
-            ``evidence`` method, as :class:`~sketchfit.refine.objective.SketchObjective`); 0 turns it off.
         placement: also fit the sketch's own scale and shift of the figure (people draw
             bone lengths 10-15 % off, and the trunk that sets the retrieved scale is no
             exception), where the objective takes a placement; False keeps the retrieved one.
@@ -69,7 +68,6 @@ class Polish:
     lr: float = 0.03
     prior_weight: float = 0.02
     chamfer_weight: float = 0.0
-    evidence_weight: float = 8.0
     placement: bool = True
     scale_prior: float = 0.01
 
@@ -78,7 +76,7 @@ class Polish:
     def __post_init__(self) -> None:
         check_count("polish", steps=self.steps)
         check_nonneg("polish", lr=self.lr, prior_weight=self.prior_weight, chamfer_weight=self.chamfer_weight,
-                     evidence_weight=self.evidence_weight, scale_prior=self.scale_prior)
+                     scale_prior=self.scale_prior)
         if not isinstance(self.placement, bool):
             raise ValueError(f"polish.placement must be true or false, got {self.placement!r}")
 
@@ -105,8 +103,6 @@ class Polish:
         history, evals, nan = [], 0, 0
         joints_free = free.clone()
         joints_free[0] = False  # the prior leaves the root orientation (the view) alone
-        # the 2D term where the objective has one (a sketch's; a plain callable scores only)
-        evidence = getattr(objective, "evidence", None) if self.evidence_weight > 0 else None
         score = (lambda v: objective(v, pl)) if placed or seeds.placement is not None else objective
         for step in range(self.steps + 1):
             f = score(x[None])[0]
@@ -128,8 +124,6 @@ class Polish:
                 loss = loss + self.prior_weight * (d ** 2).mean(-1).min()
             if self.chamfer_weight > 0:
                 loss = loss + self.chamfer_weight * (objective.chamfer(x[None], pl) if placed else objective.chamfer(x[None]))[0]
-            if evidence is not None:
-                loss = loss + self.evidence_weight * (evidence(x[None], pl)[0] if placed else evidence(x[None])[0])
             if placed:
                 loss = loss + self.scale_prior * (pl[0] / 0.1) ** 2
             opt.zero_grad()

@@ -20,6 +20,7 @@ from sketchfit.fitting.fitter import objective_for, refine_candidates
 from sketchfit.formats.records import Candidate
 from sketchfit.refine import PSO, Polish, RefineConfig, Seeds, SketchObjective, depth_alternatives, free_mask
 from sketchfit.refine.depth import LIMBS
+from sketchfit.refine.objective import Fitness
 from sketchfit.render.frames import CanvasFrame
 from sketchfit.retrieval import RetrievalSession
 
@@ -33,9 +34,11 @@ _POLISH_KEYS = {"grad_steps": "steps", "lr": "lr", "prior_weight": "prior_weight
 
 
 def make_config(**kw) -> RefineConfig:
-    """A RefineConfig from flat keywords: the swarm's, the polish's (``grad_steps`` its steps) and the rest."""
+    """A RefineConfig from flat keywords: the swarm's, the polish's (``grad_steps`` its steps) and the
+    rest; the paper's objective (no 2D evidence term) unless ``evidence_weight`` is given."""
     pso = {k: kw.pop(k) for k in list(kw) if k in _PSO_KEYS}
     polish = {_POLISH_KEYS[k]: kw.pop(k) for k in list(kw) if k in _POLISH_KEYS}
+    kw.setdefault("evidence_weight", 0.0)
     return RefineConfig(pso=PSO(**pso), polish=Polish(**polish), **kw)
 
 
@@ -50,8 +53,8 @@ def run_polish(objective, start: torch.Tensor, config: RefineConfig = RefineConf
     return polish(objective, Seeds(start, prior_poses if prior_poses is not None else start[None]), free, None, None)
 
 
-def fit(db, strokes, cands, method="pso+grad", config: RefineConfig = RefineConfig(), **kw):
-    return refine_candidates(db, strokes, cands, method, config, **kw)[0]
+def fit(db, strokes, cands, method="pso+grad", config: RefineConfig | None = None, **kw):
+    return refine_candidates(db, strokes, cands, method, config or make_config(), **kw)[0]
 
 
 def candidate_pose(db, c) -> torch.Tensor:
@@ -675,12 +678,31 @@ def test_polish_finds_the_sketch_own_scale(db):
     strokes = {k: (v if k == 0 else centre + (v - centre) * 1.15) for k, v in enumerate(draw_entry(db, e))}
     obj = entry_objective(db, strokes)
     start = candidate_pose(db, e)
-    fixed = Polish(steps=40, placement=False)(obj, Seeds.of(start[None]), None, None, None)
-    placed = Polish(steps=40)(obj, Seeds.of(start[None]), None, None, None)
+    fitness = Fitness(obj, 8.0)
+    fixed = Polish(steps=40, placement=False)(fitness, Seeds.of(start[None]), None, None, None)
+    placed = Polish(steps=40)(fitness, Seeds.of(start[None]), None, None, None)
     assert placed.placement is not None and math.exp(float(placed.placement[0])) > 1.05
     with torch.no_grad():
         assert float(obj.evidence(placed.pose[None], placed.placement)[0]) < float(obj.evidence(fixed.pose[None])[0])
     assert fixed.placement is None
+
+
+def test_with_the_evidence_term_the_fitness_never_drops_and_the_fit_follows_the_strokes(db):
+    """The default refinement maximises the score less the weighted 2D evidence: its history
+    never drops, and on a sketch whose left arm is drawn turned, the fit's joints follow the
+    strokes better than with the ARP score alone."""
+    strokes = bad_arm_sketch(db)
+    cands = [candidate_for(db, e) for e in (300, 1200, 2500)]
+    paper = fit(db, strokes, cands, "pso+grad", make_config(particles=8, iterations=8, grad_steps=30))
+    drawn = fit(db, strokes, cands, "pso+grad", make_config(particles=8, iterations=8, grad_steps=30,
+                                                           evidence_weight=20.0))
+    h = torch.tensor(drawn.history)
+    assert bool((h[1:] >= h[:-1]).all())
+    obj = objective_for(db, strokes, cands[0])
+    with torch.no_grad():
+        e_paper = float(obj.evidence(paper.pose[None], paper.placement)[0])
+        e_drawn = float(obj.evidence(drawn.pose[None], drawn.placement)[0])
+    assert e_drawn < e_paper
 
 
 def test_stages_follow_the_dtype_of_their_seeds_and_draw_only_from_their_generator():

@@ -91,7 +91,7 @@ def test_hints_widen_with_the_match_and_show_torsos_first(db):
 def test_fit_writes_downloads_that_re_import(db, tmp_path):
     st = H.update_strokes(db, None, [densify(s) for s in figure(db, 25)])
     st = H.fit_pose(db, st, "pso+grad", 0.5, alternatives=3, out_dir=str(tmp_path))
-    assert st.result.score >= st.result.start_score - 1e-9
+    assert st.result.history[-1] >= st.result.history[0]  # the fitness (score and 2D evidence) never drops
     back = load_motion(st.files["bvh"])
     names = back.skeleton.joint_names
     pos = back.joint_positions()[0][[names.index(n) for n in sk.JOINT_NAMES]]
@@ -266,7 +266,7 @@ def test_draw_seven_strokes_fit_and_download_in_a_real_browser(db, browser, app_
     pos = back.joint_positions()[0][[names.index(n) for n in sk.JOINT_NAMES]]
     result = json.loads(res.read_text())
     assert np.allclose(pos, np.asarray(result["pose"]["joints_camera"]), atol=1e-5)
-    assert result["score"] >= result["start_score"] - 1e-9
+    assert result["history"][-1] >= result["history"][0]  # the fitness never drops
     # redraw stroke 4 (arm_l) elsewhere: the server re-scores from there, strokes 5-7 stay
     ink7 = page.evaluate(_LAYER, "canvas.sf-ink")
     page.select_option(".sf-redraw", "3")
