@@ -60,7 +60,9 @@ class Polish:
         placement: also fit the sketch's own scale and shift of the figure (people draw
             bone lengths 10-15 % off, and the trunk that sets the retrieved scale is no
             exception), where the objective takes a placement; False keeps the retrieved one.
-        scale_prior: weight of ``(log scale / 0.1)^2``: how far the scale may stray. 8 measured best of 0, 2 and 8 on held-out
+        scale_prior: weight of ``(log scale / 0.1)^2``: how far the scale may stray.
+        hypotheses: poses polished together in one batch: the start pose and the next
+            retrieved poses (the seeds) that differ from it; the best by the objective wins. 8 measured best of 0, 2 and 8 on held-out
             sketches (``scripts/eval_fidelity.py``).
     """
 
@@ -70,11 +72,14 @@ class Polish:
     chamfer_weight: float = 0.0
     placement: bool = True
     scale_prior: float = 0.01
+    hypotheses: int = 1
 
     name = "grad"
 
     def __post_init__(self) -> None:
-        check_count("polish", steps=self.steps)
+        check_count("polish", steps=self.steps, hypotheses=self.hypotheses)
+        if self.hypotheses < 1:
+            raise ValueError(f"polish.hypotheses must be at least 1, got {self.hypotheses}")
         check_nonneg("polish", lr=self.lr, prior_weight=self.prior_weight, chamfer_weight=self.chamfer_weight,
                      scale_prior=self.scale_prior)
         if not isinstance(self.placement, bool):
@@ -91,48 +96,56 @@ class Polish:
         lo, hi = pose_limits(start.dtype, start.device)
         if free is None:
             free = hi > lo
-        fixed = clamp_pose(start.detach().clone())
+        starts = [start] + [p for p in prior_poses if not torch.equal(p, start)][: self.hypotheses - 1]
+        fixed = clamp_pose(torch.stack(starts).detach().clone())  # (M, 16, 3): the hypotheses
+        m = fixed.shape[0]
         x = fixed.clone().requires_grad_(True)
         placed = self.placement and _takes_placement(objective)
-        pl = (seeds.placement.detach().clone().to(start) if seeds.placement is not None
-              else torch.zeros(3, dtype=start.dtype, device=start.device))
+        pl0 = (seeds.placement.detach().clone().to(start) if seeds.placement is not None
+               else torch.zeros(3, dtype=start.dtype, device=start.device))
+        pl = pl0.expand(m, 3).clone()
         if placed:
             pl.requires_grad_(True)
         opt = torch.optim.Adam([x, pl] if placed else [x], lr=self.lr)
-        best, f_best, pl_best = x.detach().clone(), -math.inf, seeds.placement
+        best, f_best, pl_best = x.detach().clone(), torch.full((m,), -math.inf, dtype=start.dtype), \
+            pl.detach().clone()
         history, evals, nan = [], 0, 0
         joints_free = free.clone()
         joints_free[0] = False  # the prior leaves the root orientation (the view) alone
         score = (lambda v: objective(v, pl)) if placed or seeds.placement is not None else objective
         for step in range(self.steps + 1):
-            f = score(x[None])[0]
-            evals += 1
-            fv = float(f.detach())
-            if math.isfinite(fv) and fv > f_best:
-                best, f_best = x.detach().clone(), fv
-                pl_best = pl.detach().clone() if placed else seeds.placement
-            elif not math.isfinite(fv):
-                nan += 1
-            history.append(f_best)
+            f = score(x)  # (M,)
+            evals += m
+            fv = f.detach().cpu()
+            finite = torch.isfinite(fv)
+            better = finite & (fv > f_best)
+            if bool(better.any()):
+                best[better], f_best[better] = x.detach()[better], fv[better]
+                pl_best[better] = pl.detach()[better]
+            nan += int((~finite).sum())
+            history.append(float(f_best.max()))
             if step == self.steps or (budget_s is not None and time.perf_counter() - t0 >= budget_s):
                 break
-            if not math.isfinite(fv):
+            if not bool(finite.all()):
                 break
-            loss = -f
+            loss = -f.sum()
             if self.prior_weight > 0 and joints_free.any():
-                d = wrap_angle(x[None] - prior_poses.to(x))[:, joints_free]  # (S, F)
-                loss = loss + self.prior_weight * (d ** 2).mean(-1).min()
+                d = wrap_angle(x[:, None] - prior_poses.to(x)[None])[:, :, joints_free]  # (M, S, F)
+                # each hypothesis' nearest data pose (a full min: tied data poses share the pull)
+                loss = loss + self.prior_weight * sum((d[i] ** 2).mean(-1).min() for i in range(m))
             if self.chamfer_weight > 0:
-                loss = loss + self.chamfer_weight * (objective.chamfer(x[None], pl) if placed else objective.chamfer(x[None]))[0]
+                loss = loss + self.chamfer_weight * (objective.chamfer(x, pl) if placed else objective.chamfer(x)).sum()
             if placed:
-                loss = loss + self.scale_prior * (pl[0] / 0.1) ** 2
+                loss = loss + self.scale_prior * ((pl[:, 0] / 0.1) ** 2).sum()
             opt.zero_grad()
             loss.backward()
             with torch.no_grad():
-                x.grad[~free] = 0
+                x.grad[:, ~free] = 0
             opt.step()
             with torch.no_grad():
                 x.copy_(torch.where(free, clamp_pose(x), fixed))
-        if not math.isfinite(f_best):
+        i = int(torch.argmax(torch.where(torch.isfinite(f_best), f_best, torch.full_like(f_best, -math.inf))))
+        if not math.isfinite(float(f_best[i])):
             raise SketchfitError("the start pose of the gradient polish scores NaN")
-        return StageResult(best, f_best, tuple(history), evals, nan, pl_best)
+        placement = pl_best[i] if placed else seeds.placement
+        return StageResult(best[i], float(f_best[i]), tuple(history), evals, nan, placement)

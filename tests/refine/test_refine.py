@@ -705,6 +705,21 @@ def test_with_the_evidence_term_the_fitness_never_drops_and_the_fit_follows_the_
     assert e_drawn < e_paper
 
 
+def test_polishing_several_hypotheses_keeps_the_best(db, case):
+    """hypotheses=3 polishes the start and the next two seeds in one batch: the first evolves as
+    it does alone, so the best of the three scores at least as well; the evaluations triple."""
+    strokes, cands = case
+    obj = objective_for(db, strokes, cands[0])
+    seeds = Seeds.of(torch.stack([candidate_pose(db, c) for c in cands[:3]]))
+    one = Polish(steps=10, placement=False)(obj, seeds, None, None, None)
+    three = Polish(steps=10, placement=False, hypotheses=3)(obj, seeds, None, None, None)
+    assert three.score >= one.score - 1e-9 and three.evaluations == 3 * one.evaluations
+    with torch.no_grad():
+        assert three.score == pytest.approx(float(obj(three.pose[None])[0]), abs=1e-12)
+    with pytest.raises(ValueError, match="hypotheses"):
+        Polish(hypotheses=0)
+
+
 def test_stages_follow_the_dtype_of_their_seeds_and_draw_only_from_their_generator():
     """float32 seeds give float32 poses (masks, jitter and random numbers are made like the
     seeds), and the one generator passed in is the only randomness: the same generator state,
