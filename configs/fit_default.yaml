@@ -13,7 +13,7 @@ refine:
   freeze_threshold: 0.9     # drawn parts the start pose matches this well (dist2) keep their joints
   evidence_weight: 20.0     # the 2D term (joints against the strokes) in what refinement maximises; 0: the paper's
   pso: {particles: 20, iterations: 30}
-  polish: {steps: 60, lr: 0.03, prior_weight: 0.02, placement: true}   # placement: the sketch's own scale
+  polish: {steps: 60, lr: 0.03, prior_weight: 0.02, placement: true, hypotheses: 4, plausibility: 5.0}
 rerank:                     # the final candidates and the seeds: the descriptor's best `pool`, re-ranked
   pool: 200                 # by how well their placed bones follow the strokes (null: the descriptor order)
   direction: 1.0

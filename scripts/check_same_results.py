@@ -96,7 +96,7 @@ def make_inputs(tmp: Path) -> list[Path]:
 def fit_records(tmp: Path, files: list[Path]) -> dict:
     cfg = tmp / "fit.yaml"
     # the settings the record was made with: the descriptor order, no 2D evidence term
-    cfg.write_text("alternatives: 4\nseed: 0\nrerank: null\nrefine: {evidence_weight: 0, polish: {placement: false}}\n")
+    cfg.write_text("alternatives: 4\nseed: 0\nrerank: null\nrefine: {evidence_weight: 0, polish: {placement: false, hypotheses: 1}}\n")
     out = {}
     for method in METHODS:
         res = tmp / f"res_{method.replace('+', '_')}"

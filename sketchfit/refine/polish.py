@@ -62,7 +62,10 @@ class Polish:
             exception), where the objective takes a placement; False keeps the retrieved one.
         scale_prior: weight of ``(log scale / 0.1)^2``: how far the scale may stray.
         hypotheses: poses polished together in one batch: the start pose and the next
-            retrieved poses (the seeds) that differ from it; the best by the objective wins. 8 measured best of 0, 2 and 8 on held-out
+            retrieved poses (the seeds) that differ from it; the best by the objective wins,
+            less ``plausibility`` times its squared angle distance to the nearest data pose.
+            4 and 5 measured best on held-out sketches (``scripts/eval_fidelity.py``: 3D error
+            19.9 -> 19.2 deg on the dev set; 1 is one pose, the paper's polish). 8 measured best of 0, 2 and 8 on held-out
             sketches (``scripts/eval_fidelity.py``).
     """
 
@@ -72,7 +75,8 @@ class Polish:
     chamfer_weight: float = 0.0
     placement: bool = True
     scale_prior: float = 0.01
-    hypotheses: int = 1
+    hypotheses: int = 4
+    plausibility: float = 5.0
 
     name = "grad"
 
@@ -81,7 +85,7 @@ class Polish:
         if self.hypotheses < 1:
             raise ValueError(f"polish.hypotheses must be at least 1, got {self.hypotheses}")
         check_nonneg("polish", lr=self.lr, prior_weight=self.prior_weight, chamfer_weight=self.chamfer_weight,
-                     scale_prior=self.scale_prior)
+                     scale_prior=self.scale_prior, plausibility=self.plausibility)
         if not isinstance(self.placement, bool):
             raise ValueError(f"polish.placement must be true or false, got {self.placement!r}")
 
@@ -144,7 +148,12 @@ class Polish:
             opt.step()
             with torch.no_grad():
                 x.copy_(torch.where(free, clamp_pose(x), fixed))
-        i = int(torch.argmax(torch.where(torch.isfinite(f_best), f_best, torch.full_like(f_best, -math.inf))))
+        choice = torch.where(torch.isfinite(f_best), f_best, torch.full_like(f_best, -math.inf))
+        if m > 1 and self.plausibility > 0 and joints_free.any():  # prefer hypotheses near the data
+            with torch.no_grad():
+                d = wrap_angle(best[:, None] - prior_poses.to(best)[None])[:, :, joints_free]
+                choice = choice - self.plausibility * (d ** 2).mean(-1).min(-1).values.cpu()
+        i = int(torch.argmax(choice))
         if not math.isfinite(float(f_best[i])):
             raise SketchfitError("the start pose of the gradient polish scores NaN")
         placement = pl_best[i] if placed else seeds.placement

@@ -35,10 +35,13 @@ _POLISH_KEYS = {"grad_steps": "steps", "lr": "lr", "prior_weight": "prior_weight
 
 def make_config(**kw) -> RefineConfig:
     """A RefineConfig from flat keywords: the swarm's, the polish's (``grad_steps`` its steps) and the
-    rest; the paper's objective (no 2D evidence term) unless ``evidence_weight`` is given."""
+    rest; the paper's refinement (no 2D evidence term, one pose polished, no placement of its own)
+    unless given."""
     pso = {k: kw.pop(k) for k in list(kw) if k in _PSO_KEYS}
     polish = {_POLISH_KEYS[k]: kw.pop(k) for k in list(kw) if k in _POLISH_KEYS}
     kw.setdefault("evidence_weight", 0.0)
+    polish.setdefault("hypotheses", 1)
+    polish.setdefault("placement", False)
     return RefineConfig(pso=PSO(**pso), polish=Polish(**polish), **kw)
 
 
@@ -679,8 +682,8 @@ def test_polish_finds_the_sketch_own_scale(db):
     obj = entry_objective(db, strokes)
     start = candidate_pose(db, e)
     fitness = Fitness(obj, 8.0)
-    fixed = Polish(steps=40, placement=False)(fitness, Seeds.of(start[None]), None, None, None)
-    placed = Polish(steps=40)(fitness, Seeds.of(start[None]), None, None, None)
+    fixed = Polish(steps=40, placement=False, hypotheses=1)(fitness, Seeds.of(start[None]), None, None, None)
+    placed = Polish(steps=40, hypotheses=1)(fitness, Seeds.of(start[None]), None, None, None)
     assert placed.placement is not None and math.exp(float(placed.placement[0])) > 1.05
     with torch.no_grad():
         assert float(obj.evidence(placed.pose[None], placed.placement)[0]) < float(obj.evidence(fixed.pose[None])[0])
@@ -711,8 +714,8 @@ def test_polishing_several_hypotheses_keeps_the_best(db, case):
     strokes, cands = case
     obj = objective_for(db, strokes, cands[0])
     seeds = Seeds.of(torch.stack([candidate_pose(db, c) for c in cands[:3]]))
-    one = Polish(steps=10, placement=False)(obj, seeds, None, None, None)
-    three = Polish(steps=10, placement=False, hypotheses=3)(obj, seeds, None, None, None)
+    one = Polish(steps=10, placement=False, hypotheses=1)(obj, seeds, None, None, None)
+    three = Polish(steps=10, placement=False, hypotheses=3, plausibility=0.0)(obj, seeds, None, None, None)
     assert three.score >= one.score - 1e-9 and three.evaluations == 3 * one.evaluations
     with torch.no_grad():
         assert three.score == pytest.approx(float(obj(three.pose[None])[0]), abs=1e-12)
