@@ -86,7 +86,8 @@ def initial_swarm(seeds: torch.Tensor, cfg: PSO, free: torch.Tensor, seed: int) 
 
 
 def run_pyswarms(obj: Timed, start: torch.Tensor, free: torch.Tensor, cfg: PSO, k: int, seed: int):
-    """pyswarms LocalBestPSO from ``start`` ``(P, 16, 3)`` over the ``free`` angles -> (score, pose, seconds)."""
+    """pyswarms LocalBestPSO from ``start`` ``(P, 16, 3)`` over the ``free`` angles -> (score, pose, seconds,
+    best score after each iteration)."""
     from pyswarms.single import LocalBestPSO
 
     lo, hi = pose_limits(start.dtype)
@@ -111,7 +112,8 @@ def run_pyswarms(obj: Timed, start: torch.Tensor, free: torch.Tensor, cfg: PSO, 
     dt = time.perf_counter() - t0
     pose = template[0].clone()
     pose[free] = torch.from_numpy(best_pos)
-    return -float(best_cost), pose, dt
+    history = np.maximum.accumulate(-np.asarray(opt.cost_history, dtype=np.float64))
+    return -float(best_cost), pose, dt, tuple(history.tolist())
 
 
 def profile_pyswarms(obj: Timed, start, free, cfg, k: int, seed: int) -> None:
@@ -146,6 +148,31 @@ def profile_pyswarms(obj: Timed, start, free, cfg, k: int, seed: int) -> None:
     print(f"| rest of optimize() | {total - accounted:.3f} | {100 * (total - accounted) / max(total, 1e-12):.0f}% |")
 
 
+def time_to_score(rows, curves, start_best, score, shares=(0.5, 0.9)) -> None:
+    """Seconds each optimiser takes to reach a given score, per sketch: the start swarm's best
+    plus ``share`` of the way to the worst final score of all optimisers on that sketch (a
+    score every optimiser reaches); the iteration it first gets there times its mean seconds
+    per iteration."""
+    print("\nTime to a given score (per sketch: the start's best + share x the way to the lowest final score of "
+          "all optimisers; median seconds over sketches, the iteration reached times the mean seconds per iteration)\n")
+    print("| optimiser | " + " | ".join(f"to {100 * s:.0f} % (s)" for s in shares) + " | ours faster by (at 90 %) |")
+    print("|---|" + "---:|" * len(shares) + "---:|")
+    med = {}
+    for row in rows:
+        cells = []
+        for share in shares:
+            ts = []
+            for n, (hist, per_it) in enumerate(curves[row]):
+                floor = min(score[r][n] for r in rows)
+                target = start_best[n] + share * (floor - start_best[n])
+                it = next((i for i, v in enumerate(hist) if v >= target - 1e-12), len(hist) - 1)
+                ts.append((it + 1) * per_it)
+            med[(row, share)] = float(np.median(ts))
+            cells.append(f"{med[(row, share)]:.3f}")
+        speed = "-" if row == "ours" else f"{med[(row, shares[-1])] / max(med[('ours', shares[-1])], 1e-12):.2f}x"
+        print(f"| {row} | " + " | ".join(cells) + f" | {speed} |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sketches", type=int, default=20)
@@ -171,6 +198,7 @@ def main() -> None:
     wall = {r: [] for r in rows}
     obj_s = {r: [] for r in rows}
     evals = {r: [] for r in rows}
+    curves = {r: [] for r in rows}  # per sketch: (best score after each iteration, seconds per iteration)
     start_best, top1 = [], []
     profile_args = None
     for n, e in enumerate(rng.choice(db.num_entries, size=args.sketches, replace=False)):
@@ -192,6 +220,7 @@ def main() -> None:
         t0 = time.perf_counter()
         r = run_pso(obj, seeds, cfg, free, seed)
         wall["ours"].append(time.perf_counter() - t0)
+        curves["ours"].append((r.history, wall["ours"][-1] / len(r.history)))
         score["ours"].append(r.score)
         obj_s["ours"].append(obj.seconds)
         evals["ours"].append(obj.evaluations)
@@ -201,12 +230,13 @@ def main() -> None:
             r = run_pso(obj, seeds, dataclasses.replace(cfg, topology="nearest", neighbours=k), free, seed)
             label = f"ours, nearest k={k}"
             wall[label].append(time.perf_counter() - t0)
+            curves[label].append((r.history, wall[label][-1] / len(r.history)))
             score[label].append(r.score)
             obj_s[label].append(obj.seconds)
             evals[label].append(obj.evaluations)
         for k in ks:
             obj = Timed(base)
-            s, pose, dt = run_pyswarms(obj, start, free, cfg, k, args.seed + n)
+            s, pose, dt, hist = run_pyswarms(obj, start, free, cfg, k, args.seed + n)
             with torch.no_grad():
                 check = float(base(pose[None])[0])
             if abs(check - s) > 1e-9:
@@ -214,6 +244,7 @@ def main() -> None:
             label = f"pyswarms k={k}"
             score[label].append(s)
             wall[label].append(dt)
+            curves[label].append((hist, dt / len(hist)))
             obj_s[label].append(obj.seconds)
             evals[label].append(obj.evaluations)
     ours = np.array(score["ours"])
@@ -230,6 +261,7 @@ def main() -> None:
         speed = "-" if row == "ours" else f"{w.mean() / np.mean(wall['ours']):.2f}x"
         print(f"| {row} | {s.mean():.4f} | {cmp} | {w.mean():.3f} | {o.mean():.3f} | {(w - o).mean():.3f} | "
               f"{np.mean(evals[row]):.0f} | {speed} |")
+    time_to_score(rows, curves, start_best, score)
     if args.profile and profile_args is not None:
         base, start, free, cfg = profile_args
         profile_pyswarms(Timed(base), start, free, cfg, ks[0], args.seed)

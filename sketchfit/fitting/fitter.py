@@ -184,7 +184,8 @@ class Fitter:
             part_scores={sk.PART_NAMES[k]: v for k, v in enumerate(r.part_scores) if v == v},
             parts=tuple(session.parts), seed=s.seed, evaluations=r.evaluations, frozen_joints=r.frozen,
             history=r.history,
-            alternatives=tuple(DepthAlternative(a.flipped, a.score, pose_record(obj, a.pose, r.placement))
+            alternatives=tuple(DepthAlternative(a.flipped, a.score, pose_record(
+                obj, a.pose, a.placement if a.placement is not None else r.placement))
                                for a in r.alternatives[1:]),
             database=str(self.db.info.get("path", "default")),
             retrieved=tuple(lists[-1]) if final is not lists[-1] else ())

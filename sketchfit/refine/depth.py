@@ -1,7 +1,9 @@
 """Depth alternatives: other 3D poses with the same drawing (limbs flipped front <-> back).
 
 An orthographic drawing does not say whether a limb reaches towards the viewer or away;
-:func:`depth_alternatives` offers the plausible flips of a fitted pose, best first.
+:func:`depth_alternatives` offers the plausible other readings of a fitted pose, best
+first: the other hypotheses refinement polished side by side (each saying which limbs lie
+differently in depth from the chosen pose) and the fitted pose's own limbs mirrored in depth.
 
 Glossary: J = 16 joints, C flip combinations.
 """
@@ -27,12 +29,20 @@ class Alternative(NamedTuple):
     Attributes:
         pose: ``(16, 3)`` Euler angles (root in the camera frame).
         score: its objective value.
-        flipped: the limbs flipped (``()`` for the fitted pose itself).
+        flipped: the limbs that lie differently in depth from the fitted pose (``()`` for
+            the fitted pose itself).
+        placement: the sketch's own scale and shift it scores at, where it has its own
+            (a polished hypothesis), else None (the fitted pose's).
+        kind: ``"fit"`` (the fitted pose), ``"flip"`` (its limbs mirrored in depth: only
+            they move, the drawing stays) or ``"hypothesis"`` (another pose refined side by
+            side with it).
     """
 
     pose: torch.Tensor
     score: float
     flipped: tuple[str, ...]
+    placement: torch.Tensor | None = None
+    kind: str = "flip"
 
 
 #: the four limbs: (part, root joint, middle joint, end joint)
@@ -40,11 +50,33 @@ LIMBS = (("arm_l", "shoulder_l", "elbow_l", "wrist_l"), ("arm_r", "shoulder_r", 
           ("leg_l", "hip_l", "knee_l", "ankle_l"), ("leg_r", "hip_r", "knee_r", "ankle_r"))
 
 
+def differing_limbs(objective: SketchObjective, pose: torch.Tensor, other: torch.Tensor,
+                    min_change_m: float = 0.08) -> tuple[str, ...]:
+    """The limbs (part names of :data:`LIMBS`) whose elbow / knee or wrist / ankle lies at a
+    depth relative to the limb's root that differs by at least ``min_change_m`` between two
+    poses ``(16, 3)`` (camera frame: the depth is z)."""
+    with torch.no_grad():
+        a, b = objective.joints(torch.stack([pose, other]))
+    out = []
+    for part, root, mid, end in LIMBS:
+        r, j = sk.JOINT_INDEX[root], [sk.JOINT_INDEX[mid], sk.JOINT_INDEX[end]]
+        change = ((a[j, 2] - a[r, 2]) - (b[j, 2] - b[r, 2])).abs().max()
+        if float(change) >= min_change_m:
+            out.append(part)
+    return tuple(out)
+
+
 def depth_alternatives(objective: SketchObjective, pose: torch.Tensor, k: int = 4, steps: int = 300,
                        min_score_ratio: float = 0.97, max_shift_px: float = 3.0,
                        min_depth_change_m: float = 0.01, placement: torch.Tensor | None = None,
-                       budget_s: float | None = None) -> list[Alternative]:
-    """Other 3D poses with the same 2D fit: limbs flipped front <-> back.
+                       budget_s: float | None = None, others=()) -> list[Alternative]:
+    """Other 3D poses with the same 2D fit: other hypotheses, and limbs flipped front <-> back.
+
+    ``others`` are ``(pose, placement)`` pairs refined against the same sketch (the
+    hypotheses the polish refined beside the chosen one, next best first); each counts when
+    some limb lies differently in depth (:func:`differing_limbs`) and it keeps
+    ``min_score_ratio`` of the fitted pose's score. Of several with the same limbs
+    differing, the best scored is kept.
 
     Every combination of the four limbs is flipped by mirroring the limb's joints through
     the image-parallel plane of its root joint (the drawing does not change), and the
@@ -94,12 +126,23 @@ def depth_alternatives(objective: SketchObjective, pose: torch.Tensor, k: int = 
         base_score = float((objective(pose[None], placement) if placement is not None else objective(pose[None]))[0])
         shift = (objective.pixels(x) - objective.pixels(pose[None])).norm(dim=-1).amax(-1)  # (C,)
         depth = (objective.joints(x) - base[None])[..., 2].abs().amax(-1)
-    out = [Alternative(pose.detach().clone(), base_score, ())]
-    for i in scores.argsort(descending=True).tolist():
-        if len(out) >= k:
-            break
+    found = []
+    for i in range(len(combos)):
         s = float(scores[i])
         if (math.isfinite(s) and s >= min_score_ratio * base_score and float(shift[i]) <= max_shift_px
                 and float(depth[i]) >= min_depth_change_m):
-            out.append(Alternative(x[i].detach().clone(), s, tuple(LIMBS[li][0] for li in combos[i])))
+            found.append(Alternative(x[i].detach().clone(), s, tuple(LIMBS[li][0] for li in combos[i])))
+    for other, pl in others:
+        with torch.no_grad():
+            s = float((objective(other[None], pl) if pl is not None else objective(other[None]))[0])
+        limbs = differing_limbs(objective, pose, other)
+        if limbs and math.isfinite(s) and s >= min_score_ratio * base_score:
+            found.append(Alternative(other.detach().clone(), s, limbs, pl, "hypothesis"))
+    out, seen = [Alternative(pose.detach().clone(), base_score, (), None, "fit")], set()
+    for a in sorted(found, key=lambda a: -a.score):
+        if len(out) >= k:
+            break
+        if frozenset(a.flipped) not in seen:
+            seen.add(frozenset(a.flipped))
+            out.append(a)
     return out

@@ -36,7 +36,7 @@ from ..descriptor.arp import ARPConfig, normalize
 from ..descriptor.softbin import arp_from_polylines, arp_from_segments
 from ..errors import SketchfitError
 from ..render.frames import CanvasFrame
-from ..render.polylines import chamfer, resample
+from ..render.polylines import chamfer, corners, resample
 from ..render.sticks import segment_parts, stick_segments
 
 #: stroke samples the chamfer term compares with each projected part
@@ -83,8 +83,9 @@ class SketchObjective:
                                          canvas_px=self.frame.size_px))
             for p in parts])  # (K, D)
         samples = {p: resample(v, CHAMFER_SAMPLES) for p, v in strokes.items()}
+        bends = {p: corners(v) for p, v in strokes.items()}
         for name, value in (("strokes", strokes), ("parts", parts), ("w", w / w.sum()), ("arp", arp),
-                            ("queries", queries), ("samples", samples)):
+                            ("queries", queries), ("samples", samples), ("corners", bends)):
             object.__setattr__(self, name, value)
 
     def joints(self, x: torch.Tensor) -> torch.Tensor:
@@ -118,22 +119,43 @@ class SketchObjective:
         """Scores ``(B,)`` of poses ``(B, 16, 3)``; higher is better, 1 is perfect."""
         return self.part_scores(x, placement) @ self.w.to(x)
 
-    def evidence(self, x: torch.Tensor, placement: torch.Tensor | None = None, eps_px: float = 2.0) -> torch.Tensor:
+    def evidence(self, x: torch.Tensor, placement: torch.Tensor | None = None, eps_px: float = 2.0,
+                 direction_share: float = 0.0) -> torch.Tensor:
         """How far the projected joints lie from where the strokes put them, in R, ``(B,)``.
 
         Each stroke is a known chain of joints: it is cut at the arc-length fractions of the
-        pose's own projected bone lengths (:func:`joint_evidence`), and every joint of the
-        chain is pulled towards its cut. The distance is robust (Charbonnier,
+        pose's own projected bone lengths, interior joints move to a corner of the stroke near
+        their cut (:func:`joint_evidence`), and every joint of the chain is pulled towards
+        where the stroke puts it. Distances are robust (Charbonnier,
         ``sqrt(d^2 + eps^2) - eps``) and averaged over the drawn chains' joints.
+
+        ``direction_share`` of the term compares directions instead of places: each projected
+        bone's distance from the ray of its drawn bone (from the bone's start joint), so that a
+        bone drawn too long or too short pulls the pose by its direction only. People get
+        directions right far more often than lengths (a drawn length error moves every joint
+        below it; it turns no bone).
         """
         px = self.pixels(x, placement)
-        out = []
+        place, turn = [], []
         for k in self.parts:
             j = [sk.JOINT_INDEX[c] for c in sk.PARTS[k][1]]
-            target = joint_evidence(self.samples[k].to(px), px[:, j])  # (B, m + 1, 2)
-            d2 = ((px[:, j] - target) ** 2).sum(-1)
-            out.append((torch.sqrt(d2 + eps_px ** 2) - eps_px).mean(-1))
-        return torch.stack(out, -1).mean(-1) / self.frame.radius_px
+            chain = px[:, j]
+            target = joint_evidence(self.samples[k].to(px), chain, self.corners[k].to(px))  # (B, m + 1, 2)
+            d2 = ((chain - target) ** 2).sum(-1)
+            place.append((torch.sqrt(d2 + eps_px ** 2) - eps_px).mean(-1))
+            if direction_share > 0:
+                u = (target[:, 1:] - target[:, :-1]).detach()  # (B, m, 2) the drawn bones
+                length = u.norm(dim=-1, keepdim=True)
+                u = u / length.clamp_min(1e-9)
+                v = chain[:, 1:] - chain[:, :-1]
+                along = (v * u).sum(-1, keepdim=True).clamp_min(0)
+                e2 = ((v - along * u) ** 2).sum(-1)
+                w = (length[..., 0] / (2 * eps_px)).clamp(max=1.0)  # a bone drawn a dot long has no direction
+                turn.append(((torch.sqrt(e2 + eps_px ** 2) - eps_px) * w).mean(-1))
+        out = torch.stack(place, -1).mean(-1)
+        if direction_share > 0:
+            out = (1 - direction_share) * out + direction_share * torch.stack(turn, -1).mean(-1)
+        return out / self.frame.radius_px
 
     def chamfer(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:
         """Mean over drawn parts of the chamfer distance strokes <-> projected parts, in R, ``(B,)``."""
@@ -159,21 +181,30 @@ class Fitness:
 
     objective: SketchObjective
     evidence_weight: float = 0.0
+    direction_share: float = 0.0
 
     def __call__(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:
         f = self.objective(x) if placement is None else self.objective(x, placement)
         if self.evidence_weight > 0:
-            f = f - self.evidence_weight * self.objective.evidence(x, placement)
+            f = f - self.evidence_weight * self.objective.evidence(x, placement,
+                                                                   direction_share=self.direction_share)
         return f
 
     def chamfer(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:
         return self.objective.chamfer(x, placement)
 
 
-def joint_evidence(stroke: torch.Tensor, chain: torch.Tensor) -> torch.Tensor:
-    """Where a stroke puts the joints of its chain: the stroke ``(n, 2)`` cut at the arc-length
-    fractions of each chain's bone lengths, ``(B, m + 1, 2)`` for chains ``(B, m + 1, 2)``
-    (its ends are the chain's end joints; differentiable in the chain)."""
+def joint_evidence(stroke: torch.Tensor, chain: torch.Tensor, bends: torch.Tensor | None = None,
+                   reach: float = 0.12) -> torch.Tensor:
+    """Where a stroke puts the joints of its chain, ``(B, m + 1, 2)`` for chains ``(B, m + 1, 2)``.
+
+    The stroke ``(n, 2)`` is cut at the arc-length fractions of each chain's bone lengths
+    (its ends are the chain's end joints; differentiable in the chain). Where ``bends``
+    (:func:`~sketchfit.render.polylines.corners` of the stroke: ``(C, 4)`` arc fraction, x,
+    y, confidence) has a corner within ``reach`` (arc fraction) of an interior joint's cut,
+    the joint's evidence moves to the nearest such corner by the corner's confidence: a bent
+    elbow or knee is where the stroke turns, whatever the drawn bone lengths.
+    """
     blen = (chain[:, 1:] - chain[:, :-1]).norm(dim=-1)
     cum = torch.cat([blen.new_zeros(blen.shape[0], 1), blen.cumsum(-1)], dim=-1)
     frac = cum / cum[:, -1:].clamp_min(1e-9)
@@ -183,7 +214,14 @@ def joint_evidence(stroke: torch.Tensor, chain: torch.Tensor) -> torch.Tensor:
     i = torch.searchsorted(at, t.detach().contiguous(), right=True).clamp(1, stroke.shape[0] - 1)
     c0, c1 = at[i - 1], at[i]
     w = ((t - c0) / (c1 - c0).clamp_min(1e-12)).clamp(0, 1)[..., None]
-    return stroke[i - 1] + w * (stroke[i] - stroke[i - 1])
+    cut = stroke[i - 1] + w * (stroke[i] - stroke[i - 1])
+    if bends is None or bends.shape[0] == 0 or chain.shape[1] < 3:
+        return cut
+    gap = (frac.detach()[..., None] - bends[:, 0]).abs()  # (B, m + 1, C)
+    gap[:, [0, -1]] = math.inf  # the ends are the stroke's ends
+    near, c = gap.min(-1)
+    conf = torch.where(near <= reach, bends[c, 3], torch.zeros_like(near))[..., None]
+    return cut + conf * (bends[c, 1:3] - cut)
 
 
 def free_mask(objective: SketchObjective, start: torch.Tensor, threshold: float | None) -> torch.Tensor:

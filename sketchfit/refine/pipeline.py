@@ -54,15 +54,21 @@ class RefineConfig:
             (dist2) has its joints held fixed (None: nothing frozen).
         evidence_weight: the weight of the 2D evidence term in what every stage maximises
             and the stages' poses are chosen by (:class:`~sketchfit.refine.objective.Fitness`;
-            0: the ARP score alone, the paper's objective). 20 measured best of 0, 3, 8, 20
-            and 50 on held-out sketches (``scripts/eval_fidelity.py``; 50 is no better).
+            0: the ARP score alone, the paper's objective). 30 measured best (with
+            ``direction_share`` 0.5) of 0, 3, 8, 20, 30, 40 and 50 on held-out sketches
+            (``scripts/eval_fidelity.py``, a development seed).
+        direction_share: the share of that term that compares the projected bones'
+            directions with the drawn bones' rather than the joints' places
+            (:meth:`~sketchfit.refine.objective.SketchObjective.evidence`); 0.5 measured best of
+            0, 0.3, 0.5 and 0.8 (2D 2.09 -> 2.01 %, 3D 17.6 -> 16.8 deg on 25 development sketches).
         seed: random seed; the same seed gives the same pose.
     """
 
     pso: PSO = field(default_factory=PSO)
     polish: Polish = field(default_factory=Polish)
     freeze_threshold: float | None = 0.9
-    evidence_weight: float = 20.0
+    evidence_weight: float = 30.0
+    direction_share: float = 0.5
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -71,6 +77,8 @@ class RefineConfig:
         if not (isinstance(self.evidence_weight, (int, float)) and math.isfinite(self.evidence_weight)
                 and self.evidence_weight >= 0):
             raise ValueError(f"refine.evidence_weight must be a finite number >= 0, got {self.evidence_weight!r}")
+        if not (isinstance(self.direction_share, (int, float)) and 0 <= self.direction_share <= 1):
+            raise ValueError(f"refine.direction_share must be a number from 0 to 1, got {self.direction_share!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"refine.seed must be a whole number >= 0, got {self.seed!r}")
 
@@ -140,14 +148,14 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
     if seeds.dim() == 3 and seeds.shape[0] == 0:
         raise SketchfitError("no retrieved candidates to start from")
     start = Seeds.of(seeds)
-    fitness = Fitness(objective, cfg.evidence_weight)
+    fitness = Fitness(objective, cfg.evidence_weight, cfg.direction_share)
     with torch.no_grad():
         start_score = float(objective(seeds[:1])[0])
         best = start_score if cfg.evidence_weight == 0 else float(fitness(seeds[:1])[0])
     free = free_mask(objective, seeds[0], cfg.freeze_threshold)
     generator = torch.Generator(device=seeds.device).manual_seed(int(cfg.seed))
     pose, history, evals, nan = seeds[0], [best], 1, 0
-    placement = None
+    placement, hypotheses = None, []
     # the budget bounds everything: the stages share what the depth alternatives leave them
     stage_budget = None if time_budget_s is None else time_budget_s * (1.0 - ALTERNATIVES_SHARE * (alternatives > 0))
     for i, stage in enumerate(stages):
@@ -155,6 +163,7 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
         if stage_budget is not None:  # an equal share of what is left
             budget = max(0.0, (stage_budget - (time.perf_counter() - t0)) / (len(stages) - i))
         r = stage(fitness, start.starting_at(pose, placement), free, generator, budget)
+        hypotheses += [(p, pl) for p, _, pl in r.runners_up]
         if r.score > best:
             pose, best, placement = r.pose, r.score, r.placement
         history += list(r.history)
@@ -172,7 +181,7 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
     movable = (hi > lo).any(-1)
     frozen = tuple(sk.JOINT_NAMES[j] for j in range(sk.NUM_JOINTS) if movable[j] and not free[j].any())
     alts_budget = None if time_budget_s is None else max(0.0, time_budget_s - (time.perf_counter() - t0))
-    alts = tuple(depth_alternatives(objective, pose, alternatives, placement=placement, budget_s=alts_budget)
-                 ) if alternatives > 0 else ()
+    alts = tuple(depth_alternatives(objective, pose, alternatives, placement=placement, budget_s=alts_budget,
+                                    others=hypotheses)) if alternatives > 0 else ()
     return RefineResult(name, pose.detach(), joints, canvas, score, start_score, tuple(per_part), tuple(history),
                         evals, nan, time.perf_counter() - t0, frozen, alts, placement)

@@ -62,11 +62,16 @@ class Polish:
             exception), where the objective takes a placement; False keeps the retrieved one.
         scale_prior: weight of ``(log scale / 0.1)^2``: how far the scale may stray.
         hypotheses: poses polished together in one batch: the start pose and the next
-            retrieved poses (the seeds) that differ from it; the best by the objective wins,
-            less ``plausibility`` times its squared angle distance to the nearest data pose.
+            retrieved poses (the seeds) that differ from it; the best by the objective less
+            ``plausibility`` times its squared angle distance to the nearest data pose wins,
+            among those whose objective is within ``plausibility_margin`` of the best (None:
+            all). A margin of 0.02 or 0.05 keeps the data from choosing a clearly worse 2D fit,
+            but measured worse in 3D on development sketches (16.3 -> 17.1 deg, 2D 2.00 ->
+            2.02 %), so there is none by default.
             4 and 5 measured best on held-out sketches (``scripts/eval_fidelity.py``: 3D error
-            19.9 -> 19.2 deg on the dev set; 1 is one pose, the paper's polish). 8 measured best of 0, 2 and 8 on held-out
-            sketches (``scripts/eval_fidelity.py``).
+            19.9 -> 19.2 deg on the development set; 1 is one pose, the paper's polish). The
+            others are returned as :attr:`~sketchfit.refine.stage.StageResult.runners_up`
+            (the candidates of the depth alternatives).
     """
 
     steps: int = 60
@@ -77,6 +82,7 @@ class Polish:
     scale_prior: float = 0.01
     hypotheses: int = 4
     plausibility: float = 5.0
+    plausibility_margin: float | None = None
 
     name = "grad"
 
@@ -86,6 +92,8 @@ class Polish:
             raise ValueError(f"polish.hypotheses must be at least 1, got {self.hypotheses}")
         check_nonneg("polish", lr=self.lr, prior_weight=self.prior_weight, chamfer_weight=self.chamfer_weight,
                      scale_prior=self.scale_prior, plausibility=self.plausibility)
+        if self.plausibility_margin is not None:
+            check_nonneg("polish", plausibility_margin=self.plausibility_margin)
         if not isinstance(self.placement, bool):
             raise ValueError(f"polish.placement must be true or false, got {self.placement!r}")
 
@@ -148,13 +156,20 @@ class Polish:
             opt.step()
             with torch.no_grad():
                 x.copy_(torch.where(free, clamp_pose(x), fixed))
-        choice = torch.where(torch.isfinite(f_best), f_best, torch.full_like(f_best, -math.inf))
+        fit = torch.where(torch.isfinite(f_best), f_best, torch.full_like(f_best, -math.inf))
+        choice, near = fit.clone(), torch.ones(m, dtype=torch.bool)
         if m > 1 and self.plausibility > 0 and joints_free.any():  # prefer hypotheses near the data
             with torch.no_grad():
                 d = wrap_angle(best[:, None] - prior_poses.to(best)[None])[:, :, joints_free]
-                choice = choice - self.plausibility * (d ** 2).mean(-1).min(-1).values.cpu()
-        i = int(torch.argmax(choice))
+                if self.plausibility_margin is not None:  # only those that fit nearly as well
+                    near = fit >= fit.max() - self.plausibility_margin
+                choice = fit - self.plausibility * (d ** 2).mean(-1).min(-1).values.cpu()
+        # the eligible by the choice, then the others by their fit
+        order = sorted(range(m), key=lambda o: (bool(near[o]), float(choice[o] if near[o] else fit[o])), reverse=True)
+        i = order[0]
         if not math.isfinite(float(f_best[i])):
             raise SketchfitError("the start pose of the gradient polish scores NaN")
         placement = pl_best[i] if placed else seeds.placement
-        return StageResult(best[i], float(f_best[i]), tuple(history), evals, nan, placement)
+        others = tuple((best[o].clone(), float(f_best[o]), pl_best[o].clone() if placed else seeds.placement)
+                       for o in order[1:] if math.isfinite(float(fit[o])))
+        return StageResult(best[i], float(f_best[i]), tuple(history), evals, nan, placement, others)

@@ -75,6 +75,9 @@ class StageResult:
         history: the best score after each iteration / step.
         evaluations: poses scored; nan_evaluations: of which scored NaN.
         placement: ``(3,)`` the placement the pose scores with (see :class:`Seeds`), or None.
+        runners_up: the other poses the stage refined side by side (hypotheses), next best
+            first: ``(pose, score, placement)``; they are the candidates of the depth
+            alternatives.
     """
 
     pose: torch.Tensor
@@ -83,6 +86,7 @@ class StageResult:
     evaluations: int
     nan_evaluations: int
     placement: torch.Tensor | None = None
+    runners_up: tuple[tuple[torch.Tensor, float, torch.Tensor | None], ...] = ()
 
 
 class Stage(Protocol):

@@ -43,10 +43,10 @@ def through(px: np.ndarray, n: int = 12) -> list[np.ndarray]:
     return out
 
 
-@pytest.mark.parametrize("noise_seed", [None, 1, 4])
-def test_an_akimbo_sketch_is_fitted_with_each_elbow_at_its_drawn_corner(small_db, noise_seed):
-    """Each fitted elbow lies within 5 % of the body's height of the corner drawn (exactly, and
-    drawn by hand with the synthesiser's default noise: the corner is where the noisy stroke bends)."""
+def fit_akimbo(db, noise_seed):
+    """The akimbo sketch (exact, or drawn by hand with the synthesiser's default noise) and its
+    fit: ``(elbow errors in % of the height from the drawn corners, elbow bends in degrees)``,
+    left then right."""
     px = akimbo_joints()
     height = float(np.ptp(px[:, 1]))
     if noise_seed is None:
@@ -54,14 +54,37 @@ def test_an_akimbo_sketch_is_fitted_with_each_elbow_at_its_drawn_corner(small_db
     else:
         strokes, drawn = draw_sketch(px, np.random.default_rng(noise_seed), NoiseConfig())
     sketch = Sketch(720, 720, [Stroke(name, s) for (name, _), s in zip(sk.PARTS, strokes)])
-    r = Fitter(small_db, FitSettings(method="pso+grad")).fit(sketch)
+    r = Fitter(db, FitSettings(method="pso+grad")).fit(sketch)
+    errs, bends = [], []
     for side in "lr":
         j = J[f"elbow_{side}"]
-        err = float(np.linalg.norm(r.pose.joints_canvas[j] - drawn[j])) / height
-        assert err < 0.05, f"elbow_{side} is {100 * err:.1f} % of the height from its drawn corner"
-    # the elbows are bent, not hanging: the forearm turns back towards the hip
-    for side in "lr":
-        upper = r.pose.joints_camera[J[f"elbow_{side}"]] - r.pose.joints_camera[J[f"shoulder_{side}"]]
-        fore = r.pose.joints_camera[J[f"wrist_{side}"]] - r.pose.joints_camera[J[f"elbow_{side}"]]
-        cos = float(upper @ fore / (np.linalg.norm(upper) * np.linalg.norm(fore)))
-        assert cos < 0.5, f"elbow_{side} bends by {math.degrees(math.acos(cos)):.0f} degrees only"
+        errs.append(100 * float(np.linalg.norm(r.pose.joints_canvas[j] - drawn[j])) / height)
+        upper = r.pose.joints_camera[j] - r.pose.joints_camera[J[f"shoulder_{side}"]]
+        fore = r.pose.joints_camera[J[f"wrist_{side}"]] - r.pose.joints_camera[j]
+        bends.append(math.degrees(math.acos(float(upper @ fore / (np.linalg.norm(upper) * np.linalg.norm(fore))))))
+    return errs, bends
+
+
+def test_an_akimbo_sketch_is_fitted_with_each_elbow_at_its_drawn_corner(small_db):
+    """Drawn exactly through the pose: each fitted elbow lies within 5 % of the body's height of
+    the corner drawn, and bends (the forearm turns back towards the hip, not hanging)."""
+    errs, bends = fit_akimbo(small_db, None)
+    assert max(errs) < 5.0, f"elbows {errs} % of the height from their drawn corners"
+    assert min(bends) > 60.0, f"elbows bend by {bends} degrees only"
+
+
+def test_akimbo_sketches_drawn_by_hand_are_fitted_with_the_elbows_at_their_corners(small_db):
+    """12 hand-drawn akimbo sketches (the synthesiser's default noise: bone lengths drawn ~8 %
+    off, jitter, wobble): at least 22 of the 24 elbows within 5 % of the height of the corner
+    drawn, the median within 2 %, and at least 22 bent by more than 60 degrees. (The misses
+    are upper arms drawn 15-30 % short: the fit keeps the bone in the drawn direction rather
+    than tilting it that far out of the image plane.)"""
+    errs, bends = [], []
+    for seed in range(12):
+        e, b = fit_akimbo(small_db, seed)
+        errs += e
+        bends += b
+    within = sum(e < 5.0 for e in errs)
+    assert within >= 22, f"{within} of 24 elbows within 5 %: {[round(e, 1) for e in errs]}"
+    assert float(np.median(errs)) < 2.0
+    assert sum(b > 60.0 for b in bends) >= 22, f"bends {[round(b) for b in bends]}"

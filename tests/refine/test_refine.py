@@ -549,12 +549,13 @@ def test_a_pose_scores_the_same_alone_and_in_a_batch(db, case):
 
 def check_alternatives(obj, pose, alts, k, px_tol=3.0, z_min=0.01):
     assert 2 <= len(alts) <= k
-    p0, s0, l0 = alts[0]
-    assert torch.equal(p0, pose) and l0 == ()
+    p0, s0, l0 = alts[0].pose, alts[0].score, alts[0].flipped
+    assert torch.equal(p0, pose) and l0 == () and alts[0].kind == "fit"
+    assert [a.score for a in alts[1:]] == sorted((a.score for a in alts[1:]), reverse=True)  # ranked
     with torch.no_grad():
         assert s0 == pytest.approx(float(obj(pose[None])[0]), abs=1e-12)
         base_j, base_px = obj.joints(pose[None])[0], obj.pixels(pose[None])[0]
-        for p, s, limbs in alts[1:]:
+        for p, s, limbs in ((a.pose, a.score, a.flipped) for a in alts[1:] if a.kind == "flip"):
             assert limbs and s >= 0.97 * s0 and within(p)
             assert s == pytest.approx(float(obj(p[None])[0]), abs=1e-12)
             j, px = obj.joints(p[None])[0], obj.pixels(p[None])[0]
@@ -576,10 +577,10 @@ def test_depth_alternatives_keep_the_drawing_and_change_the_depth(db):
     check_alternatives(obj, r.pose, alts, 3)
     # all 15 flips are tried; the score ratio keeps only those that still fit, best first
     every = depth_alternatives(obj, r.pose, 16, min_score_ratio=0.0, max_shift_px=math.inf, min_depth_change_m=0.0)
-    assert len(every) == 16 and len({limbs for _, _, limbs in every}) == 16
+    assert len(every) == 16 and len({a.flipped for a in every}) == 16
     kept = depth_alternatives(obj, r.pose, 16)
-    assert 2 <= len(kept) < 16 and all(s >= 0.97 * kept[0][1] for _, s, _ in kept)
-    scores = [s for _, s, _ in kept[1:]]
+    assert 2 <= len(kept) < 16 and all(a.score >= 0.97 * kept[0].score for a in kept)
+    scores = [a.score for a in kept[1:]]
     assert scores == sorted(scores, reverse=True)
 
 
@@ -587,6 +588,39 @@ def test_depth_alternatives_k1_is_the_pose_alone(db):
     strokes = dict(enumerate(draw_entry(db, 1200)))
     obj = entry_objective(db, strokes)
     assert len(depth_alternatives(obj, candidate_pose(db, 1200), 1, steps=5)) == 1
+
+
+def test_other_hypotheses_become_ranked_alternatives_naming_the_limbs_that_differ(db):
+    from sketchfit.refine.depth import differing_limbs
+
+    strokes = dict(enumerate(draw_entry(db, 1200)))
+    obj, pose = entry_objective(db, strokes), candidate_pose(db, 1200)
+    every = depth_alternatives(obj, pose, 16, min_score_ratio=0.0, max_shift_px=math.inf, min_depth_change_m=0.0)
+    arm = next(a.pose for a in every if a.flipped == ("arm_l",))
+    legs = next(a.pose for a in every if a.flipped == ("leg_l", "leg_r"))
+    assert differing_limbs(obj, pose, pose) == ()
+    assert differing_limbs(obj, pose, arm) == ("arm_l",)
+    # no IK steps: the flips are the pose itself and drop out; the same pose as a hypothesis too
+    alts = depth_alternatives(obj, pose, 4, steps=0, min_score_ratio=0.0, others=[(pose, None), (legs, None),
+                                                                                   (arm, None)])
+    assert [a.kind for a in alts] == ["fit", "hypothesis", "hypothesis"]
+    assert {a.flipped for a in alts[1:]} == {("arm_l",), ("leg_l", "leg_r")}
+    assert alts[1].score >= alts[2].score  # ranked
+    # a demanding score ratio keeps only what still fits the drawing as well
+    strict = depth_alternatives(obj, pose, 4, steps=0, min_score_ratio=1.0 + 1e-9, others=[(arm, None)])
+    assert len(strict) == 1
+
+
+def test_the_polish_returns_its_other_hypotheses_next_best_first(db):
+    strokes = dict(enumerate(draw_entry(db, 1200, 1.0, (10.0, -20.0))))
+    obj = entry_objective(db, strokes)
+    seeds = torch.stack([candidate_pose(db, e) for e in (1210, 1200, 3000, 4000)])
+    r = Polish(steps=5, hypotheses=3)(obj, Seeds.of(seeds), None)
+    assert len(r.runners_up) == 2
+    assert not any(torch.equal(p, r.pose) for p, _, _ in r.runners_up)
+    with torch.no_grad():  # each with the best score it reached, at its own placement
+        for p, s, pl in r.runners_up:
+            assert s == pytest.approx(float(obj(p[None], pl)[0]), abs=1e-9)
 
 
 def test_depth_alternatives_are_never_the_pose_again(db):
