@@ -83,7 +83,7 @@ def cmd_build_db(args: argparse.Namespace) -> int:
 def cmd_fit(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from .fitting.batch import FitConfig, load_fit_config, run_fit
+    from .fitting.batch import FitConfig, display, load_fit_config, run_fit
 
     cfg = load_fit_config(args.config) if args.config else FitConfig()
     over = {}
@@ -112,14 +112,23 @@ def cmd_fit(args: argparse.Namespace) -> int:
             bar.refresh()
 
     def on_error(path: str, err: str) -> None:
-        print(f"sketchfit: {err if err.startswith(path) else f'{path}: {err}'}", file=sys.stderr)
+        name = display(path)
+        print(f"sketchfit: {display(err) if display(err).startswith(name) else f'{name}: {display(err)}'}",
+              file=sys.stderr)
 
-    report = run_fit(cfg, progress, on_error)
-    if bar is not None:
-        bar.close()
+    def on_notice(path: str, message: str) -> None:
+        print(f"sketchfit: {path}: {message}", file=sys.stderr)
+
+    try:
+        report = run_fit(cfg, progress, on_error, on_notice)
+    finally:
+        if bar is not None:
+            bar.close()
+    if report.interrupted:
+        print("sketchfit: interrupted: the summary lists what was fitted", file=sys.stderr)
     print(f"fitted:   {report.done} ({report.skipped} already done, {len(report.failed)} failed)")
     print(f"summary:  {report.summary}")
-    return 1 if report.failed else 0
+    return 130 if report.interrupted else 1 if report.failed else 0
 
 
 def cmd_synth_sketches(args: argparse.Namespace) -> int:

@@ -144,6 +144,8 @@ def load_database(path: str | Path) -> PoseDatabase:
         meta = json.loads(arrays["meta"].tobytes().decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError):
         raise DatabaseError(f"{path}: corrupt metadata") from None
+    if not isinstance(meta, dict):
+        raise DatabaseError(f"{path}: malformed metadata: expected an object, got {type(meta).__name__}")
     if meta.get("format") != FORMAT:
         raise DatabaseError(f"{path}: not a sketchfit pose database (format {meta.get('format')!r})")
     if meta.get("version") not in READABLE_VERSIONS:
@@ -155,6 +157,14 @@ def load_database(path: str | Path) -> PoseDatabase:
     missing = [k for k in _TENSORS if k not in arrays]
     if missing:
         raise DatabaseError(f"{path}: missing arrays {missing}")
+    for key, kind in (("config", dict), ("clip_names", list), ("categories", list), ("info", dict), ("frame", dict)):
+        if key in ("info", "frame") and key not in meta:
+            continue
+        if key not in meta:
+            raise DatabaseError(f"{path}: malformed metadata: no {key!r}")
+        if not isinstance(meta[key], kind) or (kind is list and not all(isinstance(v, str) for v in meta[key])):
+            raise DatabaseError(f"{path}: malformed metadata: {key!r} must be "
+                                f"{'a list of names' if kind is list else 'an object'}, got {meta[key]!r:.80}")
     try:
         cfg = from_dict(DatabaseConfig, meta["config"])
     except ConfigError as e:
@@ -167,6 +177,13 @@ def load_database(path: str | Path) -> PoseDatabase:
     if (shapes["descriptors"][0] != p or any(shapes[k] != (p,) for k in ("entry_yaw", "entry_pitch", "entry_trunk_px"))
             or shapes["descriptors"][1] != 8):
         raise DatabaseError(f"{path}: inconsistent array shapes {shapes}")
+    n_poses = shapes["rotations_aa"][0]
+    for key, table, size, low in (("entry_pose", "poses", n_poses, 0),
+                                  ("pose_clip", "clip_names", len(meta["clip_names"]), 0),
+                                  ("pose_category", "categories", len(meta["categories"]), -1)):
+        v = t[key]
+        if v.numel() and (v.dtype.is_floating_point or int(v.min()) < low or int(v.max()) >= size):
+            raise DatabaseError(f"{path}: malformed metadata: {key} indexes past its {table} ({size})")
     if p > 1 and bool((t["entry_trunk_px"][1:] < t["entry_trunk_px"][:-1]).any()):
         raise DatabaseError(f"{path}: entries are not sorted by entry_trunk_px")
     lsh = None

@@ -30,12 +30,11 @@ import torch
 from ..errors import ConfigError, FormatError, SketchfitError
 from ..formats.atomic import write_atomic, write_json
 from ..formats.glb import write_glb
-from ..formats.jsonio import read_json
 from ..formats.records import FitResult
 from ..formats.sketch import Sketch
 from ..formats.sketchfile import load_sketch
 from ..mocap.bvh import write_bvh
-from .evaluate import RESULT_MAX_BYTES
+from .evaluate import RESULT_SUFFIX, load_result
 from .fitter import FitSettings, Fitter
 from .overlay import overlay_png
 
@@ -114,6 +113,7 @@ def write_outputs(sketch: Sketch, result: FitResult, out: Path, stem: str) -> No
 # ----------------------------------------------------------------------------- many sketches
 
 _WORKER_DB = None
+_WORKER_ERROR: str | None = None
 
 
 def _load_db(path: str | None):
@@ -122,14 +122,58 @@ def _load_db(path: str | None):
     return load_database(path) if path else default_database()
 
 
+def _die_with_parent() -> None:
+    """End this worker when the process that started it goes (even by SIGKILL): the kernel's
+    parent-death signal where there is one (Linux), and a thread watching the parent's pid."""
+    import signal
+    import sys
+    import threading
+    import time
+
+    parent = os.getppid()
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="sketchfit-parent-watch").start()
+
+
 def _worker_init(db_path: str | None) -> None:
-    global _WORKER_DB
+    """A worker's start: Ctrl-C is the parent's to handle (it stops the workers), die with the
+    parent, one torch thread, the database loaded once. A failure is kept and reported with
+    the first task (one line in the parent, not a traceback per worker)."""
+    import signal
+
+    global _WORKER_DB, _WORKER_ERROR
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent()
     torch.set_num_threads(1)
-    _WORKER_DB = _load_db(db_path)
+    try:
+        _WORKER_DB = _load_db(db_path)
+    except (SketchfitError, OSError, ValueError) as e:
+        _WORKER_ERROR = str(e)
+    except Exception as e:  # noqa: BLE001 - reported in the parent as one line
+        _WORKER_ERROR = f"{type(e).__name__}: {e}"
+
+
+class WorkerStartError(SketchfitError):
+    """The worker processes could not start (their database did not load)."""
 
 
 def _fit_file(path: str, cfg: FitConfig, out: str, db=None) -> tuple[str, str | None]:
     """Fit one file; returns (path, error message or None)."""
+    if db is None and _WORKER_ERROR is not None:
+        raise WorkerStartError(_WORKER_ERROR)
     db = db if db is not None else _WORKER_DB
     p = Path(path)
     try:
@@ -143,15 +187,16 @@ def _fit_file(path: str, cfg: FitConfig, out: str, db=None) -> tuple[str, str | 
         return path, f"{type(e).__name__}: {e}"
 
 
-def _done(out: Path, stem: str) -> FitResult | None:
-    """The result a previous run wrote for ``stem``, or None (none, or not a readable result: fit again)."""
-    f = out / f"{stem}.result.json"
+def _done(out: Path, stem: str) -> tuple[FitResult | None, str | None]:
+    """The result a previous run wrote for ``stem`` (read by the reader ``sketchfit score``
+    uses), or None and why not when there is a file that is not a readable result."""
+    f = out / f"{stem}{RESULT_SUFFIX}"
     if not f.is_file():
-        return None
+        return None, None
     try:
-        return FitResult.from_json(read_json(f, RESULT_MAX_BYTES, what="result file"), f)
-    except FormatError:
-        return None
+        return load_result(f), None
+    except (FormatError, OSError, UnicodeDecodeError) as e:
+        return None, str(e)
 
 
 SUMMARY_COLUMNS = ("file", "status", "score", "start_score", "method", "retrieval_ms", "refinement_ms",
@@ -164,17 +209,58 @@ class FitReport:
     skipped: int
     failed: tuple[tuple[str, str], ...]
     summary: Path
+    interrupted: bool = False
+
+
+def check_output_names(files: list[Path], out: Path) -> None:
+    """Refuse, before any work, inputs whose outputs would overwrite each other: outputs are
+    named by the input's stem, so ``a/walk.json`` and ``b/walk.json`` (or ``walk.json`` and
+    ``walk.sketch``) would both write ``walk.result.json``.
+
+    Raises:
+        ConfigError: naming both inputs and the output they share.
+    """
+    seen: dict[str, Path] = {}
+    for f in files:
+        key = f.stem
+        if key in seen:
+            raise ConfigError(f"{display(seen[key])} and {display(f)} would both write "
+                              f"{display(out / (key + RESULT_SUFFIX))}: outputs are named by the file's stem; "
+                              "rename one, or fit them into separate --out folders")
+        seen[key] = f
+
+
+def display(path: str | Path) -> str:
+    """A path as text that always encodes (bytes that are not UTF-8 shown as ``\\xNN``)."""
+    return os.fsencode(str(path)).decode("utf-8", "backslashreplace")
 
 
 def run_fit(cfg: FitConfig, progress: Callable[[int, int], None] | None = None,
-            on_error: Callable[[str, str], None] | None = None) -> FitReport:
-    """Fit every sketch of ``cfg`` (see the module docstring)."""
+            on_error: Callable[[str, str], None] | None = None,
+            on_notice: Callable[[str, str], None] | None = None) -> FitReport:
+    """Fit every sketch of ``cfg`` (see the module docstring).
+
+    Args:
+        progress: called with (done, total) as sketches finish.
+        on_error: called with (file, reason) for each sketch that fails.
+        on_notice: called with (file, message) for what the user should know but is not a
+            failure (an earlier result file that does not read back, fitted again).
+
+    Raises:
+        ConfigError: no sketches, or two inputs whose outputs would collide.
+        SketchfitError: the worker processes could not start (e.g. a bad database).
+    """
     files = expand_sketches(cfg.sketches)
     if not files:
         raise ConfigError("no sketch files given")
     out = Path(cfg.out)
+    check_output_names(files, out)
     out.mkdir(parents=True, exist_ok=True)
-    results = {f: _done(out, f.stem) for f in files}  # finished earlier: skipped, read once
+    results = {}
+    for f in files:  # finished earlier: skipped, read once; an unreadable result is fitted again
+        results[f], why = _done(out, f.stem)
+        if why is not None and on_notice:
+            on_notice(display(f), f"the earlier result does not read back ({why}); fitting it again")
     todo = [f for f in files if results[f] is None]
     skipped = len(files) - len(todo)
     failed: dict[str, str] = {}
@@ -192,27 +278,27 @@ def run_fit(cfg: FitConfig, progress: Callable[[int, int], None] | None = None,
         if progress:
             progress(n_done, len(todo))
 
+    interrupted = False
     if todo:
-        if cfg.jobs == 1 or len(todo) == 1:
-            db = _load_db(cfg.database)
-            for f in todo:
-                record(*_fit_file(str(f), cfg, str(out), db))
-        else:
-            import multiprocessing as mp
-
-            with ProcessPoolExecutor(cfg.jobs, mp_context=mp.get_context("spawn"), initializer=_worker_init,
-                                     initargs=(cfg.database,)) as pool:
-                futures = [pool.submit(_fit_file, str(f), cfg, str(out)) for f in todo]
-                for fut in futures:
-                    record(*fut.result())
+        try:
+            if cfg.jobs == 1 or len(todo) == 1:
+                db = _load_db(cfg.database)
+                for f in todo:
+                    record(*_fit_file(str(f), cfg, str(out), db))
+            else:
+                _fit_in_pool(todo, cfg, out, record)
+        except KeyboardInterrupt:
+            interrupted = True
     rows = []
     for f in files:
-        res = results[f] if results[f] is not None else _done(out, f.stem)
+        res = results[f] if results[f] is not None else _done(out, f.stem)[0]
         if res is None:
-            rows.append({"file": str(f), "status": "failed", "error": failed.get(str(f), "no result")})
+            status = "failed" if str(f) in failed else "interrupted" if interrupted else "failed"
+            rows.append({"file": display(f), "status": status,
+                         "error": failed.get(str(f), "not fitted: interrupted" if interrupted else "no result")})
             continue
         top = res.candidates[0] if res.candidates else None
-        rows.append({"file": str(f), "status": "ok", "score": f"{res.score:.6f}",
+        rows.append({"file": display(f), "status": "ok", "score": f"{res.score:.6f}",
                      "start_score": f"{res.start_score:.6f}", "method": res.method,
                      "retrieval_ms": f"{res.retrieval_ms:.1f}", "refinement_ms": f"{res.refinement_ms:.1f}",
                      "top1_clip": top.clip if top else "", "top1_frame": top.frame if top else "", "error": ""})
@@ -221,4 +307,42 @@ def run_fit(cfg: FitConfig, progress: Callable[[int, int], None] | None = None,
     w.writeheader()
     w.writerows(rows)
     summary = write_atomic(out / "summary.csv", buf.getvalue())
-    return FitReport(n_done - len(failed), skipped, tuple(failed.items()), summary)
+    return FitReport(n_done - len(failed), skipped, tuple(failed.items()), summary, interrupted)
+
+
+def _fit_in_pool(todo: list[Path], cfg: FitConfig, out: Path, record) -> None:
+    """Fit ``todo`` on ``cfg.jobs`` worker processes, recording each as it finishes. On Ctrl-C
+    (KeyboardInterrupt) or a worker that cannot start, queued work is cancelled and the
+    workers are stopped before the exception goes on."""
+    import multiprocessing as mp
+    from concurrent.futures import as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    pool = ProcessPoolExecutor(cfg.jobs, mp_context=mp.get_context("spawn"), initializer=_worker_init,
+                               initargs=(cfg.database,))
+    try:
+        futures = [pool.submit(_fit_file, str(f), cfg, str(out)) for f in todo]
+        for fut in as_completed(futures):
+            try:
+                record(*fut.result())
+            except BrokenProcessPool as e:  # a worker died (killed, out of memory): say which sketches
+                raise SketchfitError(f"a worker process died ({e}); the sketches it had are not fitted: "
+                                     "run again to resume") from None
+    except BaseException:
+        _stop_pool(pool)
+        raise
+    pool.shutdown(wait=True)
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Cancel what is queued and end the workers now (they hold no file half-written: every
+    output is written atomically)."""
+    procs = list(getattr(pool, "_processes", {}).values())  # the executor has no public kill
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    for p in procs:
+        p.join(timeout=5)
+        if p.is_alive():
+            p.kill()
