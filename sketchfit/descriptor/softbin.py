@@ -15,6 +15,7 @@ import math
 
 import torch
 
+from ..render.polylines import resample
 from ..render.sticks import part_table, pixel_ink
 from .arp import ARPConfig
 
@@ -191,12 +192,23 @@ def check_polyline(points: torch.Tensor, where: str = "stroke", canvas_px: float
         raise ValueError(f"{where}: points lie far outside the {canvas_px:g} px canvas")
 
 
+#: a polyline with more points is resampled to this many, evenly along its length, before description
+MAX_DESCRIBE_POINTS = 2048
+#: ink samples of one polyline at most (a longer polyline gets a longer step): with the points
+#: above, the work of describing any polyline is bounded by a constant
+MAX_INK_SAMPLES = 4096
+
+
 def arp_from_polylines(polylines: list[torch.Tensor], cfg: ARPConfig, centre, radius,
                        step_px: float | None = None, canvas_px: float | None = None) -> torch.Tensor:
     """ARP of free-hand polylines (mouse samples), without a raster.
 
     Each polyline is cut into pieces of at most ``step_px`` (default sigma / 3) and
-    each piece contributes one ink sample.
+    each piece contributes one ink sample. Bounded work for any input: a polyline of more
+    than :data:`MAX_DESCRIBE_POINTS` points is first resampled to that many (evenly along
+    its length), and a polyline longer than :data:`MAX_INK_SAMPLES` steps gets a longer step,
+    so at most ``MAX_INK_SAMPLES + MAX_DESCRIBE_POINTS`` ink samples per polyline (a mouse
+    stroke of a figure is far within both: nothing changes for it).
 
     Args:
         polylines: list of ``(N_i, 2)`` point tensors in pixels, each with N_i >= 2.
@@ -223,9 +235,12 @@ def arp_from_polylines(polylines: list[torch.Tensor], cfg: ARPConfig, centre, ra
         if not pl.is_floating_point():
             pl = pl.double()
         check_polyline(pl, f"polyline {i}", canvas_px)
+        if pl.shape[0] > MAX_DESCRIBE_POINTS:
+            pl = resample(pl, MAX_DESCRIBE_POINTS)
         seg = torch.stack([pl[:-1], pl[1:]], dim=1)  # (S, 2, 2)
         length = (seg[:, 1] - seg[:, 0]).norm(dim=-1)
-        k = torch.ceil(length / step).clamp_min(1).long()
+        own_step = max(step, float(length.sum()) / MAX_INK_SAMPLES)
+        k = torch.ceil(length / own_step).clamp_min(1).long()
         dev = pl.device
         idx = torch.repeat_interleave(torch.arange(seg.shape[0], device=dev), k)
         start = torch.cumsum(k, 0) - k

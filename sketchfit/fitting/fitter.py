@@ -34,6 +34,7 @@ from ..formats.records import Candidate, DepthAlternative, FitResult, PoseRecord
 from ..formats.sketch import Sketch
 from ..refine.objective import SketchObjective
 from ..refine.pipeline import METHODS, RefineConfig, RefineResult, refine
+from ..refine.polish import warm_up
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
 from ..retrieval import RerankConfig, RetrievalSession, rerank, seed_candidates
 
@@ -152,6 +153,8 @@ class Fitter:
 
     def __init__(self, db: PoseDatabase, settings: FitSettings = FitSettings()):
         self.db, self.settings = db, settings
+        if settings.method != "none":
+            warm_up()  # torch's one-time costs, outside every fit's budget
         self.refine_config = dataclasses.replace(settings.refine, seed=settings.seed)
 
     def retrieve(self, sketch: Sketch) -> tuple[RetrievalSession, list[list[Candidate]]]:

@@ -54,8 +54,20 @@ from ..errors import FormatError
 from .jsonio import describe, json_float
 
 MAX_CANVAS_PX = 10_000
-MAX_POINTS_PER_STROKE = 100_000
 MAX_FILE_BYTES = 20 * 1024 * 1024
+
+# The input budget: the same in the library (Sketch, RetrievalSession.add_stroke), the CLI
+# (sketch files) and the UI's stroke event. A mouse gives a few hundred points per stroke and
+# a stroke of a figure is shorter than the canvas; these are far above that, and below what
+# makes the work large. What is within them is described at a bounded cost (the descriptor
+# resamples a stroke to at most ``softbin.MAX_DESCRIBE_POINTS`` points and
+# ``softbin.MAX_INK_SAMPLES`` ink samples).
+#: points in one stroke
+MAX_POINTS_PER_STROKE = 100_000
+#: points in all the strokes of a sketch
+MAX_POINTS_PER_SKETCH = 200_000
+#: a stroke's drawn length, in sizes of the canvas (its larger side)
+MAX_STROKE_CANVASES = 10.0
 
 _TOP_KEYS = ("canvas", "strokes", "category", "order")
 _CANVAS_KEYS = ("width", "height")
@@ -150,6 +162,19 @@ class Stroke:
         return {"part": self.part, "points": self.points.tolist()}
 
 
+def stroke_budget(points, canvas_px: float) -> str | None:
+    """Why a stroke's ``(N, 2)`` points exceed the input budget (too many points, drawn too
+    long for a canvas whose larger side is ``canvas_px``), or None when they are within it."""
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.shape[0] > MAX_POINTS_PER_STROKE:
+        return f"{pts.shape[0]} points in one stroke; at most {MAX_POINTS_PER_STROKE} are accepted (resample it)"
+    length = float(np.sqrt((np.diff(pts, axis=0) ** 2).sum(-1)).sum()) if pts.shape[0] > 1 else 0.0
+    if length > MAX_STROKE_CANVASES * canvas_px:
+        return (f"the stroke is {length:.0f} px long, {length / canvas_px:.1f} times the canvas; at most "
+                f"{MAX_STROKE_CANVASES:g} times ({MAX_STROKE_CANVASES * canvas_px:.0f} px) is accepted")
+    return None
+
+
 def _check_bounds(pts: np.ndarray, width: int, height: int) -> None:
     lo = np.array([-width, -height], dtype=np.float64)
     hi = -2.0 * lo
@@ -197,6 +222,7 @@ class Sketch:
         object.__setattr__(self, "strokes", strokes)
         _check_count(len(strokes))
         seen: dict[str, int] = {}
+        total = 0
         for k, s in enumerate(strokes):
             key = f"strokes[{k}]"
             if not isinstance(s, Stroke):
@@ -205,6 +231,13 @@ class Sketch:
                 _check_bounds(s.points, self.canvas_width, self.canvas_height)
             except FormatError as e:
                 raise e.within(key) from None
+            why = stroke_budget(s.points, max(self.canvas_width, self.canvas_height))
+            if why is not None:
+                raise FormatError(why, key=f"{key}.points")
+            total += s.points.shape[0]
+            if total > MAX_POINTS_PER_SKETCH:
+                raise FormatError(f"the strokes up to this one hold {total} points; at most {MAX_POINTS_PER_SKETCH} "
+                                  "in a sketch are accepted", key=f"{key}.points")
             if not self.free_order:
                 if s.part != PART_NAMES[k]:
                     got = "null (an unknown part, allowed only in free-order sketches)" if s.part is None \

@@ -7,9 +7,9 @@ from __future__ import annotations
 from .depth import Alternative, depth_alternatives
 from .objective import Fitness, SketchObjective, free_mask
 from .pipeline import METHODS, RefineConfig, RefineResult, refine
-from .polish import Polish
+from .polish import Polish, warm_up
 from .pso import PSO
 from .stage import Seeds, Stage, StageResult
 
 __all__ = ["METHODS", "PSO", "Alternative", "Fitness", "Polish", "RefineConfig", "RefineResult", "Seeds", "SketchObjective",
-           "Stage", "StageResult", "depth_alternatives", "free_mask", "refine"]
+           "Stage", "StageResult", "depth_alternatives", "free_mask", "refine", "warm_up"]

@@ -12,6 +12,7 @@ Glossary: S seed poses, F free angles, J = 16 joints.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -21,6 +22,15 @@ import torch
 from ..core.pose import clamp_pose, pose_limits
 from ..errors import SketchfitError
 from .stage import Seeds, StageResult, check_count, check_nonneg
+
+
+@functools.cache
+def warm_up() -> None:
+    """Pay torch's one-time costs of a gradient step before any time budget runs: the first
+    ``torch.optim`` step of a process imports ``torch._dynamo`` (1.1 s on these machines),
+    which a 0.5 s fit would otherwise spend inside its budget. Once per process;
+    :class:`~sketchfit.fitting.fitter.Fitter` and the app call it when they start."""
+    import torch._dynamo  # noqa: F401
 
 
 def wrap_angle(a: torch.Tensor) -> torch.Tensor:

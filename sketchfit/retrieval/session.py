@@ -45,6 +45,7 @@ from ..core import skeleton as sk
 from ..database.table import PoseDatabase
 from ..errors import SketchfitError
 from ..formats.records import Candidate
+from ..formats.sketch import stroke_budget
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
 from .kernel import StrokeQuery
 from .parts import assign_parts, frame_for, infer_part, placed_joints
@@ -101,14 +102,25 @@ def _next_state(db: PoseDatabase, canvas_px: float, old: _State, strokes: tuple[
     return _State(strokes, frame, grid, queries, old.table if appended else ScoreTable(db.num_entries))
 
 
-def _check_points(points, k: int) -> torch.Tensor:
-    """Stroke ``k``'s points as a fresh ``(N, 2)`` float64 tensor (N >= 2, finite)."""
-    pts = (points.detach().to(torch.float64).clone() if torch.is_tensor(points)
-           else torch.tensor(np.asarray(points, dtype=np.float64)))
+def _check_points(points, k: int, canvas_px: float) -> torch.Tensor:
+    """Stroke ``k``'s points as a fresh ``(N, 2)`` float64 tensor (N >= 2, real numbers, finite,
+    within the input budget of :func:`~sketchfit.formats.sketch.stroke_budget`)."""
+    if torch.is_tensor(points):
+        if points.dtype == torch.bool or points.is_complex():
+            raise ValueError(f"stroke {k + 1}: points must be real numbers, got a {points.dtype} tensor")
+        pts = points.detach().to(torch.float64).clone()
+    else:
+        arr = np.asarray(points)
+        if arr.dtype.kind not in "iuf":
+            raise ValueError(f"stroke {k + 1}: points must be real numbers, got {arr.dtype}")
+        pts = torch.tensor(arr, dtype=torch.float64)
     if pts.dim() != 2 or pts.shape[-1] != 2 or pts.shape[0] < 2:
         raise ValueError(f"stroke {k + 1}: points must be (N >= 2, 2), got {tuple(pts.shape)}")
     if not torch.isfinite(pts).all():
         raise ValueError(f"stroke {k + 1}: points hold NaN or infinite coordinates")
+    why = stroke_budget(pts.numpy(), canvas_px)
+    if why is not None:
+        raise ValueError(f"stroke {k + 1}: {why}")
     return pts
 
 
@@ -312,7 +324,7 @@ class RetrievalSession:
         """
         k = self.num_strokes
         part_id = _stroke_part(self.order, k, part, self.remaining_parts())
-        pts = _check_points(points, k)
+        pts = _check_points(points, k, self.canvas_px)
         inferred = part_id is None
         if inferred:
             remaining = [sk.PART_NAMES.index(n) for n in self.remaining_parts()]

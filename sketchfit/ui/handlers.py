@@ -27,7 +27,7 @@ from ..formats.atomic import write_atomic, write_json
 from ..formats.glb import write_glb
 from ..formats.jsonio import parse_json
 from ..formats.records import Candidate, FitResult
-from ..formats.sketch import Sketch, Stroke
+from ..formats.sketch import MAX_POINTS_PER_SKETCH, MAX_POINTS_PER_STROKE, Sketch, Stroke, stroke_budget
 from ..formats.sketchfile import dumps_sketch, parse_sketch
 from ..mocap.bvh import write_bvh
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
@@ -67,15 +67,42 @@ def _same(a: np.ndarray, b: np.ndarray) -> bool:
     return a.shape == b.shape and np.allclose(a, b, atol=1e-6)
 
 
-def parse_strokes(payload) -> list[np.ndarray]:
-    """The page's stroke list -> ``(N, 2)`` arrays (strokes of fewer than 2 points dropped)."""
-    out = []
-    for s in payload or []:
-        pts = np.asarray(s["points"] if isinstance(s, dict) else s, dtype=np.float64).reshape(-1, 2)
-        if pts.shape[0] >= 2 and np.isfinite(pts).all():
-            out.append(pts)
-    if len(out) > sk.NUM_PARTS:
-        raise SketchfitError(f"at most {sk.NUM_PARTS} strokes, got {len(out)}")
+def parse_strokes(payload, canvas_px: float | None = None) -> list[np.ndarray]:
+    """The page's stroke list -> ``(N, 2)`` arrays (strokes of fewer than 2 points dropped: a
+    click, not a stroke), within the input budget of the library
+    (:func:`~sketchfit.formats.sketch.stroke_budget`, ``MAX_POINTS_PER_SKETCH``), checked before
+    anything is allocated for the points.
+
+    Raises:
+        SketchfitError: naming the stroke: more than 7 strokes, points that are not numbers,
+            NaN or infinite coordinates (refused: dropping the stroke would shift every later
+            stroke onto the wrong part), too many points, drawn too long.
+    """
+    strokes = list(payload or [])
+    if len(strokes) > sk.NUM_PARTS:
+        raise SketchfitError(f"at most {sk.NUM_PARTS} strokes, got {len(strokes)}")
+    out, total = [], 0
+    for k, s in enumerate(strokes):
+        raw = s.get("points") if isinstance(s, dict) else s
+        n = len(raw) if isinstance(raw, (list, tuple)) else -1
+        if n < 0:
+            raise SketchfitError(f"stroke {k + 1}: points must be a list of [x, y] pairs")
+        total += n
+        if n > MAX_POINTS_PER_STROKE or total > MAX_POINTS_PER_SKETCH:
+            raise SketchfitError(f"stroke {k + 1}: {n} points (the strokes so far: {total}); at most "
+                                 f"{MAX_POINTS_PER_STROKE} in a stroke and {MAX_POINTS_PER_SKETCH} in a sketch")
+        try:
+            pts = np.asarray(raw, dtype=np.float64).reshape(-1, 2)
+        except (TypeError, ValueError):
+            raise SketchfitError(f"stroke {k + 1}: points must be a list of [x, y] pairs of numbers") from None
+        if not np.isfinite(pts).all():
+            raise SketchfitError(f"stroke {k + 1}: NaN or infinite coordinates; the stroke was not added")
+        if pts.shape[0] < 2:
+            continue
+        why = stroke_budget(pts, canvas_px or DEFAULT_CANVAS_PX)
+        if why is not None:
+            raise SketchfitError(f"stroke {k + 1}: {why}")
+        out.append(pts)
     return out
 
 

@@ -70,6 +70,9 @@ def page_html(size: int) -> tuple[str, str]:
 
 def build_app(db: PoseDatabase, presets: UIPresets | None = None) -> gr.Blocks:
     """The page (see the module docstring); every control's choices and defaults come from ``presets``."""
+    from ..refine import warm_up
+
+    warm_up()  # the first fit's gradient step would pay torch's one-time import inside its budget
     pre = presets or default_presets()
     categories = ["any", *db.categories]
     html, css = page_html(pre.canvas_px)
@@ -105,7 +108,7 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None) -> gr.Blocks:
         def on_strokes(st, cat, fr, evt: gr.EventData):
             data = getattr(evt, "_data", None) or {}
             try:
-                strokes = H.parse_strokes(data.get("strokes"))
+                strokes = H.parse_strokes(data.get("strokes"), pre.canvas_px)
                 st = H.update_strokes(db, st, strokes, cat, fr, pre)
             except (SketchfitError, ValueError) as e:
                 gr.Warning(str(e))
