@@ -152,11 +152,13 @@ def cmd_score(args: argparse.Namespace) -> int:
 
     db = None if args.no_decomposition else _score_database(args)
     report = score_results(args.results, args.truth, db)
+    for _, reason in report.unreadable:
+        print(f"sketchfit: {reason}", file=sys.stderr)
     print(report.markdown())
     if args.csv:
         report.to_csv(args.csv)
         print(f"\nper sketch: {args.csv}")
-    return 0
+    return 1 if report.unreadable else 0
 
 
 def _score_database(args: argparse.Namespace):

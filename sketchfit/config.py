@@ -32,6 +32,8 @@ def read_document(path: str | Path) -> dict:
         raise ConfigError(f"{p}: no such config file") from None
     except OSError as e:
         raise ConfigError(f"{p}: cannot read: {e.strerror}") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{p}: not UTF-8 text (byte {e.start}); save the config as UTF-8") from None
     try:
         if p.suffix.lower() == ".toml":
             doc = tomllib.loads(text)

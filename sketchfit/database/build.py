@@ -26,7 +26,7 @@ from ..core import skeleton as sk
 from ..core.pose import remove_heading
 from ..descriptor.arp import normalize
 from ..descriptor.describe import pose_descriptors, stick_pixels
-from ..errors import ConfigError
+from ..errors import ConfigError, SketchfitError
 from ..mocap.deepmimic import default_clip_paths, is_deepmimic_file
 from ..mocap.jointmap import load_joint_map
 from ..mocap.load import load_motion
@@ -105,9 +105,14 @@ def read_poses(cfg: DatabaseConfig, progress: Callable[[str, int, int], None] | 
     for k, (src, f) in enumerate(files):
         if progress:
             progress("reading clips", k, len(files))
-        jm = load_joint_map(src.map) if src.map else None
-        motion = load_motion(f, asf=src.asf, unit_m=src.unit_m, fps=src.fps)
-        cm = retarget(motion, jm)
+        try:
+            jm = load_joint_map(src.map) if src.map else None
+            motion = load_motion(f, asf=src.asf, unit_m=src.unit_m, fps=src.fps)
+            cm = retarget(motion, jm)
+        except SketchfitError as e:  # name the clip: a folder source has many
+            if str(f) in str(e):
+                raise
+            raise SketchfitError(f"{f}: {e}") from None
         world = cm.joint_positions()
         keep = select_frames(world, cfg.selection, cm.fps)
         c = len(clip_names)

@@ -168,6 +168,8 @@ class ScoreReport:
         missing_truth: stems of result files without a truth file, sorted.
         missing_results: stems of truth files without a result file, sorted.
         results_dir, truth_dir: the folders read (``truth_dir`` after the ``truth/`` lookup).
+        unreadable: ``(file, reason)`` of every result or truth file that could not be read
+            (the others are scored all the same).
     """
 
     rows: tuple[SketchScore, ...]
@@ -175,6 +177,7 @@ class ScoreReport:
     missing_results: tuple[str, ...] = ()
     results_dir: str = ""
     truth_dir: str = ""
+    unreadable: tuple[tuple[str, str], ...] = ()
     summary: dict[str, dict[str, Any]] = field(init=False)
 
     def __post_init__(self) -> None:
@@ -228,6 +231,13 @@ class ScoreReport:
         for status, stems in (("no_truth", self.missing_truth), ("no_result", self.missing_results)):
             for s in stems:
                 w.writerow([s, status] + [""] * (len(CSV_COLUMNS) - 2))
+        for file, _ in self.unreadable:
+            name = Path(file).name
+            stem = name[: -len(RESULT_SUFFIX)] if name.endswith(RESULT_SUFFIX) else Path(file).stem
+            row = dict.fromkeys(CSV_COLUMNS, "")
+            row.update(stem=stem, status="unreadable",
+                       **{("result_file" if name.endswith(RESULT_SUFFIX) else "truth_file"): file})
+            w.writerow([row[c] for c in CSV_COLUMNS])
         return buf.getvalue()
 
     def to_csv(self, path: str | Path) -> Path:
@@ -264,6 +274,10 @@ class ScoreReport:
                 more = f", ... and {len(stems) - max_listed} more" if len(stems) > max_listed else ""
                 lines.append("")
                 lines.append(f"{len(stems)} {what}: " + ", ".join(stems[:max_listed]) + more)
+        if self.unreadable:
+            lines.append("")
+            lines.append(f"{len(self.unreadable)} files could not be read (not scored):")
+            lines += [f"- {reason}" for _, reason in self.unreadable[:max_listed]]
         return "\n".join(lines) + "\n"
 
 
@@ -296,9 +310,12 @@ def score_results(results_dir: str | Path, truth_dir: str | Path, db: PoseDataba
     """Score every result file of ``results_dir`` against the truth of the same stem in ``truth_dir``
     (with ``db``, the database the results were fitted against, their error decomposition too).
 
+    A result or truth file that cannot be read (not strict JSON, a key missing or of the
+    wrong type) does not stop the scoring: it is listed in ``unreadable`` with the reason
+    (naming the file and the key), and its stem is neither scored nor counted as unmatched.
+
     Raises:
-        SketchfitError: a folder is missing; ResultFormatError: a result or truth file
-            cannot be scored (naming the file and the key).
+        SketchfitError: a folder is missing.
     """
     rdir = _folder(Path(results_dir), "results")
     tdir = _folder(Path(truth_dir), "truth")
@@ -310,8 +327,18 @@ def score_results(results_dir: str | Path, truth_dir: str | Path, db: PoseDataba
               if q.name.endswith(".json") and not q.name.endswith(RESULT_SUFFIX) and not q.name.startswith(".")
               and q.is_file()}
     # every file is checked, matched or not, so that a broken file is never passed over
-    res = {stem: load_result(q) for stem, q in sorted(results.items())}
-    tru = {stem: load_truth(q) for stem, q in sorted(truths.items())}
+    bad: list[tuple[str, str]] = []
+
+    def read(files: dict[str, Path], reader) -> dict:
+        out = {}
+        for stem, q in sorted(files.items()):
+            try:
+                out[stem] = reader(q)
+            except (SketchfitError, OSError, UnicodeDecodeError) as e:
+                bad.append((str(q), str(e) if str(q) in str(e) else f"{q}: {e}"))
+        return out
+
+    res, tru = read(results, load_result), read(truths, load_truth)
     rows = [score_pair(res[s], tru[s], s, str(results[s]), str(truths[s]), db) for s in sorted(res.keys() & tru.keys())]
-    return ScoreReport(tuple(rows), tuple(sorted(results.keys() - truths.keys())),
-                       tuple(sorted(truths.keys() - results.keys())), str(rdir), str(tdir))
+    return ScoreReport(tuple(rows), tuple(sorted(res.keys() - truths.keys())),
+                       tuple(sorted(tru.keys() - results.keys())), str(rdir), str(tdir), tuple(bad))

@@ -174,5 +174,6 @@ def builtin_map_for(skeleton: Skeleton) -> JointMap:
             return m
     best, miss = min(missing, key=lambda x: len(x[1]))
     raise JointMapError(
-        "no built-in joint map fits this skeleton; write a YAML map (see sketchfit/jointmap.py) and pass it "
-        f"with --map. Closest is {best.name!r}, which lacks: {', '.join(miss)}")
+        "no built-in joint map fits this skeleton; write a YAML map (see sketchfit/mocap/jointmap.py) and give it "
+        "with --map (inspect, synth-sketches) or as the source's `map:` (a build-db config). "
+        f"Closest is {best.name!r}, which lacks: {', '.join(miss)}")

@@ -26,7 +26,7 @@ def find_asf(amc: str | Path, asf: str | Path | None = None) -> Path:
     if asf is not None:
         asf = Path(asf)
         if not asf.is_file():
-            raise MotionFormatError("no such ASF file (given with --asf)", asf)
+            raise MotionFormatError("no such ASF file (given with --asf or a source's `asf:`)", asf)
         return asf
     same = amc.with_suffix(".asf")
     if same.is_file():
@@ -39,9 +39,11 @@ def find_asf(amc: str | Path, asf: str | Path | None = None) -> Path:
         return candidates[0]
     if not candidates:
         raise MotionFormatError(
-            f"no skeleton for this AMC: no {same.name} and no .asf in its folder; pass one with --asf", amc)
+            f"no skeleton for this AMC: no {same.name} and no .asf in its folder; give one with --asf "
+            "(inspect, synth-sketches) or as the source's `asf:` (a build-db config)", amc)
     names = ", ".join(c.name for c in candidates)
-    raise MotionFormatError(f"no {same.name} and several .asf files in its folder ({names}); pick one with --asf", amc)
+    raise MotionFormatError(f"no {same.name} and several .asf files in its folder ({names}); pick one with --asf "
+                            "(inspect, synth-sketches) or as the source's `asf:` (a build-db config)", amc)
 
 
 def load_motion(path: str | Path, *, asf: str | Path | None = None, unit_m: float | None = None,

@@ -237,7 +237,7 @@ def test_category_filter_and_bad_strokes(db):
     with pytest.raises(ValueError, match="NaN"):
         s.add_stroke(torch.tensor([[1.0, 2.0], [float("nan"), 3.0]]))
     with pytest.raises(ValueError, match="far outside"):
-        s.add_stroke(torch.tensor([[1.0, 2.0], [9000.0, 3.0]]))
+        s.add_stroke(torch.tensor([[1.0, 2.0], [2000.0, 3.0]]))
     full = RetrievalSession(db)
     for st in strokes:
         full.add_stroke(st)

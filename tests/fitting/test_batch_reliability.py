@@ -222,3 +222,65 @@ def test_workers_die_with_their_parent(db_file, tmp_path):
     for w in left:
         os.kill(w, signal.SIGKILL)
     assert not left, f"workers {left} still alive 10 s after their parent was killed"
+
+
+def test_score_goes_past_a_bad_result_file_and_names_it(db_file, tmp_path, capsys):
+    """Before: `score` stopped at the first bad result file."""
+    src = tmp_path / "sk"
+    synthesize(default_clip_paths()[:1], src, count=3, seed=2)
+    out = tmp_path / "out"
+    assert main(["fit", str(src / "*.json"), "--database", db_file, "--out", str(out), "--method", "none",
+                 "--quiet"]) == 0
+    first = sorted(out.glob("*.result.json"))[0]
+    first.write_text("[]")
+    capsys.readouterr()
+    assert main(["score", str(out), str(src), "--no-decomposition", "--csv", str(tmp_path / "s.csv")]) == 1
+    io_ = capsys.readouterr()
+    assert f"{first}:" in io_.err and "| none | 2 |" in io_.out
+    statuses = [r["status"] for r in rows(tmp_path / "s.csv")]
+    assert statuses.count("ok") == 2 and statuses.count("unreadable") == 1
+
+
+BVH = """HIERARCHY
+ROOT Foo
+{
+  OFFSET 0 0 0
+  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
+  JOINT Bar
+  {
+    OFFSET 0 10 0
+    CHANNELS 3 Zrotation Xrotation Yrotation
+    End Site
+    {
+      OFFSET 0 10 0
+    }
+  }
+}
+MOTION
+Frames: 2
+Frame Time: 0.033333
+0 0 0 0 0 0 0 0 0
+0 0 0 0 0 0 0 0 0
+"""
+
+
+def test_build_db_names_the_clip_it_cannot_map_and_says_how_to_map_it(tmp_path):
+    """Before: it did not say which file, and suggested --map / --asf, which build-db lacks."""
+    clips = tmp_path / "clips"
+    clips.mkdir()
+    (clips / "robot.bvh").write_text(BVH)
+    cfg = tmp_path / "db.yaml"
+    cfg.write_text(f"sources:\n  - path: {clips}\n")
+    r = cli("build-db", "--config", str(cfg), "--out", str(tmp_path / "x.npz"), "--quiet")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert str(clips / "robot.bvh") in r.stderr and "`map:`" in r.stderr, r.stderr
+    assert not (tmp_path / "x.npz").exists()
+
+
+def test_a_config_that_is_not_utf8_is_named(tmp_path, capsys):
+    """Before: the error did not name the file."""
+    cfg = tmp_path / "fit.yaml"
+    cfg.write_bytes("method: none\n# caf\xe9\n".encode("latin-1"))
+    assert main(["fit", "--config", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert str(cfg) in err and "UTF-8" in err and err.count("\n") == 1

@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,7 @@ from sketchfit.core import skeleton as sk
 from sketchfit.core.kinematics import forward_kinematics
 from sketchfit.core.pose import heading
 from sketchfit.errors import FormatError, MotionFormatError, SketchfitError
-from sketchfit.fitting.evaluate import CSV_COLUMNS, score_results
+from sketchfit.fitting.evaluate import CSV_COLUMNS, load_result, score_results
 from sketchfit.fitting.noise import NO_NOISE
 from sketchfit.fitting.synth import TRUTH_KEYS, ViewSampling, synthesize
 from sketchfit.formats.sketchfile import load_sketch
@@ -303,8 +304,16 @@ def test_broken_result_file_is_named(tmp_path, breakage, key):
     p.parent.mkdir()
     p.write_text(doc if isinstance(doc, str) else json.dumps(doc))
     with pytest.raises(FormatError, match=r"a\.result\.json: " + key) as e:
-        score_results(p.parent, tmp_path / "truth")
+        load_result(p)
     assert isinstance(e.value, SketchfitError)
+    # scoring a folder goes on past it: the file is listed with the same reason, not scored
+    write(tmp_path / "truth" / "b.json", truth)
+    write(p.parent / "b.result.json", result_doc(truth["joints_camera"], truth["joints_canvas"]))
+    rep = score_results(p.parent, tmp_path / "truth")
+    assert [r.stem for r in rep.rows] == ["b"] and not rep.missing_results and not rep.missing_truth
+    ((file, reason),) = rep.unreadable
+    assert file == str(p) and re.search(r"a\.result\.json: " + key, reason)
+    assert "1 files could not be read" in rep.markdown() and "a,unreadable" in rep.csv_text()
 
 
 def test_broken_truth_and_missing_folders(tmp_path):
@@ -312,8 +321,8 @@ def test_broken_truth_and_missing_folders(tmp_path):
     del truth["body_height_px"]
     write(tmp_path / "truth" / "a.json", truth)
     (tmp_path / "res").mkdir()
-    with pytest.raises(SketchfitError, match=r"a\.json: missing key 'body_height_px'"):
-        score_results(tmp_path / "res", tmp_path / "truth")
+    ((_, reason),) = score_results(tmp_path / "res", tmp_path / "truth").unreadable
+    assert re.search(r"a\.json: missing key 'body_height_px'", reason)
     with pytest.raises(SketchfitError, match="no such results folder"):
         score_results(tmp_path / "nope", tmp_path / "truth")
 
