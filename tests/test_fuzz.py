@@ -201,3 +201,43 @@ def test_a_stroke_with_nan_is_refused_in_the_ui_not_dropped(small_db):
     with pytest.raises(SketchfitError, match="stroke 1: 100001 points"):
         H.parse_strokes([{"points": [[1.0, 1.0]] * 100_001}], 720)
     assert len(H.parse_strokes([{"points": TRUNK.tolist()}, {"points": [[1.0, 2.0]]}], 720)) == 1  # a click
+
+
+def test_leftovers_of_killed_writes_are_removed_by_the_next_write_to_the_folder(tmp_path):
+    """Before: a kill during a write left a hidden .tmp file that was never cleaned up."""
+    import time as _time
+
+    from sketchfit.formats import atomic
+
+    old = tmp_path / ".walk.result.json.0123456789ab.tmp"
+    young = tmp_path / ".walk.png.ba9876543210.tmp"  # a write in progress elsewhere
+    mine = tmp_path / ".notes.tmp"  # not ours: kept
+    for f in (old, young, mine):
+        f.write_bytes(b"partial")
+    past = _time.time() - 2 * atomic.STALE_TMP_S
+    os.utime(old, (past, past))
+    os.utime(mine, (past, past))
+    atomic.write_json(tmp_path / "walk.result.json", {"ok": 1})
+    assert not old.exists() and young.exists() and mine.exists()
+    assert json.loads((tmp_path / "walk.result.json").read_text()) == {"ok": 1}
+
+
+def test_the_app_removes_its_download_folders(small_db):
+    """Before: every fit in the app left a sketchfit-* temporary folder behind."""
+    from conftest import draw_entry
+
+    st = H.update_strokes(small_db, None, [s.numpy() for s in draw_entry(small_db, 300)])
+    st = H.fit_pose(small_db, st, "none", None)
+    first = Path(st.download_dir)
+    assert first.is_dir() and Path(st.files["bvh"]).parent == first
+    st = H.fit_pose(small_db, st, "none", None)  # the next fit's downloads replace them
+    assert not first.exists() and Path(st.download_dir).is_dir()
+    st = H.choose_alternative(st, 0)
+    second = Path(st.download_dir)
+    H.update_strokes(small_db, st, [s.numpy() for s in draw_entry(small_db, 300)], category="walk")  # replaced
+    assert not second.exists()
+    st = H.fit_pose(small_db, H.update_strokes(small_db, None, [s.numpy() for s in draw_entry(small_db, 300)]),
+                    "none", None)
+    third = Path(st.download_dir)
+    H.release(st)  # the session ended (gr.State's delete callback)
+    assert not third.exists() and st.download_dir is None

@@ -1,14 +1,45 @@
-"""Atomic file writes: a temporary file beside the target, then ``os.replace`` (no half-written file)."""
+"""Atomic file writes: a temporary file beside the target, then ``os.replace`` (no half-written file).
+
+A write that is killed (SIGKILL, power loss) leaves its hidden temporary file
+(``.<name>.<12 hex digits>.tmp``) behind; the first write of a process to a folder removes
+such files there that are older than :data:`STALE_TMP_S` (a live write's file is younger).
+"""
 
 from __future__ import annotations
 
 import contextlib
 import json
 import os
+import re
 import secrets
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import BinaryIO
+
+
+#: a temporary file this old is left over from a killed write
+STALE_TMP_S = 600.0
+_TMP = re.compile(r"^\..+\.[0-9a-f]{12}\.tmp$")
+_CLEANED: set[str] = set()
+
+
+def clean_stale_tmp(folder: str | Path, older_than_s: float = STALE_TMP_S) -> list[Path]:
+    """Remove the temporary files of killed atomic writes in ``folder`` (older than
+    ``older_than_s``); returns what was removed."""
+    folder = Path(folder)
+    now, gone = time.time(), []
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return gone
+    for e in entries:
+        if _TMP.match(e.name) and e.is_file(follow_symlinks=False):
+            with contextlib.suppress(OSError):
+                if now - e.stat(follow_symlinks=False).st_mtime > older_than_s:
+                    os.unlink(e.path)
+                    gone.append(Path(e.path))
+    return gone
 
 
 @contextlib.contextmanager
@@ -20,6 +51,10 @@ def atomic_open(path: str | Path) -> Iterator[BinaryIO]:
     over ``path`` when the block ends; on any error it is removed and ``path`` is untouched.
     """
     path = Path(path)
+    folder = os.path.abspath(path.parent)
+    if folder not in _CLEANED:  # once per folder and process: leftovers of killed writes
+        _CLEANED.add(folder)
+        clean_stale_tmp(folder)
     tmp = path.with_name(f".{path.name}.{secrets.token_hex(6)}.tmp")
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
     try:

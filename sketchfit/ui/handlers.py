@@ -49,6 +49,8 @@ class UIState:
         fit: the fitted result; result: the result shown (the fit, or a depth alternative of it).
         files: the downloads of ``result``.
         presets: the app's presets (canvas size, hints per stroke, fitting settings).
+        download_dir: the temporary folder of ``files`` this state made (removed when the
+            next downloads replace it and by :func:`release`), or None.
     """
 
     category: str = "any"
@@ -61,6 +63,28 @@ class UIState:
     files: dict[str, str] = field(default_factory=dict)
     last_ms: float = 0.0
     presets: UIPresets = field(default_factory=default_presets)
+    download_dir: str | None = None
+
+
+def release(state: UIState | None) -> None:
+    """Remove the temporary download folder ``state`` made (the session ended or the state
+    was replaced); the ``gr.State``'s delete callback."""
+    import shutil
+
+    if state is not None and state.download_dir is not None:
+        shutil.rmtree(state.download_dir, ignore_errors=True)
+        state.download_dir = None
+
+
+def downloads_folder(state: UIState, out_dir: str | None) -> Path:
+    """Where the next downloads go: ``out_dir`` (the caller's, left alone), else a fresh
+    temporary folder of the state's, the previous one removed (Gradio has served or copied
+    its files by then)."""
+    if out_dir:
+        return Path(out_dir)
+    release(state)
+    state.download_dir = tempfile.mkdtemp(prefix="sketchfit-")
+    return Path(state.download_dir)
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> bool:
@@ -114,6 +138,7 @@ def update_strokes(db: PoseDatabase, state: UIState | None, strokes: list[np.nda
     presets = presets or (state.presets if state is not None else default_presets())
     if (state is None or state.category != cat or state.free != free or state.session is None
             or state.presets != presets):
+        release(state)
         state = UIState(category=cat, free=free, presets=presets)
         state.session = RetrievalSession(db, category=None if cat == "any" else cat, top_k=presets.top_k,
                                          canvas_px=float(presets.canvas_px), order="free" if free else "fixed",
@@ -210,7 +235,7 @@ def fit_pose(db: PoseDatabase, state: UIState | None, method: str | None = None,
     settings = pre.fit_settings(method or pre.method, budget_s, alternatives)
     sketch = current_sketch(state)
     state.fit = state.result = Fitter(db, settings).fit(sketch, "sketchfit-ui")
-    state.files = write_downloads(sketch, state.result, Path(out_dir or tempfile.mkdtemp(prefix="sketchfit-")))
+    state.files = write_downloads(sketch, state.result, downloads_folder(state, out_dir))
     return state
 
 
@@ -227,7 +252,7 @@ def choose_alternative(state: UIState, index: int, out_dir: str | None = None) -
     else:
         a = fit.alternatives[index - 1]
         state.result = dataclasses.replace(fit, pose=a.pose, score=a.score, chosen_alternative=index)
-    folder = Path(out_dir or tempfile.mkdtemp(prefix="sketchfit-"))
+    folder = downloads_folder(state, out_dir)
     state.files = write_downloads(current_sketch(state), state.result, folder)
     return state
 

@@ -77,7 +77,7 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None) -> gr.Blocks:
     categories = ["any", *db.categories]
     html, css = page_html(pre.canvas_px)
     with gr.Blocks(title="sketchfit", analytics_enabled=False) as demo:
-        state = gr.State(None)
+        state = gr.State(None, delete_callback=H.release)  # a closed session's downloads go too
         serial = gr.State(0)
         gr.Markdown("## sketchfit: draw a stick figure, get a 3D pose")
         with gr.Row():
@@ -118,13 +118,14 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None) -> gr.Blocks:
         canvas.strokes(on_strokes, [state, category, free], [state, canvas], trigger_mode="always_last",
                        show_progress="hidden", queue=True)
 
-        def on_mode(cat, fr, n):
+        def on_mode(st, cat, fr, n):
             # a new category or mode: a clean canvas and its torsos
+            H.release(st)
             return None, n + 1, gr.HTML(hints=H.hints(db, None, cat, presets=pre),
                                         load=f'{{"serial": {n + 1}, "strokes": []}}')
 
-        category.change(on_mode, [category, free, serial], [state, serial, canvas], show_progress="hidden")
-        free.change(on_mode, [category, free, serial], [state, serial, canvas], show_progress="hidden")
+        category.change(on_mode, [state, category, free, serial], [state, serial, canvas], show_progress="hidden")
+        free.change(on_mode, [state, category, free, serial], [state, serial, canvas], show_progress="hidden")
 
         def on_mirror(st, n):
             try:
