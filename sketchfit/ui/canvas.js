@@ -49,7 +49,7 @@
     hctx.fillStyle = "#ffffff";
     hctx.fillRect(0, 0, SIZE, SIZE);
     let h = {};
-    try { h = props.hints ? JSON.parse(props.hints) : {}; } catch (e) { h = {}; }
+    try { h = props.hint_data ? JSON.parse(props.hint_data) : {}; } catch (e) { h = {}; }
     hctx.lineCap = "round";
     hctx.lineJoin = "round";
     for (const t of h.torsos || []) {  // before the first stroke: where and how large to draw
@@ -149,9 +149,9 @@
   });
 
   // the server replaces the stroke list (a loaded sketch, the mirror image): serial-stamped
-  watch("load", () => {
+  watch("sketch_doc", () => {
     let doc = null;
-    try { doc = props.load ? JSON.parse(props.load) : null; } catch (e) { doc = null; }
+    try { doc = props.sketch_doc ? JSON.parse(props.sketch_doc) : null; } catch (e) { doc = null; }
     if (!doc || doc.serial === state.loaded) return;
     state.loaded = doc.serial;
     state.strokes = doc.strokes.map((s, i) => ({ part: s.part, colour: i, points: s.points }));
@@ -159,7 +159,7 @@
     drawInk();
     send();
   });
-  watch("hints", drawHints);
+  watch("hint_data", drawHints);
   drawHints();
   drawInk();
 })();

@@ -27,7 +27,8 @@ from ..formats.atomic import write_atomic, write_json
 from ..formats.glb import write_glb
 from ..formats.jsonio import parse_json
 from ..formats.records import Candidate, FitResult
-from ..formats.sketch import MAX_POINTS_PER_SKETCH, MAX_POINTS_PER_STROKE, Sketch, Stroke, stroke_budget
+from ..formats.sketch import (MAX_FILE_BYTES, MAX_POINTS_PER_SKETCH, MAX_POINTS_PER_STROKE, Sketch, Stroke,
+                              stroke_budget)
 from ..formats.sketchfile import dumps_sketch, parse_sketch
 from ..mocap.bvh import write_bvh
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
@@ -89,6 +90,25 @@ def downloads_folder(state: UIState, out_dir: str | None) -> Path:
 
 def _same(a: np.ndarray, b: np.ndarray) -> bool:
     return a.shape == b.shape and np.allclose(a, b, atol=1e-6)
+
+
+#: the largest strokes JSON an API client may send (a sketch file's limit)
+MAX_STROKES_TEXT = MAX_FILE_BYTES
+
+
+def strokes_from_text(text: str) -> list:
+    """An API client's strokes, JSON text ``{"strokes": [[[x, y], ...], ...]}``, as the page's
+    stroke list (for :func:`parse_strokes`).
+
+    Raises:
+        SketchfitError: too long, not strict JSON, not that shape.
+    """
+    if len(text) > MAX_STROKES_TEXT:
+        raise SketchfitError(f"strokes: {len(text)} characters of JSON; at most {MAX_STROKES_TEXT} are accepted")
+    doc = parse_json(text, "strokes")
+    if not isinstance(doc, dict) or not isinstance(doc.get("strokes"), list):
+        raise SketchfitError('strokes: expected {"strokes": [[[x, y], ...], ...]}')
+    return doc["strokes"]
 
 
 def parse_strokes(payload, canvas_px: float | None = None) -> list[np.ndarray]:

@@ -83,7 +83,7 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None) -> gr.Blocks:
         with gr.Row():
             with gr.Column(scale=3, min_width=pre.canvas_px + 20):
                 canvas = gr.HTML(html_template=html, css_template=css, js_on_load=canvas_js(), elem_id="sf-canvas",
-                                 hints=H.hints(db, None, "any", presets=pre), load="")
+                                 hint_data=H.hints(db, None, "any", presets=pre), sketch_doc="")
             with gr.Column(scale=2):
                 category = gr.Dropdown(categories, value="any", label="Category")
                 free = gr.Checkbox(False, label="Free hand (any order, parts inferred)")
@@ -105,31 +105,36 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None) -> gr.Blocks:
                     dl_sketch = gr.DownloadButton("Sketch JSON", elem_id="sf-dl-sketch", interactive=False)
                     dl_result = gr.DownloadButton("Result JSON", elem_id="sf-dl-result", interactive=False)
 
-        def on_strokes(st, cat, fr, evt: gr.EventData):
+        # the page sends its strokes with the canvas's event; an API client (gradio_client) has no
+        # page and gives them as JSON text in this hidden box instead: {"strokes": [[[x, y], ...], ...]}
+        strokes_api = gr.Textbox(visible=False, label="strokes (JSON, for API clients)")
+
+        def on_strokes(st, cat, fr, text, evt: gr.EventData):
             data = getattr(evt, "_data", None) or {}
             try:
-                strokes = H.parse_strokes(data.get("strokes"), pre.canvas_px)
+                strokes = H.parse_strokes(data.get("strokes") if data or not text else H.strokes_from_text(text),
+                                          pre.canvas_px)
                 st = H.update_strokes(db, st, strokes, cat, fr, pre)
             except (SketchfitError, ValueError) as e:
                 gr.Warning(str(e))
                 return st, gr.HTML()
-            return st, gr.HTML(hints=H.hints(db, st, cat, presets=pre))
+            return st, gr.HTML(hint_data=H.hints(db, st, cat, presets=pre))
 
-        canvas.strokes(on_strokes, [state, category, free], [state, canvas], trigger_mode="always_last",
+        canvas.strokes(on_strokes, [state, category, free, strokes_api], [state, canvas], trigger_mode="always_last",
                        show_progress="hidden", queue=True)
 
         def on_mode(st, cat, fr, n):
             # a new category or mode: a clean canvas and its torsos
             H.release(st)
-            return None, n + 1, gr.HTML(hints=H.hints(db, None, cat, presets=pre),
-                                        load=f'{{"serial": {n + 1}, "strokes": []}}')
+            return None, n + 1, gr.HTML(hint_data=H.hints(db, None, cat, presets=pre),
+                                        sketch_doc=f'{{"serial": {n + 1}, "strokes": []}}')
 
         category.change(on_mode, [state, category, free, serial], [state, serial, canvas], show_progress="hidden")
         free.change(on_mode, [state, category, free, serial], [state, serial, canvas], show_progress="hidden")
 
         def on_mirror(st, n):
             try:
-                return n + 1, gr.HTML(load=H.mirror_payload(st, n + 1))
+                return n + 1, gr.HTML(sketch_doc=H.mirror_payload(st, n + 1))
             except SketchfitError as e:
                 gr.Warning(str(e))
                 return n, gr.HTML()
@@ -138,7 +143,7 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None) -> gr.Blocks:
 
         def on_upload(data, n):
             try:
-                return n + 1, gr.HTML(load=H.load_payload(data, n + 1, pre.canvas_px)), ""
+                return n + 1, gr.HTML(sketch_doc=H.load_payload(data, n + 1, pre.canvas_px)), ""
             except SketchfitError as e:
                 return n, gr.HTML(), f"**Could not load the sketch:** {e}"
 
@@ -159,7 +164,7 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None) -> gr.Blocks:
             r = st.result
             msg = (f"**{m}**: score {r.score:.3f} (top-1 retrieval {r.start_score:.3f}), "
                    f"{r.refinement_ms:.0f} ms")
-            return (st, msg, gr.HTML(hints=H.hints(db, st, cat, fit=r.pose.joints_canvas, presets=pre)), st.files["glb"],
+            return (st, msg, gr.HTML(hint_data=H.hints(db, st, cat, fit=r.pose.joints_canvas, presets=pre)), st.files["glb"],
                     H.thumbnails(st), *downloads(st))
 
         fit.click(on_fit, [state, category, method, budget],
@@ -172,7 +177,7 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None) -> gr.Blocks:
                 return (st, f"**{e}**", gr.HTML(), None, *(gr.DownloadButton(),) * 4)
             r = st.result
             return (st, f"alternative {evt.index}: score {r.score:.3f}",
-                    gr.HTML(hints=H.hints(db, st, cat, fit=r.pose.joints_canvas, presets=pre)), st.files["glb"],
+                    gr.HTML(hint_data=H.hints(db, st, cat, fit=r.pose.joints_canvas, presets=pre)), st.files["glb"],
                     *downloads(st))
 
         gallery.select(on_pick, [state, category], [state, status, canvas, view3d, dl_bvh, dl_glb, dl_sketch,

@@ -23,6 +23,7 @@ from sketchfit.core import skeleton as sk
 from sketchfit.database import save_database
 from sketchfit.errors import SketchfitError
 from sketchfit.formats.records import FitResult
+from sketchfit.formats.sketch import Sketch, Stroke
 from sketchfit.mocap.load import load_motion
 from sketchfit.refine import PSO, Polish, RefineConfig
 from sketchfit.render.frames import CanvasFrame
@@ -340,3 +341,46 @@ def test_free_hand_strokes_get_their_parts(db):
     assert "3 strokes:" in json.loads(H.hints(db, st))["message"]
     m = json.loads(H.mirror_payload(st, 3))  # free hand mirrors any subset
     assert len(m["strokes"]) == 3
+
+
+# ----------------------------------------------------------------------------- the API (gradio_client)
+
+
+@pytest.fixture(scope="module")
+def api_url(db):
+    from sketchfit.ui.app import launch
+
+    port = _free_port()
+    demo = launch(db, "127.0.0.1", port, block=False)
+    yield f"http://127.0.0.1:{port}/"
+    demo.close()
+
+
+def test_the_app_works_through_gradio_api_routes(db, api_url, tmp_path):
+    """Load a sketch file, add strokes, fit, through ``gradio_client`` (the app's API routes).
+    Before: the props named ``load`` and ``hints`` clashed with Gradio's own event attributes
+    and even loading a valid sketch failed with "Object of type method is not JSON serializable"."""
+    from gradio_client import Client, handle_file
+
+    from sketchfit.formats.sketchfile import save_sketch
+
+    client = Client(api_url, verbose=False)
+    parts = figure(db, 60)
+    sketch = Sketch(720, 720, [Stroke(name, p) for name, p in zip(sk.PART_NAMES, parts)])
+    path = tmp_path / "s.json"
+    save_sketch(sketch, path)
+    html, status = client.predict(handle_file(str(path)), api_name="/on_upload")
+    assert status == ""  # loaded: the page would now send these strokes back
+    strokes = json.dumps({"strokes": [np.asarray(p).tolist() for p in parts]})
+    client.predict("any", False, strokes, api_name="/on_strokes")
+    out = client.predict("any", "none", 1.0, api_name="/on_fit")
+    status, glb = out[0], out[2]
+    assert "score" in status.lower() and Path(glb).stat().st_size > 1000, status
+    result_file = out[-1]["value"] if isinstance(out[-1], dict) else out[-1]  # a DownloadButton update
+    result = json.loads(Path(result_file).read_text())
+    assert len(result["pose"]["joints_canvas"]) == 16
+    # a bad payload (NaN) is refused (a warning to the page) and the user's strokes stay as they were
+    client.predict("any", False, '{"strokes": [[[1, 2], [NaN, 3]]]}', api_name="/on_strokes")
+    again = client.predict("any", "none", 1.0, api_name="/on_fit")
+    again_file = again[-1]["value"] if isinstance(again[-1], dict) else again[-1]
+    assert json.loads(Path(again_file).read_text())["pose"] == result["pose"]
