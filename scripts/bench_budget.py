@@ -4,7 +4,7 @@ For ``--sketches`` held-out sketches (the shared CMU and endorphin clips, drawn 
 synthesiser's default noise) against the default database, every budget of ``--budgets``
 is given to ``Fitter.fit`` (the library and ``sketchfit fit``) and to the UI's handler
 (``ui.handlers.fit_pose``: the same fit, plus the downloads it writes), with the UI's
-presets (``pso+grad``, 4 depth alternatives). Printed: wall time over budget, median / p95
+presets (their method, ``grad``, or ``--method``; 4 depth alternatives). Printed: wall time over budget, median / p95
 / max, per path and budget, and the machine's load. One torch thread.
 
     python scripts/bench_budget.py [--sketches 50] [--budgets 0.5,1.0]
@@ -13,6 +13,7 @@ presets (``pso+grad``, 4 depth alternatives). Printed: wall time over budget, me
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import tempfile
 import time
@@ -37,10 +38,13 @@ def main() -> None:
     ap.add_argument("--sketches", type=int, default=50)
     ap.add_argument("--budgets", default="0.5,1.0")
     ap.add_argument("--seed", type=int, default=3)
+    ap.add_argument("--method", default=None, help="the method (default: the UI presets')")
     args = ap.parse_args()
     torch.set_num_threads(1)
     db = default_database()
     presets = default_presets()
+    if args.method:
+        presets = dataclasses.replace(presets, method=args.method)
     files = sorted(SHARED.glob("cmu_bvh/*.bvh")) + sorted(SHARED.glob("cmu_asf_amc/*.amc")) \
         + sorted(SHARED.glob("asf_amc_endorphin/*.amc"))
     rows = []

@@ -48,7 +48,7 @@ def plot(path: str, series: dict[str, list[tuple[float, float]]], title: str) ->
     w, h, left, right, top, bottom = 900, 560, 80, 30, 50, 70
     img = Image.new("RGB", (w, h), "white")
     d = ImageDraw.Draw(img)
-    font = ImageFont.load_default()
+    font = ImageFont.load_default(size=14)
     xs = [x for pts in series.values() for x, _ in pts]
     ys = [y for pts in series.values() for _, y in pts]
     x_hi, y_lo, y_hi = max(xs) * 1.05, min(ys) - 1.0, max(ys) + 1.0

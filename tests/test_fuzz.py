@@ -111,8 +111,16 @@ for case in range(int(sys.argv[3])):
     timed("ui", ui)
 for bad in (torch.zeros(5, 2, dtype=torch.bool), torch.zeros(5, 2, dtype=torch.complex64), np.array([["1", "2"]] * 3)):
     timed("session", lambda: RetrievalSession(db, index="exact").add_stroke(bad))
-print(json.dumps({"worst_s": worst, "calls": calls, **outcome,
-                  "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+def peak_rss_mb():
+    # VmHWM: this process's own peak (ru_maxrss keeps the forking parent's peak across exec)
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+print(json.dumps({"worst_s": worst, "calls": calls, **outcome, "peak_rss_mb": peak_rss_mb()}))
 '''
 
 

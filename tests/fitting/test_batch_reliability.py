@@ -196,6 +196,7 @@ def test_ctrl_c_stops_a_jobs_run_within_5_s_with_a_summary_of_what_finished(db_f
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=30)
     took = time.monotonic() - t0
+    print(f"SIGINT -> exit in {took:.2f} s")
     assert proc.returncode == 130 and took < 5.0, (proc.returncode, took, stderr)
     assert "Traceback" not in stderr
     summary = rows(out / "summary.csv")
