@@ -17,7 +17,6 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import BinaryIO
 
-
 #: a temporary file this old is left over from a killed write
 STALE_TMP_S = 600.0
 _TMP = re.compile(r"^\..+\.[0-9a-f]{12}\.tmp$")

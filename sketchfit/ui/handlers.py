@@ -27,8 +27,7 @@ from ..formats.atomic import write_atomic, write_json
 from ..formats.glb import write_glb
 from ..formats.jsonio import parse_json
 from ..formats.records import Candidate, FitResult
-from ..formats.sketch import (MAX_FILE_BYTES, MAX_POINTS_PER_SKETCH, MAX_POINTS_PER_STROKE, Sketch, Stroke,
-                              stroke_budget)
+from ..formats.sketch import MAX_FILE_BYTES, MAX_POINTS_PER_SKETCH, MAX_POINTS_PER_STROKE, Sketch, Stroke, stroke_budget
 from ..formats.sketchfile import dumps_sketch, parse_sketch
 from ..mocap.bvh import write_bvh
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
