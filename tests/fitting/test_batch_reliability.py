@@ -179,7 +179,9 @@ def start_jobs_run(db_file: str, tmp_path: Path, n: int = 16) -> tuple[subproces
     proc = subprocess.Popen([sys.executable, "-m", "sketchfit.cli", "fit", str(src / "*.json"), "--database", db_file,
                              "--out", str(out), "--jobs", "2", "--method", "pso", "--particles", "12",
                              "--iterations", "10", "--quiet"], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            # as from a terminal: a shell's background job (CI) inherits SIGINT ignored
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 180
     while len(list(out.glob("*.result.json"))) < 2 and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.05)
