@@ -293,8 +293,8 @@ def run_fit(cfg: FitConfig, progress: Callable[[int, int], None] | None = None,
     for f in files:
         res = results[f] if results[f] is not None else _done(out, f.stem)[0]
         if res is None:
-            status = "failed" if str(f) in failed else "interrupted" if interrupted else "failed"
-            rows.append({"file": display(f), "status": status,
+            cut_short = interrupted and str(f) not in failed
+            rows.append({"file": display(f), "status": "interrupted" if cut_short else "failed",
                          "error": failed.get(str(f), "not fitted: interrupted" if interrupted else "no result")})
             continue
         top = res.candidates[0] if res.candidates else None

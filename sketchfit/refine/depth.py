@@ -122,8 +122,8 @@ def depth_alternatives(objective: SketchObjective, pose: torch.Tensor, k: int = 
         with torch.no_grad():
             x.copy_(clamp_pose(x))
     with torch.no_grad():
-        scores = objective(x, placement) if placement is not None else objective(x)
-        base_score = float((objective(pose[None], placement) if placement is not None else objective(pose[None]))[0])
+        scores = objective(x, placement)
+        base_score = float(objective(pose[None], placement)[0])
         shift = (objective.pixels(x) - objective.pixels(pose[None])).norm(dim=-1).amax(-1)  # (C,)
         depth = (objective.joints(x) - base[None])[..., 2].abs().amax(-1)
     found = []
@@ -134,7 +134,7 @@ def depth_alternatives(objective: SketchObjective, pose: torch.Tensor, k: int = 
             found.append(Alternative(x[i].detach().clone(), s, tuple(LIMBS[li][0] for li in combos[i])))
     for other, pl in others:
         with torch.no_grad():
-            s = float((objective(other[None], pl) if pl is not None else objective(other[None]))[0])
+            s = float(objective(other[None], pl)[0])
         limbs = differing_limbs(objective, pose, other)
         if limbs and math.isfinite(s) and s >= min_score_ratio * base_score:
             found.append(Alternative(other.detach().clone(), s, limbs, pl, "hypothesis"))

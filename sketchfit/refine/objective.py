@@ -184,7 +184,7 @@ class Fitness:
     direction_share: float = 0.0
 
     def __call__(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:
-        f = self.objective(x) if placement is None else self.objective(x, placement)
+        f = self.objective(x, placement)
         if self.evidence_weight > 0:
             f = f - self.evidence_weight * self.objective.evidence(x, placement,
                                                                    direction_share=self.direction_share)

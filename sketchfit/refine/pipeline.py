@@ -170,10 +170,10 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
         evals += r.evaluations
         nan += r.nan_evaluations
     with torch.no_grad():
-        parts = (objective.part_scores(pose[None]) if placement is None else objective.part_scores(pose[None], placement))[0]
+        parts = objective.part_scores(pose[None], placement)[0]
         score = float(parts @ objective.w)
         joints = objective.joints(pose[None])[0]
-        canvas = (objective.pixels(pose[None]) if placement is None else objective.pixels(pose[None], placement))[0]
+        canvas = objective.pixels(pose[None], placement)[0]
     per_part = [math.nan] * sk.NUM_PARTS
     for k, s in zip(objective.parts, parts.tolist()):
         per_part[k] = s

@@ -39,11 +39,12 @@ def wrap_angle(a: torch.Tensor) -> torch.Tensor:
 
 
 def masked_step(opt: torch.optim.Optimizer, x: torch.Tensor, loss: torch.Tensor, keep: torch.Tensor) -> None:
-    """One optimiser step on ``x`` that moves only the angles where ``keep`` is True."""
+    """One optimiser step on ``x`` that moves only the angles where ``keep`` (broadcast to
+    ``x``'s shape) is True."""
     opt.zero_grad()
     loss.backward()
     with torch.no_grad():
-        x.grad[~keep] = 0
+        x.grad.masked_fill_(~keep, 0)
     opt.step()
 
 
@@ -154,19 +155,15 @@ class Polish:
             if self.prior_weight > 0 and joints_free.any():
                 d = wrap_angle(x[:, None] - prior_poses.to(x)[None])[:, :, joints_free]  # (M, S, F)
                 # each hypothesis' nearest data pose (a full min: tied data poses share the pull)
-                loss = loss + self.prior_weight * sum((d[i] ** 2).mean(-1).min() for i in range(m))
+                loss = loss + self.prior_weight * (d ** 2).mean(-1).amin(-1).sum()
             if self.chamfer_weight > 0:
                 loss = loss + self.chamfer_weight * (objective.chamfer(x, pl) if placed else objective.chamfer(x)).sum()
             if placed:
                 loss = loss + self.scale_prior * ((pl[:, 0] / 0.1) ** 2).sum()
-            opt.zero_grad()
-            loss.backward()
-            with torch.no_grad():
-                x.grad[:, ~free] = 0
-            opt.step()
+            masked_step(opt, x, loss, free)
             with torch.no_grad():
                 x.copy_(torch.where(free, clamp_pose(x), fixed))
-        fit = torch.where(torch.isfinite(f_best), f_best, torch.full_like(f_best, -math.inf))
+        fit = f_best  # finite, or -inf where a hypothesis never scored
         choice, near = fit.clone(), torch.ones(m, dtype=torch.bool)
         if m > 1 and self.plausibility > 0 and joints_free.any():  # prefer hypotheses near the data
             with torch.no_grad():
