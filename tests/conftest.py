@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -59,3 +60,19 @@ def draw_entry(db, e: int, scale: float = 1.0, offset: tuple[float, float] = (0.
         t = torch.linspace(0, 1, 15, dtype=pts.dtype)[:-1, None]
         strokes.append(torch.cat([pts[i] + (pts[i + 1] - pts[i]) * t for i in range(len(pts) - 1)] + [pts[-1:]]))
     return strokes
+
+
+def figure(db, e: int, scale: float = 1.2, offset=(0.0, 0.0)) -> list[np.ndarray]:
+    """Entry e's seven part polylines on the 720 px canvas (joints only).
+
+    Entries are sorted by projected trunk length: ``e`` counts from the middle of the
+    database, so that every figure has a trunk of a usual size to draw.
+    """
+    e = db.num_entries // 2 + e
+    px = CanvasFrame(scale=scale, image=db.frame).place(db.entry_pixels(e)[0].numpy()) + np.asarray(offset)
+    return [px[[sk.JOINT_INDEX[c] for c in chain]] for _, chain in sk.PARTS]
+
+
+def densify(pts: np.ndarray, n: int = 8) -> np.ndarray:
+    t = np.linspace(0, 1, n, endpoint=False)[:, None]
+    return np.concatenate([a + (b - a) * t for a, b in zip(pts[:-1], pts[1:])] + [pts[-1:]])

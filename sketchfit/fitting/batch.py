@@ -20,10 +20,10 @@ import dataclasses
 import glob
 import io
 import os
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import torch
 
@@ -106,7 +106,7 @@ def write_outputs(sketch: Sketch, result: FitResult, out: Path, stem: str) -> No
     """``<stem>.png``, ``.bvh``, ``.glb``, then ``<stem>.result.json`` last (its presence marks the sketch done)."""
     write_atomic(out / f"{stem}.png", overlay_png(sketch, result))
     write_bvh(out / f"{stem}.bvh", result.pose.joint_rotations)
-    write_glb(out / f"{stem}.glb", result.pose.joints_camera)
+    write_glb(out / f"{stem}.glb", result.pose.joint_rotations)
     write_json(out / f"{stem}.result.json", result.to_json())
 
 

@@ -33,8 +33,9 @@ from ..errors import SketchfitError
 from ..formats.records import Candidate, DepthAlternative, FitResult, PoseRecord
 from ..formats.sketch import Sketch
 from ..refine.objective import SketchObjective
-from ..refine.pipeline import METHODS, RefineConfig, RefineResult, refine
+from ..refine.pipeline import METHODS, Hold, RefineConfig, RefineResult, refine
 from ..refine.polish import warm_up
+from ..refine.watch import FitWatch
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
 from ..retrieval import RerankConfig, RetrievalSession, rerank, seed_candidates
 
@@ -79,8 +80,9 @@ def objective_for(db: PoseDatabase, strokes, candidate: Candidate, weights=None,
 
 def refine_candidates(db: PoseDatabase, strokes, candidates: list[Candidate], method="pso+grad",
                       cfg: RefineConfig = RefineConfig(), *, time_budget_s: float | None = None, weights=None,
-                      alternatives: int = 0,
-                      canvas: tuple[int, int] | None = None) -> tuple[RefineResult, SketchObjective]:
+                      alternatives: int = 0, canvas: tuple[int, int] | None = None,
+                      watch: FitWatch | None = None,
+                      hold: Hold | None = None) -> tuple[RefineResult, SketchObjective]:
     """Refine the top retrieved pose to fit a sketch (see the module docstring).
 
     Args:
@@ -88,6 +90,7 @@ def refine_candidates(db: PoseDatabase, strokes, candidates: list[Candidate], me
         candidates: retrieved entries, best first (each entry once is used).
         method: a name of :data:`~sketchfit.refine.pipeline.METHODS` or a sequence of stages.
         time_budget_s: wall-clock budget, the setup here included.
+        watch, hold: see :func:`~sketchfit.refine.pipeline.refine`.
 
     Returns:
         the result and the objective it was refined against (its frame places the poses).
@@ -100,7 +103,8 @@ def refine_candidates(db: PoseDatabase, strokes, candidates: list[Candidate], me
     obj = objective_for(db, strokes, candidates[0], weights, canvas)
     seeds = entry_poses(db, [c.entry for c in seed_candidates([candidates])])
     budget = None if time_budget_s is None else time_budget_s - (time.perf_counter() - t0)
-    return refine(obj, seeds, method, cfg, time_budget_s=budget, alternatives=alternatives), obj
+    return refine(obj, seeds, method, cfg, time_budget_s=budget, alternatives=alternatives, watch=watch,
+                  hold=hold), obj
 
 
 def pose_record(objective: SketchObjective, pose: torch.Tensor, placement: torch.Tensor | None = None) -> PoseRecord:
@@ -164,8 +168,15 @@ class Fitter:
                                    order="free" if sketch.free_order else "fixed", index="exact")
         return session, [session.add_stroke(s.points, s.part) for s in sketch.strokes]
 
-    def fit(self, sketch: Sketch, source: str = "") -> FitResult:
-        """Retrieve and refine one sketch (see the module docstring)."""
+    def fit(self, sketch: Sketch, source: str = "", watch: FitWatch | None = None,
+            hold: Hold | None = None) -> FitResult:
+        """Retrieve and refine one sketch (see the module docstring).
+
+        Args:
+            watch: sees the best pose while the refinement runs and may stop it (a stopped
+                fit returns the best pose so far, marked ``stopped``).
+            hold: angles held fixed (see :func:`~sketchfit.refine.pipeline.refine`).
+        """
         s = self.settings
         t0 = time.perf_counter()
         session, lists = self.retrieve(sketch)
@@ -178,7 +189,7 @@ class Fitter:
         budget = None if s.time_budget_s is None else max(0.0, s.time_budget_s - (t1 - t0))  # retrieval counts
         r, obj = refine_candidates(self.db, strokes, seed_candidates(lists[:-1] + [final]), s.method,
                                    self.refine_config, time_budget_s=budget, alternatives=s.alternatives,
-                                   canvas=(sketch.canvas_width, sketch.canvas_height))
+                                   canvas=(sketch.canvas_width, sketch.canvas_height), watch=watch, hold=hold)
         t2 = time.perf_counter()
         return FitResult(
             sketch=source, candidates=tuple(final), pose=pose_record(obj, r.pose, r.placement), score=r.score,
@@ -191,4 +202,4 @@ class Fitter:
                 obj, a.pose, a.placement if a.placement is not None else r.placement))
                                for a in r.alternatives[1:]),
             database=str(self.db.info.get("path", "default")),
-            retrieved=tuple(lists[-1]) if final is not lists[-1] else ())
+            retrieved=tuple(lists[-1]) if final is not lists[-1] else (), stopped=r.stopped)

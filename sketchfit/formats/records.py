@@ -68,7 +68,7 @@ class Candidate:
     @classmethod
     def from_json(cls, doc: Any, where: str = "candidate", path: PathLike = None) -> Candidate:
         J.obj(doc, where, path)
-        k = lambda name: J.key_of(where, name)  # noqa: E731
+        k = lambda name: J.key_of(where, name)
         view = J.field(doc, "view", where, path)
         centre = J.vector(J.field(doc, "centre_px", where, path), 2, k("centre_px"), path)
         return cls(
@@ -118,7 +118,7 @@ class PoseRecord:
     @classmethod
     def from_json(cls, doc: Any, where: str = "pose", path: PathLike = None) -> PoseRecord:
         J.obj(doc, where, path)
-        k = lambda name: J.key_of(where, name)  # noqa: E731
+        k = lambda name: J.key_of(where, name)
         J.joint_names(J.field(doc, "joint_names", where, path), k("joint_names"), path)
         cam = J.joint_array(J.field(doc, "joints_camera", where, path), 3, k("joints_camera"), path)
         can = J.joint_array(J.field(doc, "joints_canvas", where, path), 2, k("joints_canvas"), path)
@@ -155,7 +155,7 @@ class DepthAlternative:
     @classmethod
     def from_json(cls, doc: Any, where: str = "alternative", path: PathLike = None) -> DepthAlternative:
         J.obj(doc, where, path)
-        k = lambda name: J.key_of(where, name)  # noqa: E731
+        k = lambda name: J.key_of(where, name)
         flipped = J.array_of(J.field(doc, "flipped", where, path), k("flipped"), path)
         limbs = {"arm_l", "arm_r", "leg_l", "leg_r"}
         for i, name in enumerate(flipped):
@@ -194,6 +194,8 @@ class FitResult:
         retrieved: the descriptor ranking's top list when ``candidates`` is another order
             (re-ranked); empty when they are the same.
         database: the database file fitted against (``"default"``: the default database).
+        stopped: the fit was stopped before its end (the UI's Cancel): the best pose it had
+            found by then (written only when true).
     """
 
     sketch: str
@@ -214,6 +216,7 @@ class FitResult:
     chosen_alternative: int | None = None
     retrieved: tuple[Candidate, ...] = ()
     database: str | None = None
+    stopped: bool = False
 
     @property
     def timing_ms(self) -> float:
@@ -235,6 +238,8 @@ class FitResult:
             out["retrieved"] = [c.to_json() for c in self.retrieved]
         if self.database is not None:
             out["database"] = self.database
+        if self.stopped:
+            out["stopped"] = True
         return out
 
     @classmethod
@@ -263,7 +268,7 @@ class FitResult:
             chosen_alternative=opt.whole("chosen_alternative"),
             retrieved=tuple(Candidate.from_json(c, f"retrieved[{i}]", path)
                             for i, c in enumerate(J.array_of(doc.get("retrieved", []), "retrieved", path))),
-            database=opt.string("database"))
+            database=opt.string("database"), stopped=opt.flag("stopped"))
 
 
 class _Optional:
@@ -275,6 +280,14 @@ class _Optional:
     def number(self, key: str, default: float) -> float:
         v = self.doc.get(key)
         return default if v is None else J.number(v, key, self.path, allow_nan=True)
+
+    def flag(self, key: str) -> bool:
+        v = self.doc.get(key)
+        if v is None:
+            return False
+        if not isinstance(v, bool):
+            raise FormatError(f"{self.path or 'result'}: {key} must be true or false, got {v!r}")
+        return v
 
     def whole(self, key: str) -> int | None:
         v = self.doc.get(key)

@@ -6,10 +6,11 @@ from __future__ import annotations
 
 from .depth import Alternative, depth_alternatives
 from .objective import Fitness, SketchObjective, free_mask
-from .pipeline import METHODS, RefineConfig, RefineResult, refine
+from .pipeline import METHODS, Hold, RefineConfig, RefineResult, refine
 from .polish import Polish, warm_up
 from .pso import PSO
 from .stage import Seeds, Stage, StageResult
+from .watch import FitWatch, Progress, Stopped
 
-__all__ = ["METHODS", "PSO", "Alternative", "Fitness", "Polish", "RefineConfig", "RefineResult", "Seeds", "SketchObjective",
-           "Stage", "StageResult", "depth_alternatives", "free_mask", "refine", "warm_up"]
+__all__ = ["METHODS", "PSO", "Alternative", "FitWatch", "Fitness", "Hold", "Polish", "Progress", "RefineConfig", "RefineResult", "Seeds", "SketchObjective",
+           "Stage", "StageResult", "Stopped", "depth_alternatives", "free_mask", "refine", "warm_up"]

@@ -20,10 +20,12 @@ Glossary: S seed poses, J = 16 joints.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import torch
 
@@ -35,6 +37,7 @@ from .objective import Fitness, SketchObjective, free_mask
 from .polish import Polish
 from .pso import PSO
 from .stage import Seeds, Stage
+from .watch import FitWatch, Stopped, Watched
 
 #: the share of a time budget kept for the depth alternatives when they are asked for
 ALTERNATIVES_SHARE = 0.2
@@ -89,6 +92,20 @@ class RefineConfig:
         return tuple({"pso": self.pso, "grad": self.polish}[name] for name in METHODS[method])
 
 
+class Hold(NamedTuple):
+    """What a refinement keeps as it is (the UI's locked joints).
+
+    Attributes:
+        pose: ``(16, 3)`` the pose whose angles are kept; mask: ``(16, 3)`` bool, which angles.
+        placement: ``(3,)`` the sketch's own scale and shift to keep (no stage fits it), or
+            None (the stages fit it as usual).
+    """
+
+    pose: torch.Tensor
+    mask: torch.Tensor
+    placement: torch.Tensor | None = None
+
+
 @dataclass(frozen=True, eq=False)
 class RefineResult:
     """A refined pose and how it was found.
@@ -108,6 +125,8 @@ class RefineResult:
             the fitted pose first) when asked for.
         placement: ``(3,)`` the sketch's own ``(log scale, dx, dy)`` the pose is scored and
             placed at (:meth:`~sketchfit.refine.objective.SketchObjective.pixels`), or None.
+        stopped: the refinement was stopped (:meth:`~sketchfit.refine.watch.FitWatch.stop`)
+            and this is the best pose it had seen (no depth alternatives then).
     """
 
     method: str
@@ -124,11 +143,12 @@ class RefineResult:
     frozen: tuple[str, ...]
     alternatives: tuple[Alternative, ...] = ()
     placement: torch.Tensor | None = None
+    stopped: bool = False
 
 
 def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequence[Stage] = "pso+grad",
            cfg: RefineConfig = RefineConfig(), *, time_budget_s: float | None = None,
-           alternatives: int = 0) -> RefineResult:
+           alternatives: int = 0, watch: FitWatch | None = None, hold: Hold | None = None) -> RefineResult:
     """Refine the top retrieved pose to fit a sketch (see the module docstring).
 
     Args:
@@ -141,28 +161,51 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
             included (they get :data:`ALTERNATIVES_SHARE` of it; the stages share the rest
             equally); each stage's own counts still cap its work.
         alternatives: also return up to this many depth alternatives.
+        watch: sees the best pose as the stages run and may stop them
+            (:mod:`sketchfit.refine.watch`); a stopped refinement returns the best pose seen.
+        hold: angles held at a pose's values in every seed and stage (the UI's locked
+            joints), whatever the freezing threshold says, and maybe the placement (:class:`Hold`).
     """
     t0 = time.perf_counter()
     stages = cfg.stages(method) if isinstance(method, str) else tuple(method)
     name = method if isinstance(method, str) else "+".join(s.name for s in stages) or "none"
     if seeds.dim() == 3 and seeds.shape[0] == 0:
         raise SketchfitError("no retrieved candidates to start from")
+    if hold is not None:
+        held, held_mask = hold.pose.to(seeds), hold.mask.to(torch.bool)
+        seeds = torch.where(held_mask, held, seeds)
+        if hold.placement is not None:  # the figure stays where it is: no stage fits the placement
+            stages = tuple(dataclasses.replace(st, placement=False) if isinstance(st, Polish) else st for st in stages)
     start = Seeds.of(seeds)
     fitness = Fitness(objective, cfg.evidence_weight, cfg.direction_share)
+    if watch is not None:
+        watch.start()
+        watch.describe = lambda p, pl: (objective.pixels(p[None], pl)[0].numpy(), float(objective(p[None], pl)[0]))
+        fitness = Watched(fitness, watch)
     with torch.no_grad():
         start_score = float(objective(seeds[:1])[0])
         best = start_score if cfg.evidence_weight == 0 else float(fitness(seeds[:1])[0])
     free = free_mask(objective, seeds[0], cfg.freeze_threshold)
+    if hold is not None:
+        free = free & ~held_mask
     generator = torch.Generator(device=seeds.device).manual_seed(int(cfg.seed))
     pose, history, evals, nan = seeds[0], [best], 1, 0
-    placement, hypotheses = None, []
+    placement = None if hold is None or hold.placement is None else hold.placement.to(seeds)
+    hypotheses, stopped = [], False
     # the budget bounds everything: the stages share what the depth alternatives leave them
     stage_budget = None if time_budget_s is None else time_budget_s * (1.0 - ALTERNATIVES_SHARE * (alternatives > 0))
     for i, stage in enumerate(stages):
         budget = None
         if stage_budget is not None:  # an equal share of what is left
             budget = max(0.0, (stage_budget - (time.perf_counter() - t0)) / (len(stages) - i))
-        r = stage(fitness, start.starting_at(pose, placement), free, generator, budget)
+        try:
+            r = stage(fitness, start.starting_at(pose, placement), free, generator, budget)
+        except Stopped:  # keep the best pose any stage has scored
+            b = watch.best
+            if b is not None and b.fitness > best:
+                pose, best, placement = b.pose, b.fitness, b.placement
+            stopped = True
+            break
         hypotheses += [(p, pl) for p, _, pl in r.runners_up]
         if r.score > best:
             pose, best, placement = r.pose, r.score, r.placement
@@ -182,6 +225,8 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
     frozen = tuple(sk.JOINT_NAMES[j] for j in range(sk.NUM_JOINTS) if movable[j] and not free[j].any())
     alts_budget = None if time_budget_s is None else max(0.0, time_budget_s - (time.perf_counter() - t0))
     alts = tuple(depth_alternatives(objective, pose, alternatives, placement=placement, budget_s=alts_budget,
-                                    others=hypotheses)) if alternatives > 0 else ()
+                                    others=hypotheses)) if alternatives > 0 and not stopped else ()
+    if watch is not None:
+        evals = max(evals, watch.evaluations)
     return RefineResult(name, pose.detach(), joints, canvas, score, start_score, tuple(per_part), tuple(history),
-                        evals, nan, time.perf_counter() - t0, frozen, alts, placement)
+                        evals, nan, time.perf_counter() - t0, frozen, alts, placement, stopped)

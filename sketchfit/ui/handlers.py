@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -64,6 +65,28 @@ class UIState:
     last_ms: float = 0.0
     presets: UIPresets = field(default_factory=default_presets)
     download_dir: str | None = None
+    lock: threading.RLock = field(default_factory=threading.RLock, repr=False)
+    version: int = 0
+    locked: set[int] = field(default_factory=set)
+    placement: torch.Tensor | None = None
+    objective: object | None = field(default=None, repr=False)
+    undo_poses: list[FitResult] = field(default_factory=list, repr=False)
+    redo_poses: list[FitResult] = field(default_factory=list, repr=False)
+    watch: object | None = field(default=None, repr=False)
+
+    def reset(self, category: str, free: bool, presets: UIPresets) -> None:
+        """A clean canvas in another category, mode or presets (in place: the page's store holds this object)."""
+        release(self)
+        self.category, self.free, self.presets = category, free, presets
+        self.strokes, self.tops, self.session = [], [], None
+        self.clear_fit()
+
+    def clear_fit(self) -> None:
+        """Forget the fit and everything that hangs on it (the strokes changed)."""
+        self.fit = self.result = None
+        self.files = {}
+        self.locked, self.placement, self.objective = set(), None, None
+        self.undo_poses, self.redo_poses = [], []
 
 
 def release(state: UIState | None) -> None:
@@ -155,14 +178,14 @@ def update_strokes(db: PoseDatabase, state: UIState | None, strokes: list[np.nda
     t0 = time.perf_counter()
     cat = category or "any"
     presets = presets or (state.presets if state is not None else default_presets())
-    if (state is None or state.category != cat or state.free != free or state.session is None
-            or state.presets != presets):
-        release(state)
+    if state is None:
         state = UIState(category=cat, free=free, presets=presets)
+    if state.category != cat or state.free != free or state.session is None or state.presets != presets:
+        state.reset(cat, free, presets)
         state.session = RetrievalSession(db, category=None if cat == "any" else cat, top_k=presets.top_k,
                                          canvas_px=float(presets.canvas_px), order="free" if free else "fixed",
                                          index="auto")  # LSH if built
-    keep = 0
+    keep, before = 0, len(state.strokes)
     while keep < min(len(state.strokes), len(strokes)) and _same(state.strokes[keep], strokes[keep]):
         keep += 1
     while len(state.strokes) > keep:  # undone, or changed from stroke `keep` on: back to there
@@ -172,13 +195,20 @@ def update_strokes(db: PoseDatabase, state: UIState | None, strokes: list[np.nda
     for pts in strokes[len(state.strokes):]:
         state.tops.append(state.session.add_stroke(pts))
         state.strokes.append(pts)
-    state.fit = state.result = None
+    if not keep == before == len(strokes):  # another sketch: the fit (and its drags, locks) is gone
+        state.clear_fit()
+        state.version += 1
     state.last_ms = 1e3 * (time.perf_counter() - t0)
     return state
 
 
-def _lines(joints: np.ndarray) -> list[list[list[float]]]:
-    return [np.round(joints[[sk.JOINT_INDEX[c] for c in chain]], 1).tolist() for _, chain in sk.PARTS]
+def _lines(joints: np.ndarray, decimals: int = 1) -> list[list[list[float]]]:
+    """The seven parts' polylines through ``joints (16, 2)``, rounded (0 decimals: whole pixels as ints)."""
+    out = []
+    for _, chain in sk.PARTS:
+        pts = np.round(joints[[sk.JOINT_INDEX[c] for c in chain]], decimals)
+        out.append(pts.astype(int).tolist() if decimals == 0 else pts.tolist())
+    return out
 
 
 def torsos(db: PoseDatabase, category: str = "any", n: int = 12, seed: int = 0,
@@ -200,21 +230,31 @@ def torsos(db: PoseDatabase, category: str = "any", n: int = 12, seed: int = 0,
 
 def hints(db: PoseDatabase, state: UIState | None, category: str = "any", fit: np.ndarray | None = None,
           presets: UIPresets | None = None) -> str:
-    """The hint layer as JSON: ``{"poses": [{"w", "lines"}], "torsos", "fit", "parts", "message"}``."""
-    out: dict = {"poses": [], "torsos": [], "parts": [], "message": ""}
+    """The hint layer as JSON: ``{"poses": [{"w", "lines"}], "torsos", "fit", "parts", "next", "message"}``
+    (``parts``: the part index of each stroke; ``next``: the part to draw next, -1 for none
+    or free hand; the shadows' lines in whole pixels)."""
+    return json.dumps(hint_doc(db, state, category, fit, presets))
+
+
+def hint_doc(db: PoseDatabase, state: UIState | None, category: str = "any", fit: np.ndarray | None = None,
+             presets: UIPresets | None = None) -> dict:
+    """:func:`hints` as a dict."""
+    out: dict = {"poses": [], "torsos": [], "parts": [], "next": -1 if state is not None and state.free else 0,
+                 "message": ""}
     if state is None or not state.strokes:
         out["torsos"] = torsos(db, category, canvas_px=(presets or default_presets()).canvas_px)
         out["message"] = ("Draw the trunk first: head to pelvis (then shoulders, arms, legs)"
                           if not (state and state.free) else "Free hand: draw the body parts in any order")
-        return json.dumps(out)
+        return out
     top = state.tops[-1]
     if top:
         s = np.array([c.score for c in top])
         span = max(float(s[0] - s[-1]), 1e-9)
         for c, j, v in zip(top, placed_joints(db, top).numpy(), s):
-            out["poses"].append({"w": round(float(0.25 + 0.75 * (v - s[-1]) / span), 3), "lines": _lines(j)})
+            out["poses"].append({"w": round(float(0.25 + 0.75 * (v - s[-1]) / span), 3), "lines": _lines(j, 0)})
     out["parts"] = [sk.PART_NAMES.index(p) for p in state.session.parts]
     nxt = state.session.next_part()
+    out["next"] = sk.PART_NAMES.index(nxt) if nxt and not state.free else -1
     n = len(state.strokes)
     if n >= sk.NUM_PARTS:
         out["message"] = f"All 7 strokes drawn. Fit the pose. (hints in {state.last_ms:.0f} ms)"
@@ -225,7 +265,7 @@ def hints(db: PoseDatabase, state: UIState | None, category: str = "any", fit: n
                          f"{state.last_ms:.0f} ms)"
     if fit is not None:
         out["fit"] = _lines(np.asarray(fit))
-    return json.dumps(out)
+    return out
 
 
 def current_sketch(state: UIState | None) -> Sketch:
@@ -254,6 +294,8 @@ def fit_pose(db: PoseDatabase, state: UIState | None, method: str | None = None,
     settings = pre.fit_settings(method or pre.method, budget_s, alternatives)
     sketch = current_sketch(state)
     state.fit = state.result = Fitter(db, settings).fit(sketch, "sketchfit-ui")
+    state.objective = state.placement = None
+    state.undo_poses, state.redo_poses = [], []
     state.files = write_downloads(sketch, state.result, downloads_folder(state, out_dir))
     return state
 
@@ -266,21 +308,33 @@ def choose_alternative(state: UIState, index: int, out_dir: str | None = None) -
     fit = state.fit
     if not 0 <= index <= len(fit.alternatives):
         raise SketchfitError(f"no alternative {index}")
+    before = state.result
     if index == 0:
         state.result = fit
     else:
         a = fit.alternatives[index - 1]
         state.result = dataclasses.replace(fit, pose=a.pose, score=a.score, chosen_alternative=index)
+    state.placement = None if state.objective is None else _placement(state)
+    if before is not None and before is not state.result:  # one undo step, as a drag is
+        state.undo_poses.append(before)
+        state.redo_poses.clear()
     folder = downloads_folder(state, out_dir)
     state.files = write_downloads(current_sketch(state), state.result, folder)
     return state
+
+
+def _placement(state: UIState):
+    from .live import placement_of
+
+    return placement_of(state.objective, state.result)
 
 
 def write_downloads(sketch: Sketch, result: FitResult, folder: Path) -> dict[str, str]:
     folder.mkdir(parents=True, exist_ok=True)
     files = {
         "bvh": str(write_bvh(folder / "pose.bvh", result.pose.joint_rotations)),
-        "glb": str(write_glb(folder / "pose.glb", result.pose.joints_camera)),
+        "glb": str(write_glb(folder / "pose.glb", result.pose.joint_rotations)),
+        "view": str(write_glb(folder / "view.glb", result.pose.joint_rotations, floor=True)),  # the 3D view
         "result": str(write_json(folder / "pose.result.json", result.to_json())),
         "sketch": str(write_atomic(folder / "sketch.json", dumps_sketch(sketch))),
     }

@@ -11,47 +11,92 @@ strokes' colours from the one palette (:mod:`sketchfit.render.palette`).
 
 from __future__ import annotations
 
+import functools
+import json
 import os
+import tempfile
+import uuid
 from pathlib import Path
 
 os.environ.setdefault("GRADIO_ANALYTICS_ENABLED", "False")
 
 import gradio as gr  # noqa: E402
 
+from ..core import skeleton as sk  # noqa: E402
 from ..database.table import PoseDatabase  # noqa: E402
 from ..errors import SketchfitError  # noqa: E402
 from ..render.palette import PART_HEX  # noqa: E402
 from . import handlers as H  # noqa: E402
+from . import live as L  # noqa: E402
 from .presets import UIPresets, default_presets  # noqa: E402
 
 _HTML = """
 <div class="sf-root" data-strokes="0" data-hints="0" data-size="{size}" data-palette="{palette}">
-  <div class="sf-stack">
-    <canvas class="sf-hints" width="{size}" height="{size}"></canvas>
-    <canvas class="sf-ink" width="{size}" height="{size}"></canvas>
-  </div>
-  <div class="sf-bar">
-    <button class="sf-undo" type="button">Undo</button>
-    <button class="sf-redo" type="button">Redo</button>
-    <button class="sf-clear" type="button">Clear</button>
-    <select class="sf-redraw" title="the next stroke replaces this one">
-      <option value="">Redraw stroke...</option>
-      <option value="0">1</option><option value="1">2</option><option value="2">3</option>
-      <option value="3">4</option><option value="4">5</option><option value="5">6</option>
-      <option value="6">7</option>
-    </select>
-    <span class="sf-next"></span>
+  <div class="sf-row">
+    <div>
+      <div class="sf-stack">
+        <canvas class="sf-hints" width="{size}" height="{size}"></canvas>
+        <canvas class="sf-ink" width="{size}" height="{size}"></canvas>
+      </div>
+      <div class="sf-bar">
+        <button class="sf-undo" type="button" title="Ctrl+Z">Undo</button>
+        <button class="sf-redo" type="button" title="Ctrl+Shift+Z">Redo</button>
+        <button class="sf-clear" type="button" title="Delete">Clear</button>
+        <select class="sf-redraw" title="the next stroke replaces this one">
+          <option value="">Redraw stroke...</option>
+          <option value="0">1</option><option value="1">2</option><option value="2">3</option>
+          <option value="3">4</option><option value="4">5</option><option value="5">6</option>
+          <option value="6">7</option>
+        </select>
+        <span class="sf-next"></span>
+      </div>
+      <div class="sf-howto">{howto}</div>
+    </div>
+    <div class="sf-guide" title="the part to draw next">
+      <svg width="110" height="165" viewBox="0 0 110 165">{guide}</svg>
+      <div class="sf-guide-caption"></div>
+    </div>
   </div>
 </div>
 """
 
+#: the 3D view's camera: (azimuth, elevation, distance) in Gradio's Model3D terms; the sketch's view
+VIEW_CAMERA = (90.0, 90.0, 3.4)
+
+_HOWTO = ("How to draw: one stroke per part, in order: the trunk from the head down to the pelvis, the left "
+          "shoulder and the right shoulder (from the neck out), the left and right arm (shoulder to hand), the "
+          "left and right leg (pelvis to foot); left is the figure's own left. Shadows show poses that match. "
+          "After a fit, drag a dot to move a joint, click a dot to lock it. "
+          "Ctrl+Z undo, Ctrl+Shift+Z redo, Delete clears.")
+
+#: the guide figure, facing you (its left on your right): joint -> (x, y) in a 110 x 165 box
+_GUIDE_AT = {"head": (55, 10), "neck": (55, 34), "chest": (55, 58), "pelvis": (55, 86), "shoulder_l": (78, 38),
+             "elbow_l": (88, 64), "wrist_l": (94, 90), "shoulder_r": (32, 38), "elbow_r": (22, 64),
+             "wrist_r": (16, 90), "hip_l": (66, 90), "knee_l": (70, 122), "ankle_l": (72, 155), "hip_r": (44, 90),
+             "knee_r": (40, 122), "ankle_r": (38, 155)}
+
+
+def _guide_svg() -> str:
+    out = []
+    for k, (_, chain) in enumerate(sk.PARTS):
+        pts = " ".join(f"{_GUIDE_AT[c][0]},{_GUIDE_AT[c][1]}" for c in chain)
+        out.append(f'<polyline data-part="{k}" points="{pts}" fill="none" stroke="#cccccc" stroke-width="4" '
+                   f'stroke-linecap="round" stroke-linejoin="round"/>')
+    return "".join(out)
+
+
 _CSS = """
-.sf-stack { position: relative; width: {size}px; height: {size}px; border: 1px solid #bbb; touch-action: none; }
-.sf-stack canvas { position: absolute; left: 0; top: 0; width: {size}px; height: {size}px; }
+.sf-row { display: flex; gap: 14px; align-items: flex-start; }
+.sf-stack { position: relative; box-sizing: content-box; width: {size}px; height: {size}px; border: 1px solid #bbb; touch-action: none; }
+.sf-stack canvas { position: absolute; left: 0; top: 0; width: {size}px; height: {size}px; touch-action: none; }
 .sf-ink { cursor: crosshair; }
 .sf-bar { margin-top: 6px; display: flex; gap: 8px; align-items: center; }
 .sf-bar button { padding: 4px 12px; border: 1px solid #999; border-radius: 4px; background: #f4f4f4; }
 .sf-next { font-weight: 600; margin-left: 10px; }
+.sf-howto { margin-top: 4px; font-size: 12px; color: #555; max-width: {size}px; }
+.sf-guide { width: 120px; text-align: center; font-size: 12px; color: #333; }
+.sf-guide-next { animation: sf-pulse 1.2s ease-in-out infinite; }
+@keyframes sf-pulse { 50% { opacity: 0.35; } }
 """
 
 
@@ -61,11 +106,22 @@ def canvas_js() -> str:
 
 def page_html(size: int) -> tuple[str, str]:
     """The canvas' HTML and CSS templates for a ``size`` x ``size`` canvas, in the one palette."""
-    fill = {"{size}": str(size), "{palette}": ",".join(PART_HEX)}
+    fill = {"{size}": str(size), "{palette}": ",".join(PART_HEX), "{howto}": _HOWTO, "{guide}": _guide_svg()}
     html, css = _HTML, _CSS
     for k, v in fill.items():
         html, css = html.replace(k, v), css.replace(k, v)
     return html, css
+
+
+@functools.cache
+def rest_view() -> str:
+    """A GLB of the rest pose on its floor (the 3D view before any fit), written once per process."""
+    import numpy as np
+
+    from ..formats.glb import write_glb
+
+    folder = Path(tempfile.mkdtemp(prefix="sketchfit-view-"))
+    return str(write_glb(folder / "rest.glb", np.zeros((sk.NUM_JOINTS, 3)), floor=True))
 
 
 def build_app(db: PoseDatabase, presets: UIPresets | None = None) -> gr.Blocks:
@@ -74,16 +130,35 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None) -> gr.Blocks:
 
     warm_up()  # the first fit's gradient step would pay torch's one-time import inside its budget
     pre = presets or default_presets()
+    store = L.PageStore(pre)
     categories = ["any", *db.categories]
     html, css = page_html(pre.canvas_px)
-    with gr.Blocks(title="sketchfit", analytics_enabled=False) as demo:
-        state = gr.State(None, delete_callback=H.release)  # a closed session's downloads go too
+
+    # the page's direct calls (gr.HTML server functions: no event queue), each with the page's id
+    def stroke(payload):
+        return L.stroke(db, store, payload)
+
+    def drag(payload):
+        return L.drag(db, store, payload)
+
+    def lock(payload):
+        return L.lock(store, payload)
+
+    def undo_pose(payload):
+        return L.undo_pose(store, payload)
+
+    def redo_pose(payload):
+        return L.redo_pose(store, payload)
+
+    with gr.Blocks(title="sketchfit", analytics_enabled=False, fill_width=True) as demo:
+        state = gr.State(None, delete_callback=store.forget)  # a closed session's state and downloads go too
         serial = gr.State(0)
         gr.Markdown("## sketchfit: draw a stick figure, get a 3D pose")
         with gr.Row():
-            with gr.Column(scale=3, min_width=pre.canvas_px + 20):
+            with gr.Column(scale=3, min_width=pre.canvas_px + 170):
                 canvas = gr.HTML(html_template=html, css_template=css, js_on_load=canvas_js(), elem_id="sf-canvas",
-                                 hint_data=H.hints(db, None, "any", presets=pre), sketch_doc="")
+                                 server_functions=[stroke, drag, lock, undo_pose, redo_pose],
+                                 hint_data=H.hints(db, None, "any", presets=pre), sketch_doc="", fit_data="")
             with gr.Column(scale=2):
                 category = gr.Dropdown(categories, value="any", label="Category")
                 free = gr.Checkbox(False, label="Free hand (any order, parts inferred)")
@@ -93,10 +168,14 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None) -> gr.Blocks:
                 with gr.Row():
                     method = gr.Dropdown(list(pre.methods), value=pre.method, label="Method")
                     budget = gr.Slider(pre.budget_min_s, pre.budget_max_s, value=pre.budget_s, step=pre.budget_step_s,
-                                       label="Budget (s)")
-                fit = gr.Button("Fit pose", variant="primary", elem_id="sf-fit")
+                                       label="Budget (s)", elem_id="sf-budget")
+                with gr.Row():
+                    fit = gr.Button("Fit pose", variant="primary", elem_id="sf-fit")
+                    cancel = gr.Button("Cancel", elem_id="sf-cancel")
                 status = gr.Markdown("", elem_id="sf-status")
-                view3d = gr.Model3D(label="Fitted pose (drag to orbit)", elem_id="sf-3d", height=320)
+                # a rest pose until the first fit (the viewer is ready then, and shows what it will show)
+                view3d = gr.Model3D(rest_view(), label="Fitted pose (drag to orbit)", elem_id="sf-3d", height=360,
+                                    camera_position=VIEW_CAMERA, clear_color=(0.97, 0.97, 0.98, 1.0))
                 gallery = gr.Gallery(label="Depth alternatives (click to pick)", columns=4, height=190,
                                      elem_id="sf-alts", allow_preview=False)
                 with gr.Row():
@@ -105,29 +184,45 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None) -> gr.Blocks:
                     dl_sketch = gr.DownloadButton("Sketch JSON", elem_id="sf-dl-sketch", interactive=False)
                     dl_result = gr.DownloadButton("Result JSON", elem_id="sf-dl-result", interactive=False)
 
-        # the page sends its strokes with the canvas's event; an API client (gradio_client) has no
-        # page and gives them as JSON text in this hidden box instead: {"strokes": [[[x, y], ...], ...]}
+        # an API client (gradio_client) has no page: it gives its strokes as JSON text in this hidden
+        # box, {"strokes": [[[x, y], ...], ...]}, and its session's state is made here
         strokes_api = gr.Textbox(visible=False, label="strokes (JSON, for API clients)")
 
-        def on_strokes(st, cat, fr, text, evt: gr.EventData):
+        def on_hello(st, cat, fr, evt: gr.EventData):
+            # the page made its id: its store entry becomes this session's state (the same object)
             data = getattr(evt, "_data", None) or {}
             try:
-                strokes = H.parse_strokes(data.get("strokes") if data or not text else H.strokes_from_text(text),
-                                          pre.canvas_px)
-                st = H.update_strokes(db, st, strokes, cat, fr, pre)
+                page = store.get(data.get("page"))
+            except SketchfitError:
+                return st
+            with page.lock:
+                if page.session is None and (page.category, page.free) != (cat, fr):
+                    page.reset(cat, fr, pre)
+            return page
+
+        canvas.hello(on_hello, [state, category, free], [state], show_progress="hidden", queue=False)
+
+        def on_strokes(st, cat, fr, text):
+            try:
+                strokes = H.parse_strokes(H.strokes_from_text(text), pre.canvas_px)
+                st = st if st is not None else store.get(f"api-{uuid.uuid4().hex}")
+                with st.lock:
+                    H.update_strokes(db, st, strokes, cat, fr, pre)
             except (SketchfitError, ValueError) as e:
                 gr.Warning(str(e))
                 return st, gr.HTML()
             return st, gr.HTML(hint_data=H.hints(db, st, cat, presets=pre))
 
-        canvas.strokes(on_strokes, [state, category, free, strokes_api], [state, canvas], trigger_mode="always_last",
-                       show_progress="hidden", queue=True)
+        strokes_api.submit(on_strokes, [state, category, free, strokes_api], [state, canvas], api_name="on_strokes",
+                           show_progress="hidden")
 
         def on_mode(st, cat, fr, n):
             # a new category or mode: a clean canvas and its torsos
-            H.release(st)
-            return None, n + 1, gr.HTML(hint_data=H.hints(db, None, cat, presets=pre),
-                                        sketch_doc=f'{{"serial": {n + 1}, "strokes": []}}')
+            if st is not None:
+                with st.lock:
+                    st.reset(cat or "any", fr, pre)
+            return st, n + 1, gr.HTML(hint_data=H.hints(db, None, cat, presets=pre),
+                                      sketch_doc=f'{{"serial": {n + 1}, "strokes": []}}')
 
         category.change(on_mode, [state, category, free, serial], [state, serial, canvas], show_progress="hidden")
         free.change(on_mode, [state, category, free, serial], [state, serial, canvas], show_progress="hidden")
@@ -155,34 +250,63 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None) -> gr.Blocks:
                     gr.DownloadButton(value=f["sketch"], interactive=True),
                     gr.DownloadButton(value=f["result"], interactive=True))
 
-        def on_fit(st, cat, m, b, progress=gr.Progress()):
-            progress(0.1, desc="refining")
+        keep = (gr.skip(),) * 6  # the 3D view, the alternatives and the downloads, while the fit runs
+
+        def on_fit(st, m, b):
+            if st is None or not st.strokes:
+                yield (st, "**draw at least one stroke first**", gr.HTML(), *keep)
+                return
+            n = 0
+            for u in L.fit_stream(db, st, m, float(b)):
+                n += 1
+                if not u.done:
+                    if u.best is None:
+                        yield (st, f"fitting ({m}, {float(b):.1f} s budget)... {u.elapsed_s:.1f} s", gr.HTML(), *keep)
+                        continue
+                    doc = {"serial": f"{id(st)}-{n}", "running": True, "score": round(u.best.score, 4),
+                           "lines": H._lines(u.best.joints_canvas)}
+                    yield (st, f"fitting ({m})... {u.elapsed_s:.1f} s of {float(b):.1f}: score {u.best.score:.3f}",
+                           gr.HTML(fit_data=json.dumps(doc)), *keep)
+                elif u.error:
+                    yield (st, f"**{u.error}**", gr.HTML(), *keep)
+                else:
+                    r = u.result
+                    how = "cancelled: the best pose so far" if r.stopped else m
+                    msg = (f"**{how}**: score {r.score:.3f} (top-1 retrieval {r.start_score:.3f}), "
+                           f"{r.refinement_ms:.0f} ms of {float(b):.1f} s; drag a joint to adjust, click one to lock it")
+                    doc = {"serial": f"{id(st)}-{n}", "running": False, **L.fit_doc(st)}
+                    yield (st, msg, gr.HTML(fit_data=json.dumps(doc)), st.files["view"], H.thumbnails(st),
+                           *downloads(st))
+
+        fit.click(on_fit, [state, method, budget],
+                  [state, status, canvas, view3d, gallery, dl_bvh, dl_glb, dl_sketch, dl_result],
+                  concurrency_limit=2, concurrency_id="fit", show_progress="hidden")
+        def on_cancel(st):
+            L.cancel(st)  # the fit keeps its best pose so far and ends with it
+
+        cancel.click(on_cancel, [state], None, queue=False, show_progress="hidden")
+
+        def on_posed(st):
+            # after a drag (or its undo): the 3D view and the downloads follow the pose
             try:
-                st = H.fit_pose(db, st, m, float(b))
-            except SketchfitError as e:
-                return (st, f"**{e}**", gr.HTML(), None, [], *(gr.DownloadButton(),) * 4)
-            r = st.result
-            msg = (f"**{m}**: score {r.score:.3f} (top-1 retrieval {r.start_score:.3f}), "
-                   f"{r.refinement_ms:.0f} ms")
-            return (st, msg, gr.HTML(hint_data=H.hints(db, st, cat, fit=r.pose.joints_canvas, presets=pre)), st.files["glb"],
-                    H.thumbnails(st), *downloads(st))
+                L.refresh_downloads(st)
+            except SketchfitError:
+                return (gr.skip(),) * 6
+            return (f"moved: score {st.result.score:.3f}", st.files["view"], *downloads(st))
 
-        fit.click(on_fit, [state, category, method, budget],
-                  [state, status, canvas, view3d, gallery, dl_bvh, dl_glb, dl_sketch, dl_result])
+        canvas.posed(on_posed, [state], [status, view3d, dl_bvh, dl_glb, dl_sketch, dl_result],
+                     trigger_mode="always_last", show_progress="hidden", concurrency_id="posed")
 
-        def on_pick(st, cat, evt: gr.SelectData):
+        def on_pick(st, evt: gr.SelectData):
             try:
                 st = H.choose_alternative(st, int(evt.index))
             except SketchfitError as e:
                 return (st, f"**{e}**", gr.HTML(), None, *(gr.DownloadButton(),) * 4)
             r = st.result
-            return (st, f"alternative {evt.index}: score {r.score:.3f}",
-                    gr.HTML(hint_data=H.hints(db, st, cat, fit=r.pose.joints_canvas, presets=pre)), st.files["glb"],
-                    *downloads(st))
+            doc = {"serial": f"{id(st)}-pick-{len(st.undo_poses)}-{evt.index}", "running": False, **L.fit_doc(st)}
+            return (st, f"alternative {evt.index}: score {r.score:.3f}", gr.HTML(fit_data=json.dumps(doc)),
+                    st.files["view"], *downloads(st))
 
-        gallery.select(on_pick, [state, category], [state, status, canvas, view3d, dl_bvh, dl_glb, dl_sketch,
-                                                     dl_result])
+        gallery.select(on_pick, [state], [state, status, canvas, view3d, dl_bvh, dl_glb, dl_sketch, dl_result])
     demo.queue(default_concurrency_limit=4)
     return demo
-
-

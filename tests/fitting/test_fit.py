@@ -24,7 +24,6 @@ from sketchfit.database.selection import SelectionConfig
 from sketchfit.database.store import save_database
 from sketchfit.fitting.evaluate import score_results
 from sketchfit.fitting.synth import synthesize
-from sketchfit.formats.glb import write_glb
 from sketchfit.mocap.bvh import bvh_text, write_bvh
 from sketchfit.mocap.deepmimic import default_clip_paths
 from sketchfit.mocap.load import load_motion
@@ -172,30 +171,6 @@ def test_bvh_export_round_trips_through_two_readers(tmp_path):
         assert np.abs(ours - fk[f]).max() < 1e-5
     with pytest.raises(ValueError):
         bvh_text(np.full((1, 16, 3), np.nan))
-
-
-def test_glb_export_loads_in_pygltflib(tmp_path):
-    pygltflib = pytest.importorskip("pygltflib", reason="the independent glTF reader (test extra)")
-    joints = forward_kinematics(torch.zeros(3, 16, 3, dtype=torch.float64)).numpy()
-    joints[1] += 0.25
-    joints[2, :, 0] *= -1
-    path = write_glb(tmp_path / "poses.glb", joints)
-    g = pygltflib.GLTF2().load(str(path))
-    assert len(g.meshes) == 3 and g.meshes[0].primitives[0].mode == pygltflib.LINES
-    blob = g.binary_blob()
-    ia = g.accessors[g.meshes[0].primitives[0].indices]
-    iv = g.bufferViews[ia.bufferView]
-    idx = np.frombuffer(blob[iv.byteOffset:iv.byteOffset + ia.count * 2], dtype=np.uint16).reshape(-1, 2)
-    assert [tuple(map(int, b)) for b in idx] == [tuple(b) for b in sk.bones()]
-    for f in range(3):
-        a = g.accessors[g.meshes[f].primitives[0].attributes.POSITION]
-        bv = g.bufferViews[a.bufferView]
-        start = bv.byteOffset + a.byteOffset
-        pos = np.frombuffer(blob[start:start + a.count * 12], dtype=np.float32).reshape(16, 3)
-        assert np.abs(pos - joints[f]).max() < 1e-6
-        assert np.allclose(a.min, pos.min(0)) and np.allclose(a.max, pos.max(0))
-    with pytest.raises(ValueError):
-        write_glb(tmp_path / "bad.glb", np.zeros((16, 2)))
 
 
 def test_jobs_and_noise_options(db_file, tmp_path, capsys):

@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import densify, figure
+from gltf_check import reimported_joints, validate_or_skip
 
 from sketchfit.cli import main as cli_main
 from sketchfit.core import skeleton as sk
@@ -26,7 +28,6 @@ from sketchfit.formats.records import FitResult
 from sketchfit.formats.sketch import Sketch, Stroke
 from sketchfit.mocap.load import load_motion
 from sketchfit.refine import PSO, Polish, RefineConfig
-from sketchfit.render.frames import CanvasFrame
 from sketchfit.retrieval import RetrievalSession
 from sketchfit.ui import handlers as H
 
@@ -34,22 +35,6 @@ CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 @pytest.fixture(scope="module")
 def db(small_db):
     return small_db
-
-
-def figure(db, e: int, scale: float = 1.2, offset=(0.0, 0.0)) -> list[np.ndarray]:
-    """Entry e's seven part polylines on the 720 px canvas (joints only).
-
-    Entries are sorted by projected trunk length: ``e`` counts from the middle of the
-    database, so that every figure has a trunk of a usual size to draw.
-    """
-    e = db.num_entries // 2 + e
-    px = CanvasFrame(scale=scale, image=db.frame).place(db.entry_pixels(e)[0].numpy()) + np.asarray(offset)
-    return [px[[sk.JOINT_INDEX[c] for c in chain]] for _, chain in sk.PARTS]
-
-
-def densify(pts: np.ndarray, n: int = 8) -> np.ndarray:
-    t = np.linspace(0, 1, n, endpoint=False)[:, None]
-    return np.concatenate([a + (b - a) * t for a, b in zip(pts[:-1], pts[1:])] + [pts[-1:]])
 
 
 # ----------------------------------------------------------------------------- handlers
@@ -68,8 +53,9 @@ def test_update_strokes_follows_the_page(db):
     st = H.update_strokes(db, st, changed)
     fresh = H.update_strokes(db, None, changed)
     assert torch.allclose(st.session.scores(), fresh.session.scores())
+    session = st.session
     again = H.update_strokes(db, st, changed, category=db.categories[0])  # another category: a new session
-    assert again is not st and again.category == db.categories[0]
+    assert again is st and again.category == db.categories[0] and again.session is not session
     with pytest.raises(SketchfitError):
         H.parse_strokes([{"points": [[0, 0], [1, 1]]}] * 8)
 
@@ -91,7 +77,7 @@ def test_hints_widen_with_the_match_and_show_torsos_first(db):
 
 def test_fit_writes_downloads_that_re_import(db, tmp_path):
     st = H.update_strokes(db, None, [densify(s) for s in figure(db, 25)])
-    st = H.fit_pose(db, st, "pso+grad", 0.5, alternatives=3, out_dir=str(tmp_path))
+    st = H.fit_pose(db, st, "pso+grad", 2.0, alternatives=3, out_dir=str(tmp_path))  # time for alternatives
     assert st.result.history[-1] >= st.result.history[0]  # the fitness (score and 2D evidence) never drops
     back = load_motion(st.files["bvh"])
     names = back.skeleton.joint_names
@@ -165,6 +151,11 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+#: the test app's presets: refinement counts that never end a fit before its budget (so that a
+#: fit streams and can be cancelled), the shipped presets otherwise
+LONG = RefineConfig(pso=PSO(iterations=100_000), polish=Polish(steps=100_000))
+
+
 @pytest.fixture(scope="module")
 def app_url(db):
     pytest.importorskip("playwright", reason="playwright-python (the test extra) drives the browser")
@@ -173,7 +164,7 @@ def app_url(db):
     from sketchfit.ui.app import launch
 
     port = _free_port()
-    demo = launch(db, "127.0.0.1", port, block=False)
+    demo = launch(db, "127.0.0.1", port, block=False, presets=H.default_presets().replace(refine=LONG))
     yield f"http://127.0.0.1:{port}"
     demo.close()
 
@@ -196,18 +187,25 @@ def _shots(tmp_path) -> Path:
     return d
 
 
+S = "window.sketchfit.canvas"  # the canvas script's state (strokes, hints, the shown pose)
+
+
 def _open(browser, url):
-    ctx = browser.new_context(viewport={"width": 1400, "height": 1100}, accept_downloads=True)
+    ctx = browser.new_context(viewport={"width": 1500, "height": 1150}, accept_downloads=True)
     page = ctx.new_page()
     page.goto(url, wait_until="load")
-    page.wait_for_function("document.querySelector('.sf-root') && document.querySelector('.sf-root').dataset.hints >= 1")
+    page.wait_for_function(f"window.sketchfit && {S} && {S}.hintsVersion >= 1", timeout=30000)
     page.wait_for_selector("#sf-fit")
     time.sleep(0.5)  # the page's event wiring settles after its first render
     return ctx, page
 
 
+def _box(page):
+    return page.locator("canvas.sf-ink").bounding_box()
+
+
 def _draw(page, pts: np.ndarray) -> None:
-    box = page.locator("canvas.sf-ink").bounding_box()
+    box = _box(page)
     page.mouse.move(box["x"] + pts[0][0], box["y"] + pts[0][1])
     page.mouse.down()
     for q in pts[1:]:
@@ -221,11 +219,15 @@ _LAYER = """(sel) => { const c = document.querySelector(sel); const d = c.getCon
 
 
 def _version(page) -> int:
-    return int(page.evaluate("document.querySelector('.sf-root').dataset.hints"))
+    return int(page.evaluate(f"{S}.hintsVersion"))
 
 
 def _strokes(page) -> int:
-    return int(page.evaluate("document.querySelector('.sf-root').dataset.strokes"))
+    return int(page.evaluate(f"{S}.strokes.length"))
+
+
+def _wait_hints(page, v: int) -> None:
+    page.wait_for_function(f"{S}.hintsVersion > {v} && !{S}.inflight", timeout=20000)
 
 
 def test_draw_seven_strokes_fit_and_download_in_a_real_browser(db, browser, app_url, tmp_path):
@@ -237,20 +239,32 @@ def test_draw_seven_strokes_fit_and_download_in_a_real_browser(db, browser, app_
     for k, pts in enumerate(parts):
         v = _version(page)
         _draw(page, pts)
-        page.wait_for_function(f"document.querySelector('.sf-root').dataset.hints > {v}", timeout=20000)
+        _wait_hints(page, v)
         hints_now = page.evaluate(_LAYER, "canvas.sf-hints")
         ink = page.evaluate(_LAYER, "canvas.sf-ink")
         assert hints_now[1] != hints_before[1], f"the hint layer did not change after stroke {k + 1}"
         assert ink[0] > ink_before, f"the user's strokes are not all there after stroke {k + 1}"
         assert _strokes(page) == k + 1
+        assert page.evaluate(f"{S}.hints.next") == (k + 1 if k < 6 else -1)  # the guide's next part
         hints_before, ink_before = hints_now, ink[0]
         if k + 1 in (1, 4, 7):
-            page.locator(".sf-stack").screenshot(path=str(shots / f"canvas_after_stroke_{k + 1}.png"))
+            page.locator(".sf-root").screenshot(path=str(shots / f"canvas_after_stroke_{k + 1}.png"))
     assert "All 7 strokes" in page.inner_text(".sf-next")
+    # Ctrl+Z undoes the last stroke, Ctrl+Shift+Z brings it back
+    v = _version(page)
+    page.keyboard.press("Control+z")
+    _wait_hints(page, v)
+    assert _strokes(page) == 6 and "Next: leg (right)" in page.inner_text(".sf-next")
+    assert page.evaluate(_LAYER, "canvas.sf-ink")[0] < ink_before
+    v = _version(page)
+    page.keyboard.press("Control+Shift+z")
+    _wait_hints(page, v)
+    assert _strokes(page) == 7 and page.evaluate(_LAYER, "canvas.sf-ink")[0] == ink_before
     page.click("#sf-fit")
-    page.wait_for_function("document.querySelector('#sf-status').innerText.includes('score')", timeout=60000)
+    page.wait_for_function("document.querySelector('#sf-status').innerText.includes('ms of')", timeout=60000)
     page.wait_for_function("!document.querySelector('#sf-dl-bvh').hasAttribute('disabled')", timeout=20000)
-    time.sleep(1.5)  # let the 3D view render
+    assert page.evaluate(f"{S}.fitUpdates") >= 2  # the fit streamed its best pose before the end
+    time.sleep(2.0)  # let the 3D view render
     page.locator("#sf-3d").screenshot(path=str(shots / "view3d.png"))
     page.screenshot(path=str(shots / "app_after_fit.png"))
     assert ink_before == page.evaluate(_LAYER, "canvas.sf-ink")[0]  # fitting leaves the strokes alone
@@ -268,27 +282,108 @@ def test_draw_seven_strokes_fit_and_download_in_a_real_browser(db, browser, app_
     result = json.loads(res.read_text())
     assert np.allclose(pos, np.asarray(result["pose"]["joints_camera"]), atol=1e-5)
     assert result["history"][-1] >= result["history"][0]  # the fitness never drops
+    assert np.allclose(page.evaluate(f"{S}.fit.joints"), result["pose"]["joints_canvas"], atol=0.01)
     # redraw stroke 4 (arm_l) elsewhere: the server re-scores from there, strokes 5-7 stay
     ink7 = page.evaluate(_LAYER, "canvas.sf-ink")
     page.select_option(".sf-redraw", "3")
     v = _version(page)
     _draw(page, parts[3] + np.array([0.0, 40.0]))
-    page.wait_for_function(f"document.querySelector('.sf-root').dataset.hints > {v}", timeout=20000)
+    _wait_hints(page, v)
     assert _strokes(page) == 7 and page.evaluate(_LAYER, "canvas.sf-ink")[1] != ink7[1]
     assert page.input_value(".sf-redraw") == ""
-    # undo, redo, clear keep page and server in step
+    assert page.evaluate(f"{S}.fit") is None  # the fit was of other strokes
+    # the buttons keep page and server in step too; Delete clears
     v = _version(page)
     page.click(".sf-undo")
-    page.wait_for_function(f"document.querySelector('.sf-root').dataset.hints > {v}")
+    _wait_hints(page, v)
     assert _strokes(page) == 6 and "Next: leg (right)" in page.inner_text(".sf-next")
     v = _version(page)
     page.click(".sf-redo")
-    page.wait_for_function(f"document.querySelector('.sf-root').dataset.hints > {v}")
+    _wait_hints(page, v)
     assert _strokes(page) == 7
     v = _version(page)
-    page.click(".sf-clear")
-    page.wait_for_function(f"document.querySelector('.sf-root').dataset.hints > {v}")
+    page.keyboard.press("Delete")
+    _wait_hints(page, v)
     assert _strokes(page) == 0 and page.evaluate(_LAYER, "canvas.sf-ink")[0] == 0
+    assert page.evaluate(f"{S}.hints.next") == 0
+    ctx.close()
+
+
+def _dark_share(path: Path) -> float:
+    from PIL import Image
+
+    a = np.asarray(Image.open(path).convert("L"))
+    return float((a < 200).mean())
+
+
+def test_a_fit_streams_and_cancels_then_a_dragged_wrist_follows_the_pointer(db, browser, app_url, tmp_path):
+    shots = _shots(tmp_path)
+    ctx, page = _open(browser, app_url)
+    for pts in figure(db, 140, 1.1, (15.0, -10.0)):
+        v = _version(page)
+        _draw(page, pts)
+        _wait_hints(page, v)
+    budget = page.locator("#sf-budget input[type=number]")
+    budget.fill("5")
+    budget.press("Enter")
+    time.sleep(0.3)
+    page.click("#sf-fit")
+    page.wait_for_function(f"{S}.fitUpdates >= 2 && {S}.fit && {S}.fit.running", timeout=30000)
+    page.wait_for_function("document.querySelector('#sf-status').innerText.includes('score')", timeout=10000)
+    page.locator(".sf-root").screenshot(path=str(shots / "fit_in_progress.png"))
+    t = time.perf_counter()
+    page.click("#sf-cancel")
+    page.wait_for_function("document.querySelector('#sf-status').innerText.includes('cancelled')", timeout=10000)
+    assert time.perf_counter() - t < 3.0  # long before the 5 s budget ran out
+    page.wait_for_function(f"{S}.fit && !{S}.fit.running", timeout=10000)
+    page.wait_for_function("!document.querySelector('#sf-dl-result').hasAttribute('disabled')", timeout=20000)
+    with page.expect_download() as dl:
+        page.click("#sf-dl-result")
+    cancelled = json.loads(Path(dl.value.path()).read_text())
+    assert cancelled["stopped"] is True and len(cancelled["pose"]["joints_canvas"]) == 16  # the pose kept
+    time.sleep(2.0)
+    page.locator("#sf-3d").screenshot(path=str(shots / "view3d_cancelled.png"))
+    assert _dark_share(shots / "view3d_cancelled.png") > 0.01  # a figure is drawn in the 3D view
+
+    # drag the left wrist: it follows the pointer, the pelvis, the head and the other limbs stay
+    before = np.asarray(page.evaluate(f"{S}.fit.joints"))
+    w = sk.JOINT_INDEX["wrist_l"]
+    target = before[w] + np.array([28.0, -22.0])
+    box = _box(page)
+    page.mouse.move(box["x"] + before[w][0], box["y"] + before[w][1])
+    page.mouse.down()
+    page.mouse.move(box["x"] + target[0], box["y"] + target[1], steps=12)
+    page.mouse.up()
+    page.wait_for_function(f"!{S}.drag", timeout=10000)
+    after = np.asarray(page.evaluate(f"{S}.fit.joints"))
+    assert np.linalg.norm(after[w] - target) <= 2.0
+    still = [sk.JOINT_INDEX[n] for n in ("pelvis", "head", "neck", "chest", "shoulder_l", "shoulder_r", "elbow_r",
+                                          "wrist_r", "hip_l", "knee_l", "ankle_l", "hip_r", "knee_r", "ankle_r")]
+    assert np.abs(after[still] - before[still]).max() <= 1.0
+    page.wait_for_function("document.querySelector('#sf-status').innerText.includes('moved')", timeout=20000)
+    time.sleep(1.5)
+    page.screenshot(path=str(shots / "after_drag.png"))
+    # the downloads follow the drag: the GLB's skeleton nodes at the result's joints
+    with page.expect_download() as dl:
+        page.click("#sf-dl-result")
+    moved = json.loads(Path(dl.value.path()).read_text())
+    assert np.allclose(moved["pose"]["joints_canvas"], after, atol=0.01)
+    with page.expect_download() as dl:
+        page.click("#sf-dl-glb")
+    glb = tmp_path / "pose.glb"
+    dl.value.save_as(glb)
+    assert np.abs(reimported_joints(glb) - np.asarray(moved["pose"]["joints_camera"])).max() < 1e-4
+    report = validate_or_skip(glb)
+    if report is not None:
+        assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]
+        (shots / "gltf_validator_report.json").write_text(json.dumps(report, indent=1))
+    # Ctrl+Z restores the pose before the drag; click a joint to lock it
+    page.keyboard.press("Control+z")
+    page.wait_for_function(f"{S}.fit && Math.abs({S}.fit.joints[{w}][0] - {before[w][0]}) < 0.02", timeout=10000)
+    assert np.abs(np.asarray(page.evaluate(f"{S}.fit.joints")) - before).max() <= 0.02
+    e = sk.JOINT_INDEX["elbow_l"]
+    page.mouse.click(box["x"] + before[e][0], box["y"] + before[e][1])
+    page.wait_for_function(f"{S}.fit && {S}.fit.locked.includes({e})", timeout=10000)
     ctx.close()
 
 
@@ -373,7 +468,7 @@ def test_the_app_works_through_gradio_api_routes(db, api_url, tmp_path):
     assert status == ""  # loaded: the page would now send these strokes back
     strokes = json.dumps({"strokes": [np.asarray(p).tolist() for p in parts]})
     client.predict("any", False, strokes, api_name="/on_strokes")
-    out = client.predict("any", "none", 1.0, api_name="/on_fit")
+    out = client.predict("none", 1.0, api_name="/on_fit")
     status, glb = out[0], out[2]
     assert "score" in status.lower() and Path(glb).stat().st_size > 1000, status
     result_file = out[-1]["value"] if isinstance(out[-1], dict) else out[-1]  # a DownloadButton update
@@ -381,6 +476,6 @@ def test_the_app_works_through_gradio_api_routes(db, api_url, tmp_path):
     assert len(result["pose"]["joints_canvas"]) == 16
     # a bad payload (NaN) is refused (a warning to the page) and the user's strokes stay as they were
     client.predict("any", False, '{"strokes": [[[1, 2], [NaN, 3]]]}', api_name="/on_strokes")
-    again = client.predict("any", "none", 1.0, api_name="/on_fit")
+    again = client.predict("none", 1.0, api_name="/on_fit")
     again_file = again[-1]["value"] if isinstance(again[-1], dict) else again[-1]
     assert json.loads(Path(again_file).read_text())["pose"] == result["pose"]

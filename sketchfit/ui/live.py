@@ -1,0 +1,324 @@
+"""The live side of the sketching page: what the page calls directly, a stroke or a drag at
+a time, and the fit that streams its best pose while it runs. Free of Gradio.
+
+The page's script calls :func:`stroke`, :func:`drag`, :func:`lock`, :func:`undo_pose` and
+:func:`redo_pose` as ``gr.HTML`` server functions: one HTTP round trip each, no event
+queue (a stroke's hints come back in one round trip instead of the queue's several). Those
+calls carry no Gradio session, so every page sends the id it made for itself; a
+:class:`PageStore` keeps each page's :class:`~sketchfit.ui.handlers.UIState` by that id
+(the page's ``gr.State`` holds the same object, so the queued events, fitting and
+downloads, see the same state). Every call locks its page's state, so one user's calls
+never interleave; different users' calls run side by side.
+
+:func:`fit_stream` runs the one :class:`~sketchfit.fitting.fitter.Fitter` in a thread with a
+:class:`~sketchfit.refine.watch.FitWatch` and yields the best pose so far as it improves;
+:func:`cancel` stops it, keeping that pose. A fit is accepted only if the strokes did not
+change while it ran.
+
+A drag moves one joint of the fitted pose to the pointer (:func:`~sketchfit.refine.drag.drag_joint`:
+inverse kinematics through the same kinematics); locked joints stay put in drags and are
+held in later fits. Each drag is one undo step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import queue
+import re
+import threading
+import time
+from collections import OrderedDict
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ..core import skeleton as sk
+from ..database.table import PoseDatabase
+from ..errors import SketchfitError
+from ..fitting.fitter import Fitter, objective_for, pose_record
+from ..formats.records import FitResult
+from ..refine.drag import drag_joint, held_rows, moves_figure
+from ..refine.pipeline import Hold
+from ..refine.watch import FitWatch, Progress
+from . import handlers as H
+from .presets import UIPresets, default_presets
+
+_PAGE_ID = re.compile(r"^[A-Za-z0-9_-]{8,64}$")
+
+
+class PageStore:
+    """The pages' states by page id, the least recently used forgotten beyond ``max_pages``
+    (its downloads removed)."""
+
+    def __init__(self, presets: UIPresets | None = None, max_pages: int = 64):
+        self.presets, self.max_pages = presets or default_presets(), max_pages
+        self._pages: OrderedDict[str, H.UIState] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, page_id) -> H.UIState:
+        """The state of page ``page_id`` (a new one for a new id).
+
+        Raises:
+            SketchfitError: not a page id (8-64 letters, digits, ``-`` or ``_``).
+        """
+        if not isinstance(page_id, str) or not _PAGE_ID.match(page_id):
+            raise SketchfitError("not a page id")
+        with self._lock:
+            st = self._pages.get(page_id)
+            if st is None:
+                st = self._pages[page_id] = H.UIState(presets=self.presets)
+                while len(self._pages) > self.max_pages:
+                    H.release(self._pages.popitem(last=False)[1])
+            self._pages.move_to_end(page_id)
+            return st
+
+    def forget(self, state: H.UIState | None) -> None:
+        """Drop a state (its page closed) and remove its downloads."""
+        with self._lock:
+            for k in [k for k, v in self._pages.items() if v is state]:
+                del self._pages[k]
+        H.release(state)
+
+    def __len__(self) -> int:
+        return len(self._pages)
+
+
+def _payload(payload) -> dict:
+    if not isinstance(payload, dict):
+        raise SketchfitError("expected an object")
+    return payload
+
+
+def fit_doc(st: H.UIState) -> dict | None:
+    """The shown pose for the page: its seven lines, its joints and the locked ones."""
+    r = st.result
+    if r is None:
+        return None
+    j = np.asarray(r.pose.joints_canvas)
+    return {"lines": H._lines(j), "joints": np.round(j, 2).tolist(), "locked": sorted(st.locked),
+            "score": round(float(r.score), 4), "undo": len(st.undo_poses), "redo": len(st.redo_poses)}
+
+
+def stroke(db: PoseDatabase, store: PageStore, payload) -> dict:
+    """The page's strokes after a stroke (or undo, redo, clear): ``{"page", "serial",
+    "strokes": [{"points": [[x, y], ...]}, ...]}`` -> ``{"serial", "hints": {...}}`` (the
+    hint layer of :func:`~sketchfit.ui.handlers.hint_doc`, with the fit when the strokes
+    are those it was fitted to), or ``{"serial", "error"}`` (the strokes stay as they were)."""
+    p = _payload(payload)
+    serial = p.get("serial")
+    st = store.get(p.get("page"))
+    with st.lock:
+        pre = st.presets
+        try:
+            strokes = H.parse_strokes(p.get("strokes"), pre.canvas_px)
+            H.update_strokes(db, st, strokes, st.category, st.free, pre)
+        except SketchfitError as e:
+            return {"serial": serial, "error": str(e)}
+        doc = H.hint_doc(db, st, st.category, presets=pre)
+        doc["fit_pose"] = fit_doc(st)
+        return {"serial": serial, "hints": doc}
+
+
+def _objective(db: PoseDatabase, st: H.UIState):
+    """The fitted pose's objective (its canvas frame) and placement, found once per fit."""
+    if st.objective is None:
+        r = st.fit
+        strokes = dict(st.session.drawn_strokes())
+        size = st.presets.canvas_px
+        obj = objective_for(db, strokes, r.candidates[0], canvas=(size, size))
+        st.objective, st.placement = obj, placement_of(obj, r)
+    return st.objective, st.placement
+
+
+def placement_of(objective, result: FitResult) -> torch.Tensor:
+    """The ``(log scale, dx, dy)`` that puts the result's pose on its canvas joints in the
+    objective's frame (least squares; exact for a placed pose)."""
+    pose = torch.from_numpy(np.asarray(result.pose.euler_xzy_rad, dtype=np.float64))
+    raw = objective.pixels(pose[None])[0].numpy()
+    placed = np.asarray(result.pose.joints_canvas, dtype=np.float64)
+    c = np.asarray(objective.frame.centre_px, dtype=np.float64)
+    a = np.zeros((2 * sk.NUM_JOINTS, 3))
+    a[:, 0] = (raw - c).reshape(-1)
+    a[0::2, 1], a[1::2, 2] = 1.0, 1.0
+    s, dx, dy = np.linalg.lstsq(a, (placed - c).reshape(-1), rcond=None)[0]
+    return torch.tensor([math.log(max(s, 1e-6)), dx, dy], dtype=torch.float64)
+
+
+def drag(db: PoseDatabase, store: PageStore, payload) -> dict:
+    """One step of dragging a joint of the shown pose: ``{"page", "joint", "x", "y", "phase":
+    "start" | "move" | "end"}`` -> ``{"fit": {...}}`` (the pose after the step) or ``{"error"}``.
+    ``start`` makes the pose before the drag one undo step; a joint that moves the whole
+    figure (pelvis, chest, hips) moves its placement."""
+    p = _payload(payload)
+    st = store.get(p.get("page"))
+    with st.lock:
+        if st.result is None or st.result.pose.euler_xzy_rad is None:
+            return {"error": "fit a pose first"}
+        try:
+            joint = int(p.get("joint"))
+            target = torch.tensor([float(p.get("x")), float(p.get("y"))], dtype=torch.float64)
+        except (TypeError, ValueError):
+            return {"error": "a drag needs a joint and a point"}
+        if not 0 <= joint < sk.NUM_JOINTS or not torch.isfinite(target).all():
+            return {"error": "no such joint, or not a point"}
+        obj, placement = _objective(db, st)
+        if p.get("phase") == "start":
+            st.undo_poses.append(st.result)
+            st.redo_poses.clear()
+        pose = torch.from_numpy(np.asarray(st.result.pose.euler_xzy_rad, dtype=np.float64))
+        try:
+            if moves_figure(joint):
+                if st.locked:
+                    raise SketchfitError("unlock the joints first to move the whole figure")
+                at = obj.pixels(pose[None], placement)[0, joint]
+                placement = placement.clone()
+                placement[1:] += target - at
+                st.placement = placement
+            else:
+                pose = drag_joint(lambda x: obj.pixels(x, placement), pose, joint, target, st.locked)
+        except SketchfitError as e:
+            return {"error": str(e), "fit": fit_doc(st)}
+        with torch.no_grad():
+            score = float(obj(pose[None], placement)[0])
+        st.result = dataclasses.replace(st.result, pose=pose_record(obj, pose, placement), score=score)
+        return {"fit": fit_doc(st)}
+
+
+def lock(store: PageStore, payload) -> dict:
+    """Lock or unlock a joint: ``{"page", "joint"}`` -> ``{"fit": {...}}``; locked joints
+    stay put in drags and are held in later fits."""
+    p = _payload(payload)
+    st = store.get(p.get("page"))
+    with st.lock:
+        if st.result is None:
+            return {"error": "fit a pose first"}
+        try:
+            joint = int(p.get("joint"))
+        except (TypeError, ValueError):
+            return {"error": "no such joint"}
+        if not 0 <= joint < sk.NUM_JOINTS:
+            return {"error": "no such joint"}
+        st.locked ^= {joint}
+        return {"fit": fit_doc(st)}
+
+
+def undo_pose(store: PageStore, payload, redo: bool = False) -> dict:
+    """Undo (or redo) the last drag: ``{"page"}`` -> ``{"fit": {...}}``."""
+    p = _payload(payload)
+    st = store.get(p.get("page"))
+    with st.lock:
+        src, dst = (st.redo_poses, st.undo_poses) if redo else (st.undo_poses, st.redo_poses)
+        if st.result is None or not src:
+            return {"error": "nothing to " + ("redo" if redo else "undo"), "fit": fit_doc(st)}
+        dst.append(st.result)
+        st.result = src.pop()
+        st.placement = None if st.objective is None else placement_of(st.objective, st.result)
+        return {"fit": fit_doc(st)}
+
+
+def redo_pose(store: PageStore, payload) -> dict:
+    return undo_pose(store, payload, redo=True)
+
+
+@dataclass(frozen=True)
+class FitUpdate:
+    """What :func:`fit_stream` yields.
+
+    Attributes:
+        done: the fit ended (``result`` set, or ``error``).
+        elapsed_s: seconds since the fit began; best: the best pose so far (progress), or None.
+        result: the final result (done; ``stopped`` when cancelled); error: why it failed.
+    """
+
+    done: bool
+    elapsed_s: float
+    best: Progress | None = None
+    result: FitResult | None = None
+    error: str | None = None
+
+
+def fit_stream(db: PoseDatabase, st: H.UIState, method: str | None = None, budget_s: float | None = 1.0,
+               every_s: float = 0.15, out_dir: str | None = None) -> Iterator[FitUpdate]:
+    """Fit the page's sketch, yielding the best pose so far at least every ``every_s`` seconds
+    and the result at the end (see the module docstring). The result becomes the page's
+    (with its downloads) only if the strokes are still those it was fitted to."""
+    t0 = time.perf_counter()
+    with st.lock:
+        sketch = H.current_sketch(st)
+        pre = st.presets
+        settings = pre.fit_settings(method or pre.method, budget_s)
+        version = st.version
+        hold = None
+        if st.locked and st.result is not None and st.result.pose.euler_xzy_rad is not None:
+            _objective(db, st)
+            hold = Hold(torch.from_numpy(np.asarray(st.result.pose.euler_xzy_rad, dtype=np.float64)),
+                        held_rows(st.locked), st.placement)
+        locked = set(st.locked)
+        watch = FitWatch(on_best=None, every_s=every_s * 0.8)
+        st.watch = watch
+    news: queue.Queue = queue.Queue()
+    watch.on_best = news.put
+    out: dict = {}
+
+    def run() -> None:
+        try:
+            out["result"] = Fitter(db, settings).fit(sketch, "sketchfit-ui", watch=watch, hold=hold)
+        except Exception as e:  # reported to the page, not raised in a thread nobody joins
+            out["error"] = e if isinstance(e, SketchfitError) else SketchfitError(f"the fit failed: {e}")
+        finally:
+            news.put(None)
+
+    worker = threading.Thread(target=run, name="sketchfit-fit", daemon=True)
+    worker.start()
+    best = None
+    while True:
+        try:
+            item = news.get(timeout=every_s)
+        except queue.Empty:
+            item = best
+        if item is None and not worker.is_alive():
+            break
+        if item is not None:
+            best = item
+        yield FitUpdate(False, time.perf_counter() - t0, best)
+    worker.join()
+    if "error" in out:
+        yield FitUpdate(True, time.perf_counter() - t0, best, error=str(out["error"]))
+        return
+    r = out["result"]
+    with st.lock:
+        if st.watch is watch:
+            st.watch = None
+        if st.version != version:
+            yield FitUpdate(True, time.perf_counter() - t0, best, error="the strokes changed while fitting: fit again")
+            return
+        st.fit = st.result = r
+        st.objective = st.placement = None
+        st.undo_poses, st.redo_poses = [], []
+        st.locked = locked
+        st.files = H.write_downloads(sketch, r, H.downloads_folder(st, out_dir))
+    yield FitUpdate(True, time.perf_counter() - t0, best, result=r)
+
+
+def cancel(st: H.UIState | None) -> bool:
+    """Stop the page's running fit (it keeps its best pose so far); False if none runs."""
+    if st is None:
+        return False
+    with st.lock:
+        w = st.watch
+    if w is None:
+        return False
+    w.stop()
+    return True
+
+
+def refresh_downloads(st: H.UIState, out_dir: str | None = None) -> H.UIState:
+    """Rewrite the downloads for the shown pose (after drags)."""
+    with st.lock:
+        if st.result is None:
+            raise SketchfitError("fit a pose first")
+        st.files = H.write_downloads(H.current_sketch(st), st.result, H.downloads_folder(st, out_dir))
+    return st

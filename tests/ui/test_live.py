@@ -1,0 +1,176 @@
+"""The page's live calls (strokes, drags, locks, pose undo) and the streamed, cancellable fit,
+through :mod:`sketchfit.ui.live` directly (the browser tests drive the same calls from the page)."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+import torch
+from conftest import densify, figure
+
+from sketchfit.core import skeleton as sk
+from sketchfit.errors import SketchfitError
+from sketchfit.fitting.fitter import Fitter
+from sketchfit.refine import PSO, Polish, RefineConfig
+from sketchfit.refine.drag import ancestors, drag_joint, drag_rows
+from sketchfit.ui import handlers as H
+from sketchfit.ui import live as L
+
+PAGE, OTHER = "page-aaaaaaaa", "page-bbbbbbbb"
+
+
+@pytest.fixture(scope="module")
+def db(small_db):
+    return small_db
+
+
+def _strokes(db, e: int, offset=(0.0, 0.0)) -> list[list[list[float]]]:
+    return [{"points": densify(s + np.asarray(offset)).tolist()} for s in figure(db, e)]
+
+
+def _fitted(db, store, page=PAGE, e=25, budget=0.4):
+    L.stroke(db, store, {"page": page, "serial": 1, "strokes": _strokes(db, e, (6.0, -4.0))})
+    st = store.get(page)
+    *_, last = L.fit_stream(db, st, "grad", budget)
+    assert last.done and last.result is not None, last.error
+    return st
+
+
+def test_strokes_come_back_as_hints_and_pages_stay_apart(db):
+    store = L.PageStore()
+    strokes = _strokes(db, 40)
+    r = L.stroke(db, store, {"page": PAGE, "serial": 3, "strokes": strokes[:3]})
+    assert r["serial"] == 3 and len(r["hints"]["poses"]) == 20 and r["hints"]["next"] == 3
+    assert r["hints"]["fit_pose"] is None and r["hints"]["parts"] == [0, 1, 2]
+    other = L.stroke(db, store, {"page": OTHER, "serial": 1, "strokes": strokes[:1]})
+    assert other["hints"]["next"] == 1 and len(store) == 2
+    assert store.get(PAGE).session.num_strokes == 3  # the other page's stroke went to its own state
+    bad = L.stroke(db, store, {"page": PAGE, "serial": 4, "strokes": strokes[:2] + [{"points": [[1, 2], [float("nan"), 3]]}]})
+    assert "NaN" in bad["error"] and store.get(PAGE).session.num_strokes == 3  # refused: nothing changed
+    for page in (None, "short", "x" * 65, "../../etc", 5):
+        with pytest.raises(SketchfitError):
+            L.stroke(db, store, {"page": page, "strokes": []})
+    small = L.PageStore(max_pages=2)
+    for k in range(3):
+        small.get(f"page-{k:08d}")
+    assert len(small) == 2  # the least recently used page is forgotten
+
+
+def test_the_fit_streams_its_best_pose_and_ends_with_the_fitters_result(db):
+    store = L.PageStore(H.default_presets().replace(refine=RefineConfig(pso=PSO(particles=12, iterations=40),
+                                                                        polish=Polish(steps=200))))
+    L.stroke(db, store, {"page": PAGE, "serial": 1, "strokes": _strokes(db, 12, (8.0, 5.0))})
+    st = store.get(PAGE)
+    ups = list(L.fit_stream(db, st, "pso+grad", None, every_s=0.05))
+    progress = [u for u in ups if not u.done and u.best is not None]
+    assert len(progress) >= 2 and ups[-1].done and ups[-1].result is not None
+    assert all(u.best.joints_canvas.shape == (16, 2) for u in progress)
+    fit = [u.best.fitness for u in progress]
+    assert fit == sorted(fit)  # the best so far never gets worse
+    ref = Fitter(db, st.presets.fit_settings("pso+grad", None)).fit(H.current_sketch(st), "sketchfit-ui")
+    assert np.array_equal(ref.pose.euler_xzy_rad, ups[-1].result.pose.euler_xzy_rad)  # watching changes nothing
+    assert st.result is ups[-1].result and set(st.files) >= {"bvh", "glb", "view", "result", "sketch"}
+
+
+def test_cancel_stops_the_fit_and_keeps_its_best_pose(db):
+    store = L.PageStore(H.default_presets().replace(refine=RefineConfig(pso=PSO(particles=30, iterations=10_000))))
+    L.stroke(db, store, {"page": PAGE, "serial": 1, "strokes": _strokes(db, 70, (10.0, 0.0))})
+    st = store.get(PAGE)
+    seen, t_cancel = [], []
+
+    def cancel_after_first():
+        while not seen:
+            time.sleep(0.01)
+        t_cancel.append(time.perf_counter())
+        assert L.cancel(st)
+
+    threading.Thread(target=cancel_after_first, daemon=True).start()
+    for u in L.fit_stream(db, st, "pso", 30.0, every_s=0.05):
+        if u.best is not None:
+            seen.append(u)
+        last = u
+    assert time.perf_counter() - t_cancel[0] < 1.0  # it stopped, long before its 30 s budget
+    r = last.result
+    assert r is not None and r.stopped and r.to_json()["stopped"] is True
+    assert r.score >= r.start_score - 1e-9 and st.result is r and "bvh" in st.files
+    assert not L.cancel(st)  # nothing runs now
+
+
+def test_a_fit_of_strokes_that_changed_meanwhile_is_not_kept(db):
+    store = L.PageStore()
+    L.stroke(db, store, {"page": PAGE, "serial": 1, "strokes": _strokes(db, 33)})
+    st = store.get(PAGE)
+    stream = L.fit_stream(db, st, "grad", 0.5)
+    next(stream)
+    L.stroke(db, store, {"page": PAGE, "serial": 2, "strokes": _strokes(db, 33)[:5]})  # undo twice meanwhile
+    *_, last = stream
+    assert last.done and "changed" in last.error and st.result is None
+
+
+def test_dragging_the_wrist_moves_only_its_arm(db):
+    store = L.PageStore()
+    st = _fitted(db, store)
+    before = np.asarray(st.result.pose.joints_canvas)
+    w = sk.JOINT_INDEX["wrist_l"]
+    target = before[w] + [25.0, -18.0]
+    L.drag(db, store, {"page": PAGE, "joint": w, "x": before[w][0] + 5, "y": before[w][1], "phase": "start"})
+    r = L.drag(db, store, {"page": PAGE, "joint": w, "x": target[0], "y": target[1], "phase": "move"})
+    after = np.asarray(r["fit"]["joints"])
+    assert np.linalg.norm(after[w] - target) < 0.1
+    moved = {w, sk.JOINT_INDEX["elbow_l"]}
+    still = [j for j in range(16) if j not in moved]
+    assert np.abs(after[still] - before[still]).max() < 0.01  # (rounded to 0.01 px for the page)
+    assert not sk.limit_violations(st.result.pose.joint_rotations).any()
+    assert r["fit"]["undo"] == 1
+    back = L.undo_pose(store, {"page": PAGE})
+    assert np.allclose(back["fit"]["joints"], before, atol=0.01)
+    again = L.redo_pose(store, {"page": PAGE})
+    assert np.allclose(again["fit"]["joints"], after, atol=0.01)
+    assert "error" in L.undo_pose(store, {"page": OTHER})  # a page without a fit
+
+
+def test_locked_joints_stay_in_drags_and_fits(db):
+    store = L.PageStore()
+    st = _fitted(db, store, e=44)
+    e_l, w_l = sk.JOINT_INDEX["elbow_l"], sk.JOINT_INDEX["wrist_l"]
+    assert L.lock(store, {"page": PAGE, "joint": e_l})["fit"]["locked"] == [e_l]
+    before = np.asarray(st.result.pose.joints_canvas)
+    L.drag(db, store, {"page": PAGE, "joint": w_l, "x": before[w_l][0] + 15, "y": before[w_l][1] + 10, "phase": "start"})
+    after = np.asarray(st.result.pose.joints_canvas)
+    assert np.abs(after[e_l] - before[e_l]).max() < 1e-9 and np.abs(after[w_l] - before[w_l]).max() > 1.0
+    r = L.drag(db, store, {"page": PAGE, "joint": e_l, "x": 10.0, "y": 10.0, "phase": "move"})
+    assert "locked" in r["error"]  # the elbow hangs from nothing free: it cannot move
+    assert "unlock" in L.drag(db, store, {"page": PAGE, "joint": 0, "x": 5.0, "y": 5.0, "phase": "move"})["error"]
+    # lock the wrist too and fit again: both stay where they are on the canvas
+    L.lock(store, {"page": PAGE, "joint": w_l})
+    held = np.asarray(st.result.pose.joints_canvas)
+    *_, last = L.fit_stream(db, st, "pso+grad", 0.5)
+    assert last.result is not None and st.locked == {e_l, w_l}
+    now = np.asarray(st.result.pose.joints_canvas)
+    assert np.abs(now[[e_l, w_l]] - held[[e_l, w_l]]).max() < 1e-6
+    L.lock(store, {"page": PAGE, "joint": e_l})  # unlocking: a click again
+    assert st.locked == {w_l}
+
+
+def test_dragging_the_pelvis_moves_the_whole_figure(db):
+    store = L.PageStore()
+    st = _fitted(db, store, e=51)
+    before = np.asarray(st.result.pose.joints_canvas)
+    r = L.drag(db, store, {"page": PAGE, "joint": 0, "x": before[0][0] + 30, "y": before[0][1] - 12, "phase": "start"})
+    assert np.allclose(np.asarray(r["fit"]["joints"]) - before, [30.0, -12.0], atol=0.01)
+    for bad in ({"joint": 99, "x": 1, "y": 1}, {"joint": 3, "x": "nan", "y": 1}, {"joint": None}):
+        assert "error" in L.drag(db, store, {"page": PAGE, **bad})
+
+
+def test_drag_rows_follow_the_skeleton():
+    w = sk.JOINT_INDEX["wrist_r"]
+    assert drag_rows(w) == (sk.JOINT_INDEX["shoulder_r"], sk.JOINT_INDEX["elbow_r"])
+    assert drag_rows(w, locked=[sk.JOINT_INDEX["elbow_r"]]) == (sk.JOINT_INDEX["elbow_r"],)
+    assert ancestors(w) == (0, 1, sk.JOINT_INDEX["shoulder_r"], sk.JOINT_INDEX["elbow_r"])
+    # an unreachable point: the wrist gets as near as the arm allows, inside its limits
+    project = lambda x: x.new_zeros(x.shape[0], 16, 2) + x[:, :, :2].sum(1, keepdim=True)  # noqa: E731
+    out = drag_joint(project, torch.zeros(16, 3, dtype=torch.float64), w, [1e6, 1e6])
+    assert torch.isfinite(out).all()
