@@ -25,7 +25,6 @@ import socket
 import statistics
 
 import numpy as np
-
 from playwright.async_api import TimeoutError as PlaywrightTimeout
 
 from sketchfit.database.store import default_database, load_database
