@@ -1,16 +1,25 @@
-"""Hint latency as a user sees it: mouse-up -> hint layer redrawn, in a real browser.
+"""The sketching page as a user feels it, measured in a real browser.
 
 Serves the app (default database unless ``--db``) on 127.0.0.1, opens Debian's chromium
-through playwright-python (``executable_path``, headless), and draws ``--sketches``
-different seven-stroke sketches (hand-drawn-looking strokes of random database entries)
-with real mouse events, waiting for each stroke's hints before the next. The page's own
-clock times each stroke: ``pointerup`` on the ink canvas to the moment the canvas script
-has redrawn the hint layer (its ``data-hints`` counter changes, set after drawing). Runs
-once with one user and once with ``--users`` users drawing at the same time (one browser
-context each). Prints median / p95 / max per run, the strokes whose hints never came
-(within 10 s), and the machine's load.
+through playwright-python (``executable_path``, headless) and uses real mouse events:
 
-    python scripts/bench_ui_browser.py [--db FILE] [--sketches 3] [--users 4]
+* **hints**: draws ``--sketches`` different seven-stroke sketches (hand-drawn-looking
+  strokes of random database entries), waiting for each stroke's hints before the next.
+  The page's own clock times each stroke: ``pointerup`` on the ink canvas to the moment
+  the canvas script has redrawn the hint layer (its ``data-hints`` counter changes, set
+  after drawing). Once with one user, once with ``--users`` users drawing at the same
+  time (one browser context each), and once with one user fitting over and over while
+  the others draw (a fit must not hold up anybody's hints).
+* **fit**: the time from the click on "Fit pose" to the first streamed pose on the
+  canvas, the longest gap between two updates, and the end of the fit against its
+  budget, for budgets ``--budgets``.
+* **drag**: drags the left wrist of the fitted pose along a path; each pointer move to the
+  pose redrawn (the page's clock).
+
+Prints median / p95 / max per run, the strokes whose hints never came (within 10 s), and
+the machine's load.
+
+    python scripts/bench_ui_browser.py [--db FILE] [--sketches 3] [--users 4] [--budgets 1 3]
 """
 
 from __future__ import annotations
@@ -20,6 +29,7 @@ import asyncio
 import contextlib
 import math
 import os
+import re
 import shutil
 import socket
 import statistics
@@ -55,14 +65,27 @@ def sketches(db, n: int, seed: int) -> list[list[np.ndarray]]:
     return out
 
 
-async def user(browser, url: str, drawings: list[list[np.ndarray]]) -> list[float]:
-    ctx = await browser.new_context(viewport={"width": 1400, "height": 1100})
+async def open_page(browser, url: str):
+    ctx = await browser.new_context(viewport={"width": 1500, "height": 1150})
     page = await ctx.new_page()
     await page.goto(url, wait_until="load")
     await page.wait_for_function("document.querySelector('.sf-root') && +document.querySelector('.sf-root').dataset.hints >= 1",
                                  timeout=60000)
     await asyncio.sleep(0.5)
     await page.evaluate(WATCH)
+    return ctx, page
+
+
+async def user(browser, url: str, drawings: list[list[np.ndarray]], keep: bool = False):
+    ctx, page = await open_page(browser, url)
+    out = await draw_all(page, drawings)
+    if keep:
+        return out, ctx, page
+    await ctx.close()
+    return out
+
+
+async def draw_all(page, drawings, clear: bool = True) -> list[float]:
     box = await page.locator("canvas.sf-ink").bounding_box()
     out = []
     for strokes in drawings:
@@ -80,12 +103,64 @@ async def user(browser, url: str, drawings: list[list[np.ndarray]]) -> list[floa
                 continue
             up, redrawn = await page.evaluate("[window.__sf.up, window.__sf.hints[window.__sf.hints.length - 1]]")
             out.append(redrawn - up)
+        if not clear:
+            break
         seen = await page.evaluate("window.__sf.hints.length")
         await page.locator(".sf-clear").click()
         with contextlib.suppress(PlaywrightTimeout):
             await page.wait_for_function(f"window.__sf.hints.length > {seen}", timeout=10000)
-    await ctx.close()
     return out
+
+
+S = "window.sketchfit.canvas"
+
+
+async def set_budget(page, budget: float) -> None:
+    box = page.locator("#sf-budget input[type=number]")
+    await box.fill(str(budget))
+    await box.press("Enter")
+    await asyncio.sleep(0.3)
+
+
+async def fit_once(page, budget: float) -> dict:
+    """Click "Fit pose" and time the streamed updates in the page's clock."""
+    await set_budget(page, budget)
+    n0 = await page.evaluate(f"{S}.fitTimes.length")
+    await page.evaluate("window.__sf.click = performance.now()")
+    await page.click("#sf-fit")
+    await page.wait_for_function("/ms of/.test(document.querySelector('#sf-status').innerText)", timeout=60000)
+    click, times = await page.evaluate(f"[window.__sf.click, {S}.fitTimes.slice({n0})]")
+    status = await page.inner_text("#sf-status")
+    m = re.search(r"([0-9]+) ms of", status)
+    gaps = np.diff([click, *times])
+    return {"budget": budget, "updates": len(times), "first_ms": times[0] - click if times else math.nan,
+            "max_gap_ms": float(gaps[1:-1].max()) if len(gaps) > 2 else math.nan,
+            "end_ms": times[-1] - click if times else math.nan, "refine_ms": float(m.group(1)) if m else math.nan}
+
+
+async def fitter(page, stop: asyncio.Event, budget: float) -> int:
+    """Fit over and over until ``stop`` (the busy user of the fitting run)."""
+    n = 0
+    while not stop.is_set():
+        await fit_once(page, budget)
+        n += 1
+    return n
+
+
+async def drag_wrist(page, steps: int = 20) -> list[float]:
+    """Drag the left wrist along a small circle with real mouse events; the page's times per move."""
+    box = await page.locator("canvas.sf-ink").bounding_box()
+    j = await page.evaluate(f"{S}.fit.joints[6]")
+    n0 = await page.evaluate(f"{S}.dragTimes.length")
+    await page.mouse.move(box["x"] + j[0], box["y"] + j[1])
+    await page.mouse.down()
+    for k in range(1, steps + 1):
+        a = 2 * math.pi * k / steps
+        await page.mouse.move(box["x"] + j[0] + 30 * math.sin(a), box["y"] + j[1] - 25 * (1 - math.cos(a)))
+        await asyncio.sleep(0.03)  # a hand's pace: about 30 moves a second
+    await page.mouse.up()
+    await page.wait_for_function(f"!{S}.drag", timeout=10000)
+    return await page.evaluate(f"{S}.dragTimes.slice({n0})")
 
 
 def row(label: str, ms: list[float]) -> str:
@@ -100,14 +175,42 @@ async def run(args, url: str, drawings) -> None:
 
     async with async_playwright() as p:
         browser = await p.chromium.launch(executable_path=args.chromium, args=ARGS)
-        single = await user(browser, url, drawings)
+        load = [os.getloadavg()[0]]
+        single, ctx, page = await user(browser, url, drawings, keep=True)
         many = await asyncio.gather(*(user(browser, url, drawings) for _ in range(args.users)))
+        load.append(os.getloadavg()[0])
+        # one user fits over and over while the others draw
+        await draw_all(page, drawings[:1], clear=False)
+        stop = asyncio.Event()
+        busy = asyncio.create_task(fitter(page, stop, 3.0))
+        await asyncio.sleep(1.0)
+        others = await asyncio.gather(*(user(browser, url, drawings) for _ in range(args.users - 1)))
+        stop.set()
+        fits_done = await busy
+        load.append(os.getloadavg()[0])
+        fits = [await fit_once(page, b) for b in args.budgets]
+        drags = []
+        for _ in range(3):
+            drags += await drag_wrist(page)
+        load.append(os.getloadavg()[0])
+        await ctx.close()
         await browser.close()
     print(f"mouse-up -> hints redrawn, measured in the page; {len(drawings)} seven-stroke sketches per user; "
-          f"load average {os.getloadavg()[0]:.2f}\n")
+          f"load average at the phases' ends {', '.join(f'{v:.2f}' for v in load)}\n")
     print("| users | strokes | no hints within 10 s | median ms | p95 ms | max ms |\n|---|---:|---:|---:|---:|---:|")
     print(row("1", single))
     print(row(f"{args.users} at once (all strokes)", [v for m in many for v in m]))
+    print(row(f"{args.users - 1} drawing while 1 fits ({fits_done} fits of 3 s)", [v for m in others for v in m]))
+    print("\nFit pose, click -> streamed poses on the canvas (page clock; default presets: the counts may end a fit"
+          " before its budget)\n")
+    print("| budget s | updates | first update ms | longest gap ms | last update ms | refinement ms (server) |\n"
+          "|---:|---:|---:|---:|---:|---:|")
+    for f in fits:
+        print(f"| {f['budget']:.1f} | {f['updates']} | {f['first_ms']:.0f} | {f['max_gap_ms']:.0f} | "
+              f"{f['end_ms']:.0f} | {f['refine_ms']:.0f} |")
+    d = np.array(drags)
+    print(f"\nDragging the wrist: {len(d)} pointer moves -> pose redrawn, median {np.median(d):.0f} ms, "
+          f"p95 {np.percentile(d, 95):.0f} ms, max {d.max():.0f} ms")
 
 
 def main() -> None:
@@ -116,6 +219,7 @@ def main() -> None:
     ap.add_argument("--sketches", type=int, default=3)
     ap.add_argument("--users", type=int, default=4)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--budgets", type=float, nargs="+", default=[1.0, 3.0])
     ap.add_argument("--chromium", default=shutil.which("chromium") or "/usr/bin/chromium")
     args = ap.parse_args()
     import torch

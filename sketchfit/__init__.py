@@ -8,21 +8,22 @@ The package follows the pipeline; a folder imports only from the folders before 
 * ``core``: the canonical skeleton, its parts and joint limits, rotations, forward
   kinematics, poses (heading, limits, Euler <-> axis-angle);
 * ``formats``: strict JSON, DESIGN.md's records (candidates, poses, results, truth), the
-  sketch file, atomic writes, GLB;
+  sketch file, atomic writes;
 * ``mocap``: motion files in (one module per format, BVH read and write), joint maps,
   retargeting to the canonical skeleton;
 * ``render``: frames (the database's image frame; ``CanvasFrame``, the one placement of
   figures on a canvas), views, hard and soft stick rasters, polylines, the part palette,
-  contact sheets;
+  contact sheets, the GLB mannequin;
 * ``descriptor``: the ARP descriptor, from rasters or raster-free; poses to descriptors;
 * ``database``: build config and stages, pose selection, the table, storage, entries as
   poses, the LSH index the session uses;
 * ``retrieval``: stroke-by-stroke partial matching (scale grid, scoring kernel, pruning,
   free-order parts, the session);
-* ``refine``: the objective and the refinement stages (PSO, polish), depth alternatives;
+* ``refine``: the objective and the refinement stages (PSO, polish), depth alternatives,
+  watching and stopping a running fit, dragging a joint (inverse kinematics);
 * ``fitting``: the one fitter (sketch -> result), batch fitting, synthetic sketches,
   evaluation, overlays;
-* ``ui``: the Gradio app (presets, layout, handlers, canvas.js); ``cli``: the command line;
+* ``ui``: the Gradio app (presets, layout, handlers, the page's live calls, canvas.js); ``cli``: the command line;
 * ``lab``: benchmark-only code (brute force, general LSH and its tuner), outside the
   product path.
 

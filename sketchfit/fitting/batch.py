@@ -29,11 +29,11 @@ import torch
 
 from ..errors import ConfigError, FormatError, SketchfitError
 from ..formats.atomic import write_atomic, write_json
-from ..formats.glb import write_glb
 from ..formats.records import FitResult
 from ..formats.sketch import Sketch
 from ..formats.sketchfile import load_sketch
 from ..mocap.bvh import write_bvh
+from ..render.mannequin import write_glb
 from .evaluate import RESULT_SUFFIX, load_result
 from .fitter import FitSettings, Fitter
 from .overlay import overlay_png

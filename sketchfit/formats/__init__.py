@@ -1,5 +1,5 @@
 """Files and records: strict JSON, DESIGN.md's records (candidates, poses, results, truth), the
-sketch file, atomic writes, GLB."""
+sketch file, atomic writes."""
 
 from __future__ import annotations
 

@@ -19,6 +19,7 @@
   const state = {
     page, strokes: [], redo: [], current: null, hints: {}, fit: null, fitUpdates: 0, hintsVersion: 0,
     sent: 0, applied: 0, inflight: false, dirty: false, actions: [], redoActions: [], drag: null, errors: 0,
+    fitTimes: [], dragTimes: [],  // performance.now() of each streamed fit update; ms from pointer to pose redrawn
   };
   window.sketchfit = window.sketchfit || {};
   window.sketchfit.canvas = state;  // for tests and scripts: strokes, hints, the fitted pose
@@ -172,6 +173,7 @@
         catch (e) { r = { error: String(e) }; }
         if (r && r.fit) setFit(r.fit);
         if (r && r.error) showError(r.error);
+        state.dragTimes.push(performance.now() - step[3]);
         d.steps += 1;
         root.dataset.drags = String(Number(root.dataset.drags || 0) + 1);
       }
@@ -210,7 +212,7 @@
     const d = state.drag;
     if (d) {
       if (!d.moved && Math.hypot(p[0] - d.start[0], p[1] - d.start[1]) < 3) return;
-      d.pending = [p[0], p[1], d.moved ? "move" : "start"];
+      d.pending = [p[0], p[1], d.moved ? "move" : "start", performance.now()];
       d.moved = true;
       pump();
       return;
@@ -352,6 +354,7 @@
     if (!f || f.serial === state.fitSerial) return;
     state.fitSerial = f.serial;
     state.fitUpdates += 1;
+    state.fitTimes.push(performance.now());
     root.dataset.fits = String(state.fitUpdates);
     if (f.lines) setFit(f);
   });

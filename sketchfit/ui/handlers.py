@@ -25,13 +25,13 @@ from ..database.table import PoseDatabase
 from ..errors import SketchfitError
 from ..fitting.fitter import Fitter
 from ..formats.atomic import write_atomic, write_json
-from ..formats.glb import write_glb
 from ..formats.jsonio import parse_json
 from ..formats.records import Candidate, FitResult
 from ..formats.sketch import MAX_FILE_BYTES, MAX_POINTS_PER_SKETCH, MAX_POINTS_PER_STROKE, Sketch, Stroke, stroke_budget
 from ..formats.sketchfile import dumps_sketch, parse_sketch
 from ..mocap.bvh import write_bvh
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
+from ..render.mannequin import write_glb
 from ..render.palette import PART_HEX
 from ..retrieval import RetrievalSession, placed_joints
 from .presets import UIPresets, default_presets

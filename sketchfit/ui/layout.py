@@ -118,7 +118,7 @@ def rest_view() -> str:
     """A GLB of the rest pose on its floor (the 3D view before any fit), written once per process."""
     import numpy as np
 
-    from ..formats.glb import write_glb
+    from ..render.mannequin import write_glb
 
     folder = Path(tempfile.mkdtemp(prefix="sketchfit-view-"))
     return str(write_glb(folder / "rest.glb", np.zeros((sk.NUM_JOINTS, 3)), floor=True))

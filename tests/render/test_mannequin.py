@@ -15,7 +15,7 @@ from gltf_check import reimported_joints, validate
 from sketchfit.core import skeleton as sk
 from sketchfit.core.kinematics import forward_kinematics_euler
 from sketchfit.core.pose import clamp_pose, local_rotvecs
-from sketchfit.formats.glb import glb_bytes, write_glb
+from sketchfit.render.mannequin import glb_bytes, write_glb
 from sketchfit.render.palette import PART_HEX
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from ..core import skeleton as sk
-from ..render.palette import PART_HEX
-from .atomic import write_atomic
+from ..formats.atomic import write_atomic
+from .palette import PART_HEX
 
 #: the radius of each bone's capsule, by the joint it ends at (metres)
 BONE_RADIUS_M: dict[str, float] = {
