@@ -4,7 +4,8 @@ Serves the app (default database unless ``--db``) on 127.0.0.1, opens Debian's c
 through playwright-python (``executable_path``, headless) and uses real mouse events:
 
 * **hints**: draws ``--sketches`` different seven-stroke sketches (hand-drawn-looking
-  strokes of random database entries), waiting for each stroke's hints before the next.
+  strokes of random database entries, pointer moves at a mouse's ``--hz``), waiting for
+  each stroke's hints before the next.
   The page's own clock times each stroke: ``pointerup`` on the ink canvas to the moment
   the canvas script has redrawn the hint layer (its ``data-hints`` counter changes, set
   after drawing). Once with one user, once with ``--users`` users drawing at the same
@@ -73,6 +74,7 @@ async def open_page(browser, url: str):
                                  timeout=60000)
     await asyncio.sleep(0.5)
     await page.evaluate(WATCH)
+    await page.evaluate(f"document.querySelector('canvas.sf-ink').__mark = 1; window.__page = {S}.page")
     return ctx, page
 
 
@@ -86,20 +88,24 @@ async def user(browser, url: str, drawings: list[list[np.ndarray]], keep: bool =
 
 
 async def draw_all(page, drawings, clear: bool = True) -> list[float]:
-    box = await page.locator("canvas.sf-ink").bounding_box()
     out = []
-    for strokes in drawings:
-        for pts in strokes:
+    for si, strokes in enumerate(drawings):
+        for k, pts in enumerate(strokes):
+            box = await page.locator("canvas.sf-ink").bounding_box()  # where it is now (the page may reflow)
             seen = await page.evaluate("window.__sf.hints.length")
             await page.mouse.move(box["x"] + pts[0][0], box["y"] + pts[0][1])
             await page.mouse.down()
             for q in pts[1:]:
                 await page.mouse.move(box["x"] + q[0], box["y"] + q[1])
+                await asyncio.sleep(PACE_S)
             await page.mouse.up()
             try:
                 await page.wait_for_function(f"window.__sf.hints.length > {seen}", timeout=10000)
             except PlaywrightTimeout:  # no hints for this stroke: counted, not timed
                 out.append(math.nan)
+                LOST.append([si, k] + await page.evaluate(
+                    f"[{S}.lastError || '', {S}.strokes.length, {S}.sent, {S}.applied, "
+                    f"!!document.querySelector('canvas.sf-ink').__mark, window.__page === {S}.page]"))
                 continue
             up, redrawn = await page.evaluate("[window.__sf.up, window.__sf.hints[window.__sf.hints.length - 1]]")
             out.append(redrawn - up)
@@ -113,6 +119,8 @@ async def draw_all(page, drawings, clear: bool = True) -> list[float]:
 
 
 S = "window.sketchfit.canvas"
+LOST: list = []  # (the page's last error, strokes, calls sent, applied) of each stroke whose hints never came
+PACE_S = 1 / 60  # between two pointer moves: a mouse's 60 events a second (set by --hz)
 
 
 async def set_budget(page, budget: float) -> None:
@@ -128,6 +136,7 @@ async def fit_once(page, budget: float) -> dict:
     n0 = await page.evaluate(f"{S}.fitTimes.length")
     await page.evaluate("window.__sf.click = performance.now()")
     await page.click("#sf-fit")
+    await page.wait_for_function("/fitting/.test(document.querySelector('#sf-status').innerText)", timeout=60000)
     await page.wait_for_function("/ms of/.test(document.querySelector('#sf-status').innerText)", timeout=60000)
     click, times = await page.evaluate(f"[window.__sf.click, {S}.fitTimes.slice({n0})]")
     status = await page.inner_text("#sf-status")
@@ -157,7 +166,7 @@ async def drag_wrist(page, steps: int = 20) -> list[float]:
     for k in range(1, steps + 1):
         a = 2 * math.pi * k / steps
         await page.mouse.move(box["x"] + j[0] + 30 * math.sin(a), box["y"] + j[1] - 25 * (1 - math.cos(a)))
-        await asyncio.sleep(0.03)  # a hand's pace: about 30 moves a second
+        await asyncio.sleep(PACE_S)
     await page.mouse.up()
     await page.wait_for_function(f"!{S}.drag", timeout=10000)
     return await page.evaluate(f"{S}.dragTimes.slice({n0})")
@@ -195,7 +204,8 @@ async def run(args, url: str, drawings) -> None:
         load.append(os.getloadavg()[0])
         await ctx.close()
         await browser.close()
-    print(f"mouse-up -> hints redrawn, measured in the page; {len(drawings)} seven-stroke sketches per user; "
+    print(f"mouse-up -> hints redrawn, measured in the page; {len(drawings)} seven-stroke sketches per user, "
+          f"pointer moves at {args.hz:g} Hz; "
           f"load average at the phases' ends {', '.join(f'{v:.2f}' for v in load)}\n")
     print("| users | strokes | no hints within 10 s | median ms | p95 ms | max ms |\n|---|---:|---:|---:|---:|---:|")
     print(row("1", single))
@@ -208,6 +218,8 @@ async def run(args, url: str, drawings) -> None:
     for f in fits:
         print(f"| {f['budget']:.1f} | {f['updates']} | {f['first_ms']:.0f} | {f['max_gap_ms']:.0f} | "
               f"{f['end_ms']:.0f} | {f['refine_ms']:.0f} |")
+    if LOST:
+        print("\nstrokes without hints (sketch, stroke, last error, strokes, calls sent, applied, same canvas, same page):", LOST)
     d = np.array(drags)
     print(f"\nDragging the wrist: {len(d)} pointer moves -> pose redrawn, median {np.median(d):.0f} ms, "
           f"p95 {np.percentile(d, 95):.0f} ms, max {d.max():.0f} ms")
@@ -220,8 +232,12 @@ def main() -> None:
     ap.add_argument("--users", type=int, default=4)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--budgets", type=float, nargs="+", default=[1.0, 3.0])
+    ap.add_argument("--hz", type=float, default=60.0,
+                    help="pointer moves a second while drawing and dragging (a mouse: 60-125; 0: as fast as playwright)")
     ap.add_argument("--chromium", default=shutil.which("chromium") or "/usr/bin/chromium")
     args = ap.parse_args()
+    global PACE_S
+    PACE_S = 1.0 / args.hz if args.hz > 0 else 0.0
     import torch
 
     torch.set_num_threads(1)

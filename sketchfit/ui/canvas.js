@@ -19,7 +19,7 @@
   const state = {
     page, strokes: [], redo: [], current: null, hints: {}, fit: null, fitUpdates: 0, hintsVersion: 0,
     sent: 0, applied: 0, inflight: false, dirty: false, actions: [], redoActions: [], drag: null, errors: 0,
-    fitTimes: [], dragTimes: [],  // performance.now() of each streamed fit update; ms from pointer to pose redrawn
+    fitTimes: [], dragTimes: [], timings: [],  // performance.now() of each streamed fit update; ms from pointer to pose redrawn
   };
   window.sketchfit = window.sketchfit || {};
   window.sketchfit.canvas = state;  // for tests and scripts: strokes, hints, the fitted pose
@@ -114,6 +114,7 @@
 
   function showError(msg) {
     state.errors += 1;
+    state.lastError = msg;
     const label = element.querySelector(".sf-next");
     if (label) label.textContent = msg;
   }
@@ -135,12 +136,15 @@
         const serial = state.sent;
         const payload = { page, serial, strokes: state.strokes.map((s) => ({ points: s.points })) };
         let r = null;
+        const t0 = performance.now();
         try { r = await server.stroke(payload); } catch (e) { r = { error: String(e) }; }
+        const t1 = performance.now();
         if (!state.dirty && r) {
           state.applied = serial;
           if (r.error) showError(r.error);
           else { state.hints = r.hints; state.fit = r.hints.fit_pose || null; drawHints(); }
         }
+        state.timings.push({ call: t1 - t0, draw: performance.now() - t1, server: r && r.ms, wait: t0 - state.upAt });
         if (!state.dirty) break;
       }
     } finally { state.inflight = false; }
@@ -197,7 +201,9 @@
 
   inkCanvas.addEventListener("pointerdown", (ev) => {
     if (ev.button !== 0) return;
-    inkCanvas.setPointerCapture(ev.pointerId);
+    // a busy page handles a pointerdown late, when the pointer may be up already: capturing it
+    // then throws, and the stroke must not be lost for that
+    try { inkCanvas.setPointerCapture(ev.pointerId); } catch (e) { /* not active any more */ }
     const p = toCanvas(ev);
     const j = nearestJoint(p);
     if (j >= 0) {
@@ -219,13 +225,17 @@
     }
     if (!state.current) return;
     const pts = state.current.points;
-    const last = pts[pts.length - 1];
-    if (Math.hypot(p[0] - last[0], p[1] - last[1]) >= 1.0) {
-      pts.push(p);
-      drawInk();
+    // every sample the pointer gave since the last event (a busy page gets them coalesced; a pen has many)
+    const samples = ev.getCoalescedEvents ? ev.getCoalescedEvents().map(toCanvas) : [];
+    let added = false;
+    for (const q of samples.length ? samples : [p]) {
+      const last = pts[pts.length - 1];
+      if (Math.hypot(q[0] - last[0], q[1] - last[1]) >= 1.0) { pts.push(q); added = true; }
     }
+    if (added) drawInk();
   });
   async function finish(ev) {
+    state.upAt = performance.now();
     const d = state.drag;
     if (d) {
       d.ended = true;
@@ -243,6 +253,11 @@
     if (!state.current) return;
     const s = state.current;
     state.current = null;
+    if (ev.type === "pointerup") {  // where the pointer came up: the stroke's last point
+      const end = toCanvas(ev);
+      const last = s.points[s.points.length - 1];
+      if (Math.hypot(end[0] - last[0], end[1] - last[1]) >= 1.0) s.points.push(end);
+    }
     const sel = element.querySelector(".sf-redraw");
     const target = sel && sel.value !== "" ? Number(sel.value) : null;
     if (s.points.length >= 2 && target !== null && target < state.strokes.length) {

@@ -95,8 +95,8 @@ _CSS = """
 .sf-next { font-weight: 600; margin-left: 10px; }
 .sf-howto { margin-top: 4px; font-size: 12px; color: #555; max-width: {size}px; }
 .sf-guide { width: 120px; text-align: center; font-size: 12px; color: #333; }
-.sf-guide-next { animation: sf-pulse 1.2s ease-in-out infinite; }
-@keyframes sf-pulse { 50% { opacity: 0.35; } }
+
+
 """
 
 
@@ -173,8 +173,8 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None) -> gr.Blocks:
                     fit = gr.Button("Fit pose", variant="primary", elem_id="sf-fit")
                     cancel = gr.Button("Cancel", elem_id="sf-cancel")
                 status = gr.Markdown("", elem_id="sf-status")
-                # a rest pose until the first fit (the viewer is ready then, and shows what it will show)
-                view3d = gr.Model3D(rest_view(), label="Fitted pose (drag to orbit)", elem_id="sf-3d", height=360,
+                # empty until the first fit starts (a loaded 3D view redraws all the time: CPU for nothing)
+                view3d = gr.Model3D(None, label="Fitted pose (drag to orbit)", elem_id="sf-3d", height=360,
                                     camera_position=VIEW_CAMERA, clear_color=(0.97, 0.97, 0.98, 1.0))
                 gallery = gr.Gallery(label="Depth alternatives (click to pick)", columns=4, height=190,
                                      elem_id="sf-alts", allow_preview=False)
@@ -256,9 +256,15 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None) -> gr.Blocks:
             if st is None or not st.strokes:
                 yield (st, "**draw at least one stroke first**", gr.HTML(), *keep)
                 return
-            n = 0
+            n, first = 0, not st.files
             for u in L.fit_stream(db, st, m, float(b)):
                 n += 1
+                if first and not u.done:
+                    # the 3D viewer starts up (seconds, in software WebGL) while the fit runs; a model
+                    # sent to it before it is up is dropped, so it gets the rest pose first
+                    first = False
+                    yield (st, f"fitting ({m}, {float(b):.1f} s budget)...", gr.HTML(), rest_view(), *keep[1:])
+                    continue
                 if not u.done:
                     if u.best is None:
                         yield (st, f"fitting ({m}, {float(b):.1f} s budget)... {u.elapsed_s:.1f} s", gr.HTML(), *keep)

@@ -107,6 +107,7 @@ def stroke(db: PoseDatabase, store: PageStore, payload) -> dict:
     "strokes": [{"points": [[x, y], ...]}, ...]}`` -> ``{"serial", "hints": {...}}`` (the
     hint layer of :func:`~sketchfit.ui.handlers.hint_doc`, with the fit when the strokes
     are those it was fitted to), or ``{"serial", "error"}`` (the strokes stay as they were)."""
+    t0 = time.perf_counter()
     p = _payload(payload)
     serial = p.get("serial")
     st = store.get(p.get("page"))
@@ -119,7 +120,7 @@ def stroke(db: PoseDatabase, store: PageStore, payload) -> dict:
             return {"serial": serial, "error": str(e)}
         doc = H.hint_doc(db, st, st.category, presets=pre)
         doc["fit_pose"] = fit_doc(st)
-        return {"serial": serial, "hints": doc}
+        return {"serial": serial, "hints": doc, "ms": round(1e3 * (time.perf_counter() - t0), 1)}
 
 
 def _objective(db: PoseDatabase, st: H.UIState):
@@ -223,6 +224,23 @@ def redo_pose(store: PageStore, payload) -> dict:
     return undo_pose(store, payload, redo=True)
 
 
+#: how much a fitting thread yields to the others (the Unix nice increment)
+FIT_NICENESS = 10
+
+
+def lower_priority(niceness: int = FIT_NICENESS) -> None:
+    """Lower the calling thread's CPU priority (Linux: threads have their own nice value;
+    elsewhere, or where it is refused, nothing happens). A fit runs for its whole budget on
+    a core; the page calls (strokes, drags) of other users must not wait behind it."""
+    import os
+
+    try:
+        tid = threading.get_native_id()
+        os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + niceness))
+    except (AttributeError, OSError):
+        pass
+
+
 @dataclass(frozen=True)
 class FitUpdate:
     """What :func:`fit_stream` yields.
@@ -264,6 +282,7 @@ def fit_stream(db: PoseDatabase, st: H.UIState, method: str | None = None, budge
     out: dict = {}
 
     def run() -> None:
+        lower_priority()  # the hints of everybody else come first
         try:
             out["result"] = Fitter(db, settings).fit(sketch, "sketchfit-ui", watch=watch, hold=hold)
         except Exception as e:  # reported to the page, not raised in a thread nobody joins
