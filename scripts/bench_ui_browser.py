@@ -200,7 +200,10 @@ async def run(args, url: str, drawings) -> None:
         fits = [await fit_once(page, b) for b in args.budgets]
         drags = []
         for _ in range(3):
-            drags += await drag_wrist(page)
+            d = await drag_wrist(page)
+            print("drag:", [round(v) for v in d])
+            drags += d
+            await asyncio.sleep(1.5)  # a user lets go, looks, then drags again
         load.append(os.getloadavg()[0])
         await ctx.close()
         await browser.close()

@@ -14,10 +14,12 @@ the download has none). Written atomically.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import struct
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -112,20 +114,17 @@ def _joint_geometry(j: int) -> dict[str, list[tuple[np.ndarray, np.ndarray, np.n
     return out
 
 
-def glb_bytes(joint_rotations: np.ndarray, floor: bool = False) -> bytes:
-    """The pose as a binary glTF 2.0 (see the module docstring).
+class _Body(NamedTuple):
+    """The pose-independent part of every GLB: the meshes in their joints' frames."""
 
-    Args:
-        joint_rotations: ``(16, 3)`` axis-angle local rotations (row 0: the root's orientation
-            in the camera frame), as :class:`~sketchfit.formats.records.PoseRecord` holds them.
-        floor: add a grid of lines under the lowest point of the body.
-    """
-    from scipy.spatial.transform import Rotation
+    doc: str  # JSON of the meshes, materials, accessors and buffer views
+    blob: bytes  # their binary buffer
+    mesh_of: tuple[int | None, ...]  # each joint node's mesh
 
-    rv = np.asarray(joint_rotations, dtype=np.float64)
-    if rv.shape != (sk.NUM_JOINTS, 3) or not np.isfinite(rv).all():
-        raise ValueError(f"joint rotations must be finite (16, 3) axis-angle, got shape {rv.shape}")
-    quats = Rotation.from_rotvec(rv).as_quat()  # (x, y, z, w), glTF's order
+
+@functools.cache
+def _body() -> _Body:
+    """The mannequin's meshes (built once: they are the same for every pose)."""
     parts = list(sk.PART_NAMES)
     materials = [{"name": p, "pbrMetallicRoughness": {"baseColorFactor": _linear(PART_HEX[k]), "metallicFactor": 0.0,
                                                        "roughnessFactor": 0.6}} for k, p in enumerate(parts)]
@@ -152,18 +151,43 @@ def glb_bytes(joint_rotations: np.ndarray, floor: bool = False) -> bytes:
         idx_a = add(np.concatenate(idx).reshape(-1).astype(np.uint16), 34963, 5123, "SCALAR")
         return {"attributes": {"POSITION": pos_a, "NORMAL": nrm_a}, "indices": idx_a, "material": material}
 
-    nodes = []
+    mesh_of: list[int | None] = []
     for j, name in enumerate(sk.JOINT_NAMES):
         geometry = _joint_geometry(j)
+        if geometry:
+            meshes.append({"name": f"{name}_body", "primitives": [primitive(g, parts.index(part))
+                                                                   for part, g in sorted(geometry.items())]})
+        mesh_of.append(len(meshes) - 1 if geometry else None)
+    doc = {"meshes": meshes, "materials": materials, "accessors": accessors, "bufferViews": views}
+    return _Body(json.dumps(doc), bytes(blob), tuple(mesh_of))
+
+
+def glb_bytes(joint_rotations: np.ndarray, floor: bool = False) -> bytes:
+    """The pose as a binary glTF 2.0 (see the module docstring).
+
+    Args:
+        joint_rotations: ``(16, 3)`` axis-angle local rotations (row 0: the root's orientation
+            in the camera frame), as :class:`~sketchfit.formats.records.PoseRecord` holds them.
+        floor: add a grid of lines under the lowest point of the body.
+    """
+    from scipy.spatial.transform import Rotation
+
+    rv = np.asarray(joint_rotations, dtype=np.float64)
+    if rv.shape != (sk.NUM_JOINTS, 3) or not np.isfinite(rv).all():
+        raise ValueError(f"joint rotations must be finite (16, 3) axis-angle, got shape {rv.shape}")
+    quats = Rotation.from_rotvec(rv).as_quat()  # (x, y, z, w), glTF's order
+    body = _body()
+    doc = json.loads(body.doc)  # a fresh copy of the pose-independent part
+    blob = bytearray(body.blob)
+    nodes = []
+    for j, name in enumerate(sk.JOINT_NAMES):
         node = {"name": name, "translation": [float(v) for v in sk.REST_OFFSETS_M[j]],
                 "rotation": [float(v) for v in quats[j]]}
         children = [c for c, p in enumerate(sk.PARENTS) if p == j]
         if children:
             node["children"] = children
-        if geometry:
-            meshes.append({"name": f"{name}_body", "primitives": [primitive(g, parts.index(part))
-                                                                   for part, g in sorted(geometry.items())]})
-            node["mesh"] = len(meshes) - 1
+        if body.mesh_of[j] is not None:
+            node["mesh"] = body.mesh_of[j]
         nodes.append(node)
     scene_nodes = [0]
     if floor:
@@ -172,17 +196,21 @@ def glb_bytes(joint_rotations: np.ndarray, floor: bool = False) -> bytes:
         for v in np.linspace(-1.0, 1.0, 11):  # 2 m square, 20 cm squares
             lines += [(v, lowest, -1.0), (v, lowest, 1.0), (-1.0, lowest, v), (1.0, lowest, v)]
         pos = np.asarray(lines, dtype=np.float32)
-        materials.append({"name": "floor", "pbrMetallicRoughness": {"baseColorFactor": [0.35, 0.35, 0.38, 1.0],
-                                                                     "metallicFactor": 0.0, "roughnessFactor": 1.0}})
-        meshes.append({"name": "floor", "primitives": [{"attributes": {"POSITION": add(pos, 34962, 5126, "VEC3", True)},
-                                                         "mode": 1, "material": len(materials) - 1}]})
-        nodes.append({"name": "floor", "mesh": len(meshes) - 1})
+        raw = pos.tobytes()
+        doc["bufferViews"].append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(raw), "target": 34962})
+        blob.extend(raw)
+        doc["accessors"].append({"bufferView": len(doc["bufferViews"]) - 1, "componentType": 5126,
+                                 "count": int(pos.shape[0]), "type": "VEC3", "min": pos.min(0).tolist(),
+                                 "max": pos.max(0).tolist()})
+        doc["materials"].append({"name": "floor", "pbrMetallicRoughness": {
+            "baseColorFactor": [0.35, 0.35, 0.38, 1.0], "metallicFactor": 0.0, "roughnessFactor": 1.0}})
+        doc["meshes"].append({"name": "floor", "primitives": [{"attributes": {"POSITION": len(doc["accessors"]) - 1},
+                                                                "mode": 1, "material": len(doc["materials"]) - 1}]})
+        nodes.append({"name": "floor", "mesh": len(doc["meshes"]) - 1})
         scene_nodes.append(len(nodes) - 1)
-    doc = {
-        "asset": {"version": "2.0", "generator": "sketchfit"},
-        "scene": 0, "scenes": [{"name": "pose", "nodes": scene_nodes}], "nodes": nodes, "meshes": meshes,
-        "materials": materials, "accessors": accessors, "bufferViews": views, "buffers": [{"byteLength": len(blob)}],
-    }
+    doc.update({"asset": {"version": "2.0", "generator": "sketchfit"}, "scene": 0,
+                "scenes": [{"name": "pose", "nodes": scene_nodes}], "nodes": nodes,
+                "buffers": [{"byteLength": len(blob)}]})
     js = json.dumps(doc, separators=(",", ":")).encode("utf-8")
     js += b" " * (-len(js) % 4)
     total = 12 + 8 + len(js) + 8 + len(blob)

@@ -176,8 +176,8 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None) -> gr.Blocks:
                 # empty until the first fit starts (a loaded 3D view redraws all the time: CPU for nothing)
                 view3d = gr.Model3D(None, label="Fitted pose (drag to orbit)", elem_id="sf-3d", height=360,
                                     camera_position=VIEW_CAMERA, clear_color=(0.97, 0.97, 0.98, 1.0))
-                gallery = gr.Gallery(label="Depth alternatives (click to pick)", columns=4, height=190,
-                                     elem_id="sf-alts", allow_preview=False)
+                gallery = gr.Gallery(label="Depth alternatives (click to pick)", columns=4, rows=1, height=200,
+                                     object_fit="contain", elem_id="sf-alts", allow_preview=False)
                 with gr.Row():
                     dl_bvh = gr.DownloadButton("BVH", elem_id="sf-dl-bvh", interactive=False)
                     dl_glb = gr.DownloadButton("GLB", elem_id="sf-dl-glb", interactive=False)
