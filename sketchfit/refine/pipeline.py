@@ -178,13 +178,14 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
             stages = tuple(dataclasses.replace(st, placement=False) if isinstance(st, Polish) else st for st in stages)
     start = Seeds.of(seeds)
     fitness = Fitness(objective, cfg.evidence_weight, cfg.direction_share)
-    if watch is not None:
-        watch.start()
-        watch.describe = lambda p, pl: (objective.pixels(p[None], pl)[0].numpy(), float(objective(p[None], pl)[0]))
-        fitness = Watched(fitness, watch)
     with torch.no_grad():
         start_score = float(objective(seeds[:1])[0])
         best = start_score if cfg.evidence_weight == 0 else float(fitness(seeds[:1])[0])
+    if watch is not None:  # the start pose is the first best; a stop asked for already ends the first stage
+        watch.start()
+        watch.describe = lambda p, pl: (objective.pixels(p[None], pl)[0].numpy(), float(objective(p[None], pl)[0]))
+        watch.seen(seeds[:1], None, torch.tensor([best], dtype=seeds.dtype))
+        fitness = Watched(fitness, watch)
     free = free_mask(objective, seeds[0], cfg.freeze_threshold)
     if hold is not None:
         free = free & ~held_mask

@@ -58,11 +58,14 @@ class FitWatch:
         every_s: the least time between two calls of ``on_best``.
         describe: ``(pose, placement) -> (joints_canvas, score)``, set by ``refine`` from its
             objective: what ``on_best`` is told besides the pose.
+        pause: called before every scoring (in the refining thread); it may wait, to let
+            more urgent work run first (the app: other users' strokes). None: no pause.
     """
 
     on_best: Callable[[Progress], None] | None = None
     every_s: float = 0.15
     describe: Callable | None = None
+    pause: Callable[[], None] | None = None
     _stop: threading.Event = field(default_factory=threading.Event, repr=False)
     best: Progress | None = field(default=None, repr=False)
     _t0: float = field(default_factory=time.perf_counter, repr=False)
@@ -125,6 +128,8 @@ class Watched:
     watch: FitWatch
 
     def __call__(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:
+        if self.watch.pause is not None:
+            self.watch.pause()
         if self.watch.stopped:
             raise Stopped()
         f = self.fitness(x, placement)

@@ -22,6 +22,7 @@ held in later fits. Each drag is one undo step.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import queue
@@ -47,6 +48,41 @@ from . import handlers as H
 from .presets import UIPresets, default_presets
 
 _PAGE_ID = re.compile(r"^[A-Za-z0-9_-]{8,64}$")
+
+
+class Foreground:
+    """The page calls running now (strokes, drags): fits pause while there are any.
+
+    Fits run in threads of the same process; a Python-heavy fit thread would otherwise
+    share the interpreter with every other user's stroke and slow their hints several
+    times over. So a fit waits, before each batch it scores, until no page call runs, at
+    most ``max_wait_s`` at a time (a steady stream of strokes cannot stall a fit for good;
+    its budget keeps running meanwhile).
+    """
+
+    def __init__(self, max_wait_s: float = 0.25):
+        self.max_wait_s = max_wait_s
+        self._n = 0
+        self._cv = threading.Condition()
+
+    @contextlib.contextmanager
+    def call(self):
+        with self._cv:
+            self._n += 1
+        try:
+            yield
+        finally:
+            with self._cv:
+                self._n -= 1
+                self._cv.notify_all()
+
+    def wait_idle(self) -> None:
+        with self._cv:
+            self._cv.wait_for(lambda: self._n == 0, timeout=self.max_wait_s)
+
+
+#: the one of this process (the page calls of every app in it count)
+FOREGROUND = Foreground()
 
 
 class PageStore:
@@ -111,7 +147,7 @@ def stroke(db: PoseDatabase, store: PageStore, payload) -> dict:
     p = _payload(payload)
     serial = p.get("serial")
     st = store.get(p.get("page"))
-    with st.lock:
+    with FOREGROUND.call(), st.lock:
         pre = st.presets
         try:
             strokes = H.parse_strokes(p.get("strokes"), pre.canvas_px)
@@ -155,7 +191,7 @@ def drag(db: PoseDatabase, store: PageStore, payload) -> dict:
     figure (pelvis, chest, hips) moves its placement."""
     p = _payload(payload)
     st = store.get(p.get("page"))
-    with st.lock:
+    with FOREGROUND.call(), st.lock:
         if st.result is None or st.result.pose.euler_xzy_rad is None:
             return {"error": "fit a pose first"}
         try:
@@ -224,23 +260,6 @@ def redo_pose(store: PageStore, payload) -> dict:
     return undo_pose(store, payload, redo=True)
 
 
-#: how much a fitting thread yields to the others (the Unix nice increment)
-FIT_NICENESS = 10
-
-
-def lower_priority(niceness: int = FIT_NICENESS) -> None:
-    """Lower the calling thread's CPU priority (Linux: threads have their own nice value;
-    elsewhere, or where it is refused, nothing happens). A fit runs for its whole budget on
-    a core; the page calls (strokes, drags) of other users must not wait behind it."""
-    import os
-
-    try:
-        tid = threading.get_native_id()
-        os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + niceness))
-    except (AttributeError, OSError):
-        pass
-
-
 @dataclass(frozen=True)
 class FitUpdate:
     """What :func:`fit_stream` yields.
@@ -259,7 +278,7 @@ class FitUpdate:
 
 
 def fit_stream(db: PoseDatabase, st: H.UIState, method: str | None = None, budget_s: float | None = 1.0,
-               every_s: float = 0.15, out_dir: str | None = None) -> Iterator[FitUpdate]:
+               every_s: float = 0.12, out_dir: str | None = None) -> Iterator[FitUpdate]:
     """Fit the page's sketch, yielding the best pose so far at least every ``every_s`` seconds
     and the result at the end (see the module docstring). The result becomes the page's
     (with its downloads) only if the strokes are still those it was fitted to."""
@@ -275,14 +294,13 @@ def fit_stream(db: PoseDatabase, st: H.UIState, method: str | None = None, budge
             hold = Hold(torch.from_numpy(np.asarray(st.result.pose.euler_xzy_rad, dtype=np.float64)),
                         held_rows(st.locked), st.placement)
         locked = set(st.locked)
-        watch = FitWatch(on_best=None, every_s=every_s * 0.8)
+        watch = FitWatch(on_best=None, every_s=every_s * 0.8, pause=FOREGROUND.wait_idle)
         st.watch = watch
     news: queue.Queue = queue.Queue()
     watch.on_best = news.put
     out: dict = {}
 
     def run() -> None:
-        lower_priority()  # the hints of everybody else come first
         try:
             out["result"] = Fitter(db, settings).fit(sketch, "sketchfit-ui", watch=watch, hold=hold)
         except Exception as e:  # reported to the page, not raised in a thread nobody joins
@@ -292,7 +310,9 @@ def fit_stream(db: PoseDatabase, st: H.UIState, method: str | None = None, budge
 
     worker = threading.Thread(target=run, name="sketchfit-fit", daemon=True)
     worker.start()
-    best = None
+    best = _retrieved(db, st)  # the best hint, on the canvas at once: the fit starts from there
+    if best is not None:
+        yield FitUpdate(False, time.perf_counter() - t0, best)
     while True:
         try:
             item = news.get(timeout=every_s)
@@ -320,6 +340,19 @@ def fit_stream(db: PoseDatabase, st: H.UIState, method: str | None = None, budge
         st.locked = locked
         st.files = H.write_downloads(sketch, r, H.downloads_folder(st, out_dir))
     yield FitUpdate(True, time.perf_counter() - t0, best, result=r)
+
+
+def _retrieved(db: PoseDatabase, st: H.UIState) -> Progress | None:
+    """The page's top retrieved pose as a :class:`Progress` (what the fit starts from)."""
+    from ..database.poses import entry_poses
+    from ..retrieval import placed_joints
+
+    with st.lock:
+        top = st.tops[-1][:1] if st.tops and st.tops[-1] else []
+    if not top:
+        return None
+    return Progress(entry_poses(db, [top[0].entry])[0], None, math.nan, 0.0, 0,
+                    placed_joints(db, top)[0].numpy(), float(top[0].score))
 
 
 def cancel(st: H.UIState | None) -> bool:

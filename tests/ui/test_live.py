@@ -24,6 +24,9 @@ PAGE, OTHER = "page-aaaaaaaa", "page-bbbbbbbb"
 
 @pytest.fixture(scope="module")
 def db(small_db):
+    from sketchfit.refine import warm_up
+
+    warm_up()  # as the app does at its start: torch's one-time import is not a fit's to pay
     return small_db
 
 
@@ -94,7 +97,7 @@ def test_cancel_stops_the_fit_and_keeps_its_best_pose(db):
         last = u
     assert time.perf_counter() - t_cancel[0] < 1.0  # it stopped, long before its 30 s budget
     r = last.result
-    assert r is not None and r.stopped and r.to_json()["stopped"] is True
+    assert r is not None and r.stopped and r.to_json()["stopped"] is True, last.error
     assert r.score >= r.start_score - 1e-9 and st.result is r and "bvh" in st.files
     assert not L.cancel(st)  # nothing runs now
 
@@ -174,3 +177,27 @@ def test_drag_rows_follow_the_skeleton():
     project = lambda x: x.new_zeros(x.shape[0], 16, 2) + x[:, :, :2].sum(1, keepdim=True)  # noqa: E731
     out = drag_joint(project, torch.zeros(16, 3, dtype=torch.float64), w, [1e6, 1e6])
     assert torch.isfinite(out).all()
+
+
+def test_fits_wait_while_a_page_call_runs():
+    fg = L.Foreground(max_wait_s=0.3)
+    t = time.perf_counter()
+    fg.wait_idle()
+    assert time.perf_counter() - t < 0.05  # nobody drawing: no wait
+    done = []
+
+    def call():
+        with fg.call():
+            time.sleep(0.15)
+        done.append(time.perf_counter())
+
+    th = threading.Thread(target=call)
+    th.start()
+    time.sleep(0.02)
+    fg.wait_idle()  # returns when the call ends, not before
+    assert done and time.perf_counter() - done[0] < 0.05
+    th.join()
+    with fg.call():
+        t = time.perf_counter()
+        fg.wait_idle()  # a call that never ends stalls a fit at most max_wait_s
+        assert 0.25 < time.perf_counter() - t < 0.6
