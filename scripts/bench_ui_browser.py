@@ -48,8 +48,10 @@ ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-net
 WATCH = """() => {
   const root = document.querySelector('.sf-root');
   const ink = document.querySelector('canvas.sf-ink');
-  window.__sf = { up: 0, hints: [] };
+  window.__sf = { up: 0, hints: [], events: {} };
   ink.addEventListener('pointerup', () => { window.__sf.up = performance.now(); }, true);
+  for (const t of ['pointerdown', 'pointermove', 'pointerup', 'pointercancel', 'lostpointercapture'])
+    ink.addEventListener(t, () => { window.__sf.events[t] = (window.__sf.events[t] || 0) + 1; }, true);
   new MutationObserver(() => window.__sf.hints.push(performance.now()))
     .observe(root, { attributes: true, attributeFilter: ['data-hints'] });
 }"""
@@ -78,9 +80,10 @@ async def open_page(browser, url: str):
     return ctx, page
 
 
-async def user(browser, url: str, drawings: list[list[np.ndarray]], keep: bool = False):
+async def user(browser, url: str, drawings: list[list[np.ndarray]], keep: bool = False, label: str = ""):
     ctx, page = await open_page(browser, url)
     out = await draw_all(page, drawings)
+    CALLS.setdefault(label, []).extend(await page.evaluate(f"{S}.timings"))
     if keep:
         return out, ctx, page
     await ctx.close()
@@ -105,7 +108,8 @@ async def draw_all(page, drawings, clear: bool = True) -> list[float]:
                 out.append(math.nan)
                 LOST.append([si, k] + await page.evaluate(
                     f"[{S}.lastError || '', {S}.strokes.length, {S}.sent, {S}.applied, "
-                    f"!!document.querySelector('canvas.sf-ink').__mark, window.__page === {S}.page]"))
+                    f"!!document.querySelector('canvas.sf-ink').__mark, window.__page === {S}.page, "
+                    f"JSON.stringify(window.__sf.events), {S}.current ? {S}.current.points.length : -1]"))
                 continue
             up, redrawn = await page.evaluate("[window.__sf.up, window.__sf.hints[window.__sf.hints.length - 1]]")
             out.append(redrawn - up)
@@ -119,6 +123,7 @@ async def draw_all(page, drawings, clear: bool = True) -> list[float]:
 
 
 S = "window.sketchfit.canvas"
+CALLS: dict[str, list] = {}  # per run: the page's timings of its stroke calls (round trip, server, redraw)
 LOST: list = []  # (the page's last error, strokes, calls sent, applied) of each stroke whose hints never came
 PACE_S = 1 / 60  # between two pointer moves: a mouse's 60 events a second (set by --hz)
 
@@ -185,15 +190,15 @@ async def run(args, url: str, drawings) -> None:
     async with async_playwright() as p:
         browser = await p.chromium.launch(executable_path=args.chromium, args=ARGS)
         load = [os.getloadavg()[0]]
-        single, ctx, page = await user(browser, url, drawings, keep=True)
-        many = await asyncio.gather(*(user(browser, url, drawings) for _ in range(args.users)))
+        single, ctx, page = await user(browser, url, drawings, keep=True, label="1")
+        many = await asyncio.gather(*(user(browser, url, drawings, label="many") for _ in range(args.users)))
         load.append(os.getloadavg()[0])
         # one user fits over and over while the others draw
         await draw_all(page, drawings[:1], clear=False)
         stop = asyncio.Event()
         busy = asyncio.create_task(fitter(page, stop, 3.0))
         await asyncio.sleep(1.0)
-        others = await asyncio.gather(*(user(browser, url, drawings) for _ in range(args.users - 1)))
+        others = await asyncio.gather(*(user(browser, url, drawings, label="fit") for _ in range(args.users - 1)))
         stop.set()
         fits_done = await busy
         load.append(os.getloadavg()[0])
@@ -214,6 +219,15 @@ async def run(args, url: str, drawings) -> None:
     print(row("1", single))
     print(row(f"{args.users} at once (all strokes)", [v for m in many for v in m]))
     print(row(f"{args.users - 1} drawing while 1 fits ({fits_done} fits of 3 s)", [v for m in others for v in m]))
+    print("\nWhere a stroke's time goes (the page's clock: the direct call's round trip, the server's own time in it, "
+          "the redraw), median / p95 ms\n")
+    print("| run | calls | round trip | server | redraw |\n|---|---:|---:|---:|---:|")
+    for label, name in (("1", "1 user"), ("many", f"{args.users} at once"), ("fit", "while 1 fits")):
+        t = CALLS.get(label, [])
+        if t:
+            cols = [np.array([x[k] for x in t if x.get(k) is not None], dtype=float) for k in ("call", "server", "draw")]
+            print(f"| {name} | {len(t)} | " + " | ".join(f"{np.median(c):.0f} / {np.percentile(c, 95):.0f}" for c in cols)
+                  + " |")
     print("\nFit pose, click -> streamed poses on the canvas (page clock; default presets: the counts may end a fit"
           " before its budget)\n")
     print("| budget s | updates | first update ms | longest gap ms | last update ms | refinement ms (server) |\n"

@@ -223,6 +223,13 @@
       pump();
       return;
     }
+    if (!state.current && (ev.buttons & 1)) {
+      // pressed, but no pointerdown reached the canvas (pressed outside and moved in, or a press
+      // the page took while it was still busy): the stroke starts here
+      try { inkCanvas.setPointerCapture(ev.pointerId); } catch (e) { /* not active any more */ }
+      state.current = { part: null, colour: state.strokes.length, points: [p] };
+      return;
+    }
     if (!state.current) return;
     const pts = state.current.points;
     // every sample the pointer gave since the last event (a busy page gets them coalesced; a pen has many)

@@ -172,6 +172,12 @@ def parse_strokes(payload, canvas_px: float | None = None) -> list[np.ndarray]:
     return out
 
 
+def _session(db: PoseDatabase, category: str, free: bool, presets: UIPresets) -> RetrievalSession:
+    return RetrievalSession(db, category=None if category == "any" else category, top_k=presets.top_k,
+                            canvas_px=float(presets.canvas_px), order="free" if free else "fixed",
+                            index="auto")  # LSH if built
+
+
 def update_strokes(db: PoseDatabase, state: UIState | None, strokes: list[np.ndarray], category: str = "any",
                    free: bool = False, presets: UIPresets | None = None) -> UIState:
     """Bring ``state`` to ``strokes`` (see the module docstring); returns the (new) state."""
@@ -182,12 +188,13 @@ def update_strokes(db: PoseDatabase, state: UIState | None, strokes: list[np.nda
         state = UIState(category=cat, free=free, presets=presets)
     if state.category != cat or state.free != free or state.session is None or state.presets != presets:
         state.reset(cat, free, presets)
-        state.session = RetrievalSession(db, category=None if cat == "any" else cat, top_k=presets.top_k,
-                                         canvas_px=float(presets.canvas_px), order="free" if free else "fixed",
-                                         index="auto")  # LSH if built
+        state.session = _session(db, cat, free, presets)
     keep, before = 0, len(state.strokes)
     while keep < min(len(state.strokes), len(strokes)) and _same(state.strokes[keep], strokes[keep]):
         keep += 1
+    if keep == 0 and state.strokes:  # cleared (or the first stroke redrawn): a fresh session, no re-scoring
+        state.session = _session(db, cat, free, presets)
+        state.strokes, state.tops = [], []
     while len(state.strokes) > keep:  # undone, or changed from stroke `keep` on: back to there
         state.session.undo()
         state.strokes.pop()
