@@ -122,16 +122,18 @@ def _load_db(path: str | None):
     return load_database(path) if path else default_database()
 
 
-def _die_with_parent() -> None:
+def _die_with_parent(signal_on_death: bool = True) -> None:
     """End this worker when the process that started it goes (even by SIGKILL): the kernel's
-    parent-death signal where there is one (Linux), and a thread watching the parent's pid."""
+    parent-death signal where there is one (Linux; it comes when the *thread* that started the
+    worker ends: ``signal_on_death=False`` for workers started from short-lived threads), and a
+    thread watching the parent's pid."""
     import signal
     import sys
     import threading
     import time
 
     parent = os.getppid()
-    if sys.platform.startswith("linux"):
+    if signal_on_death and sys.platform.startswith("linux"):
         try:
             import ctypes
 

@@ -82,6 +82,11 @@ class FitWatch:
         return self._stop.is_set()
 
     @property
+    def stop_event(self) -> threading.Event:
+        """The event :meth:`stop` sets (to pass a stop on, e.g. to another process)."""
+        return self._stop
+
+    @property
     def evaluations(self) -> int:
         """Poses scored since :meth:`start`."""
         return self._evals

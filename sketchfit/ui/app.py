@@ -16,13 +16,13 @@ from .presets import UIPresets, default_presets, load_presets
 
 
 def launch(db: PoseDatabase, host: str = "127.0.0.1", port: int | None = None, block: bool = True,
-           presets: UIPresets | None = None):
+           presets: UIPresets | None = None, fit_procs: int = 2):
     import sys
 
     # threads hand the interpreter over every 1 ms instead of 5: a page call waiting behind a
     # running fit (or another user's call) waits less at each of its Python steps
     sys.setswitchinterval(0.001)
-    demo = build_app(db, presets or default_presets())
+    demo = build_app(db, presets or default_presets(), fit_procs)
     demo.launch(server_name=host, server_port=port, share=False, ssr_mode=False, max_file_size="2mb",
                 prevent_thread_lock=not block, show_error=True, quiet=not block)
     return demo

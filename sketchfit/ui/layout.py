@@ -124,13 +124,41 @@ def rest_view() -> str:
     return str(write_glb(folder / "rest.glb", np.zeros((sk.NUM_JOINTS, 3)), floor=True))
 
 
-def build_app(db: PoseDatabase, presets: UIPresets | None = None) -> gr.Blocks:
-    """The page (see the module docstring); every control's choices and defaults come from ``presets``."""
+def fit_processes(db: PoseDatabase, size: int):
+    """Fitting processes for the database's file (started in the background now), or None: the
+    database has no file (built in memory) or ``size`` is 0; fits then run in threads."""
+    import threading
+
+    from .fitproc import FitProcesses
+
+    path = db.info.get("path")
+    if size <= 0 or not path or not Path(path).is_file():
+        return None
+    procs = FitProcesses(str(path), size)
+    threading.Thread(target=lambda: _quietly(procs.start), daemon=True, name="sketchfit-fit-start").start()
+    return procs
+
+
+def _quietly(fn) -> None:
+    try:
+        fn()
+    except SketchfitError:
+        pass  # the first fit starts one itself, and says what went wrong
+
+
+def build_app(db: PoseDatabase, presets: UIPresets | None = None, fit_procs: int = 2) -> gr.Blocks:
+    """The page (see the module docstring); every control's choices and defaults come from ``presets``.
+
+    Args:
+        fit_procs: fitting processes (:mod:`sketchfit.ui.fitproc`: a fit then never slows
+            another user's hints); 0, or a database without a file: fits run in threads.
+    """
     from ..refine import warm_up
 
     warm_up()  # the first fit's gradient step would pay torch's one-time import inside its budget
     pre = presets or default_presets()
     store = L.PageStore(pre)
+    procs = fit_processes(db, fit_procs)
     categories = ["any", *db.categories]
     html, css = page_html(pre.canvas_px)
 
@@ -257,7 +285,7 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None) -> gr.Blocks:
                 yield (st, "**draw at least one stroke first**", gr.HTML(), *keep)
                 return
             n, first = 0, not st.files
-            for u in L.fit_stream(db, st, m, float(b)):
+            for u in L.fit_stream(db, st, m, float(b), procs=procs):
                 n += 1
                 if first and not u.done:
                     # the 3D viewer starts up (seconds, in software WebGL) while the fit runs; a model

@@ -41,6 +41,7 @@ from ..database.table import PoseDatabase
 from ..errors import SketchfitError
 from ..fitting.fitter import Fitter, objective_for, pose_record
 from ..formats.records import FitResult
+from ..formats.sketchfile import dumps_sketch
 from ..refine.drag import drag_joint, held_rows, moves_figure
 from ..refine.pipeline import Hold
 from ..refine.watch import FitWatch, Progress
@@ -278,10 +279,15 @@ class FitUpdate:
 
 
 def fit_stream(db: PoseDatabase, st: H.UIState, method: str | None = None, budget_s: float | None = 1.0,
-               every_s: float = 0.12, out_dir: str | None = None) -> Iterator[FitUpdate]:
+               every_s: float = 0.12, out_dir: str | None = None, procs=None) -> Iterator[FitUpdate]:
     """Fit the page's sketch, yielding the best pose so far at least every ``every_s`` seconds
     and the result at the end (see the module docstring). The result becomes the page's
-    (with its downloads) only if the strokes are still those it was fitted to."""
+    (with its downloads) only if the strokes are still those it was fitted to.
+
+    Args:
+        procs: :class:`~sketchfit.ui.fitproc.FitProcesses` to fit in (a process of its own, at
+            a low priority: the app's way), or None: a thread of this process.
+    """
     t0 = time.perf_counter()
     with st.lock:
         sketch = H.current_sketch(st)
@@ -302,7 +308,11 @@ def fit_stream(db: PoseDatabase, st: H.UIState, method: str | None = None, budge
 
     def run() -> None:
         try:
-            out["result"] = Fitter(db, settings).fit(sketch, "sketchfit-ui", watch=watch, hold=hold)
+            if procs is not None:
+                out["result"] = procs.fit(dumps_sketch(sketch), settings, hold, news.put, watch.stop_event,
+                                          watch.every_s)
+            else:
+                out["result"] = Fitter(db, settings).fit(sketch, "sketchfit-ui", watch=watch, hold=hold)
         except Exception as e:  # reported to the page, not raised in a thread nobody joins
             out["error"] = e if isinstance(e, SketchfitError) else SketchfitError(f"the fit failed: {e}")
         finally:

@@ -201,3 +201,35 @@ def test_fits_wait_while_a_page_call_runs():
         t = time.perf_counter()
         fg.wait_idle()  # a call that never ends stalls a fit at most max_wait_s
         assert 0.25 < time.perf_counter() - t < 0.6
+
+
+def test_a_fit_in_its_own_process_streams_stops_and_matches_the_thread(db, tmp_path):
+    """The app's way: a spawned fitting process (its own interpreter, the database from its
+    file, a lower priority). The same sketch and settings give the same pose as in a thread."""
+    from sketchfit.database import save_database
+    from sketchfit.ui.fitproc import FitProcesses
+
+    path = tmp_path / "db.npz"
+    save_database(db, path)
+    procs = FitProcesses(str(path), size=1)
+    try:
+        store = L.PageStore(H.default_presets().replace(refine=RefineConfig(pso=PSO(particles=8, iterations=12),
+                                                                            polish=Polish(steps=20))))
+        L.stroke(db, store, {"page": PAGE, "serial": 1, "strokes": _strokes(db, 18, (4.0, 9.0))})
+        st = store.get(PAGE)
+        there = list(L.fit_stream(db, st, "pso+grad", None, every_s=0.02, procs=procs))
+        here = list(L.fit_stream(db, st, "pso+grad", None, every_s=0.02))
+        assert there[-1].result is not None, there[-1].error
+        assert np.array_equal(there[-1].result.pose.euler_xzy_rad, here[-1].result.pose.euler_xzy_rad)
+        assert any(u.best is not None and u.best.joints_canvas is not None for u in there[:-1])
+        # a long fit there stops when asked, with its best pose
+        long = L.PageStore(H.default_presets().replace(refine=RefineConfig(pso=PSO(iterations=100_000))))
+        L.stroke(db, long, {"page": OTHER, "serial": 1, "strokes": _strokes(db, 18)})
+        lst = long.get(OTHER)
+        threading.Timer(0.8, lambda: L.cancel(lst)).start()
+        t = time.perf_counter()
+        *_, last = L.fit_stream(db, lst, "pso", 20.0, procs=procs)
+        assert last.result is not None and last.result.stopped and time.perf_counter() - t < 2.0
+        assert len(procs._procs) == 1 and procs._procs[0].alive()  # the same process did both fits
+    finally:
+        procs.close()

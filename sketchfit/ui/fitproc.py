@@ -1,0 +1,199 @@
+"""Fitting in a process of its own, at a low CPU priority: :class:`FitProcess`.
+
+A fit keeps a core busy for its whole budget, and in the server's process it shares the
+Python interpreter with every user's strokes. In a process of its own (spawned: its own
+interpreter, the database loaded from its file once) at a lower priority (``nice``), the
+operating system runs the strokes first whenever both want a core, and no interpreter lock
+is shared: one user's fit does not hold up anybody's hints. The fit is the same
+:class:`~sketchfit.fitting.fitter.Fitter` run; it streams its best pose so far back and
+stops when asked (a :class:`~sketchfit.refine.watch.FitWatch` on the other side). The
+process dies with the server.
+
+Messages (pickled between our own two processes only): ``("fit", sketch file JSON,
+FitSettings, Hold | None, every_s)`` and ``("stop",)`` in; ``("progress", fields)``,
+``("done", FitResult)``, ``("error", text)`` and ``("ready", error | None)`` out.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import threading
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+from ..errors import SketchfitError
+from ..formats.records import FitResult
+from ..refine.watch import Progress
+
+#: the nice increment of the fitting process
+NICENESS = 10
+
+
+def _serve(control, results, db_path: str, niceness: int) -> None:
+    """The fitting process: load the database, then fit what comes, one sketch at a time."""
+    import signal
+
+    from ..fitting.batch import _die_with_parent, _load_db
+    from ..fitting.fitter import Fitter
+    from ..formats.jsonio import parse_json
+    from ..formats.sketchfile import parse_sketch
+    from ..refine import FitWatch, warm_up
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the server's
+    # the parent's pid watched, not the kernel's parent-death signal: that one comes when the
+    # *thread* that started this process ends (a fit's thread), not the server
+    _die_with_parent(signal_on_death=False)
+    try:
+        os.nice(niceness)
+    except (AttributeError, OSError):
+        pass
+    torch.set_num_threads(1)
+    try:
+        db = _load_db(db_path)
+        warm_up()
+    except Exception as e:  # noqa: BLE001 - told to the server as one line
+        results.send(("ready", f"{type(e).__name__}: {e}"))
+        return
+    results.send(("ready", None))
+    while True:
+        try:
+            msg = control.recv()
+        except (EOFError, OSError):
+            return
+        if msg[0] != "fit":
+            continue
+        _, text, settings, hold, every_s = msg
+        out: dict = {}
+
+        def report(p: Progress) -> None:
+            results.send(("progress", (p.pose.numpy(), None if p.placement is None else p.placement.numpy(),
+                                       p.fitness, p.elapsed_s, p.evaluations, p.joints_canvas, p.score)))
+
+        watch = FitWatch(on_best=report, every_s=every_s)
+
+        def run() -> None:
+            try:
+                sketch = parse_sketch(parse_json(text, "sketch"), "sketch")
+                out["result"] = Fitter(db, settings).fit(sketch, "sketchfit-ui", watch=watch, hold=hold)
+            except Exception as e:  # noqa: BLE001 - told to the server
+                out["error"] = str(e) if isinstance(e, SketchfitError) else f"the fit failed: {type(e).__name__}: {e}"
+
+        worker = threading.Thread(target=run, daemon=True)
+        worker.start()
+        while worker.is_alive():
+            if control.poll(0.02):
+                try:
+                    if control.recv()[0] == "stop":
+                        watch.stop()
+                except (EOFError, OSError):
+                    return
+        results.send(("done", out["result"]) if "result" in out else ("error", out.get("error", "the fit failed")))
+
+
+class FitProcess:
+    """One fitting process for a database file (see the module docstring); one fit at a time."""
+
+    def __init__(self, db_path: str, niceness: int = NICENESS, start_timeout_s: float = 120.0):
+        ctx = mp.get_context("spawn")
+        control_in, self._control = ctx.Pipe(duplex=False)  # (receiving end, sending end)
+        self._results, results_out = ctx.Pipe(duplex=False)
+        self.proc = ctx.Process(target=_serve, args=(control_in, results_out, db_path, niceness), daemon=True,
+                                name="sketchfit-fit")
+        self.busy = False
+        self.proc.start()
+        if not self._results.poll(start_timeout_s):
+            self.close()
+            raise SketchfitError("the fitting process did not start")
+        _, err = self._results.recv()
+        if err is not None:
+            self.close()
+            raise SketchfitError(f"the fitting process could not load the database: {err}")
+
+    def alive(self) -> bool:
+        return self.proc.is_alive()
+
+    def fit(self, sketch_text: str, settings, hold, on_best: Callable[[Progress], None], stop: threading.Event,
+            every_s: float) -> FitResult:
+        """Fit one sketch (its file's JSON) there; ``on_best`` gets the best pose so far (in this
+        thread); setting ``stop`` stops it (it returns the best pose so far)."""
+        self._control.send(("fit", sketch_text, settings, hold, every_s))
+        asked = False
+        while True:
+            if stop.is_set() and not asked:
+                self._control.send(("stop",))
+                asked = True
+            if not self._results.poll(0.02):
+                if not self.proc.is_alive():
+                    raise SketchfitError("the fitting process ended unexpectedly")
+                continue
+            kind, value = self._results.recv()
+            if kind == "progress":
+                pose, pl, fitness, elapsed, evals, canvas, score = value
+                on_best(Progress(torch.from_numpy(pose), None if pl is None else torch.from_numpy(pl), fitness,
+                                 elapsed, evals, None if canvas is None else np.asarray(canvas), score))
+            elif kind == "done":
+                return value
+            elif kind == "error":
+                raise SketchfitError(value)
+
+    def close(self) -> None:
+        if self.proc.is_alive():
+            self.proc.kill()
+        self.proc.join(timeout=5)
+
+
+class FitProcesses:
+    """Up to ``size`` fitting processes for one database file, started when first needed (or
+    by :meth:`start`) and replaced when one died; a fit takes a free one or waits for one."""
+
+    def __init__(self, db_path: str, size: int = 2, niceness: int = NICENESS):
+        self.db_path, self.size, self.niceness = db_path, size, niceness
+        self._procs: list[FitProcess] = []
+        self._cv = threading.Condition()
+
+    def _take(self) -> FitProcess:
+        with self._cv:
+            while True:
+                self._procs = [p for p in self._procs if p.alive() or p.busy]
+                for p in self._procs:
+                    if not p.busy:
+                        p.busy = True
+                        return p
+                if len(self._procs) < self.size:
+                    break
+                self._cv.wait()
+        p = FitProcess(self.db_path, self.niceness)  # (seconds: outside the lock)
+        with self._cv:
+            p.busy = True
+            self._procs.append(p)
+        return p
+
+    def fit(self, *args, **kwargs) -> FitResult:
+        p = self._take()
+        try:
+            return p.fit(*args, **kwargs)
+        finally:
+            with self._cv:
+                p.busy = False
+                if not p.alive():
+                    self._procs.remove(p)
+                self._cv.notify()
+
+    def start(self) -> None:
+        """Start one process now (the first fit would otherwise wait for its start)."""
+        with self._cv:
+            if self._procs:
+                return
+        p = FitProcess(self.db_path, self.niceness)
+        with self._cv:
+            self._procs.append(p)
+            self._cv.notify()
+
+    def close(self) -> None:
+        with self._cv:
+            for p in self._procs:
+                p.close()
+            self._procs = []
