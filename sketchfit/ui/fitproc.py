@@ -16,8 +16,10 @@ FitSettings, Hold | None, every_s)`` and ``("stop",)`` in; ``("progress", fields
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
+import sys
 import threading
 from collections.abc import Callable
 
@@ -93,6 +95,26 @@ def _serve(control, results, db_path: str, niceness: int) -> None:
         results.send(("done", out["result"]) if "result" in out else ("error", out.get("error", "the fit failed")))
 
 
+_START_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def _main_hidden():
+    """A spawned process re-imports the starting script (``__main__``) unless told otherwise; the
+    fitting process needs nothing from it, and a script without a ``__name__ == "__main__"``
+    guard would run again there (a second server). So the script is hidden while it starts."""
+    main = sys.modules.get("__main__")
+    with _START_LOCK:
+        saved = {k: getattr(main, k) for k in ("__file__", "__spec__") if main is not None and hasattr(main, k)}
+        try:
+            for k in saved:
+                setattr(main, k, None) if k == "__spec__" else delattr(main, k)
+            yield
+        finally:
+            for k, v in saved.items():
+                setattr(main, k, v)
+
+
 class FitProcess:
     """One fitting process for a database file (see the module docstring); one fit at a time."""
 
@@ -103,7 +125,8 @@ class FitProcess:
         self.proc = ctx.Process(target=_serve, args=(control_in, results_out, db_path, niceness), daemon=True,
                                 name="sketchfit-fit")
         self.busy = False
-        self.proc.start()
+        with _main_hidden():
+            self.proc.start()
         if not self._results.poll(start_timeout_s):
             self.close()
             raise SketchfitError("the fitting process did not start")
