@@ -116,13 +116,14 @@ _WORKER_DB = None
 _WORKER_ERROR: str | None = None
 
 
-def _load_db(path: str | None):
+def load_db(path: str | None):
+    """The database of a file, or the default one (None)."""
     from ..database.store import default_database, load_database
 
     return load_database(path) if path else default_database()
 
 
-def _die_with_parent(signal_on_death: bool = True) -> None:
+def die_with_parent(signal_on_death: bool = True) -> None:
     """End this worker when the process that started it goes (even by SIGKILL): the kernel's
     parent-death signal where there is one (Linux; it comes when the *thread* that started the
     worker ends: ``signal_on_death=False`` for workers started from short-lived threads), and a
@@ -158,10 +159,10 @@ def _worker_init(db_path: str | None) -> None:
 
     global _WORKER_DB, _WORKER_ERROR
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _die_with_parent()
+    die_with_parent()
     torch.set_num_threads(1)
     try:
-        _WORKER_DB = _load_db(db_path)
+        _WORKER_DB = load_db(db_path)
     except (SketchfitError, OSError, ValueError) as e:
         _WORKER_ERROR = str(e)
     except Exception as e:  # noqa: BLE001 - reported in the parent as one line
@@ -284,7 +285,7 @@ def run_fit(cfg: FitConfig, progress: Callable[[int, int], None] | None = None,
     if todo:
         try:
             if cfg.jobs == 1 or len(todo) == 1:
-                db = _load_db(cfg.database)
+                db = load_db(cfg.database)
                 for f in todo:
                     record(*_fit_file(str(f), cfg, str(out), db))
             else:

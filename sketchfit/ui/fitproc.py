@@ -38,7 +38,7 @@ def _serve(control, results, db_path: str, niceness: int) -> None:
     """The fitting process: load the database, then fit what comes, one sketch at a time."""
     import signal
 
-    from ..fitting.batch import _die_with_parent, _load_db
+    from ..fitting.batch import die_with_parent, load_db
     from ..fitting.fitter import Fitter
     from ..formats.jsonio import parse_json
     from ..formats.sketchfile import parse_sketch
@@ -47,14 +47,14 @@ def _serve(control, results, db_path: str, niceness: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the server's
     # the parent's pid watched, not the kernel's parent-death signal: that one comes when the
     # *thread* that started this process ends (a fit's thread), not the server
-    _die_with_parent(signal_on_death=False)
+    die_with_parent(signal_on_death=False)
     try:
         os.nice(niceness)
     except (AttributeError, OSError):
         pass
     torch.set_num_threads(1)
     try:
-        db = _load_db(db_path)
+        db = load_db(db_path)
         warm_up()
     except Exception as e:  # noqa: BLE001 - told to the server as one line
         results.send(("ready", f"{type(e).__name__}: {e}"))
