@@ -19,7 +19,7 @@
   const state = {
     page, strokes: [], redo: [], current: null, hints: {}, fit: null, fitUpdates: 0, hintsVersion: 0,
     sent: 0, applied: 0, inflight: false, dirty: false, actions: [], redoActions: [], drag: null, errors: 0,
-    fitTimes: [], dragTimes: [], timings: [],  // performance.now() of each streamed fit update; ms from pointer to pose redrawn
+    fitTimes: [], dragTimes: [], timings: [], accepted: [],  // accepted: the strokes the server last took  // performance.now() of each streamed fit update; ms from pointer to pose redrawn
   };
   window.sketchfit = window.sketchfit || {};
   window.sketchfit.canvas = state;  // for tests and scripts: strokes, hints, the fitted pose
@@ -134,15 +134,26 @@
       while (true) {
         state.dirty = false;
         const serial = state.sent;
-        const payload = { page, serial, strokes: state.strokes.map((s) => ({ points: s.points })) };
+        const sending = state.strokes.slice();
+        const payload = { page, serial, strokes: sending.map((s) => ({ points: s.points })) };
         let r = null;
         const t0 = performance.now();
         try { r = await server.stroke(payload); } catch (e) { r = { error: String(e) }; }
         const t1 = performance.now();
         if (!state.dirty && r) {
           state.applied = serial;
-          if (r.error) showError(r.error);
-          else { state.hints = r.hints; state.fit = r.hints.fit_pose || null; drawHints(); }
+          if (r.error && !r.hints) {  // refused (a stroke over the input budget): back to what the server has
+            state.strokes = state.accepted.slice();
+            state.redo = [];
+            state.actions = state.strokes.map(() => "stroke");
+            state.redoActions = [];
+            root.dataset.strokes = String(state.strokes.length);
+            drawInk();
+            showError(r.error + " (not kept)");
+          } else if (r.hints) {
+            state.accepted = sending;
+            state.hints = r.hints; state.fit = r.hints.fit_pose || null; drawHints();
+          }
         }
         state.timings.push({ call: t1 - t0, draw: performance.now() - t1, server: r && r.ms, wait: t0 - state.upAt });
         if (!state.dirty) break;

@@ -306,6 +306,17 @@ def test_draw_seven_strokes_fit_and_download_in_a_real_browser(db, browser, app_
     _wait_hints(page, v)
     assert _strokes(page) == 0 and page.evaluate(_LAYER, "canvas.sf-ink")[0] == 0
     assert page.evaluate(f"{S}.hints.next") == 0
+    # a scribble over the input budget (longer than 10 canvases) is refused, said, and not kept:
+    # page and server stay in step, and the next stroke is taken
+    errors = page.evaluate(f"{S}.errors")
+    _draw(page, np.array([[20.0 + 680 * (k % 2), 100.0 + 8 * k] for k in range(13)]))
+    page.wait_for_function(f"{S}.errors > {errors} && !{S}.inflight", timeout=20000)
+    assert _strokes(page) == 0 and "long" in page.inner_text(".sf-next")
+    assert page.evaluate(_LAYER, "canvas.sf-ink")[0] == 0
+    v = _version(page)
+    _draw(page, parts[0])
+    _wait_hints(page, v)
+    assert _strokes(page) == 1 and "Next: shoulder (left)" in page.inner_text(".sf-next")
     ctx.close()
 
 
