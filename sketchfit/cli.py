@@ -89,7 +89,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
     over = {}
     if args.sketches:
         over["sketches"] = tuple(args.sketches)
-    for key in ("out", "database", "method", "seed", "jobs", "time_budget_s"):
+    for key in ("out", "database", "method", "seed", "jobs", "time_budget_s", "scheduler"):
         v = getattr(args, key)
         if v is not None:
             over[key] = v
@@ -199,6 +199,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=("none", "pso", "grad", "pso+grad"))
     p.add_argument("--seed", type=int)
     p.add_argument("--jobs", type=int, help="worker processes")
+    p.add_argument("--scheduler", help="fit on Dask: local:N (a local cluster of N workers) or a scheduler's address "
+                                       "(tcp://host:8786); needs the dask extra")
     p.add_argument("--time-budget-s", dest="time_budget_s", type=float, help="refinement seconds per sketch")
     p.add_argument("--particles", type=int, help="particles of the swarm (refine.pso.particles)")
     p.add_argument("--iterations", type=int, help="iterations of the swarm (refine.pso.iterations)")

@@ -50,12 +50,16 @@ class FitConfig(FitSettings):
         database: a database file (None: the default database, built on first use).
         out: output folder.
         jobs: worker processes.
+        scheduler: a Dask scheduler to fit on instead (``local:N`` for a local cluster of N
+            workers, or an address such as ``tcp://host:8786``; :mod:`sketchfit.fitting.dask_fit`),
+            or None.
     """
 
     sketches: tuple[str, ...] = ()
     database: str | None = None
     out: str = "fit_out"
     jobs: int = 1
+    scheduler: str | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -284,7 +288,11 @@ def run_fit(cfg: FitConfig, progress: Callable[[int, int], None] | None = None,
     interrupted = False
     if todo:
         try:
-            if cfg.jobs == 1 or len(todo) == 1:
+            if cfg.scheduler:
+                from .dask_fit import fit_on_dask
+
+                fit_on_dask(todo, cfg, out, record)
+            elif cfg.jobs == 1 or len(todo) == 1:
                 db = load_db(cfg.database)
                 for f in todo:
                     record(*_fit_file(str(f), cfg, str(out), db))

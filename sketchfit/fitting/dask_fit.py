@@ -1,0 +1,160 @@
+"""Batch fitting on a Dask cluster: ``sketchfit fit ... --scheduler ADDRESS | local:N``.
+
+One task per sketch. Every worker loads the database once, from a path every worker can
+read (a worker plugin: :class:`DatabasePlugin`); the client reads the sketch files and
+sends the sketches, so the workers need only the database. Results stream back as tasks
+finish, and the client writes each one's outputs atomically, as a local run does
+(:func:`~sketchfit.fitting.batch.write_outputs`). So resume, per-sketch failures, the summary
+and the exit codes are those of :func:`~sketchfit.fitting.batch.run_fit`. A worker that dies
+during a task has the task run again elsewhere (Dask's own rescheduling, plus one retry).
+On Ctrl-C the client cancels what is left; nothing is half-written, because only the client
+writes.
+
+``local:N`` starts a ``LocalCluster`` of N single-threaded worker processes on this machine;
+any other value is the address of a running ``dask.distributed`` scheduler
+(``tcp://host:8786``). Needs the ``dask`` extra (``pip install -e ".[dask]"``).
+"""
+
+from __future__ import annotations
+
+import uuid
+from pathlib import Path
+
+from ..errors import SketchfitError
+
+#: the database a worker process loaded (set by :class:`DatabasePlugin` in that process)
+_WORKER_DB = None
+_WORKER_DB_PATH: str | None = None
+
+
+def _distributed():
+    try:
+        import distributed
+    except ImportError:
+        raise SketchfitError("--scheduler needs Dask: pip install -e \".[dask]\" (or pip install "
+                             "\"dask[distributed]\")") from None
+    return distributed
+
+
+def database_path(path: str | None) -> str:
+    """The database file every worker loads: the given one, or the default database's file
+    (built here first if it is not there yet)."""
+    if path:
+        return str(Path(path).resolve())
+    from ..database.store import default_database, default_database_path
+
+    if not default_database_path().is_file():
+        default_database()
+    return str(default_database_path())
+
+
+try:  # the plugin's base class, where Dask is installed (it is optional)
+    from distributed import WorkerPlugin as _PluginBase
+except ImportError:  # pragma: no cover - without the extra, --scheduler says how to install it
+    _PluginBase = object
+
+
+class DatabasePlugin(_PluginBase):
+    """A Dask worker plugin: load the database from ``path`` once per worker process, with one
+    torch thread (the worker's tasks run one at a time)."""
+
+    name = "sketchfit-database"
+
+    def __init__(self, path: str):
+        self.path = path
+
+    def setup(self, worker=None) -> None:
+        global _WORKER_DB, _WORKER_DB_PATH
+        import torch
+
+        from .batch import load_db
+
+        torch.set_num_threads(1)
+        if _WORKER_DB is None or _WORKER_DB_PATH != self.path:
+            _WORKER_DB, _WORKER_DB_PATH = load_db(self.path), self.path
+
+    def teardown(self, worker=None) -> None:
+        global _WORKER_DB, _WORKER_DB_PATH
+        _WORKER_DB, _WORKER_DB_PATH = None, None
+
+
+def fit_task(name: str, sketch, settings, db_path: str):
+    """One sketch on a worker: ``("ok", result)`` or ``("error", reason)`` (a bad sketch is
+    the sketch's failure, not the run's)."""
+    global _WORKER_DB, _WORKER_DB_PATH
+    from .fitter import Fitter
+
+    try:
+        if _WORKER_DB is None or _WORKER_DB_PATH != db_path:  # a worker that joined without the plugin
+            DatabasePlugin(db_path).setup()
+        return "ok", Fitter(_WORKER_DB, settings).fit(sketch, name)
+    except (SketchfitError, ValueError, OSError) as e:
+        return "error", str(e)
+    except Exception as e:  # noqa: BLE001 - one bad sketch must not stop a batch
+        return "error", f"{type(e).__name__}: {e}"
+
+
+def connect(scheduler: str):
+    """A client for ``scheduler`` (``local:N`` or an address) and the local cluster it started (or None)."""
+    distributed = _distributed()
+    if scheduler.startswith("local:"):
+        try:
+            n = int(scheduler.split(":", 1)[1])
+        except ValueError:
+            n = 0
+        if n < 1:
+            raise SketchfitError(f"--scheduler local:N needs a whole number of workers >= 1, got {scheduler!r}")
+        cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                           dashboard_address=None, host="127.0.0.1")
+        return distributed.Client(cluster), cluster
+    try:
+        return distributed.Client(scheduler, timeout="20s"), None
+    except OSError as e:
+        raise SketchfitError(f"cannot reach the Dask scheduler at {scheduler}: {e}") from None
+
+
+def fit_on_dask(todo: list[Path], cfg, out: Path, record) -> None:
+    """Fit ``todo`` on ``cfg.scheduler``'s workers; the client writes each result as it comes
+    and records it (see the module docstring)."""
+    from ..formats.sketchfile import load_sketch
+    from .batch import write_outputs
+
+    distributed = _distributed()
+    db_path = database_path(cfg.database)
+    client, cluster = connect(cfg.scheduler)
+    futures = {}
+    run = uuid.uuid4().hex[:12]
+    try:
+        client.register_plugin(DatabasePlugin(db_path), name=DatabasePlugin.name)
+        for f in todo:
+            try:
+                sketch = load_sketch(f)
+            except (SketchfitError, ValueError, OSError) as e:
+                record(str(f), str(e))
+                continue
+            fut = client.submit(fit_task, str(f), sketch, cfg.settings, db_path, key=f"sketchfit-fit-{run}-{len(futures)}",
+                                pure=False, retries=1)
+            futures[fut] = (f, sketch)
+        for fut in distributed.as_completed(list(futures)):
+            f, sketch = futures[fut]
+            try:
+                status, value = fut.result()
+            except Exception as e:  # noqa: BLE001 - a task that failed on every try: the sketch's failure
+                record(str(f), f"{type(e).__name__}: {e}")
+                continue
+            if status == "ok":
+                try:
+                    write_outputs(sketch, value, out, f.stem)
+                except OSError as e:
+                    record(str(f), str(e))
+                    continue
+                record(str(f), None)
+            else:
+                record(str(f), value)
+    except BaseException:
+        client.cancel(list(futures), force=True)
+        raise
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()

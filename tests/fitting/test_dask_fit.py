@@ -1,0 +1,117 @@
+"""Batch fitting on a Dask ``LocalCluster`` of 2 workers (issue 15, item 1): the same result
+files as a serial run, resume, a worker killed during a task. Skipped with the reason
+without the ``dask`` extra (``.ci/run`` installs it)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sketchfit.cli import main
+from sketchfit.database.build import build_database
+from sketchfit.database.config import DatabaseConfig, LSHConfig, ViewConfig
+from sketchfit.database.selection import SelectionConfig
+from sketchfit.database.store import save_database
+from sketchfit.fitting.synth import synthesize
+from sketchfit.mocap.deepmimic import default_clip_paths
+
+pytest.importorskip("distributed", reason="the dask extra (pip install -e '.[dask]') runs these")
+
+SMALL = DatabaseConfig(selection=SelectionConfig(threshold_m2=0.006), views=ViewConfig(yaws=6, pitches=(0.0,)),
+                       lsh=LSHConfig(enabled=False))
+COUNTS = ["--method", "pso+grad", "--particles", "6", "--iterations", "4", "--quiet"]  # no budget: deterministic
+
+
+@pytest.fixture(scope="module")
+def db_file(tmp_path_factory):
+    return str(save_database(build_database(SMALL), tmp_path_factory.mktemp("db") / "small.npz"))
+
+
+@pytest.fixture(scope="module")
+def sketches(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sketches")
+    synthesize(default_clip_paths()[:2], out, count=8, seed=7)
+    return sorted(out.glob("*.json"))
+
+
+def rows(out: Path) -> list[dict]:
+    with open(out / "summary.csv", newline="", encoding="utf-8") as fh:
+        return list(csv.DictReader(fh))
+
+
+def poses(out: Path) -> dict[str, np.ndarray]:
+    return {p.name: np.asarray(json.loads(p.read_text())["pose"]["euler_xzy_rad"]) for p in out.glob("*.result.json")}
+
+
+def test_a_dask_fit_gives_the_serial_fits_results_and_resumes(db_file, sketches, tmp_path):
+    assert len(sketches) == 8
+    files = [str(s) for s in sketches]
+    assert main(["fit", *files, "--database", db_file, "--out", str(tmp_path / "serial"), *COUNTS]) == 0
+    assert main(["fit", *files, "--database", db_file, "--out", str(tmp_path / "dask"), "--scheduler", "local:2",
+                 *COUNTS]) == 0
+    serial, dask = poses(tmp_path / "serial"), poses(tmp_path / "dask")
+    assert sorted(serial) == sorted(dask) and len(dask) == 8
+    for name in serial:
+        assert np.abs(serial[name] - dask[name]).max() < 1e-6, name
+    for ext in (".bvh", ".glb", ".png"):
+        assert len(list((tmp_path / "dask").glob(f"*{ext}"))) == 8
+    key = lambda r: (r["file"], r["status"], r["score"])  # noqa: E731 (timings differ)
+    assert sorted(map(key, rows(tmp_path / "serial"))) == sorted(map(key, rows(tmp_path / "dask")))
+    # resume: half the results gone; a second Dask run fits only those and ends with the same summary
+    for p in sorted((tmp_path / "dask").glob("*.result.json"))[:4]:
+        p.unlink()
+    assert main(["fit", *files, "--database", db_file, "--out", str(tmp_path / "dask"), "--scheduler", "local:2",
+                 *COUNTS]) == 0
+    assert sorted(map(key, rows(tmp_path / "dask"))) == sorted(map(key, rows(tmp_path / "serial")))
+
+
+def test_a_worker_killed_during_a_task_does_not_lose_the_sketch(db_file, sketches, tmp_path):
+    """One worker process is killed while the tasks run: the scheduler runs its task again on the other."""
+    import distributed
+
+    from sketchfit.fitting import dask_fit
+
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                       host="127.0.0.1")
+    killed = []
+    real = dask_fit.connect
+
+    def connect(scheduler):
+        client = distributed.Client(cluster)
+
+        def kill_one():  # as soon as a task runs, kill the process of a worker that has one
+            while not killed:
+                busy = [w for w, tasks in client.processing().items() if tasks]
+                if busy:
+                    pid = client.run(os.getpid, workers=[busy[0]])[busy[0]]
+                    os.kill(pid, 9)
+                    killed.append(pid)
+                time.sleep(0.05)
+
+        threading.Thread(target=kill_one, daemon=True).start()
+        return client, None
+
+    dask_fit.connect = connect
+    try:
+        out = tmp_path / "out"
+        slow = ["--method", "pso", "--particles", "30", "--iterations", "60", "--quiet"]
+        assert main(["fit", *map(str, sketches), "--database", db_file, "--out", str(out), "--scheduler", "local:2",
+                     *slow]) == 0
+    finally:
+        dask_fit.connect = real
+        cluster.close()
+    assert killed, "no worker was killed"
+    assert [r["status"] for r in rows(out)] == ["ok"] * 8 and len(list(out.glob("*.result.json"))) == 8
+
+
+def test_a_bad_scheduler_is_one_clear_line(db_file, sketches, tmp_path, capsys):
+    rc = main(["fit", str(sketches[0]), "--database", db_file, "--out", str(tmp_path / "o"), "--scheduler", "local:x",
+               "--quiet"])
+    assert rc != 0 and "local:N" in capsys.readouterr().err
