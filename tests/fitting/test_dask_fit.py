@@ -15,30 +15,23 @@ import numpy as np
 import pytest
 
 from sketchfit.cli import main
-from sketchfit.database.build import build_database
-from sketchfit.database.config import DatabaseConfig, LSHConfig, ViewConfig
-from sketchfit.database.selection import SelectionConfig
 from sketchfit.database.store import save_database
 from sketchfit.fitting.synth import synthesize
 from sketchfit.mocap.deepmimic import default_clip_paths
 
 pytest.importorskip("distributed", reason="the dask extra (pip install -e '.[dask]') runs these")
 
-SMALL = DatabaseConfig(selection=SelectionConfig(threshold_m2=0.006), views=ViewConfig(yaws=6, pitches=(0.0,)),
-                       lsh=LSHConfig(enabled=False))
 COUNTS = ["--method", "pso+grad", "--particles", "6", "--iterations", "4", "--quiet"]  # no budget: deterministic
 
 
 @pytest.fixture(scope="module")
-def db_file(tmp_path_factory):
-    return str(save_database(build_database(SMALL), tmp_path_factory.mktemp("db") / "small.npz"))
+def db_file(small_db, tmp_path_factory):
+    return str(save_database(small_db, tmp_path_factory.mktemp("db") / "small.npz"))
 
 
 @pytest.fixture(scope="module")
 def sketches(tmp_path_factory):
-    out = tmp_path_factory.mktemp("sketches")
-    synthesize(default_clip_paths()[:2], out, count=8, seed=7)
-    return sorted(out.glob("*.json"))
+    return sorted(synthesize(default_clip_paths()[:2], tmp_path_factory.mktemp("sketches"), count=8, seed=7))
 
 
 def rows(out: Path) -> list[dict]:
