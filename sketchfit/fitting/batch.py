@@ -188,10 +188,14 @@ def _fit_file(path: str, cfg: FitConfig, out: str, db=None) -> tuple[str, str | 
         result = Fitter(db, cfg.settings).fit(sketch, str(p))
         write_outputs(sketch, result, Path(out), p.stem)
         return path, None
-    except (SketchfitError, ValueError, OSError) as e:
-        return path, str(e)
     except Exception as e:  # noqa: BLE001 - one bad sketch must not stop a batch
-        return path, f"{type(e).__name__}: {e}"
+        return path, failure_reason(e)
+
+
+def failure_reason(e: Exception) -> str:
+    """A sketch's failure as the summary says it: our errors (and bad values, files) by their
+    message, anything else with its type."""
+    return str(e) if isinstance(e, (SketchfitError, ValueError, OSError)) else f"{type(e).__name__}: {e}"
 
 
 def _done(out: Path, stem: str) -> tuple[FitResult | None, str | None]:

@@ -81,17 +81,15 @@ class DatabasePlugin(_PluginBase):
 def fit_task(name: str, sketch, settings, db_path: str):
     """One sketch on a worker: ``("ok", result)`` or ``("error", reason)`` (a bad sketch is
     the sketch's failure, not the run's)."""
-    global _WORKER_DB, _WORKER_DB_PATH
+    from .batch import failure_reason
     from .fitter import Fitter
 
     try:
         if _WORKER_DB is None or _WORKER_DB_PATH != db_path:  # a worker that joined without the plugin
             DatabasePlugin(db_path).setup()
         return "ok", Fitter(_WORKER_DB, settings).fit(sketch, name)
-    except (SketchfitError, ValueError, OSError) as e:
-        return "error", str(e)
     except Exception as e:  # noqa: BLE001 - one bad sketch must not stop a batch
-        return "error", f"{type(e).__name__}: {e}"
+        return "error", failure_reason(e)
 
 
 def connect(scheduler: str):

@@ -106,9 +106,7 @@ def drag_joint(project: Callable[[torch.Tensor], torch.Tensor], pose: torch.Tens
     q0 = x0[idx].clone()
 
     def place(q: torch.Tensor) -> torch.Tensor:
-        x = x0.clone()
-        x[idx] = q
-        return project(x[None])[0, joint]
+        return project(_put(x0, idx, q)[None])[0, joint]
 
     q, damping = q0.clone(), 1e-3
     for _ in range(iterations):

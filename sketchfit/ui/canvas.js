@@ -23,7 +23,6 @@
   };
   window.sketchfit = window.sketchfit || {};
   window.sketchfit.canvas = state;  // for tests and scripts: strokes, hints, the fitted pose
-  root.dataset.page = page;
 
   function toCanvas(ev) {
     const r = inkCanvas.getBoundingClientRect();
@@ -155,7 +154,7 @@
             state.hints = r.hints; state.fit = r.hints.fit_pose || null; drawHints();
           }
         }
-        state.timings.push({ call: t1 - t0, draw: performance.now() - t1, server: r && r.ms, wait: t0 - state.upAt });
+        state.timings.push({ call: t1 - t0, draw: performance.now() - t1, server: r && r.ms });
         if (!state.dirty) break;
       }
     } finally { state.inflight = false; }
@@ -190,7 +189,6 @@
         if (r && r.error) showError(r.error);
         state.dragTimes.push(performance.now() - step[3]);
         d.steps += 1;
-        root.dataset.drags = String(Number(root.dataset.drags || 0) + 1);
       }
     } finally {
       d.inflight = false;
@@ -253,7 +251,6 @@
     if (added) drawInk();
   });
   async function finish(ev) {
-    state.upAt = performance.now();
     const d = state.drag;
     if (d) {
       d.ended = true;
@@ -262,7 +259,6 @@
         const r = await server.lock({ page, joint: d.joint });
         if (r && r.fit) setFit(r.fit);
         if (r && r.error) showError(r.error);
-        root.dataset.locks = String(Number(root.dataset.locks || 0) + 1);
         return;
       }
       if (!d.inflight && !d.pending) finishDrag(d);
@@ -304,7 +300,6 @@
     if (r && r.fit) setFit(r.fit);
     if (r && r.error) showError(r.error);
     trigger("posed", { page });
-    root.dataset.poseUndo = String(Number(root.dataset.poseUndo || 0) + 1);
   }
 
   function undo() {
@@ -388,7 +383,6 @@
     state.fitSerial = f.serial;
     state.fitUpdates += 1;
     state.fitTimes.push(performance.now());
-    root.dataset.fits = String(state.fitUpdates);
     if (f.lines) setFit(f);
   });
   try { state.hints = props.hint_data ? JSON.parse(props.hint_data) : {}; } catch (e) { state.hints = {}; }

@@ -23,7 +23,6 @@ import sys
 import threading
 from collections.abc import Callable
 
-import numpy as np
 import torch
 
 from ..errors import SketchfitError
@@ -70,11 +69,7 @@ def _serve(control, results, db_path: str, niceness: int) -> None:
         _, text, settings, hold, every_s = msg
         out: dict = {}
 
-        def report(p: Progress) -> None:
-            results.send(("progress", (p.pose.numpy(), None if p.placement is None else p.placement.numpy(),
-                                       p.fitness, p.elapsed_s, p.evaluations, p.joints_canvas, p.score)))
-
-        watch = FitWatch(on_best=report, every_s=every_s)
+        watch = FitWatch(on_best=lambda p: results.send(("progress", p)), every_s=every_s)
 
         def run() -> None:
             try:
@@ -154,9 +149,7 @@ class FitProcess:
                 continue
             kind, value = self._results.recv()
             if kind == "progress":
-                pose, pl, fitness, elapsed, evals, canvas, score = value
-                on_best(Progress(torch.from_numpy(pose), None if pl is None else torch.from_numpy(pl), fitness,
-                                 elapsed, evals, None if canvas is None else np.asarray(canvas), score))
+                on_best(value)
             elif kind == "done":
                 return value
             elif kind == "error":

@@ -52,6 +52,11 @@ class UIState:
         presets: the app's presets (canvas size, hints per stroke, fitting settings).
         download_dir: the temporary folder of ``files`` this state made (removed when the
             next downloads replace it and by :func:`release`), or None.
+        lock: held by every call that reads or changes the state (page calls run in threads).
+        version: counts the stroke lists; a fit of an older one is not kept.
+        locked: the locked joints; objective: the fit's objective (its canvas frame, for drags),
+            built on the first drag; undo_poses, redo_poses: the shown results drags and
+            picks replaced; watch: the running fit's watcher (Cancel stops it), or None.
     """
 
     category: str = "any"
@@ -68,7 +73,6 @@ class UIState:
     lock: threading.RLock = field(default_factory=threading.RLock, repr=False)
     version: int = 0
     locked: set[int] = field(default_factory=set)
-    placement: torch.Tensor | None = None
     objective: object | None = field(default=None, repr=False)
     undo_poses: list[FitResult] = field(default_factory=list, repr=False)
     redo_poses: list[FitResult] = field(default_factory=list, repr=False)
@@ -85,7 +89,7 @@ class UIState:
         """Forget the fit and everything that hangs on it (the strokes changed)."""
         self.fit = self.result = None
         self.files = {}
-        self.locked, self.placement, self.objective = set(), None, None
+        self.locked, self.objective = set(), None
         self.undo_poses, self.redo_poses = [], []
 
 
@@ -209,7 +213,7 @@ def update_strokes(db: PoseDatabase, state: UIState | None, strokes: list[np.nda
     return state
 
 
-def _lines(joints: np.ndarray, decimals: int = 1) -> list[list[list[float]]]:
+def part_lines(joints: np.ndarray, decimals: int = 1) -> list[list[list[float]]]:
     """The seven parts' polylines through ``joints (16, 2)``, rounded (0 decimals: whole pixels as ints)."""
     out = []
     for _, chain in sk.PARTS:
@@ -258,7 +262,7 @@ def hint_doc(db: PoseDatabase, state: UIState | None, category: str = "any", fit
         s = np.array([c.score for c in top])
         span = max(float(s[0] - s[-1]), 1e-9)
         for c, j, v in zip(top, placed_joints(db, top).numpy(), s):
-            out["poses"].append({"w": round(float(0.25 + 0.75 * (v - s[-1]) / span), 3), "lines": _lines(j, 0)})
+            out["poses"].append({"w": round(float(0.25 + 0.75 * (v - s[-1]) / span), 3), "lines": part_lines(j, 0)})
     out["parts"] = [sk.PART_NAMES.index(p) for p in state.session.parts]
     nxt = state.session.next_part()
     out["next"] = sk.PART_NAMES.index(nxt) if nxt and not state.free else -1
@@ -271,7 +275,7 @@ def hint_doc(db: PoseDatabase, state: UIState | None, category: str = "any", fit
         out["message"] = f"Next: {nxt.replace('_l', ' (left)').replace('_r', ' (right)')}  ({n}/7, hints in " \
                          f"{state.last_ms:.0f} ms)"
     if fit is not None:
-        out["fit"] = _lines(np.asarray(fit))
+        out["fit"] = part_lines(np.asarray(fit))
     return out
 
 
@@ -301,7 +305,7 @@ def fit_pose(db: PoseDatabase, state: UIState | None, method: str | None = None,
     settings = pre.fit_settings(method or pre.method, budget_s, alternatives)
     sketch = current_sketch(state)
     state.fit = state.result = Fitter(db, settings).fit(sketch, "sketchfit-ui")
-    state.objective = state.placement = None
+    state.objective = None
     state.undo_poses, state.redo_poses = [], []
     state.files = write_downloads(sketch, state.result, downloads_folder(state, out_dir))
     return state
@@ -321,19 +325,12 @@ def choose_alternative(state: UIState, index: int, out_dir: str | None = None) -
     else:
         a = fit.alternatives[index - 1]
         state.result = dataclasses.replace(fit, pose=a.pose, score=a.score, chosen_alternative=index)
-    state.placement = None if state.objective is None else _placement(state)
     if before is not None and before is not state.result:  # one undo step, as a drag is
         state.undo_poses.append(before)
         state.redo_poses.clear()
     folder = downloads_folder(state, out_dir)
     state.files = write_downloads(current_sketch(state), state.result, folder)
     return state
-
-
-def _placement(state: UIState):
-    from .live import placement_of
-
-    return placement_of(state.objective, state.result)
 
 
 def write_downloads(sketch: Sketch, result: FitResult, folder: Path) -> dict[str, str]:

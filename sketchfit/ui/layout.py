@@ -298,7 +298,7 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None, fit_procs: int
                         yield (st, f"fitting ({m}, {float(b):.1f} s budget)... {u.elapsed_s:.1f} s", gr.HTML(), *keep)
                         continue
                     doc = {"serial": f"{id(st)}-{n}", "running": True, "score": round(u.best.score, 4),
-                           "lines": H._lines(u.best.joints_canvas)}
+                           "lines": H.part_lines(u.best.joints_canvas)}
                     yield (st, f"fitting ({m})... {u.elapsed_s:.1f} s of {float(b):.1f}: score {u.best.score:.3f}",
                            gr.HTML(fit_data=json.dumps(doc)), *keep)
                 elif u.error:

@@ -135,7 +135,7 @@ def fit_doc(st: H.UIState) -> dict | None:
     if r is None:
         return None
     j = np.asarray(r.pose.joints_canvas)
-    return {"lines": H._lines(j), "joints": np.round(j, 2).tolist(), "locked": sorted(st.locked),
+    return {"lines": H.part_lines(j), "joints": np.round(j, 2).tolist(), "locked": sorted(st.locked),
             "score": round(float(r.score), 4), "undo": len(st.undo_poses), "redo": len(st.redo_poses)}
 
 
@@ -161,14 +161,12 @@ def stroke(db: PoseDatabase, store: PageStore, payload) -> dict:
 
 
 def _objective(db: PoseDatabase, st: H.UIState):
-    """The fitted pose's objective (its canvas frame) and placement, found once per fit."""
+    """The fitted pose's objective (its canvas frame), built once per fit, and the placement of
+    the pose shown (derived from it: :func:`placement_of`)."""
     if st.objective is None:
-        r = st.fit
-        strokes = dict(st.session.drawn_strokes())
         size = st.presets.canvas_px
-        obj = objective_for(db, strokes, r.candidates[0], canvas=(size, size))
-        st.objective, st.placement = obj, placement_of(obj, r)
-    return st.objective, st.placement
+        st.objective = objective_for(db, dict(st.session.drawn_strokes()), st.fit.candidates[0], canvas=(size, size))
+    return st.objective, placement_of(st.objective, st.result)
 
 
 def placement_of(objective, result: FitResult) -> torch.Tensor:
@@ -214,7 +212,6 @@ def drag(db: PoseDatabase, store: PageStore, payload) -> dict:
                 at = obj.pixels(pose[None], placement)[0, joint]
                 placement = placement.clone()
                 placement[1:] += target - at
-                st.placement = placement
             else:
                 pose = drag_joint(lambda x: obj.pixels(x, placement), pose, joint, target, st.locked)
         except SketchfitError as e:
@@ -253,7 +250,6 @@ def undo_pose(store: PageStore, payload, redo: bool = False) -> dict:
             return {"error": "nothing to " + ("redo" if redo else "undo"), "fit": fit_doc(st)}
         dst.append(st.result)
         st.result = src.pop()
-        st.placement = None if st.objective is None else placement_of(st.objective, st.result)
         return {"fit": fit_doc(st)}
 
 
@@ -296,9 +292,9 @@ def fit_stream(db: PoseDatabase, st: H.UIState, method: str | None = None, budge
         version = st.version
         hold = None
         if st.locked and st.result is not None and st.result.pose.euler_xzy_rad is not None:
-            _objective(db, st)
+            _, placement = _objective(db, st)
             hold = Hold(torch.from_numpy(np.asarray(st.result.pose.euler_xzy_rad, dtype=np.float64)),
-                        held_rows(st.locked), st.placement)
+                        held_rows(st.locked), placement)
         locked = set(st.locked)
         watch = FitWatch(on_best=None, every_s=every_s * 0.8, pause=FOREGROUND.wait_idle)
         st.watch = watch
@@ -345,7 +341,7 @@ def fit_stream(db: PoseDatabase, st: H.UIState, method: str | None = None, budge
             yield FitUpdate(True, time.perf_counter() - t0, best, error="the strokes changed while fitting: fit again")
             return
         st.fit = st.result = r
-        st.objective = st.placement = None
+        st.objective = None
         st.undo_poses, st.redo_poses = [], []
         st.locked = locked
         st.files = H.write_downloads(sketch, r, H.downloads_folder(st, out_dir))
