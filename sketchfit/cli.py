@@ -69,7 +69,21 @@ def cmd_build_db(args: argparse.Namespace) -> int:
 
     cfg = load_database_config(args.config) if args.config else DatabaseConfig()
     out = Path(args.out) if args.out else default_database_path()
-    db = build_database(cfg, progress=None if args.quiet else progress_bar())
+    out.parent.mkdir(parents=True, exist_ok=True)
+    progress = None if args.quiet else progress_bar()
+    if args.scheduler:
+        from .cluster import connect
+        from .database.dask_build import dask_map
+
+        client, cluster = connect(args.scheduler)
+        try:
+            db = build_database(cfg, progress=progress, map_tasks=dask_map(client), scratch=out.parent)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    else:
+        db = build_database(cfg, progress=progress, scratch=out.parent)
     save_database(db, out)
     size_mb = out.stat().st_size / 1e6
     print(f"database: {out} ({size_mb:.1f} MB)")
@@ -190,6 +204,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="database build config (YAML/TOML), e.g. configs/db_default.yaml")
     p.add_argument("--out", help="output .npz (default: the default database in the user cache)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--scheduler", help="build on Dask: local:N (a local cluster of N workers) or a scheduler's "
+                   "address (tcp://host:8786); every worker must read the config's source files")
     p.set_defaults(func=cmd_build_db)
     p = sub.add_parser("fit", help="fit sketch files: result JSON, BVH, PNG per sketch and summary.csv")
     p.add_argument("sketches", nargs="*", help="sketch files or glob patterns (override the config's)")

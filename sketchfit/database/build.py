@@ -14,7 +14,11 @@ Glossary: Q poses, P (pose, view) entries, D descriptor length.
 from __future__ import annotations
 
 import dataclasses
+import os
+import tempfile
 import time
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -25,14 +29,15 @@ import torch
 from ..core import skeleton as sk
 from ..core.pose import remove_heading
 from ..descriptor.arp import normalize
-from ..descriptor.describe import pose_descriptors, stick_pixels
+from ..descriptor.describe import NUM_IMAGES, pose_descriptors, stick_pixels
 from ..errors import ConfigError, SketchfitError
 from ..mocap.deepmimic import default_clip_paths, is_deepmimic_file
 from ..mocap.jointmap import load_joint_map
 from ..mocap.load import load_motion
 from ..mocap.retarget import retarget
 from ..render.frames import ImageFrame
-from ..render.views import fixed_views, optimal_views
+from ..render.views import ViewSet, fixed_views, optimal_views
+from .compact import build_first_stage
 from .config import DatabaseConfig, LSHConfig, SourceConfig
 from .lsh import RangeLSHIndex
 from .selection import category_of, mirror_joints, mirror_rotations, propagate_labels, select_frames
@@ -95,117 +100,240 @@ class EntrySet:
     descriptors: torch.Tensor
 
 
-def read_poses(cfg: DatabaseConfig, progress: Callable[[str, int, int], None] | None = None) -> PoseSet:
-    """Stage 1: every source clip retargeted, its representative frames kept (and mirrored),
-    the heading removed; categories from clip names, propagated to unlabelled clips."""
-    rots, joints, clip_of, frame_of, mirrored = [], [], [], [], []
-    clip_names: list[str] = []
-    clip_labels: list[str | None] = []
-    files = [(s, f) for s in cfg.sources for f in _source_files(s)]
-    for k, (src, f) in enumerate(files):
+@dataclass(frozen=True, eq=False)
+class ClipPoses:
+    """One clip's share of stage 1 (:func:`read_clip`): its kept frames (and their mirror
+    images), world joints with the heading still in, and its category from the config."""
+
+    name: str
+    label: str | None
+    rotations_aa: np.ndarray
+    joints: np.ndarray
+    frame: np.ndarray
+    mirrored: np.ndarray
+
+
+def read_clip(src: SourceConfig, path: Path, cfg: DatabaseConfig) -> ClipPoses:
+    """One source clip retargeted, its representative frames kept (and mirrored).
+
+    Raises:
+        SketchfitError: naming the clip.
+    """
+    try:
+        jm = load_joint_map(src.map) if src.map else None
+        motion = load_motion(path, asf=src.asf, unit_m=src.unit_m, fps=src.fps)
+        cm = retarget(motion, jm)
+    except SketchfitError as e:  # name the clip: a folder source has many
+        if str(path) in str(e):
+            raise
+        raise SketchfitError(f"{path}: {e}") from None
+    world = cm.joint_positions()
+    keep = select_frames(world, cfg.selection, cm.fps)
+    r, w = cm.local_rotations_aa[keep], world[keep]
+    frames, mirrored = np.asarray(keep, dtype=np.int32), np.zeros(len(keep), dtype=bool)
+    if cfg.mirror:
+        r, w = np.concatenate([r, mirror_rotations(r)]), np.concatenate([w, mirror_joints(w)])
+        frames, mirrored = np.concatenate([frames, frames]), np.concatenate([mirrored, ~mirrored])
+    return ClipPoses(cm.name, src.category or category_of(cm.name, cfg.categories), r, w, frames, mirrored)
+
+
+def source_files(cfg: DatabaseConfig) -> list[tuple[SourceConfig, Path]]:
+    """Every ``(source, clip file)`` of the config, in build order."""
+    return [(s, f) for s in cfg.sources for f in _source_files(s)]
+
+
+#: descriptors this large go to a memory-mapped scratch file (when a folder is given)
+SPILL_BYTES = 1 << 30
+Progress = Callable[[str, int, int], None]
+#: ``map_tasks(fn, args_list, stage, progress)``: ``fn(*args)`` for each args tuple, yielded
+#: as ``(index, result)`` in any order (:func:`serial_map`, or a Dask cluster's)
+TaskMap = Callable[[Callable, list, str, "Progress | None"], "Iterator[tuple[int, object]]"]
+
+
+def serial_map(fn: Callable, args_list: list, stage: str, progress: Progress | None = None) -> Iterator[tuple[int, object]]:
+    """Run the tasks one by one, here, as the torch threads are set."""
+    for i, args in enumerate(args_list):
         if progress:
-            progress("reading clips", k, len(files))
-        try:
-            jm = load_joint_map(src.map) if src.map else None
-            motion = load_motion(f, asf=src.asf, unit_m=src.unit_m, fps=src.fps)
-            cm = retarget(motion, jm)
-        except SketchfitError as e:  # name the clip: a folder source has many
-            if str(f) in str(e):
-                raise
-            raise SketchfitError(f"{f}: {e}") from None
-        world = cm.joint_positions()
-        keep = select_frames(world, cfg.selection, cm.fps)
-        c = len(clip_names)
-        clip_names.append(cm.name)
-        clip_labels.append(src.category or category_of(cm.name, cfg.categories))
-        r = cm.local_rotations_aa[keep]
-        rots.append(r)
-        joints.append(world[keep])
-        clip_of += [c] * len(keep)
-        frame_of += keep
-        mirrored += [False] * len(keep)
-        if cfg.mirror:
-            rm = mirror_rotations(r)
-            rots.append(rm)
-            joints.append(mirror_joints(world[keep]))
-            clip_of += [c] * len(keep)
-            frame_of += keep
-            mirrored += [True] * len(keep)
+            progress(stage, i, len(args_list))
+        yield i, fn(*args)
     if progress:
-        progress("reading clips", len(files), len(files))
-    rot = torch.from_numpy(np.concatenate(rots)).float()
-    jnt = remove_heading(torch.from_numpy(np.concatenate(joints))).float()
-    pose_clip = torch.tensor(clip_of, dtype=torch.int32)
+        progress(stage, len(args_list), len(args_list))
+
+
+def local_map(threads: int | None = None) -> TaskMap:
+    """The default :data:`TaskMap`: the tasks on ``threads`` threads here (default one per
+    core), each torch operation on one thread, as a Dask worker runs them. Torch's kernels
+    split their sums differently with more threads (one float16 value in 8.6 billion
+    differed at a million entries), so this keeps a build's bits independent of where its
+    tasks ran."""
+    n = threads or os.cpu_count() or 1
+
+    def map_tasks(fn: Callable, args_list: list, stage: str, progress: Progress | None = None):
+        before = torch.get_num_threads()
+        torch.set_num_threads(1)
+        total = len(args_list)
+        try:
+            with ThreadPoolExecutor(max_workers=n) as pool:
+                futures: dict = {}  # at most 2 per thread in flight: results are not piled up
+                nxt = done = 0
+                if progress:
+                    progress(stage, 0, total)
+                try:
+                    while done < total:
+                        while nxt < total and len(futures) < 2 * n:
+                            futures[pool.submit(fn, *args_list[nxt])] = nxt
+                            nxt += 1
+                        fut = next(as_completed(futures))
+                        i = futures.pop(fut)
+                        done += 1
+                        if progress:
+                            progress(stage, done, total)
+                        yield i, fut.result()
+                except BaseException:
+                    for fut in futures:
+                        fut.cancel()
+                    raise
+        finally:
+            torch.set_num_threads(before)
+
+    return map_tasks
+
+
+def merge_clips(clips: list[ClipPoses], files: list[Path]) -> PoseSet:
+    """Stage 1's merge, in clip order: the heading removed, categories propagated to unlabelled clips."""
+    counts = [c.rotations_aa.shape[0] for c in clips]
+    rot = torch.from_numpy(np.concatenate([c.rotations_aa for c in clips])).float()
+    jnt = remove_heading(torch.from_numpy(np.concatenate([c.joints for c in clips]))).float()
+    pose_clip = torch.from_numpy(np.repeat(np.arange(len(clips), dtype=np.int32), counts))
+    clip_labels = [c.label for c in clips]
     labels = propagate_labels(jnt.numpy(), clip_labels, pose_clip.numpy())
     categories = tuple(sorted({lab for lab in labels if lab is not None}))
-    pose_cat = torch.tensor([categories.index(labels[c]) if labels[c] is not None else -1 for c in clip_of],
-                            dtype=torch.int32)
-    return PoseSet(rot, jnt, pose_clip, torch.tensor(frame_of, dtype=torch.int32), torch.tensor(mirrored), pose_cat,
-                   tuple(clip_names), categories, tuple(f for _, f in files))
+    cat_of_clip = np.array([categories.index(lab) if lab is not None else -1 for lab in labels], dtype=np.int32)
+    return PoseSet(rot, jnt, pose_clip, torch.from_numpy(np.concatenate([c.frame for c in clips])),
+                   torch.from_numpy(np.concatenate([c.mirrored for c in clips])),
+                   torch.from_numpy(cat_of_clip[pose_clip.numpy()]), tuple(c.name for c in clips), categories,
+                   tuple(files))
+
+
+def read_poses(cfg: DatabaseConfig, progress: Progress | None = None, map_tasks: TaskMap | None = None) -> PoseSet:
+    """Stage 1: every source clip retargeted, its representative frames kept (and mirrored),
+    the heading removed; categories from clip names, propagated to unlabelled clips.
+    One task per clip (:func:`read_clip`), merged in clip order (:func:`merge_clips`)."""
+    files = source_files(cfg)
+    clips: list = [None] * len(files)
+    for i, clip in (map_tasks or local_map())(read_clip, [(src, f, cfg) for src, f in files], "reading clips", progress):
+        clips[i] = clip
+    return merge_clips(clips, [f for _, f in files])
+
+
+def _views(joints: torch.Tensor, cfg: DatabaseConfig) -> ViewSet | list[ViewSet]:
+    """The configured views: one set for every pose (fixed), or each pose's own (optimal)."""
+    if cfg.views.mode == "fixed":
+        return fixed_views(cfg.views.yaws, cfg.views.pitches)
+    return optimal_views(joints.double(), cfg.views.k)
+
+
+def _block_views(views: ViewSet | list[ViewSet], start: int, stop: int) -> ViewSet | list[ViewSet]:
+    return views if isinstance(views, ViewSet) else views[start:stop]
+
+
+def _block_pixels(jb: torch.Tensor, views, frame: ImageFrame) -> torch.Tensor:
+    """``(b, V, 16, 2)`` pixels of a block of poses in their views."""
+    if isinstance(views, ViewSet):
+        return stick_pixels(jb, views, frame, heading=False)
+    return torch.stack([stick_pixels(jb[i:i + 1], v, frame, heading=False)[0] for i, v in enumerate(views)])
+
+
+def block_trunks(jb: torch.Tensor, views, frame: ImageFrame) -> np.ndarray:
+    """``(b V,)`` float32 projected trunk lengths of a block's entries (pose-major)."""
+    trunk = [sk.JOINT_INDEX[j] for j in dict(sk.PARTS)["trunk"]]
+    px = _block_pixels(jb, views, frame)
+    return (px[:, :, trunk[1:]] - px[:, :, trunk[:-1]]).norm(dim=-1).sum(-1).reshape(-1).float().numpy()
+
+
+def block_descriptors(jb: torch.Tensor, views, arp, frame: ImageFrame) -> np.ndarray:
+    """``(b V, 8, D)`` float16 normalised descriptors of a block's entries (pose-major)."""
+    if isinstance(views, ViewSet):
+        d = pose_descriptors(jb, views, arp, frame)  # (b, V, 8, D)
+    else:
+        d = torch.stack([pose_descriptors(jb[i:i + 1], v, arp, frame)[0] for i, v in enumerate(views)])
+    return normalize(d).reshape(-1, d.shape[-2], d.shape[-1]).half().numpy()
 
 
 def describe_entries(joints: torch.Tensor, cfg: DatabaseConfig, frame: ImageFrame,
-                     progress: Callable[[str, int, int], None] | None = None, batch: int = 512) -> EntrySet:
+                     progress: Progress | None = None, batch: int = 512, *, map_tasks: TaskMap | None = None,
+                     scratch: str | Path | None = None) -> EntrySet:
     """Stage 2: every pose ``(Q, 16, 3)`` seen from the configured views and described (7 parts
     and the whole body); entries sorted by projected trunk length (a sketch's scale bins are
-    then contiguous runs of entries), descriptors part-major (each part's rows contiguous)."""
+    then contiguous runs of entries), descriptors part-major (each part's rows contiguous).
+
+    Two passes over blocks of ``batch`` poses, each block a task: the entries' projected
+    trunks (cheap) give every entry its row, then each block's descriptors are written to
+    their rows as they come. The result does not depend on the order tasks finish in.
+
+    Args:
+        scratch: a folder for descriptors of :data:`SPILL_BYTES` or more: a memory-mapped
+            file there, unlinked at once (the space is freed with the database), so that a
+            million entries (8.6 GB) need not fit in memory; None keeps them in memory.
+    """
+    map_tasks = map_tasks or local_map()
     q = joints.shape[0]
-    if cfg.views.mode == "fixed":
-        views_per_pose = None
-        vs = fixed_views(cfg.views.yaws, cfg.views.pitches)
-        nv = len(vs)
-    else:
-        views_per_pose = optimal_views(joints.double(), cfg.views.k)
-        nv = cfg.views.k
-    trunk = [sk.JOINT_INDEX[j] for j in dict(sk.PARTS)["trunk"]]
-    descs, e_pose, e_yaw, e_pitch, e_trunk = [], [], [], [], []
-    for start in range(0, q, batch):
-        if progress:
-            progress("describing poses", start, q)
-        jb = joints[start:start + batch]
-        if views_per_pose is None:
-            d = pose_descriptors(jb, vs, cfg.descriptor, frame)  # (b, V, 8, D)
-            px = stick_pixels(jb, vs, frame, heading=False)  # (b, V, 16, 2)
-            yaw = torch.tensor(vs.yaw_deg).expand(jb.shape[0], nv)
-            pitch = torch.tensor(vs.pitch_deg).expand(jb.shape[0], nv)
-        else:
-            d = torch.stack([pose_descriptors(jb[i:i + 1], views_per_pose[start + i], cfg.descriptor, frame)[0]
-                             for i in range(jb.shape[0])])
-            px = torch.stack([stick_pixels(jb[i:i + 1], views_per_pose[start + i], frame, heading=False)[0]
-                              for i in range(jb.shape[0])])
-            yaw = torch.tensor([views_per_pose[start + i].yaw_deg for i in range(jb.shape[0])])
-            pitch = torch.tensor([views_per_pose[start + i].pitch_deg for i in range(jb.shape[0])])
-        descs.append(normalize(d).reshape(-1, d.shape[-2], d.shape[-1]).half())
-        e_pose.append(torch.arange(start, start + jb.shape[0], dtype=torch.int32).repeat_interleave(nv))
-        e_yaw.append(yaw.reshape(-1).float())
-        e_pitch.append(pitch.reshape(-1).float())
-        e_trunk.append((px[:, :, trunk[1:]] - px[:, :, trunk[:-1]]).norm(dim=-1).sum(-1).reshape(-1).float())
-    if progress:
-        progress("describing poses", q, q)
-    trunk_px = torch.cat(e_trunk)
+    views = _views(joints, cfg)
+    nv = len(views.yaw_deg) if isinstance(views, ViewSet) else cfg.views.k
+    blocks = [(s, min(s + batch, q)) for s in range(0, q, batch)]
+    args = [(joints[a:b], _block_views(views, a, b), frame) for a, b in blocks]
+    trunks: list = [None] * len(blocks)
+    for i, t in map_tasks(block_trunks, args, "placing entries", progress):
+        trunks[i] = t
+    trunk_px = torch.from_numpy(np.concatenate(trunks))
     order = torch.argsort(trunk_px, stable=True)
-    desc = torch.cat(descs)
-    part_major = torch.empty(desc.shape[1], desc.shape[0], desc.shape[2], dtype=desc.dtype)
-    for k in range(desc.shape[1]):
-        part_major[k] = desc[order, k]
-    del desc, descs
-    return EntrySet(torch.cat(e_pose)[order], torch.cat(e_yaw)[order], torch.cat(e_pitch)[order], trunk_px[order],
-                    part_major.permute(1, 0, 2))
+    row_of = torch.empty_like(order)
+    row_of[order] = torch.arange(order.numel())
+    p, dim = q * nv, cfg.descriptor.size
+    if scratch is None or NUM_IMAGES * p * dim * 2 < SPILL_BYTES:
+        part_major = np.empty((NUM_IMAGES, p, dim), dtype=np.float16)
+    else:
+        fd, tmp = tempfile.mkstemp(prefix=".descriptors-", suffix=".npy", dir=scratch)
+        os.close(fd)
+        try:
+            part_major = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float16, shape=(NUM_IMAGES, p, dim))
+        finally:
+            os.unlink(tmp)  # the mapping keeps the space until the database goes
+    args = [(joints[a:b], _block_views(views, a, b), cfg.descriptor, frame) for a, b in blocks]
+    for i, d in map_tasks(block_descriptors, args, "describing poses", progress):
+        rows = row_of[blocks[i][0] * nv:blocks[i][1] * nv].numpy()
+        for k in range(NUM_IMAGES):
+            part_major[k, rows] = d[:, k]
+    if isinstance(views, ViewSet):
+        yaw = torch.tensor(views.yaw_deg, dtype=torch.float32).repeat(q)
+        pitch = torch.tensor(views.pitch_deg, dtype=torch.float32).repeat(q)
+    else:
+        yaw = torch.tensor([y for v in views for y in v.yaw_deg], dtype=torch.float32)
+        pitch = torch.tensor([y for v in views for y in v.pitch_deg], dtype=torch.float32)
+    e_pose = torch.arange(q, dtype=torch.int32).repeat_interleave(nv)
+    return EntrySet(e_pose[order], yaw[order], pitch[order], trunk_px[order],
+                    torch.from_numpy(part_major).permute(1, 0, 2))
 
 
-def build_database(cfg: DatabaseConfig = DatabaseConfig(), progress: Callable[[str, int, int], None] | None = None,
-                   batch: int = 512) -> PoseDatabase:
+def build_database(cfg: DatabaseConfig = DatabaseConfig(), progress: Progress | None = None,
+                   batch: int = 512, *, map_tasks: TaskMap | None = None,
+                   scratch: str | Path | None = None) -> PoseDatabase:
     """Build a database from the config's sources, stage by stage: :func:`read_poses`,
-    :func:`describe_entries`, then (when enabled) :func:`build_lsh`.
+    :func:`describe_entries`, then (when enabled) :func:`build_lsh` and
+    :func:`~sketchfit.database.compact.build_first_stage`.
 
     Args:
         progress: optional ``callback(stage, done, total)``.
-        batch: poses described at a time.
+        batch: poses described at a time (one task each).
+        map_tasks: how the per-clip and per-block tasks run (default :func:`local_map`:
+            threads here; :func:`sketchfit.database.dask_build.dask_map`: a Dask cluster).
+            Results are merged in a fixed order: the same arrays either way.
+        scratch: a folder for descriptors too large for memory (see :func:`describe_entries`).
     """
     t0 = time.perf_counter()
     frame = ImageFrame()
-    poses = read_poses(cfg, progress)
-    entries = describe_entries(poses.joints, cfg, frame, progress, batch)
+    poses = read_poses(cfg, progress, map_tasks)
+    entries = describe_entries(poses.joints, cfg, frame, progress, batch, map_tasks=map_tasks, scratch=scratch)
     db = PoseDatabase(
         rotations_aa=poses.rotations_aa, joints=poses.joints, pose_clip=poses.clip, pose_frame=poses.frame,
         pose_mirrored=poses.mirrored, pose_category=poses.category, clip_names=poses.clip_names,
@@ -215,18 +343,19 @@ def build_database(cfg: DatabaseConfig = DatabaseConfig(), progress: Callable[[s
     )
     if cfg.lsh.enabled:
         db = dataclasses.replace(db, lsh=build_lsh(db.descriptors, cfg.lsh, progress))
+    if cfg.first_stage.enabled:
+        db = dataclasses.replace(db, first_stage=build_first_stage(db.descriptors, cfg.first_stage, progress))
     db.info["build_seconds"] = time.perf_counter() - t0
     return db
 
 
-def build_lsh(descriptors: torch.Tensor, cfg: LSHConfig,
-              progress: Callable[[str, int, int], None] | None = None) -> tuple[RangeLSHIndex, ...]:
+def build_lsh(descriptors: torch.Tensor, cfg: LSHConfig, progress: Progress | None = None) -> tuple[RangeLSHIndex, ...]:
     """One :class:`RangeLSHIndex` per part over ``descriptors`` ``(P, 8, D)`` (rows as stored)."""
     out = []
     for k in range(sk.NUM_PARTS):
         if progress:
             progress("hashing parts", k, sk.NUM_PARTS)
-        out.append(RangeLSHIndex(descriptors[:, k].float(), cfg.k, cfg.L, cfg.U, seed=cfg.seed + k))
+        out.append(RangeLSHIndex(descriptors[:, k].float(), cfg.part(k), cfg.L, cfg.U, seed=cfg.seed + k))
     if progress:
         progress("hashing parts", sk.NUM_PARTS, sk.NUM_PARTS)
     return tuple(out)

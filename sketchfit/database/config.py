@@ -51,21 +51,50 @@ class LSHConfig:
     functions per table, L = 16 tables, bucket width U = 2 on unit descriptors) measured
     recall@20 0.97 against the exact session on the 100k benchmark database, scoring 7%
     of its part rows; k = 12 gives 0.99 at 11% (``scripts/tune_session_lsh.py`` prints
-    the trade-off for a database)."""
+    the trade-off for a database). ``part_k``: one k per part instead (trunk first), for
+    databases where the parts' descriptors spread differently: at a million entries the
+    trunk's k = 14 buckets hold 19% of the entries, the arms' 0.7%."""
 
     enabled: bool = False
     k: int = 14
     L: int = 16
     U: float = 2.0
     seed: int = 0
+    part_k: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("k", "L"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 64:
                 raise ValueError(f"lsh.{name} must be an integer in [1, 64], got {v!r}")
+        if self.part_k and (len(self.part_k) != 7 or not all(
+                isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 64 for v in self.part_k)):
+            raise ValueError(f"lsh.part_k must be 7 integers in [1, 64] (one per part, trunk first), got {self.part_k!r}")
+
+    def part(self, k: int) -> int:
+        """The functions per table of part ``k``'s index: ``part_k[k]``, or ``k`` for every part."""
+        return self.part_k[k] if self.part_k else self.k
         if not (math.isfinite(self.U) and self.U > 0):
             raise ValueError(f"lsh.U must be a positive number, got {self.U}")
+
+
+@dataclass(frozen=True)
+class FirstStageConfig:
+    """A compact copy of the part descriptors for large databases
+    (:class:`sketchfit.database.compact.FirstStage`): each part's descriptors projected on
+    their ``dims`` principal components (fitted on up to ``sample`` rows), float16. The
+    retrieval session ranks with them first and re-scores its best ``survivors`` entries
+    exactly from the full descriptors, which it then reads only for those rows."""
+
+    enabled: bool = False
+    dims: int = 128
+    sample: int = 65536
+
+    def __post_init__(self) -> None:
+        for name, low in (("dims", 1), ("sample", 2)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise ValueError(f"first_stage.{name} must be an integer >= {low}, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -79,8 +108,12 @@ class DatabaseConfig:
     descriptor: ARPConfig = ARPConfig()
     categories: dict[str, str] = field(default_factory=lambda: dict(DEFAULT_CATEGORIES))
     lsh: LSHConfig = LSHConfig()
+    first_stage: FirstStageConfig = FirstStageConfig()
 
     def __post_init__(self) -> None:
+        if self.first_stage.enabled and self.first_stage.dims > self.descriptor.size:
+            raise ValueError(f"first_stage.dims ({self.first_stage.dims}) exceeds the descriptor length "
+                             f"({self.descriptor.size})")
         if not self.sources:
             raise ValueError("a database needs at least one source")
 

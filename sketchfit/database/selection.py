@@ -165,7 +165,8 @@ def propagate_labels(joints: np.ndarray, labels: list[str | None], pose_clip: np
         mine = flat[pose_clip == c]
         if mine.shape[0] == 0:
             continue
-        d = ((mine[:, None, :] - ref[None]) ** 2).sum(-1)  # (n, P_known)
-        votes = [labels[ref_clip[j]] for j in d.argmin(1)]
+        nearest = np.concatenate([((m[:, None, :] - ref[None]) ** 2).sum(-1).argmin(1)  # (n, P_known) at a time
+                                  for m in np.array_split(mine, max(1, mine.shape[0] // 128))])
+        votes = [labels[ref_clip[j]] for j in nearest]
         labels[c] = max(set(votes), key=votes.count)
     return labels

@@ -7,6 +7,7 @@ user's cache on first use.
 from __future__ import annotations
 
 import json
+import mmap
 import os
 import struct
 import zipfile
@@ -23,6 +24,7 @@ from ..errors import ConfigError
 from ..formats.atomic import atomic_open
 from ..render.frames import ImageFrame
 from .build import build_database
+from .compact import FirstStage
 from .config import DatabaseConfig
 from .lsh import RangeLSHIndex
 from .table import DatabaseError, PoseDatabase
@@ -68,19 +70,29 @@ def array_checksum(arrays: dict[str, np.ndarray]) -> str:
     return f"crc32:{crc:08x}"
 
 
+#: what a build or a load records about the run, not the database: not stored, so that a
+#: config gives the same file (the same bytes and checksum) however and wherever it was built
+_RUN_INFO = ("build_seconds", "path")
+
+
 def save_database(db: PoseDatabase, path: str | Path) -> Path:
-    """Write ``db`` to ``path`` (.npz) atomically: a temporary file in the same folder, then a rename."""
+    """Write ``db`` to ``path`` (.npz) atomically: a temporary file in the same folder, then a
+    rename. The file depends only on the database (not on the build's run: see ``_RUN_INFO``)."""
     path = Path(path)
     arrays = {k: getattr(db, k).numpy() for k in _TENSORS if k != "descriptors"}
     arrays["descriptors"] = _part_major(db.descriptors).numpy()  # (8, P, D)
     meta = {
         "format": FORMAT, "version": VERSION, "clip_names": list(db.clip_names),
-        "categories": list(db.categories), "config": to_dict(db.config), "info": db.info,
+        "categories": list(db.categories), "config": to_dict(db.config),
+        "info": {k: v for k, v in db.info.items() if k not in _RUN_INFO},
         "frame": {"size_px": db.frame.size_px, "radius_px": db.frame.radius_px, "px_per_m": db.frame.px_per_m},
     }
     for k, index in enumerate(db.lsh or ()):
         for name, a in index.to_arrays().items():
             arrays[f"lsh{k}.{name}"] = a
+    if db.first_stage is not None:
+        for name, a in db.first_stage.to_arrays().items():
+            arrays[f"first_stage.{name}"] = a
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8)
     arrays["checksum"] = np.frombuffer(array_checksum(arrays).encode("ascii"), dtype=np.uint8)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -196,8 +208,37 @@ def load_database(path: str | Path) -> PoseDatabase:
                 raise ValueError("its size does not match the database")
         except ValueError as e:
             raise DatabaseError(f"{path}: its LSH index is invalid: {e}") from None
+    first_stage = None
+    if any(n.startswith("first_stage.") for n in arrays):
+        try:
+            first_stage = FirstStage.from_arrays({n.split(".", 1)[1]: a for n, a in arrays.items()
+                                                  if n.startswith("first_stage.")}, p, shapes["descriptors"][2])
+        except ValueError as e:
+            raise DatabaseError(f"{path}: its first stage is invalid: {e}") from None
+    release = _releaser([arrays["descriptors"]] + [a for n, a in arrays.items() if n.endswith(".packed")])
+    release()  # the checks above read the LSH tables: they need not stay resident
     return PoseDatabase(**t, clip_names=tuple(meta["clip_names"]), categories=tuple(meta["categories"]),
-                        config=cfg, info=dict(meta.get("info", {}), path=str(path)), lsh=lsh, frame=frame)
+                        config=cfg, info=dict(meta.get("info", {}), path=str(path)), lsh=lsh, frame=frame,
+                        first_stage=first_stage, release_pages=release)
+
+
+def _releaser(arrays: list[np.ndarray]):
+    """A function that drops this process's resident pages of the memory-mapped ``arrays``
+    (``madvise(MADV_DONTNEED)`` on their read-only copy-on-write mappings: the page cache
+    keeps the file's data, a later read maps it again); arrays read into memory are left alone."""
+    maps = [m._mmap for m in arrays if isinstance(m, np.memmap) and getattr(m, "_mmap", None) is not None]
+    advice = getattr(mmap, "MADV_DONTNEED", None)
+
+    def release() -> None:
+        if advice is None:
+            return
+        for m in maps:
+            try:
+                m.madvise(advice)
+            except (OSError, ValueError):  # closed, or the platform refuses: the pages simply stay
+                pass
+
+    return release
 
 
 def _stored_frame(doc, path: Path) -> ImageFrame:

@@ -6,6 +6,7 @@ Glossary: Q poses, P (pose, view) entries, D descriptor length.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import torch
 
@@ -15,6 +16,7 @@ from ..descriptor.describe import stick_pixels
 from ..errors import SketchfitError
 from ..render.frames import ImageFrame
 from ..render.views import ViewSet
+from .compact import FirstStage
 from .config import DatabaseConfig
 from .lsh import RangeLSHIndex
 
@@ -45,6 +47,11 @@ class PoseDatabase:
         info: what the build recorded (source files, build time, the file read).
         lsh: one :class:`~sketchfit.database.lsh.RangeLSHIndex` per part (index k over
             part k's descriptors), or None.
+        first_stage: the compact part descriptors a large database ranks with first
+            (:class:`~sketchfit.database.compact.FirstStage`), or None.
+        release_pages: for a database read from a file: drops this process's resident
+            copies of the file's memory-mapped descriptor pages (the operating system's page
+            cache keeps them; a later read maps them again). None: nothing to release.
 
     Entries are sorted by ``entry_trunk_px`` (ascending), so that the entries a sketch
     compares at one scale are a contiguous run (:mod:`sketchfit.retrieval.session`).
@@ -67,6 +74,8 @@ class PoseDatabase:
     info: dict = field(default_factory=dict)
     lsh: tuple[RangeLSHIndex, ...] | None = None
     frame: ImageFrame = ImageFrame()
+    first_stage: FirstStage | None = None
+    release_pages: Callable[[], None] | None = None
 
     @property
     def num_poses(self) -> int:

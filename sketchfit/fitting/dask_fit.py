@@ -20,20 +20,12 @@ from __future__ import annotations
 import uuid
 from pathlib import Path
 
+from ..cluster import connect, distributed_module
 from ..errors import SketchfitError
 
 #: the database a worker process loaded (set by :class:`DatabasePlugin` in that process)
 _WORKER_DB = None
 _WORKER_DB_PATH: str | None = None
-
-
-def _distributed():
-    try:
-        import distributed
-    except ImportError:
-        raise SketchfitError("--scheduler needs Dask: pip install -e \".[dask]\" (or pip install "
-                             "\"dask[distributed]\")") from None
-    return distributed
 
 
 def database_path(path: str | None) -> str:
@@ -92,32 +84,13 @@ def fit_task(name: str, sketch, settings, db_path: str):
         return "error", failure_reason(e)
 
 
-def connect(scheduler: str):
-    """A client for ``scheduler`` (``local:N`` or an address) and the local cluster it started (or None)."""
-    distributed = _distributed()
-    if scheduler.startswith("local:"):
-        try:
-            n = int(scheduler.split(":", 1)[1])
-        except ValueError:
-            n = 0
-        if n < 1:
-            raise SketchfitError(f"--scheduler local:N needs a whole number of workers >= 1, got {scheduler!r}")
-        cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                           dashboard_address=None, host="127.0.0.1")
-        return distributed.Client(cluster), cluster
-    try:
-        return distributed.Client(scheduler, timeout="20s"), None
-    except OSError as e:
-        raise SketchfitError(f"cannot reach the Dask scheduler at {scheduler}: {e}") from None
-
-
 def fit_on_dask(todo: list[Path], cfg, out: Path, record) -> None:
     """Fit ``todo`` on ``cfg.scheduler``'s workers; the client writes each result as it comes
     and records it (see the module docstring)."""
     from ..formats.sketchfile import load_sketch
     from .batch import write_outputs
 
-    distributed = _distributed()
+    distributed = distributed_module()
     db_path = database_path(cfg.database)
     client, cluster = connect(cfg.scheduler)
     futures = {}

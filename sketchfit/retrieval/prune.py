@@ -72,12 +72,15 @@ class Ranker:
         prune: threshold pruning (else every candidate is scored in full).
         top_k: the least number of entries a ranking is good for.
         table: the scores so far.
+        lsh_queries: each stroke's descriptors ``(G + 1, D)`` the LSH indexes hash, when the
+            rows scored are not those descriptors (a first stage); default the queries'.
     """
 
     def __init__(self, descriptors: torch.Tensor, grid: ScaleGrid, strokes: Sequence[tuple[int, StrokeQuery]],
                  weights: Sequence[float], mask: torch.Tensor | None, lsh: Sequence[RangeLSHIndex] | None,
-                 prune: bool, top_k: int, table: ScoreTable):
+                 prune: bool, top_k: int, table: ScoreTable, lsh_queries: Sequence[torch.Tensor] | None = None):
         self.descriptors, self.grid, self.strokes = descriptors, grid, tuple(strokes)
+        self.lsh_queries = tuple(lsh_queries) if lsh_queries is not None else tuple(q.desc for _, q in strokes)
         self.weights, self.mask, self.lsh, self.prune, self.top_k = weights, mask, lsh, prune, top_k
         self.table = table
         self.size = int(descriptors.shape[0])
@@ -133,11 +136,11 @@ class Ranker:
         t = self.table
         if t.pool is None:
             t.pool = torch.zeros(self.size, dtype=torch.bool)
-        for part, query in self.strokes:
+        for (part, _), desc in zip(self.strokes, self.lsh_queries):
             if part in t.hashed:
                 continue
             runs = torch.tensor(self.grid.near_runs, dtype=torch.long)
-            c = self.lsh[part].candidates(query.desc[runs[:, 2]], runs[:, 0], runs[:, 1])
+            c = self.lsh[part].candidates(desc[runs[:, 2]], runs[:, 0], runs[:, 1])
             t.pool[c] = True
             t.hashed.add(part)
 
@@ -189,3 +192,71 @@ class Ranker:
         t = self.table
         self.complete(torch.arange(self.size) if self.lsh is None else t.pool.nonzero().squeeze(1))
         return torch.where(t.have == self.bits, t.acc, torch.full_like(t.acc, -math.inf))
+
+
+class Rescorer:
+    """A ranking by a database's first stage (:class:`~sketchfit.database.compact.FirstStage`),
+    re-scored exactly: the :class:`Ranker` over the compact rows finds its best ``survivors``
+    entries (LSH pool, pruning and all, with approximate dist2), and the exact ranker scores
+    just those from the full descriptors; the ranking is theirs, by exact D.
+
+    The full descriptors are read only for the survivors' rows; with ``release`` (the
+    database's :attr:`~sketchfit.database.table.PoseDatabase.release_pages`), the process
+    lets go of the pages it read after each ranking, so resident memory stays that of the
+    compact rows however many strokes are drawn.
+
+    Args:
+        first: the ranker over the first stage (its ``top_k``: the survivors).
+        exact: a ranker over the full descriptors (no LSH, no pruning), same strokes and grid.
+        release: called after each ranking, or None.
+    """
+
+    def __init__(self, first: Ranker, exact: Ranker, release=None):
+        self.first, self.exact, self.release = first, exact, release
+        self.top_k = exact.top_k
+        self.table = first.table
+        self.num_scored = 0
+        self._ranked: tuple[torch.Tensor, torch.Tensor] | None = None
+        self._ranked_k = 0
+
+    @property
+    def rows_scored(self) -> int:
+        """(entry, part) dist2 values the last ranking computed: first stage plus exact."""
+        return self.first.table.rows_scored + self.exact.table.rows_scored
+
+    def ranked(self, k: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The survivors (at least ``k``, default and at least ``top_k``) and their exact D:
+        ``(rows (n,) ascending, D (n,))``."""
+        k = max(k or 0, self.top_k)
+        if self._ranked is not None and self._ranked_k >= k:
+            return self._ranked
+        m = max(k, self.first.top_k)
+        rows, approx = self.first.ranked(m)
+        keep = rows[torch.topk(approx, min(m, rows.numel())).indices].sort().values
+        self.exact.table.rows_scored = 0
+        try:
+            self.exact.complete(keep)
+        finally:
+            if self.release is not None:
+                self.release()
+        self._ranked, self._ranked_k = (keep, self.exact.table.acc[keep]), k
+        self.num_scored = int(keep.numel())
+        return self._ranked
+
+    def scores(self) -> torch.Tensor:
+        """Exact D of every entry of the LSH pool, ``(P,)`` (``-inf`` for the others): slow,
+        it reads the full descriptors of the whole pool."""
+        self.ranked()
+        pool = self.first.table.pool
+        rows = pool.nonzero().squeeze(1) if pool is not None else torch.arange(self.exact.size)
+        if self.first.mask is not None:
+            rows = rows[self.first.mask[rows]]
+        try:
+            self.exact.complete(rows)
+        finally:
+            if self.release is not None:
+                self.release()
+        t = self.exact.table
+        out = torch.full_like(t.acc, -math.inf)
+        out[rows] = t.acc[rows]
+        return out

@@ -49,7 +49,7 @@ from ..formats.sketch import stroke_budget
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
 from .kernel import StrokeQuery
 from .parts import assign_parts, frame_for, infer_part, placed_joints
-from .prune import Ranker, ScoreTable
+from .prune import Ranker, Rescorer, ScoreTable
 from .scale import ScaleGrid
 from .weights import UNIFORM_WEIGHTS
 
@@ -79,6 +79,7 @@ class _State:
     grid: ScaleGrid | None = None
     queries: tuple[StrokeQuery, ...] = ()
     table: ScoreTable | None = None
+    exact: ScoreTable | None = None  # the exact re-scores of a two-stage ranking
 
 
 def _next_state(db: PoseDatabase, canvas_px: float, old: _State, strokes: tuple[Stroke, ...]) -> _State:
@@ -99,7 +100,10 @@ def _next_state(db: PoseDatabase, canvas_px: float, old: _State, strokes: tuple[
         for i, s in enumerate(strokes))
     appended = (same and len(strokes) == len(old.strokes) + 1
                 and all(a is b for a, b in zip(old.strokes, strokes)))
-    return _State(strokes, frame, grid, queries, old.table if appended else ScoreTable(db.num_entries))
+    if appended:
+        return _State(strokes, frame, grid, queries, old.table, old.exact)
+    two = db.first_stage is not None
+    return _State(strokes, frame, grid, queries, ScoreTable(db.num_entries), ScoreTable(db.num_entries) if two else None)
 
 
 def _check_points(points, k: int, canvas_px: float) -> torch.Tensor:
@@ -200,6 +204,11 @@ class RetrievalSession:
             same results). Default (None): on for LSH, off for exact, where the bounds of
             entries skipped loosen with every stroke until a full scan of an older part
             is due: about as slow as scanning the new part (measured at 100k entries).
+        survivors: LSH on a database with a first stage
+            (:class:`~sketchfit.database.compact.FirstStage`): the LSH candidates are ranked
+            by the compact rows, and the best ``survivors`` re-scored exactly from the full
+            descriptors (:class:`~sketchfit.retrieval.prune.Rescorer`); 0 ranks with the
+            full descriptors alone, as without a first stage.
     """
 
     db: PoseDatabase
@@ -210,12 +219,15 @@ class RetrievalSession:
     index: str = "auto"
     order: str = "fixed"
     prune: bool | None = None
+    survivors: int = 512
     _state: _State = field(default_factory=_State, init=False, repr=False)
-    _ranker: Ranker | None = field(default=None, init=False, repr=False)
+    _ranker: Ranker | Rescorer | None = field(default=None, init=False, repr=False)
     _mask: torch.Tensor | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         _check_settings(self.weights, self.top_k, self.order)
+        if isinstance(self.survivors, bool) or not isinstance(self.survivors, int) or self.survivors < 0:
+            raise ValueError(f"survivors must be a whole number >= 0, got {self.survivors!r}")
         self._mask = self.db.category_mask(self.category)
         self.index, self.prune = _backend(self.db, self.index, self.prune)
 
@@ -287,9 +299,26 @@ class RetrievalSession:
         """Move to a new stroke list (nothing changes should it raise); rankings are dropped."""
         self._state = _next_state(self.db, self.canvas_px, self._state, strokes)
         st = self._state
-        self._ranker = None if not st.strokes else Ranker(
-            self.db.descriptors, st.grid, [(s.part, q) for s, q in zip(st.strokes, st.queries)], self.weights,
-            self._mask, self.db.lsh if self.index == "lsh" else None, self.prune, self.top_k, st.table)
+        if not st.strokes:
+            self._ranker = None
+            return
+        strokes = [(s.part, q) for s, q in zip(st.strokes, st.queries)]
+        fs = self.db.first_stage
+        if self.two_stage:
+            compact = [(part, StrokeQuery(fs.query(part, q.desc), q.qq)) for part, q in strokes]
+            first = Ranker(fs.rows, st.grid, compact, self.weights, self._mask, self.db.lsh, self.prune,
+                           max(self.survivors, self.top_k), st.table, [q.desc for _, q in strokes])
+            exact = Ranker(self.db.descriptors, st.grid, strokes, self.weights, None, None, False, self.top_k, st.exact)
+            self._ranker = Rescorer(first, exact, self.db.release_pages)
+        else:
+            self._ranker = Ranker(self.db.descriptors, st.grid, strokes, self.weights, self._mask,
+                                  self.db.lsh if self.index == "lsh" else None, self.prune, self.top_k, st.table)
+
+    @property
+    def two_stage(self) -> bool:
+        """The session ranks with the database's first stage and re-scores exactly (LSH, a
+        database with a first stage, ``survivors`` > 0)."""
+        return self.index == "lsh" and self.db.first_stage is not None and self.survivors > 0
 
     def _relabel(self) -> None:
         """Re-assign the inferred strokes' parts jointly (:func:`~sketchfit.retrieval.parts.assign_parts`
@@ -382,7 +411,8 @@ class RetrievalSession:
     def rows_scored(self) -> int:
         """How many (entry, part) dist2 values the last query computed."""
         self._ranked()
-        return self._state.table.rows_scored
+        r = self._ranker
+        return r.rows_scored if isinstance(r, Rescorer) else self._state.table.rows_scored
 
 
 def seed_candidates(top_lists) -> list[Candidate]:

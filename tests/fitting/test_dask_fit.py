@@ -7,6 +7,9 @@ from __future__ import annotations
 import csv
 import json
 import os
+import signal
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -108,3 +111,47 @@ def test_a_bad_scheduler_is_one_clear_line(db_file, sketches, tmp_path, capsys):
     rc = main(["fit", str(sketches[0]), "--database", db_file, "--out", str(tmp_path / "o"), "--scheduler", "local:x",
                "--quiet"])
     assert rc != 0 and "local:N" in capsys.readouterr().err
+
+
+def _stable(summary: list[dict]) -> list[tuple]:
+    """Summary rows without the timings (which differ between runs)."""
+    return sorted((r["file"], r["status"], r["score"], r["start_score"], r["top1_clip"], r["top1_frame"])
+                  for r in summary)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="signals a process group")
+def test_ctrl_c_mid_way_then_resume_gives_the_uninterrupted_summary(db_file, sketches, tmp_path):
+    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) while the Dask run
+    fits: exit 130, a summary of what finished, only complete files; resumed, the summary of
+    an uninterrupted run."""
+    files = [str(s) for s in sketches]
+    slow = ["--method", "pso", "--particles", "24", "--iterations", "40", "--quiet"]
+    whole = tmp_path / "whole"
+    assert main(["fit", *files, "--database", db_file, "--out", str(whole), *slow]) == 0
+    out = tmp_path / "cut"
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2]))
+    cmd = [sys.executable, "-m", "sketchfit.cli", "fit", *files, "--database", db_file, "--out", str(out),
+           "--scheduler", "local:2", *slow]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    deadline = time.monotonic() + 180
+    while len(list(out.glob("*.result.json"))) < 2 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run ended before the test could interrupt it"
+    os.killpg(proc.pid, signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, (proc.returncode, stderr[-2000:])
+    assert "Traceback" not in stderr
+    summary = rows(out)
+    done = {r["file"] for r in summary if r["status"] == "ok"}
+    assert len(summary) == 8 and 2 <= len(done) < 8, [r["status"] for r in summary]
+    assert {r["status"] for r in summary} == {"ok", "interrupted"}
+    results = list(out.glob("*.result.json"))
+    assert len(results) == len(done)
+    for f in results:
+        json.loads(f.read_text())  # complete
+    assert not [p for p in out.iterdir() if p.name.startswith(".")], "a temporary file was left behind"
+    rc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert rc.returncode == 0, rc.stderr[-2000:]
+    assert f"{len(done)} already done" in rc.stdout
+    assert _stable(rows(out)) == _stable(rows(whole))

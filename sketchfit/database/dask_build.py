@@ -1,0 +1,78 @@
+"""Database builds on a Dask cluster: ``sketchfit build-db --config C --scheduler ADDRESS | local:N``.
+
+:func:`~sketchfit.database.build.build_database` runs its work as tasks through a
+:data:`~sketchfit.database.build.TaskMap`: one per source clip (reading, retargeting,
+frame selection, mirroring), then one per block of poses (placing the entries, then
+describing them). :func:`dask_map` runs those tasks on a cluster's workers; the client
+merges the results in a fixed order (clips in config order, every entry at the row its
+trunk length gives it), hashes the LSH tables and fits the first stage itself, and writes
+the file atomically. So the file has the same arrays, and the same checksum, as a build
+without Dask.
+
+Every worker needs the source files at the paths the config names (a folder all of them
+can read); results come back to the client, so only the client writes. At most two tasks
+per worker thread are in flight at a time: a block's descriptors (tens of MB at dense
+views) are not piled up in the workers' memory. A task whose worker died runs again
+elsewhere; on Ctrl-C the client cancels what is left and writes nothing.
+"""
+
+from __future__ import annotations
+
+import uuid
+from collections.abc import Callable, Iterator
+
+from ..cluster import distributed_module
+
+
+def _run(fn: Callable, args: tuple):
+    """A build task on a worker, with one torch thread (the worker runs one task at a time)."""
+    import torch
+
+    torch.set_num_threads(1)
+    return fn(*args)
+
+
+def dask_map(client, window: int | None = None):
+    """A :data:`~sketchfit.database.build.TaskMap` that runs each task on ``client``'s cluster.
+
+    Args:
+        window: tasks in flight at once (default two per worker thread, at least 2).
+    """
+    distributed = distributed_module()
+
+    def map_tasks(fn: Callable, args_list: list, stage: str, progress=None) -> Iterator[tuple[int, object]]:
+        n = len(args_list)
+        width = window or max(2, 2 * sum(client.nthreads().values()))
+        run = uuid.uuid4().hex[:12]
+        index: dict = {}
+        pending = distributed.as_completed()
+        submitted = done = 0
+
+        def submit() -> None:
+            nonlocal submitted
+            fut = client.submit(_run, fn, args_list[submitted], key=f"sketchfit-build-{stage.replace(' ', '-')}"
+                                f"-{run}-{submitted}", pure=False, retries=1)
+            index[fut] = submitted
+            pending.add(fut)
+            submitted += 1
+
+        try:
+            while submitted < min(n, width):
+                submit()
+            if progress:
+                progress(stage, 0, n)
+            for fut in pending:
+                i = index.pop(fut)
+                result = fut.result()
+                fut.release()
+                if submitted < n:
+                    submit()
+                done += 1
+                if progress:
+                    progress(stage, done, n)
+                yield i, result
+        except BaseException:
+            client.cancel(list(index), force=True)
+            raise
+
+    return map_tasks

@@ -1,0 +1,77 @@
+"""Database builds on a Dask ``LocalCluster`` of 2 workers (issue 15, item 2): the same
+file, array for array and byte for byte, as a serial build. Skipped with the reason without
+the ``dask`` extra (``.ci/run`` installs it)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from sketchfit.cli import main
+from sketchfit.database.build import build_database
+from sketchfit.database.config import FirstStageConfig, LSHConfig
+from sketchfit.database.store import load_database, save_database
+from tests.conftest import SMALL
+
+pytest.importorskip("distributed", reason="the dask extra (pip install -e '.[dask]') runs these")
+
+CONFIG = """\
+sources:
+  - {}
+  - {path: %s}
+selection: {threshold_m2: 0.008}
+mirror: true
+views: {yaws: 4, pitches: [0.0, 20.0]}
+lsh: {enabled: true}
+first_stage: {enabled: true, dims: 12}
+"""
+
+
+def test_a_dask_build_equals_the_serial_build_array_for_array(shared_data, tmp_path):
+    """Two sources (the embedded clips and the CMU ASF/AMC folder: two kinds of reader), LSH
+    and a first stage; blocks of 64 poses so that the describing runs as many tasks."""
+    cfg_file = tmp_path / "db.yaml"
+    cfg_file.write_text(CONFIG % (shared_data / "cmu_asf_amc"))
+    serial, dask = tmp_path / "serial.npz", tmp_path / "dask.npz"
+    assert main(["build-db", "--config", str(cfg_file), "--out", str(serial), "--quiet"]) == 0
+    assert main(["build-db", "--config", str(cfg_file), "--out", str(dask), "--quiet", "--scheduler", "local:2"]) == 0
+    a, b = np.load(serial), np.load(dask)
+    assert sorted(a.files) == sorted(b.files)
+    assert {"descriptors", "lsh6.packed", "first_stage.rows"} <= set(a.files)
+    for name in a.files:
+        assert a[name].dtype == b[name].dtype and np.array_equal(a[name], b[name]), name
+    assert serial.read_bytes() == dask.read_bytes()  # the same checksum, the same file
+    db = load_database(dask)
+    assert db.num_entries == db.num_poses * 8 and db.first_stage is not None and len(db.clip_names) == 17
+
+
+def test_the_task_map_does_not_change_the_build(tmp_path):
+    """In process: a Dask build with small blocks (many tasks, finishing in any order) and a
+    serial build with other blocks give the same arrays."""
+    import distributed
+
+    from sketchfit.database.dask_build import dask_map
+
+    cfg = dataclasses.replace(SMALL, lsh=LSHConfig(enabled=True), first_stage=FirstStageConfig(enabled=True, dims=8))
+    ref = build_database(cfg)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  host="127.0.0.1") as cluster, distributed.Client(cluster) as client:
+        seen = []
+        db = build_database(cfg, batch=48, map_tasks=dask_map(client, window=3),
+                            progress=lambda stage, done, total: seen.append((stage, done, total)))
+    for name in ("rotations_aa", "joints", "pose_category", "entry_pose", "entry_yaw", "entry_trunk_px", "descriptors"):
+        assert np.array_equal(getattr(ref, name).numpy(), getattr(db, name).numpy()), name
+    for x, y in zip(ref.lsh, db.lsh):
+        assert np.array_equal(x.packed.numpy(), y.packed.numpy())
+    assert np.array_equal(ref.first_stage.rows.numpy(), db.first_stage.rows.numpy())
+    assert ("describing poses", -(-ref.num_poses // 48), -(-ref.num_poses // 48)) in seen
+    path = save_database(db, tmp_path / "db.npz")
+    assert path.read_bytes() == save_database(ref, tmp_path / "ref.npz").read_bytes()
+
+
+def test_a_build_needs_a_reachable_scheduler(tmp_path, capsys):
+    assert main(["build-db", "--out", str(tmp_path / "x.npz"), "--quiet", "--scheduler", "local:0"]) == 2
+    assert "local:N needs a whole number of workers" in capsys.readouterr().err
+    assert not (tmp_path / "x.npz").exists()
