@@ -4,7 +4,7 @@ The package follows the pipeline; a folder imports only from the folders before 
 (``tests/test_layout.py`` checks it), and ``_private`` names stay inside their folder:
 
 * ``errors``, ``config``, ``progress``: the exception family, strict settings files, a
-  progress bar (used everywhere);
+  progress bar (used everywhere); ``cluster``: Dask clusters for batch fits and builds;
 * ``core``: the canonical skeleton, its parts and joint limits, rotations, forward
   kinematics, poses (heading, limits, Euler <-> axis-angle);
 * ``formats``: strict JSON, DESIGN.md's records (candidates, poses, results, truth), the
@@ -15,8 +15,8 @@ The package follows the pipeline; a folder imports only from the folders before 
   figures on a canvas), views, hard and soft stick rasters, polylines, the part palette,
   contact sheets, the GLB mannequin;
 * ``descriptor``: the ARP descriptor, from rasters or raster-free; poses to descriptors;
-* ``database``: build config and stages, pose selection, the table, storage, entries as
-  poses, the LSH index the session uses;
+* ``database``: build config and stages (as tasks, here or on Dask), pose selection, the
+  table, storage, entries as poses, the LSH index and the compact first stage the session uses;
 * ``retrieval``: stroke-by-stroke partial matching (scale grid, scoring kernel, pruning,
   free-order parts, the session);
 * ``refine``: the objective and the refinement stages (PSO, polish), depth alternatives,

@@ -165,7 +165,7 @@ def local_map(threads: int | None = None) -> TaskMap:
     core), each torch operation on one thread, as a Dask worker runs them. Torch's kernels
     split their sums differently with more threads (one float16 value in 8.6 billion
     differed at a million entries), so this keeps a build's bits independent of where its
-    tasks ran."""
+    tasks ran. While the tasks run, torch's thread count is 1 for the whole process."""
     n = threads or os.cpu_count() or 1
 
     def map_tasks(fn: Callable, args_list: list, stage: str, progress: Progress | None = None):

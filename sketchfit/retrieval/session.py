@@ -19,7 +19,11 @@ returns the top entries after each. The pieces:
 Backends. ``exact`` starts from a full scan of the first stroke, so every entry takes
 part. ``lsh`` lets in only the entries that some stroke's part index
 (:class:`sketchfit.database.lsh.RangeLSHIndex`, one per part) puts in a bucket with that
-stroke; they compete by their exact D, with the same pruning.
+stroke; they compete by their exact D, with the same pruning. On a database with a first
+stage (:class:`sketchfit.database.compact.FirstStage`, for millions of entries) they compete
+by the compact rows' approximate D, and the best ``survivors`` are re-scored exactly from
+the full descriptors (:class:`~sketchfit.retrieval.prune.Rescorer`): the top lists hold
+exact scores, and the full descriptors are read only for those rows.
 
 State. The session holds a few frozen values (:class:`Stroke` records, the frame, the
 :class:`~sketchfit.retrieval.scale.ScaleGrid`, each stroke's
