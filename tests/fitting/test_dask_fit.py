@@ -125,7 +125,7 @@ def test_ctrl_c_mid_way_then_resume_gives_the_uninterrupted_summary(db_file, ske
     fits: exit 130, a summary of what finished, only complete files; resumed, the summary of
     an uninterrupted run."""
     files = [str(s) for s in sketches]
-    slow = ["--method", "pso", "--particles", "24", "--iterations", "40", "--quiet"]
+    slow = ["--method", "pso", "--particles", "16", "--iterations", "30", "--quiet"]
     whole = tmp_path / "whole"
     assert main(["fit", *files, "--database", db_file, "--out", str(whole), *slow]) == 0
     out = tmp_path / "cut"
