@@ -72,16 +72,11 @@ def cmd_build_db(args: argparse.Namespace) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     progress = None if args.quiet else progress_bar()
     if args.scheduler:
-        from .cluster import connect
+        from .cluster import dask_client
         from .database.dask_build import dask_map
 
-        client, cluster = connect(args.scheduler)
-        try:
+        with dask_client(args.scheduler) as client:
             db = build_database(cfg, progress=progress, map_tasks=dask_map(client), scratch=out.parent)
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
     else:
         db = build_database(cfg, progress=progress, scratch=out.parent)
     save_database(db, out)

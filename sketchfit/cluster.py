@@ -9,6 +9,7 @@ and database builds (:mod:`sketchfit.database.dask_build`).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import signal
 import threading
@@ -57,3 +58,16 @@ def connect(scheduler: str):
         return distributed.Client(scheduler, timeout="20s"), None
     except OSError as e:
         raise SketchfitError(f"cannot reach the Dask scheduler at {scheduler}: {e}") from None
+
+
+@contextlib.contextmanager
+def dask_client(scheduler: str):
+    """A client for ``scheduler`` (see :func:`connect`), closed on the way out, with the local
+    cluster it started."""
+    client, cluster = connect(scheduler)
+    try:
+        yield client
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()

@@ -4,7 +4,7 @@ A million entries make 8.6 GB of float16 part descriptors: more than a stroke ca
 milliseconds, and more than a process should hold. The first stage keeps, per part k, the
 mean ``m_k (D,)`` and the top ``d`` principal directions ``B_k (D, d)`` of its normalised
 descriptors, and each entry's coefficients ``c = (x - m_k) B_k``, float16, with a constant 1
-appended: ``(P, d + 1)`` per part, about 8x smaller than the descriptors at d = 64. The dot
+appended: ``(P, d + 1)`` per part, about 4x smaller than the descriptors at the default d = 128. The dot
 product the retrieval kernel needs is then approximated by one of the same length:
 
     x . q  ~  c . (B_k^T q) + 1 * (m_k . q)

@@ -70,12 +70,12 @@ class LSHConfig:
         if self.part_k and (len(self.part_k) != 7 or not all(
                 isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 64 for v in self.part_k)):
             raise ValueError(f"lsh.part_k must be 7 integers in [1, 64] (one per part, trunk first), got {self.part_k!r}")
+        if not (math.isfinite(self.U) and self.U > 0):
+            raise ValueError(f"lsh.U must be a positive number, got {self.U}")
 
     def part(self, k: int) -> int:
         """The functions per table of part ``k``'s index: ``part_k[k]``, or ``k`` for every part."""
         return self.part_k[k] if self.part_k else self.k
-        if not (math.isfinite(self.U) and self.U > 0):
-            raise ValueError(f"lsh.U must be a positive number, got {self.U}")
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,7 @@ import uuid
 from collections.abc import Callable, Iterator
 
 from ..cluster import distributed_module
+from .build import run_windowed
 
 
 def _run(fn: Callable, args: tuple):
@@ -40,39 +41,18 @@ def dask_map(client, window: int | None = None):
     """
     distributed = distributed_module()
 
+    def first_done(futures: list):
+        return next(iter(distributed.wait(futures, return_when="FIRST_COMPLETED").done))
+
     def map_tasks(fn: Callable, args_list: list, stage: str, progress=None) -> Iterator[tuple[int, object]]:
-        n = len(args_list)
         width = window or max(2, 2 * sum(client.nthreads().values()))
         run = uuid.uuid4().hex[:12]
-        index: dict = {}
-        pending = distributed.as_completed()
-        submitted = done = 0
+        key = f"sketchfit-build-{stage.replace(' ', '-')}-{run}"
 
-        def submit() -> None:
-            nonlocal submitted
-            fut = client.submit(_run, fn, args_list[submitted], key=f"sketchfit-build-{stage.replace(' ', '-')}"
-                                f"-{run}-{submitted}", pure=False, retries=1)
-            index[fut] = submitted
-            pending.add(fut)
-            submitted += 1
+        def submit(i: int):
+            return client.submit(_run, fn, args_list[i], key=f"{key}-{i}", pure=False, retries=1)
 
-        try:
-            while submitted < min(n, width):
-                submit()
-            if progress:
-                progress(stage, 0, n)
-            for fut in pending:
-                i = index.pop(fut)
-                result = fut.result()
-                fut.release()
-                if submitted < n:
-                    submit()
-                done += 1
-                if progress:
-                    progress(stage, done, n)
-                yield i, result
-        except BaseException:
-            client.cancel(list(index), force=True)
-            raise
+        yield from run_windowed(submit, first_done, lambda fs: client.cancel(fs, force=True), len(args_list), width,
+                                stage, progress)
 
     return map_tasks

@@ -50,8 +50,8 @@ class PoseDatabase:
         first_stage: the compact part descriptors a large database ranks with first
             (:class:`~sketchfit.database.compact.FirstStage`), or None.
         release_pages: for a database read from a file: drops this process's resident
-            copies of the file's memory-mapped descriptor pages (the operating system's page
-            cache keeps them; a later read maps them again). None: nothing to release.
+            copies of the file's memory-mapped descriptor and LSH table pages (the operating
+            system's page cache keeps them; a later read maps them again). None: nothing to release.
 
     Entries are sorted by ``entry_trunk_px`` (ascending), so that the entries a sketch
     compares at one scale are a contiguous run (:mod:`sketchfit.retrieval.session`).

@@ -20,7 +20,7 @@ from __future__ import annotations
 import uuid
 from pathlib import Path
 
-from ..cluster import connect, distributed_module
+from ..cluster import dask_client, distributed_module
 from ..errors import SketchfitError
 
 #: the database a worker process loaded (set by :class:`DatabasePlugin` in that process)
@@ -88,44 +88,40 @@ def fit_on_dask(todo: list[Path], cfg, out: Path, record) -> None:
     """Fit ``todo`` on ``cfg.scheduler``'s workers; the client writes each result as it comes
     and records it (see the module docstring)."""
     from ..formats.sketchfile import load_sketch
-    from .batch import write_outputs
+    from .batch import failure_reason, write_outputs
 
     distributed = distributed_module()
     db_path = database_path(cfg.database)
-    client, cluster = connect(cfg.scheduler)
     futures = {}
     run = uuid.uuid4().hex[:12]
-    try:
-        client.register_plugin(DatabasePlugin(db_path), name=DatabasePlugin.name)
-        for f in todo:
-            try:
-                sketch = load_sketch(f)
-            except (SketchfitError, ValueError, OSError) as e:
-                record(str(f), str(e))
-                continue
-            fut = client.submit(fit_task, str(f), sketch, cfg.settings, db_path, key=f"sketchfit-fit-{run}-{len(futures)}",
-                                pure=False, retries=1)
-            futures[fut] = (f, sketch)
-        for fut in distributed.as_completed(list(futures)):
-            f, sketch = futures[fut]
-            try:
-                status, value = fut.result()
-            except Exception as e:  # noqa: BLE001 - a task that failed on every try: the sketch's failure
-                record(str(f), f"{type(e).__name__}: {e}")
-                continue
-            if status == "ok":
+    with dask_client(cfg.scheduler) as client:
+        try:
+            client.register_plugin(DatabasePlugin(db_path), name=DatabasePlugin.name)
+            for f in todo:
                 try:
-                    write_outputs(sketch, value, out, f.stem)
-                except OSError as e:
+                    sketch = load_sketch(f)
+                except (SketchfitError, ValueError, OSError) as e:
                     record(str(f), str(e))
                     continue
-                record(str(f), None)
-            else:
-                record(str(f), value)
-    except BaseException:
-        client.cancel(list(futures), force=True)
-        raise
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+                fut = client.submit(fit_task, str(f), sketch, cfg.settings, db_path,
+                                    key=f"sketchfit-fit-{run}-{len(futures)}", pure=False, retries=1)
+                futures[fut] = (f, sketch)
+            for fut in distributed.as_completed(list(futures)):
+                f, sketch = futures[fut]
+                try:
+                    status, value = fut.result()
+                except Exception as e:  # noqa: BLE001 - a task that failed on every try: the sketch's failure
+                    record(str(f), failure_reason(e))
+                    continue
+                if status == "ok":
+                    try:
+                        write_outputs(sketch, value, out, f.stem)
+                    except OSError as e:
+                        record(str(f), str(e))
+                        continue
+                    record(str(f), None)
+                else:
+                    record(str(f), value)
+        except BaseException:
+            client.cancel(list(futures), force=True)
+            raise

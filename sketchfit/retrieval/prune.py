@@ -91,6 +91,11 @@ class Ranker:
         self._ranked: tuple[torch.Tensor, torch.Tensor] | None = None
         self._ranked_k = 0
 
+    @property
+    def rows_scored(self) -> int:
+        """(entry, part) dist2 values the last ranking computed."""
+        return self.table.rows_scored
+
     def bound(self, rows: torch.Tensor) -> torch.Tensor:
         """Upper bounds of the D of entries ``rows`` ``(n,)``: scored parts plus the weights of the rest, ``(n,)``."""
         if self._slack is None:  # the weights missing for each combination of part bits, (2^K,)
@@ -214,7 +219,6 @@ class Rescorer:
     def __init__(self, first: Ranker, exact: Ranker, release=None):
         self.first, self.exact, self.release = first, exact, release
         self.top_k = exact.top_k
-        self.table = first.table
         self.num_scored = 0
         self._ranked: tuple[torch.Tensor, torch.Tensor] | None = None
         self._ranked_k = 0
@@ -222,7 +226,7 @@ class Rescorer:
     @property
     def rows_scored(self) -> int:
         """(entry, part) dist2 values the last ranking computed: first stage plus exact."""
-        return self.first.table.rows_scored + self.exact.table.rows_scored
+        return self.first.rows_scored + self.exact.rows_scored
 
     def ranked(self, k: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """The survivors (at least ``k``, default and at least ``top_k``) and their exact D:

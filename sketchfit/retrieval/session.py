@@ -86,8 +86,10 @@ class _State:
     exact: ScoreTable | None = None  # the exact re-scores of a two-stage ranking
 
 
-def _next_state(db: PoseDatabase, canvas_px: float, old: _State, strokes: tuple[Stroke, ...]) -> _State:
-    """The state after the stroke list changed to ``strokes`` (the session's one rule).
+def _next_state(db: PoseDatabase, canvas_px: float, old: _State, strokes: tuple[Stroke, ...],
+                two_stage: bool = False) -> _State:
+    """The state after the stroke list changed to ``strokes`` (the session's one rule);
+    ``two_stage``: the state also keeps a table of exact re-scores.
 
     Raises:
         ValueError: the frame stroke has no length, a stroke lies far outside the canvas.
@@ -106,8 +108,8 @@ def _next_state(db: PoseDatabase, canvas_px: float, old: _State, strokes: tuple[
                 and all(a is b for a, b in zip(old.strokes, strokes)))
     if appended:
         return _State(strokes, frame, grid, queries, old.table, old.exact)
-    two = db.first_stage is not None
-    return _State(strokes, frame, grid, queries, ScoreTable(db.num_entries), ScoreTable(db.num_entries) if two else None)
+    return _State(strokes, frame, grid, queries, ScoreTable(db.num_entries),
+                  ScoreTable(db.num_entries) if two_stage else None)
 
 
 def _check_points(points, k: int, canvas_px: float) -> torch.Tensor:
@@ -301,14 +303,14 @@ class RetrievalSession:
 
     def _set_strokes(self, strokes: tuple[Stroke, ...]) -> None:
         """Move to a new stroke list (nothing changes should it raise); rankings are dropped."""
-        self._state = _next_state(self.db, self.canvas_px, self._state, strokes)
+        self._state = _next_state(self.db, self.canvas_px, self._state, strokes, self.two_stage)
         st = self._state
         if not st.strokes:
             self._ranker = None
             return
         strokes = [(s.part, q) for s, q in zip(st.strokes, st.queries)]
-        fs = self.db.first_stage
         if self.two_stage:
+            fs = self.db.first_stage
             compact = [(part, StrokeQuery(fs.query(part, q.desc), q.qq)) for part, q in strokes]
             first = Ranker(fs.rows, st.grid, compact, self.weights, self._mask, self.db.lsh, self.prune,
                            max(self.survivors, self.top_k), st.table, [q.desc for _, q in strokes])
@@ -415,8 +417,7 @@ class RetrievalSession:
     def rows_scored(self) -> int:
         """How many (entry, part) dist2 values the last query computed."""
         self._ranked()
-        r = self._ranker
-        return r.rows_scored if isinstance(r, Rescorer) else self._state.table.rows_scored
+        return self._ranker.rows_scored
 
 
 def seed_candidates(top_lists) -> list[Candidate]:

@@ -72,12 +72,12 @@ def test_a_worker_killed_during_a_task_does_not_lose_the_sketch(db_file, sketche
     """One worker process is killed while the tasks run: the scheduler runs its task again on the other."""
     import distributed
 
-    from sketchfit.fitting import dask_fit
+    from sketchfit import cluster as cluster_mod
 
     cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                                        host="127.0.0.1")
     killed = []
-    real = dask_fit.connect
+    real = cluster_mod.connect
 
     def connect(scheduler):
         client = distributed.Client(cluster)
@@ -94,14 +94,14 @@ def test_a_worker_killed_during_a_task_does_not_lose_the_sketch(db_file, sketche
         threading.Thread(target=kill_one, daemon=True).start()
         return client, None
 
-    dask_fit.connect = connect
+    cluster_mod.connect = connect
     try:
         out = tmp_path / "out"
         slow = ["--method", "pso", "--particles", "30", "--iterations", "60", "--quiet"]
         assert main(["fit", *map(str, sketches), "--database", db_file, "--out", str(out), "--scheduler", "local:2",
                      *slow]) == 0
     finally:
-        dask_fit.connect = real
+        cluster_mod.connect = real
         cluster.close()
     assert killed, "no worker was killed"
     assert [r["status"] for r in rows(out)] == ["ok"] * 8 and len(list(out.glob("*.result.json"))) == 8
