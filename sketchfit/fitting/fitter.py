@@ -38,12 +38,15 @@ from ..refine.polish import warm_up
 from ..refine.watch import FitWatch
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
 from ..retrieval import RerankConfig, RetrievalSession, rerank, seed_candidates
+from ..retrieval.orient import orient
 
 EQUAL_WEIGHTS = tuple([1.0 / sk.NUM_PARTS] * sk.NUM_PARTS)
 
 
 def stroke_parts(strokes) -> tuple[dict[int, torch.Tensor], tuple[int, int] | None]:
-    """A sketch's strokes by part: ``({part index: (N, 2) float64 points}, canvas (w, h) or None)``.
+    """A sketch's strokes by part: ``({part index: (N, 2) float64 points}, canvas (w, h) or None)``,
+    each stroke's points in its chain's order whichever end it was drawn from
+    (:func:`~sketchfit.retrieval.orient.orient`).
 
     Args:
         strokes: a :class:`~sketchfit.formats.sketch.Sketch` (every part known), or
@@ -60,7 +63,7 @@ def stroke_parts(strokes) -> tuple[dict[int, torch.Tensor], tuple[int, int] | No
         k = sk.PART_NAMES.index(name) if isinstance(name, str) else int(name)
         parts[k] = (pts.detach().double().clone() if torch.is_tensor(pts)
                     else torch.from_numpy(np.array(pts, dtype=np.float64)))
-    return parts, canvas
+    return orient(parts), canvas
 
 
 def objective_for(db: PoseDatabase, strokes, candidate: Candidate, weights=None,

@@ -12,11 +12,25 @@ in this order, on 2D joints (canvas pixels):
 4. mouse sampling: points every ``spacing_px`` on average, the gaps varying by
    ``+-spacing_jitter``, with ``tremor_px`` of high-frequency noise.
 
-All randomness comes from an explicit ``numpy.random.Generator``.
+and two drawing habits, off by default:
+
+5. overshoot: each stroke's two ends run on past the end joint or stop short of it, by
+   ``N(0, overshoot)`` times the end bone's drawn length (people overshoot a wrist or
+   stop before a foot);
+6. reverse: each stroke is drawn from its other end with probability ``reverse`` (a leg
+   from the foot up, an arm from the wrist, a trunk from the pelvis).
+
+:meth:`NoiseConfig.scaled` turns the hand's noise (1-3 and the tremor) up or down by one
+factor: the noise dial of the evaluation (2x: 2.4 % joint jitter, +-16 % bone lengths).
+
+All randomness comes from an explicit ``numpy.random.Generator``; the habits draw theirs
+after everything else, and only when they are on, so sketches drawn without them are the
+same as before they existed.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -35,14 +49,26 @@ class NoiseConfig:
     spacing_px: float = 6.0
     spacing_jitter: float = 0.5
     tremor_px: float = 0.4
+    overshoot: float = 0.0
+    reverse: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("proportion", "jitter", "wobble", "spacing_jitter", "tremor_px"):
+        for name in ("proportion", "jitter", "wobble", "spacing_jitter", "tremor_px", "overshoot", "reverse"):
             v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"noise.{name} must be a non-negative number, got {v}")
-        if not self.spacing_px > 0:
-            raise ValueError(f"noise.spacing_px must be positive, got {self.spacing_px}")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"noise.{name} must be a non-negative number, got {v!r}")
+        if not (isinstance(self.spacing_px, (int, float)) and self.spacing_px > 0):
+            raise ValueError(f"noise.spacing_px must be positive, got {self.spacing_px!r}")
+        if self.reverse > 1:
+            raise ValueError(f"noise.reverse is a probability (0 to 1), got {self.reverse!r}")
+
+    def scaled(self, factor: float) -> NoiseConfig:
+        """The same hand with its noise (proportion, jitter, wobble, tremor) times ``factor``
+        (the habits and the mouse's spacing unchanged)."""
+        if not (math.isfinite(factor) and factor >= 0):
+            raise ValueError(f"a noise factor must be a number >= 0, got {factor!r}")
+        return dataclasses.replace(self, proportion=self.proportion * factor, jitter=self.jitter * factor,
+                                   wobble=self.wobble * factor, tremor_px=self.tremor_px * factor)
 
 
 NO_NOISE = NoiseConfig(proportion=0.0, jitter=0.0, wobble=0.0, spacing_jitter=0.0, tremor_px=0.0)
@@ -106,4 +132,42 @@ def draw_sketch(joints_px: np.ndarray, rng: np.random.Generator,
     were drawn through (after the proportion error and the jitter: the sketch's own error
     against the true joints)."""
     j = perturb_joints(joints_px, rng, noise)
-    return [draw_polyline(j[[sk.JOINT_INDEX[n] for n in chain]], rng, noise) for _, chain in sk.PARTS], j
+    strokes = [draw_polyline(j[[sk.JOINT_INDEX[n] for n in chain]], rng, noise) for _, chain in sk.PARTS]
+    if noise.overshoot > 0:
+        strokes = [overshoot(s, rng.normal(0.0, noise.overshoot, size=2), j[[sk.JOINT_INDEX[n] for n in chain]])
+                   for s, (_, chain) in zip(strokes, sk.PARTS)]
+    if noise.reverse > 0:
+        strokes = [s[::-1].copy() if flip else s for s, flip in zip(strokes, rng.uniform(size=len(strokes)) < noise.reverse)]
+    return strokes, j
+
+
+def overshoot(stroke: np.ndarray, amounts: np.ndarray, chain: np.ndarray) -> np.ndarray:
+    """A stroke ``(N, 2)`` whose start and end run on (amount > 0) or stop short (< 0) by
+    ``amounts[0]`` and ``amounts[1]`` times the drawn length of the chain's first and last
+    bone (``chain``: ``(m + 1, 2)`` the joints it was drawn through)."""
+    pts = np.asarray(stroke, dtype=np.float64)
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    total = float(seg.sum())
+    if len(pts) < 2 or total <= 1e-9:
+        return pts
+    first, last = (float(np.linalg.norm(chain[1] - chain[0])), float(np.linalg.norm(chain[-1] - chain[-2])))
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    lo, hi = -amounts[0] * first, total + amounts[1] * last
+    lo, hi = min(max(lo, -total), 0.45 * total), max(min(hi, 2.0 * total), 0.55 * total)  # never gone, never huge
+    inner = pts[(cum > lo) & (cum < hi)]
+
+    def at(t: float) -> np.ndarray:  # on the stroke, or on the line of its end piece beyond it
+        i = int(np.clip(np.searchsorted(cum, t, side="right"), 1, len(pts) - 1))
+        w = (t - cum[i - 1]) / max(cum[i] - cum[i - 1], 1e-12)
+        return pts[i - 1] + w * (pts[i] - pts[i - 1])
+
+    def beyond(t: float, end: int) -> np.ndarray:  # along the direction of the stroke's last few pixels
+        k = len(pts) - 1 if end else 0
+        ref = at(max(total - 0.05 * total, 0.0)) if end else at(min(0.05 * total, total))
+        d = pts[k] - ref
+        d = d / max(float(np.linalg.norm(d)), 1e-12)
+        return pts[k] + d * (t - total if end else -t)
+
+    start = at(lo) if lo >= 0 else beyond(lo, 0)
+    stop = at(hi) if hi <= total else beyond(hi, 1)
+    return np.vstack([start[None], inner, stop[None]])

@@ -115,7 +115,7 @@ def infer_part(db: PoseDatabase, points: torch.Tensor, remaining: Sequence[int],
     theirs it lies closest to (symmetric chamfer distance, the best of the matches). The
     first stroke (``top`` None) has no frame yet: it is the part whose database polylines
     (a sample of entries) it matches best in shape, after moving and scaling each onto
-    the stroke (its start on theirs, the same length).
+    the stroke (its start on theirs, the same length; the stroke taken from either end).
 
     Raises:
         ValueError: the stroke (number ``number``) has no length.
@@ -131,9 +131,11 @@ def infer_part(db: PoseDatabase, points: torch.Tensor, remaining: Sequence[int],
     shapes = part_geometry(db).shapes[:, remaining]  # (S, R, n, 2)
     length = (shapes[..., 1:, :] - shapes[..., :-1, :]).norm(dim=-1).sum(-1).clamp_min(1e-6)  # (S, R)
     scale = stroke_length(points) / length
-    moved = (shapes - shapes[..., :1, :]) * scale[..., None, None] + stroke[0]
-    err = (moved - stroke).norm(dim=-1).mean(-1) / stroke_length(points)  # (S, R), as drawn: start to end
-    return remaining[int(err.min(0).values.argmin())]
+    err = []
+    for s in (stroke, stroke.flip(0)):  # drawn from either end
+        moved = (shapes - shapes[..., :1, :]) * scale[..., None, None] + s[0]
+        err.append((moved - s).norm(dim=-1).mean(-1) / stroke_length(points))  # (S, R)
+    return remaining[int(torch.minimum(*err).min(0).values.argmin())]
 
 
 def assign_parts(strokes: Sequence[torch.Tensor], parts: Sequence[int], placed: torch.Tensor) -> list[int]:

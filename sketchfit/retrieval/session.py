@@ -5,6 +5,9 @@ After stroke i the distance to database entry j is
 same part's image. :class:`RetrievalSession` takes strokes one at a time (with undo) and
 returns the top entries after each. The pieces:
 
+* the strokes' directions: each stroke may be drawn from either end; after every change
+  the session decides, from how all the strokes join, which run backwards
+  (:mod:`~sketchfit.retrieval.orient`), and uses them turned round;
 * the sketch's frame: its centre is the end of the trunk stroke (the pelvis), its scale
   is read against each entry separately (:mod:`~sketchfit.retrieval.scale`: every entry
   is compared at its own implied scale, between two radii of a geometric grid); until a
@@ -52,6 +55,7 @@ from ..formats.records import Candidate
 from ..formats.sketch import stroke_budget
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
 from .kernel import StrokeQuery
+from .orient import orientations
 from .parts import assign_parts, frame_for, infer_part, placed_joints
 from .prune import Ranker, Rescorer, ScoreTable
 from .scale import ScaleGrid
@@ -79,6 +83,7 @@ class _State:
     (one per stroke), and the score table for them (None without strokes)."""
 
     strokes: tuple[Stroke, ...] = ()
+    oriented: tuple[torch.Tensor, ...] = ()  # each stroke's points in its chain's order (orient.py)
     frame: tuple[tuple[float, float], float] | None = None  # (centre, trunk length), canvas px
     grid: ScaleGrid | None = None
     queries: tuple[StrokeQuery, ...] = ()
@@ -96,19 +101,28 @@ def _next_state(db: PoseDatabase, canvas_px: float, old: _State, strokes: tuple[
     """
     if not strokes:
         return _State()
-    f = next((s for s in strokes if s.part == 0), strokes[0])  # the trunk if drawn, else the first stroke
-    frame = frame_for(db, f.points, f.part)
+    flips = orientations({s.part: s.points for s in strokes})  # every stroke's direction, from all of them
+
+    def chain_order(i: int, s: Stroke) -> torch.Tensor:  # a stroke kept in the same direction keeps its tensor
+        kept = i < len(old.strokes) and old.strokes[i].points is s.points
+        if kept and (old.oriented[i] is not s.points) == flips[s.part]:
+            return old.oriented[i]
+        return s.points.flip(0) if flips[s.part] else s.points
+
+    oriented = tuple(chain_order(i, s) for i, s in enumerate(strokes))
+    f = next((i for i, s in enumerate(strokes) if s.part == 0), 0)  # the trunk if drawn, else the first stroke
+    frame = frame_for(db, oriented[f], strokes[f].part)
     same = frame == old.frame
     grid = old.grid if same else ScaleGrid.build(frame[1], db.entry_trunk_px, db.frame.radius_px)
     queries = tuple(
-        old.queries[i] if same and i < len(old.strokes) and old.strokes[i].points is s.points
-        else StrokeQuery.describe(s.points, db.arp, frame[0], grid.radii, canvas_px)
-        for i, s in enumerate(strokes))
+        old.queries[i] if same and i < len(old.strokes) and old.oriented[i] is o
+        else StrokeQuery.describe(o, db.arp, frame[0], grid.radii, canvas_px)
+        for i, o in enumerate(oriented))
     appended = (same and len(strokes) == len(old.strokes) + 1
-                and all(a is b for a, b in zip(old.strokes, strokes)))
+                and all(a is b for a, b in zip(old.oriented, oriented)))
     if appended:
-        return _State(strokes, frame, grid, queries, old.table, old.exact)
-    return _State(strokes, frame, grid, queries, ScoreTable(db.num_entries),
+        return _State(strokes, oriented, frame, grid, queries, old.table, old.exact)
+    return _State(strokes, oriented, frame, grid, queries, ScoreTable(db.num_entries),
                   ScoreTable(db.num_entries) if two_stage else None)
 
 
@@ -275,8 +289,10 @@ class RetrievalSession:
         return [sk.PART_NAMES[s.part] for s in self._state.strokes]
 
     def drawn_strokes(self) -> list[tuple[str, torch.Tensor]]:
-        """``(part, (N, 2) points)`` of every stroke drawn, in drawing order (inferred parts included)."""
-        return [(sk.PART_NAMES[s.part], s.points) for s in self._state.strokes]
+        """``(part, (N, 2) points)`` of every stroke drawn, in drawing order (inferred parts
+        included), each stroke's points in its chain's order: a stroke drawn from its other end
+        comes back turned round (:mod:`~sketchfit.retrieval.orient`)."""
+        return [(sk.PART_NAMES[s.part], o) for s, o in zip(self._state.strokes, self._state.oriented)]
 
     def remaining_parts(self) -> list[str]:
         drawn = {s.part for s in self._state.strokes}
