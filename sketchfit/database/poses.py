@@ -39,3 +39,10 @@ def entry_poses(db: PoseDatabase, entries) -> torch.Tensor:
     out[:, 0] = matrix_to_euler(root)
     out[:, 1:] = rotvec_to_euler(rot[:, 1:].numpy())
     return clamp_pose(torch.from_numpy(out))
+
+
+def canonical_poses(db: PoseDatabase) -> torch.Tensor:
+    """Every pose of the database as ``(Q, 16, 3)`` float64 intrinsic XZY Euler angles within the
+    joint limits (row 0, the root's orientation in the world, as stored)."""
+    rot = db.rotations_aa.double().numpy()
+    return clamp_pose(torch.from_numpy(rotvec_to_euler(rot)))

@@ -79,6 +79,34 @@ def err2d_pct(joints_canvas: np.ndarray, truth: Truth) -> float:
     return float(100.0 * d / truth.body_height_px)
 
 
+def pa_mpjpe_mm(joints: np.ndarray, truth_joints: np.ndarray, height_m: float = 1.7) -> float:
+    """Procrustes-aligned mean joint error, mm, of ``(16, 3)`` joints against the truth's, both
+    scaled to a figure ``height_m`` tall (the canonical body is :func:`~sketchfit.core.skeleton.body_height_m`):
+    the prediction is rotated, scaled and shifted onto the truth by least squares (Umeyama)
+    first, as in the monocular 3D pose literature (Human3.6M protocol 2)."""
+    from scipy.spatial.transform import Rotation
+
+    f = 1000.0 * height_m / sk.body_height_m()
+    a, b = np.asarray(joints, np.float64) * f, np.asarray(truth_joints, np.float64) * f
+    a0, b0 = a - a.mean(0), b - b.mean(0)
+    rot, _ = Rotation.align_vectors(b0, a0)  # the rotation taking a's shape onto b's
+    ar = rot.apply(a0)
+    s = float((ar * b0).sum() / max((ar * ar).sum(), 1e-12))
+    return float(np.linalg.norm(s * ar - b0, axis=-1).mean())
+
+
+def bone_angle_2d_deg(joints_canvas: np.ndarray, truth: Truth) -> float:
+    """Mean angle between the 15 projected bones of ``(16, 2)`` canvas joints and the truth's,
+    degrees (bones shorter than 2 px in the truth, seen end-on, are left out)."""
+    par = [p for p, _ in sk.bones()]
+    chi = [c for _, c in sk.bones()]
+    a = np.asarray(joints_canvas, np.float64)
+    u, v = a[chi] - a[par], truth.joints_canvas[chi] - truth.joints_canvas[par]
+    keep = np.linalg.norm(v, axis=-1) >= 2.0
+    ang = np.arctan2(np.abs(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]), (u * v).sum(-1))
+    return float(np.degrees(ang[keep]).mean()) if keep.any() else math.nan
+
+
 def best_placement(px: np.ndarray, target: np.ndarray) -> np.ndarray:
     """``px`` ``(16, 2)`` scaled and shifted onto ``target`` by least squares."""
     a, b = px - px.mean(0), target - target.mean(0)

@@ -35,6 +35,7 @@ from ..formats.sketch import Sketch
 from ..refine.objective import SketchObjective
 from ..refine.pipeline import METHODS, Hold, RefineConfig, RefineResult, refine
 from ..refine.polish import warm_up
+from ..refine.prior import pose_prior
 from ..refine.watch import FitWatch
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
 from ..retrieval import RerankConfig, RetrievalSession, rerank, seed_candidates
@@ -106,8 +107,9 @@ def refine_candidates(db: PoseDatabase, strokes, candidates: list[Candidate], me
     obj = objective_for(db, strokes, candidates[0], weights, canvas)
     seeds = entry_poses(db, [c.entry for c in seed_candidates([candidates])])
     budget = None if time_budget_s is None else time_budget_s - (time.perf_counter() - t0)
+    prior = pose_prior(db) if cfg.prior_weight > 0 else None
     return refine(obj, seeds, method, cfg, time_budget_s=budget, alternatives=alternatives, watch=watch,
-                  hold=hold), obj
+                  hold=hold, prior=prior), obj
 
 
 def pose_record(objective: SketchObjective, pose: torch.Tensor, placement: torch.Tensor | None = None) -> PoseRecord:
@@ -163,6 +165,8 @@ class Fitter:
         if settings.method != "none":
             warm_up()  # torch's one-time costs, outside every fit's budget
         self.refine_config = dataclasses.replace(settings.refine, seed=settings.seed)
+        if self.refine_config.prior_weight > 0 and settings.method != "none":
+            pose_prior(db)  # fitted once per database, outside every fit's budget
 
     def retrieve(self, sketch: Sketch) -> tuple[RetrievalSession, list[list[Candidate]]]:
         """The exact session fed the sketch's strokes, and its top list after each stroke."""

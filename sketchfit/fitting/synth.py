@@ -161,9 +161,14 @@ def _whole(name: str, v, low: int) -> int:
     return int(v)
 
 
-def _load_clips(files: list[Path], joint_map: JointMap | None, asf, unit_m, fps) -> list[CanonicalMotion]:
+def _load_clips(files: list, joint_map: JointMap | None, asf, unit_m, fps) -> list[CanonicalMotion]:
     clips = []
     for p in files:
+        if isinstance(p, CanonicalMotion):  # already on the canonical skeleton
+            if p.num_frames < 1:
+                raise SketchfitError(f"clip {p.name!r} has no frames")
+            clips.append(p)
+            continue
         motion = load_motion(p, asf=asf, unit_m=unit_m, fps=fps)
         if motion.num_frames < 1:
             raise MotionFormatError("motion has no frames", p)
@@ -175,7 +180,7 @@ def _load_clips(files: list[Path], joint_map: JointMap | None, asf, unit_m, fps)
 
 
 def synthesize(
-    motion_files: Iterable[str | Path] | str | Path,
+    motion_files: Iterable[str | Path | CanonicalMotion] | str | Path | CanonicalMotion,
     out_dir: str | Path,
     count: int = 20,
     seed: int = 0,
@@ -194,7 +199,8 @@ def synthesize(
 
     Args:
         motion_files: mocap files of any supported format (.bvh, .amc, DeepMimic .txt),
-            or one file.
+            or one file; a :class:`~sketchfit.mocap.retarget.CanonicalMotion` stands for a clip
+            already on the canonical skeleton (poses made on purpose, e.g. by an evaluation).
         out_dir: the folder for the sketches; ``out_dir/truth`` gets the truth files. Both
             are created; files of the same names are replaced.
         count: how many sketches, >= 1.
@@ -234,9 +240,9 @@ def synthesize(
         raise SketchfitError(f"margin_frac must be a number, got {margin_frac!r}") from None
     if not (math.isfinite(margin_frac) and 0.0 <= margin_frac < 0.25):
         raise SketchfitError(f"margin_frac must lie in [0, 0.25), got {margin_frac}")
-    if isinstance(motion_files, (str, Path)):
+    if isinstance(motion_files, (str, Path, CanonicalMotion)):
         motion_files = [motion_files]
-    files = [Path(f) for f in motion_files]
+    files = [f if isinstance(f, CanonicalMotion) else Path(f) for f in motion_files]
     if not files:
         raise SketchfitError("no motion files given: synthetic sketches need at least one clip")
     if isinstance(joint_map, (str, Path)):
@@ -293,7 +299,8 @@ def synthesize(
         sketch = Sketch(canvas_px, canvas_px, tuple(strokes))
 
         stem = sketch_stem(clip.name, frame, i)
-        truth = Truth(clip.name, frame, yaw, pitch, height_px, cam, canvas, str(files[c]), drawn_joints).to_json()
+        source = str(files[c]) if isinstance(files[c], Path) else str(clip.source_path or clip.name)
+        truth = Truth(clip.name, frame, yaw, pitch, height_px, cam, canvas, source, drawn_joints).to_json()
         sketch_path = out / f"{stem}.json"
         try:
             write_json(truth_dir / f"{stem}.json", truth)

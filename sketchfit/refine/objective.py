@@ -182,12 +182,16 @@ class Fitness:
     objective: SketchObjective
     evidence_weight: float = 0.0
     direction_share: float = 0.0
+    prior: object = None
+    prior_weight: float = 0.0
 
     def __call__(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:
         f = self.objective(x, placement)
         if self.evidence_weight > 0:
             f = f - self.evidence_weight * self.objective.evidence(x, placement,
                                                                    direction_share=self.direction_share)
+        if self.prior is not None and self.prior_weight > 0:
+            f = f - self.prior_weight * self.prior.nll(x)
         return f
 
     def chamfer(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:

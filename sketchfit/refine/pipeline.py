@@ -64,6 +64,9 @@ class RefineConfig:
             directions with the drawn bones' rather than the joints' places
             (:meth:`~sketchfit.refine.objective.SketchObjective.evidence`); 0.5 measured best of
             0, 0.3, 0.5 and 0.8 (2D 2.09 -> 2.01 %, 3D 17.6 -> 16.8 deg on 25 development sketches).
+        prior_weight: the weight of the learned pose prior's negative log-likelihood (per
+            feature) in the fitness (:class:`~sketchfit.refine.prior.PosePrior`, fitted to the
+            database's poses; 0: no prior).
         seed: random seed; the same seed gives the same pose.
     """
 
@@ -72,6 +75,7 @@ class RefineConfig:
     freeze_threshold: float | None = 0.9
     evidence_weight: float = 30.0
     direction_share: float = 0.5
+    prior_weight: float = 0.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -80,6 +84,9 @@ class RefineConfig:
         if not (isinstance(self.evidence_weight, (int, float)) and math.isfinite(self.evidence_weight)
                 and self.evidence_weight >= 0):
             raise ValueError(f"refine.evidence_weight must be a finite number >= 0, got {self.evidence_weight!r}")
+        if not (isinstance(self.prior_weight, (int, float)) and math.isfinite(self.prior_weight)
+                and self.prior_weight >= 0):
+            raise ValueError(f"refine.prior_weight must be a finite number >= 0, got {self.prior_weight!r}")
         if not (isinstance(self.direction_share, (int, float)) and 0 <= self.direction_share <= 1):
             raise ValueError(f"refine.direction_share must be a number from 0 to 1, got {self.direction_share!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
@@ -148,7 +155,8 @@ class RefineResult:
 
 def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequence[Stage] = "pso+grad",
            cfg: RefineConfig = RefineConfig(), *, time_budget_s: float | None = None,
-           alternatives: int = 0, watch: FitWatch | None = None, hold: Hold | None = None) -> RefineResult:
+           alternatives: int = 0, watch: FitWatch | None = None, hold: Hold | None = None,
+           prior=None) -> RefineResult:
     """Refine the top retrieved pose to fit a sketch (see the module docstring).
 
     Args:
@@ -165,6 +173,8 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
             (:mod:`sketchfit.refine.watch`); a stopped refinement returns the best pose seen.
         hold: angles held at a pose's values in every seed and stage (the UI's locked
             joints), whatever the freezing threshold says, and maybe the placement (:class:`Hold`).
+        prior: the learned pose prior (:class:`~sketchfit.refine.prior.PosePrior`) the fitness
+            uses with ``cfg.prior_weight`` (None: none).
     """
     t0 = time.perf_counter()
     stages = cfg.stages(method) if isinstance(method, str) else tuple(method)
@@ -177,10 +187,10 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
         if hold.placement is not None:  # the figure stays where it is: no stage fits the placement
             stages = tuple(dataclasses.replace(st, placement=False) if isinstance(st, Polish) else st for st in stages)
     start = Seeds.of(seeds)
-    fitness = Fitness(objective, cfg.evidence_weight, cfg.direction_share)
+    fitness = Fitness(objective, cfg.evidence_weight, cfg.direction_share, prior, cfg.prior_weight)
     with torch.no_grad():
         start_score = float(objective(seeds[:1])[0])
-        best = start_score if cfg.evidence_weight == 0 else float(fitness(seeds[:1])[0])
+        best = start_score if cfg.evidence_weight == 0 and fitness.prior_weight == 0 else float(fitness(seeds[:1])[0])
     if watch is not None:  # the start pose is the first best; a stop asked for already ends the first stage
         watch.start()
         watch.describe = lambda p, pl: (objective.pixels(p[None], pl)[0].numpy(), float(objective(p[None], pl)[0]))

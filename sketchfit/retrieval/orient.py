@@ -13,13 +13,15 @@ for all drawn strokes jointly, which of them run backwards, by how the chains jo
 * both legs start at the pelvis, where the trunk ends.
 
 Every one of the 2^K ways to orient the K drawn strokes is scored by the sum of the gaps
-between the points that must meet (over the sketch's size), and the least wins (Lv et
+between the points that must meet (over the diagonal of the sketch's bounding box) plus
+:data:`TURN_COST` for each stroke turned, and the least wins (Lv et
 al.'s strokes are connected polylines; this is the connectivity a person keeps however
-they hold the pen). A stroke that nothing ties to keeps the direction it was drawn in;
-a trunk that nothing ties to has its head at its upper end (most poses are upright).
-A partial sketch may be read one way and then the other as strokes arrive (a trunk alone
-drawn head down, then its shoulders): the session re-derives every stroke's direction
-after each change.
+they hold the pen). A stroke that nothing ties to keeps the direction it was drawn in
+(a trunk alone is read head first, as DESIGN.md draws it: a prior of "the head is up"
+measured worse, since it turns the trunks of cartwheels and handstands round and free-hand
+part inference then goes wrong from the second stroke on). A partial sketch may be read one
+way and then the other as strokes arrive (a trunk drawn from the pelvis, then its
+shoulders): the session re-derives every stroke's direction after each change.
 
 Glossary: K drawn parts.
 """
@@ -32,16 +34,15 @@ import math
 import torch
 
 from ..core import skeleton as sk
-from ..render.polylines import stroke_length
 
 _TRUNK_BONES = [math.dist((0.0, 0.0, 0.0), sk.REST_OFFSETS_M[sk.JOINT_INDEX[n]]) for n in ("head", "neck", "chest")]
 #: where the neck lies along a trunk stroke, as a share of its length from the head (rest pose)
 NECK_FRACTION = _TRUNK_BONES[0] / sum(_TRUNK_BONES)
 
-#: a cost (in sketch sizes) for a lone trunk drawn head down, and for each stroke turned
-#: round: both far below any real gap, so they only break ties
-HEAD_DOWN_COST = 0.02
-TURN_COST = 1e-4
+#: the cost of turning a stroke round, in sketch diagonals: a stroke is turned only when that
+#: closes the gaps by more (a limb's or a trunk's wrong reading opens gaps of 0.1-0.5 diagonals;
+#: a part seen end-on, a few pixels long, reads the same either way and keeps its direction)
+TURN_COST = 0.02
 
 _T, _SL, _SR, _AL, _AR, _LL, _LR = range(sk.NUM_PARTS)
 
@@ -94,9 +95,8 @@ def orientations(strokes: dict[int, torch.Tensor]) -> dict[int, bool]:
     """
     parts = sorted(strokes)
     pts = {k: torch.as_tensor(strokes[k], dtype=torch.float64) for k in parts}
-    size = max([stroke_length(p) for p in pts.values()] + [1e-9])
-    if _T in pts:
-        size = max(stroke_length(pts[_T]), 1e-9)
+    every = torch.cat(list(pts.values()))
+    size = max(float((every.amax(0) - every.amin(0)).norm()), 1e-9)  # the sketch's diagonal
     ends = {k: (p[0], p[-1]) for k, p in pts.items()}
     necks = {r: point_at(pts[_T], 1.0 - NECK_FRACTION if r else NECK_FRACTION) for r in (False, True)} \
         if _T in pts else {}
@@ -105,9 +105,6 @@ def orientations(strokes: dict[int, torch.Tensor]) -> dict[int, bool]:
         flip = dict(zip(parts, flags))
         oriented = {k: (e[1], e[0]) if flip[k] else e for k, e in ends.items()}
         cost = _gaps(oriented, necks.get(flip.get(_T, False))) / size + TURN_COST * sum(flags)
-        if _T in pts:  # image y grows downwards: a head below its pelvis is a handstand
-            head, pelvis = oriented[_T]
-            cost += HEAD_DOWN_COST * float(head[1] > pelvis[1])
         if cost < best - 1e-12:
             best, choice = cost, flip
     return choice

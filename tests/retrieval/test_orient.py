@@ -47,10 +47,10 @@ def test_every_subset_of_reversed_strokes_is_found(small_db, e):
             [bool(flip[k]) for k in range(7) if float((strokes[k][0] - strokes[k][-1]).norm()) > 8]
 
 
-def test_a_lone_trunk_has_its_head_up_and_later_strokes_overrule_it():
+def test_a_lone_trunk_keeps_its_direction_and_later_strokes_overrule_it():
     trunk = torch.tensor([[360.0, 200.0], [360.0, 300.0], [360.0, 400.0]], dtype=torch.float64)
     assert orientations({T: trunk}) == {T: False}
-    assert orientations({T: trunk.flip(0)}) == {T: True}
+    assert orientations({T: trunk.flip(0)}) == {T: False}
     # a handstand drawn head first: the legs start at the upper end, so that is the pelvis
     legs = {LL: torch.tensor([[360.0, 200.0], [380.0, 120.0], [390.0, 40.0]], dtype=torch.float64),
             LR: torch.tensor([[360.0, 200.0], [340.0, 120.0], [330.0, 40.0]], dtype=torch.float64)}
@@ -65,7 +65,10 @@ def test_the_session_turns_a_trunk_drawn_from_the_pelvis(small_db):
     for k, s in enumerate(strokes):
         a = forward.add_stroke(s)
         b = backward.add_stroke(s.flip(0))
-        assert forward.centre == backward.centre
+        if k == 0:  # a trunk alone is read head first
+            assert forward.centre != backward.centre
+            continue
+        assert forward.centre == backward.centre  # from the first shoulder on, the trunk is turned round
         assert [c.entry for c in a] == [c.entry for c in b]
     for (pa, sa), (pb, sb) in zip(forward.drawn_strokes(), backward.drawn_strokes()):
         assert pa == pb and torch.equal(sa, sb)
