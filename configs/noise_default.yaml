@@ -6,3 +6,5 @@ wobble: 0.02          # low-frequency sideways bend of each stroke, share of the
 spacing_px: 6.0       # mean distance between mouse samples
 spacing_jitter: 0.5   # relative spread of that spacing
 tremor_px: 0.4        # per-sample hand tremor
+overshoot: 0.0        # habit: stroke ends run on / stop short by N(0, overshoot) x the end bone (0: off)
+reverse: 0.0          # habit: probability that a stroke is drawn from its other end (0: off)

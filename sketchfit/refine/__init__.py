@@ -8,9 +8,10 @@ from .depth import Alternative, depth_alternatives
 from .objective import Fitness, SketchObjective, free_mask
 from .pipeline import METHODS, Hold, RefineConfig, RefineResult, refine
 from .polish import Polish, warm_up
+from .prior import PosePrior, pose_prior
 from .pso import PSO
 from .stage import Seeds, Stage, StageResult
 from .watch import FitWatch, Progress, Stopped
 
-__all__ = ["METHODS", "PSO", "Alternative", "FitWatch", "Fitness", "Hold", "Polish", "Progress", "RefineConfig", "RefineResult", "Seeds", "SketchObjective",
-           "Stage", "StageResult", "Stopped", "depth_alternatives", "free_mask", "refine", "warm_up"]
+__all__ = ["METHODS", "PSO", "Alternative", "FitWatch", "Fitness", "Hold", "Polish", "PosePrior", "Progress", "RefineConfig", "RefineResult", "Seeds", "SketchObjective",
+           "Stage", "StageResult", "Stopped", "depth_alternatives", "free_mask", "pose_prior", "refine", "warm_up"]

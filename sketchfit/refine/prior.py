@@ -27,6 +27,7 @@ import torch
 
 from ..core import skeleton as sk
 from ..core.rotations import euler_to_matrix
+from ..database.poses import canonical_poses
 
 #: the ball joints whose rotation the prior models (6D each), and the hinges (their angle)
 BALL_JOINTS = ("chest", "neck", "shoulder_l", "shoulder_r", "hip_l", "hip_r")
@@ -117,7 +118,5 @@ def pose_prior(db) -> PosePrior:
     """The :class:`PosePrior` of a database's poses (their mirror images among them when the
     build mirrors, as the default does), fitted once per database, deterministic."""
     if db not in _PRIORS:
-        from ..database.poses import canonical_poses
-
         _PRIORS[db] = PosePrior.fit(canonical_poses(db))
     return _PRIORS[db]
