@@ -121,6 +121,10 @@ def mean(rows, key) -> float:
     return statistics.fmean(v) if v else math.nan
 
 
+def ratio(a: float, b: float) -> str:
+    return f"{a / b:.2f}" if b > 0 else "-"
+
+
 def table(rows, by: tuple[str, ...]) -> list[str]:
     head = ("| " + " | ".join(by) + " | n | floor 3D | best of 20 3D | top-1 3D | refined 3D | best of alts 3D | "
             "PA-MPJPE mm | refined 2D % | drawn 2D % | 2D / drawn | 2D bone deg | s / sketch |")
@@ -133,7 +137,7 @@ def table(rows, by: tuple[str, ...]) -> list[str]:
         out.append("| " + " | ".join(str(k) for k in key) + f" | {len(g)} | {mean(g, 'floor3d'):.1f} | "
                    f"{mean(g, 'best3d'):.1f} | {mean(g, 'top1_3d'):.1f} | **{mean(g, 'err3d'):.1f}** | "
                    f"{mean(g, 'alt3d'):.1f} | {mean(g, 'pa_mm'):.0f} | {mean(g, 'err2d'):.2f} | "
-                   f"{mean(g, 'drawn2d'):.2f} | {mean(g, 'err2d') / mean(g, 'drawn2d'):.2f} | "
+                   f"{mean(g, 'drawn2d'):.2f} | {ratio(mean(g, 'err2d'), mean(g, 'drawn2d'))} | "
                    f"{mean(g, 'bone2d'):.1f} | {mean(g, 'seconds'):.2f} |")
     return out
 
@@ -224,6 +228,11 @@ def main() -> None:
                     print(f"[{time.time() - t_start:6.0f} s] {src} noise {f:g} {habit}: 3D {mean(done, 'err3d'):.1f}"
                           f" (best of 20 {mean(done, 'best3d'):.1f}), 2D {mean(done, 'err2d'):.2f} % "
                           f"(drawn {mean(done, 'drawn2d'):.2f})", file=sys.stderr, flush=True)
+    if args.csv:  # first: the rows are the expensive part
+        with open(args.csv, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
     lines = [f"`python scripts/eval_grid.py --split {args.split}{' --no-orient' if args.no_orient else ''}` "
              f"(seed {seed}, {args.per_clip} per clip, method {settings.method}, {args.alternatives} alternatives, "
              f"one torch thread): {len(rows)} fits", "", f"refine: {refine}", "",
@@ -236,11 +245,6 @@ def main() -> None:
     print(text)
     if args.md:
         Path(args.md).write_text(text + "\n")
-    if args.csv:
-        with open(args.csv, "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
     if args.png:
         plot(args.png, rows, f"{args.split} split: error against drawing noise")
 

@@ -169,11 +169,22 @@ class Fitter:
             pose_prior(db)  # fitted once per database, outside every fit's budget
 
     def retrieve(self, sketch: Sketch) -> tuple[RetrievalSession, list[list[Candidate]]]:
-        """The exact session fed the sketch's strokes, and its top list after each stroke."""
+        """The exact session fed the sketch's strokes, and its top list after each stroke.
+
+        The whole sketch is known, so where its parts are, every stroke is turned into its
+        chain's order from all of them first (:func:`~sketchfit.retrieval.orient.orient`): the
+        top lists after the early strokes (seeds of the refinement) then do not depend on
+        which end the pen started from either (a session alone reads a trunk head first
+        until a shoulder or a leg is drawn)."""
         session = RetrievalSession(self.db, category=sketch.category, top_k=self.settings.top_k,
                                    canvas_px=float(max(sketch.canvas_width, sketch.canvas_height)),
                                    order="free" if sketch.free_order else "fixed", index="exact")
-        return session, [session.add_stroke(s.points, s.part) for s in sketch.strokes]
+        points = [torch.from_numpy(np.array(s.points, dtype=np.float64)) for s in sketch.strokes]
+        if not sketch.free_order and all(s.part is not None for s in sketch.strokes):
+            ids = [sk.PART_NAMES.index(s.part) for s in sketch.strokes]
+            turned = orient(dict(zip(ids, points)))
+            points = [turned[k] for k in ids]
+        return session, [session.add_stroke(p, s.part) for s, p in zip(sketch.strokes, points)]
 
     def fit(self, sketch: Sketch, source: str = "", watch: FitWatch | None = None,
             hold: Hold | None = None) -> FitResult:

@@ -114,13 +114,15 @@ def _next_state(db: PoseDatabase, canvas_px: float, old: _State, strokes: tuple[
     frame = frame_for(db, oriented[f], strokes[f].part)
     same = frame == old.frame
     grid = old.grid if same else ScaleGrid.build(frame[1], db.entry_trunk_px, db.frame.radius_px)
-    # the descriptor does not care which end a stroke starts from: a stroke turned round keeps its query
+    # strokes are described in chain order, so a sketch drawn backwards gives the same numbers
+    # (not merely the same up to rounding: near-ties then rank alike); a stroke turned round
+    # since the last change is described anew and the scores start afresh
     queries = tuple(
-        old.queries[i] if same and i < len(old.strokes) and old.strokes[i].points is s.points
-        else StrokeQuery.describe(s.points, db.arp, frame[0], grid.radii, canvas_px)
-        for i, s in enumerate(strokes))
+        old.queries[i] if same and i < len(old.strokes) and old.oriented[i] is o
+        else StrokeQuery.describe(o, db.arp, frame[0], grid.radii, canvas_px)
+        for i, o in enumerate(oriented))
     appended = (same and len(strokes) == len(old.strokes) + 1
-                and all(a is b for a, b in zip(old.strokes, strokes)))
+                and all(a is b for a, b in zip(old.oriented, oriented)))
     if appended:
         return _State(strokes, oriented, frame, grid, queries, old.table, old.exact)
     return _State(strokes, oriented, frame, grid, queries, ScoreTable(db.num_entries),
