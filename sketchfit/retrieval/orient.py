@@ -94,6 +94,8 @@ def orientations(strokes: dict[int, torch.Tensor]) -> dict[int, bool]:
         ``{part index: reversed}`` for the same parts (see the module docstring).
     """
     parts = sorted(strokes)
+    if not parts:
+        return {}
     pts = {k: torch.as_tensor(strokes[k], dtype=torch.float64) for k in parts}
     every = torch.cat(list(pts.values()))
     size = max(float((every.amax(0) - every.amin(0)).norm()), 1e-9)  # the sketch's diagonal
