@@ -51,7 +51,7 @@ from sketchfit.core import skeleton as sk
 from sketchfit.core.rotations import euler_to_matrix, rotvec_to_euler
 from sketchfit.database import DatabaseConfig, SourceConfig, build_database, default_database
 from sketchfit.database.selection import mirror_rotations
-from sketchfit.fitting.decompose import bone_angle_2d_deg, decompose, err2d_pct, err3d_deg, pa_mpjpe_mm
+from sketchfit.fitting.decompose import bone_angle_2d_deg, decompose, err3d_deg, pa_mpjpe_mm
 from sketchfit.fitting.evaluate import load_truth
 from sketchfit.fitting.fitter import FitSettings, Fitter
 from sketchfit.fitting.noise import NoiseConfig
@@ -108,9 +108,8 @@ def sources(split: str, wanted: list[str], seed: int):
 def score(db, result, truth) -> dict[str, float]:
     d = decompose(db, result, truth)
     alts = [result.pose.joints_camera] + [a.pose.joints_camera for a in result.alternatives]
-    return {"err3d": err3d_deg(result.pose.joints_camera, truth),
-            "pa_mm": pa_mpjpe_mm(result.pose.joints_camera, truth.joints_camera),
-            "err2d": err2d_pct(result.pose.joints_canvas, truth),
+    return {"err3d": d.err3d["refined"], "pa_mm": pa_mpjpe_mm(result.pose.joints_camera, truth.joints_camera),
+            "err2d": d.err2d["refined"],
             "bone2d": bone_angle_2d_deg(result.pose.joints_canvas, truth),
             "floor3d": d.err3d["floor"], "best3d": d.err3d["best"], "top1_3d": d.err3d["top1"],
             "drawn2d": d.err2d["drawn"], "alt3d": min(err3d_deg(a, truth) for a in alts)}
@@ -159,9 +158,8 @@ def plot(path: str, rows, title: str) -> None:
         for ax, key in zip(axes, ("err3d", "pa_mm", "err2d")):
             ax.plot(xs, [mean([r for r in g if r["noise"] == x], key) for x in xs], style, marker="o",
                     label=f"{src}, {habit}")
-    for ax, key in zip(axes[2:], ("drawn2d",)):
-        xs = sorted({r["noise"] for r in rows})
-        ax.plot(xs, [mean([r for r in rows if r["noise"] == x], key) for x in xs], ":k", label="drawn joints")
+    xs = sorted({r["noise"] for r in rows})
+    axes[2].plot(xs, [mean([r for r in rows if r["noise"] == x], "drawn2d") for x in xs], ":k", label="drawn joints")
     for ax, lab in zip(axes, ("3D bone error, deg", "PA-MPJPE, mm (1.7 m figure)", "2D joint error, % height")):
         ax.set_xlabel("noise (x the synthesiser's default hand)")
         ax.set_ylabel(lab)

@@ -132,12 +132,13 @@ def draw_sketch(joints_px: np.ndarray, rng: np.random.Generator,
     were drawn through (after the proportion error and the jitter: the sketch's own error
     against the true joints)."""
     j = perturb_joints(joints_px, rng, noise)
-    strokes = [draw_polyline(j[[sk.JOINT_INDEX[n] for n in chain]], rng, noise) for _, chain in sk.PARTS]
+    chains = [j[[sk.JOINT_INDEX[n] for n in chain]] for _, chain in sk.PARTS]
+    strokes = [draw_polyline(c, rng, noise) for c in chains]
     if noise.overshoot > 0:
-        strokes = [overshoot(s, rng.normal(0.0, noise.overshoot, size=2), j[[sk.JOINT_INDEX[n] for n in chain]])
-                   for s, (_, chain) in zip(strokes, sk.PARTS)]
+        strokes = [overshoot(s, rng.normal(0.0, noise.overshoot, size=2), c) for s, c in zip(strokes, chains)]
     if noise.reverse > 0:
-        strokes = [s[::-1].copy() if flip else s for s, flip in zip(strokes, rng.uniform(size=len(strokes)) < noise.reverse)]
+        turned = rng.uniform(size=len(strokes)) < noise.reverse
+        strokes = [s[::-1].copy() if flip else s for s, flip in zip(strokes, turned)]
     return strokes, j
 
 
@@ -156,10 +157,8 @@ def overshoot(stroke: np.ndarray, amounts: np.ndarray, chain: np.ndarray) -> np.
     lo, hi = min(max(lo, -total), 0.45 * total), max(min(hi, 2.0 * total), 0.55 * total)  # never gone, never huge
     inner = pts[(cum > lo) & (cum < hi)]
 
-    def at(t: float) -> np.ndarray:  # on the stroke, or on the line of its end piece beyond it
-        i = int(np.clip(np.searchsorted(cum, t, side="right"), 1, len(pts) - 1))
-        w = (t - cum[i - 1]) / max(cum[i] - cum[i - 1], 1e-12)
-        return pts[i - 1] + w * (pts[i] - pts[i - 1])
+    def at(t: float) -> np.ndarray:  # the point at arc length t along the stroke
+        return np.array([np.interp(t, cum, pts[:, 0]), np.interp(t, cum, pts[:, 1])])
 
     def beyond(t: float, end: int) -> np.ndarray:  # along the direction of the stroke's last few pixels
         k = len(pts) - 1 if end else 0

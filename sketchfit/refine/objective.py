@@ -26,6 +26,7 @@ import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import torch
 
@@ -38,6 +39,9 @@ from ..errors import SketchfitError
 from ..render.frames import CanvasFrame
 from ..render.polylines import chamfer, corners, resample
 from ..render.sticks import segment_parts, stick_segments
+
+if TYPE_CHECKING:
+    from .prior import PosePrior
 
 #: stroke samples the chamfer term compares with each projected part
 CHAMFER_SAMPLES = 32
@@ -182,7 +186,7 @@ class Fitness:
     objective: SketchObjective
     evidence_weight: float = 0.0
     direction_share: float = 0.0
-    prior: object = None
+    prior: PosePrior | None = None
     prior_weight: float = 0.0
 
     def __call__(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:

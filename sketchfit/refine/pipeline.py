@@ -81,12 +81,10 @@ class RefineConfig:
     def __post_init__(self) -> None:
         if self.freeze_threshold is not None and not math.isfinite(self.freeze_threshold):
             raise ValueError(f"refine.freeze_threshold must be a finite number or null, got {self.freeze_threshold!r}")
-        if not (isinstance(self.evidence_weight, (int, float)) and math.isfinite(self.evidence_weight)
-                and self.evidence_weight >= 0):
-            raise ValueError(f"refine.evidence_weight must be a finite number >= 0, got {self.evidence_weight!r}")
-        if not (isinstance(self.prior_weight, (int, float)) and math.isfinite(self.prior_weight)
-                and self.prior_weight >= 0):
-            raise ValueError(f"refine.prior_weight must be a finite number >= 0, got {self.prior_weight!r}")
+        for name in ("evidence_weight", "prior_weight"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"refine.{name} must be a finite number >= 0, got {v!r}")
         if not (isinstance(self.direction_share, (int, float)) and 0 <= self.direction_share <= 1):
             raise ValueError(f"refine.direction_share must be a number from 0 to 1, got {self.direction_share!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
@@ -190,7 +188,7 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
     fitness = Fitness(objective, cfg.evidence_weight, cfg.direction_share, prior, cfg.prior_weight)
     with torch.no_grad():
         start_score = float(objective(seeds[:1])[0])
-        best = start_score if cfg.evidence_weight == 0 and fitness.prior_weight == 0 else float(fitness(seeds[:1])[0])
+        best = float(fitness(seeds[:1])[0])  # the score itself when the fitness adds no term
     if watch is not None:  # the start pose is the first best; a stop asked for already ends the first stage
         watch.start()
         watch.describe = lambda p, pl: (objective.pixels(p[None], pl)[0].numpy(), float(objective(p[None], pl)[0]))

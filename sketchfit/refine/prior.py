@@ -10,7 +10,7 @@ knees) as its angle: F = 40 features. The root (the view) is left out.
 
 :func:`pose_prior` fits it once per database (EM from a seeded k-means++ start: the same
 database gives the same prior), on the database's poses (mirror images included where the build mirrors); it takes
-well under a second for the default database and is rebuilt with the database because it
+1-2 s for the default database and is rebuilt with the database because it
 is derived from it, so a database file needs no second artefact to stay in step with.
 
 Glossary: B poses, G components, F features, Q database poses.
@@ -51,16 +51,12 @@ class PosePrior:
 
     Attributes:
         means: ``(G, F)``; chol: ``(G, F, F)`` lower Cholesky factors of the precisions;
-        log_weights: ``(G,)``; log_norm: ``(G,)`` each component's log normaliser plus log weight.
+        log_norm: ``(G,)`` each component's log normaliser plus its log weight.
     """
 
     means: torch.Tensor
     chol: torch.Tensor
     log_norm: torch.Tensor
-
-    @property
-    def components(self) -> int:
-        return int(self.means.shape[0])
 
     def log_likelihoods(self, f: torch.Tensor) -> torch.Tensor:
         """Per component ``log w_g N(f; mu_g, S_g)``, ``(B, G)`` for features ``(B, F)``."""

@@ -28,12 +28,12 @@ Glossary: K drawn parts.
 
 from __future__ import annotations
 
-import itertools
 import math
 
 import torch
 
 from ..core import skeleton as sk
+from .rerank import split_at
 
 _TRUNK_BONES = [math.dist((0.0, 0.0, 0.0), sk.REST_OFFSETS_M[sk.JOINT_INDEX[n]]) for n in ("head", "neck", "chest")]
 #: where the neck lies along a trunk stroke, as a share of its length from the head (rest pose)
@@ -46,46 +46,20 @@ TURN_COST = 0.02
 
 _T, _SL, _SR, _AL, _AR, _LL, _LR = range(sk.NUM_PARTS)
 
-
-def point_at(points: torch.Tensor, fraction: float) -> torch.Tensor:
-    """The point ``(2,)`` at ``fraction`` (0 .. 1) of a polyline's ``(N, 2)`` length."""
-    seg = (points[1:] - points[:-1]).norm(dim=-1)
-    cum = torch.cat([seg.new_zeros(1), seg.cumsum(0)])
-    t = fraction * float(cum[-1])
-    i = int(torch.searchsorted(cum, torch.tensor([t], dtype=cum.dtype), right=True).clamp(1, points.shape[0] - 1))
-    w = (t - float(cum[i - 1])) / max(float(cum[i] - cum[i - 1]), 1e-12)
-    return points[i - 1] + min(max(w, 0.0), 1.0) * (points[i] - points[i - 1])
-
-
-def _gaps(ends: dict[int, tuple[torch.Tensor, torch.Tensor]], neck: torch.Tensor | None) -> float:
-    """The summed distances between the points that must meet, for strokes oriented as ``ends``
-    (part -> (start, end) in chain order) and the trunk's neck point."""
-    d = []
-
-    def gap(a: torch.Tensor, b: torch.Tensor) -> None:
-        d.append(float((a - b).norm()))
-
-    for sh in (_SL, _SR):
-        if sh in ends and neck is not None:
-            gap(ends[sh][0], neck)
-    if _SL in ends and _SR in ends:
-        gap(ends[_SL][0], ends[_SR][0])
-    for arm, sh in ((_AL, _SL), (_AR, _SR)):
-        if arm in ends:
-            if sh in ends:
-                gap(ends[arm][0], ends[sh][1])
-            elif neck is not None:
-                gap(ends[arm][0], neck)
-    for leg in (_LL, _LR):
-        if leg in ends and _T in ends:
-            gap(ends[leg][0], ends[_T][1])
-    if _LL in ends and _LR in ends:
-        gap(ends[_LL][0], ends[_LR][0])
-    return sum(d)
+#: the points that must meet, as ((part, point), (part, point)); a point is a stroke's chain
+#: "start" or "end", or the trunk's "neck"
+_JOINS = (((_SL, "start"), (_T, "neck")), ((_SR, "start"), (_T, "neck")), ((_SL, "start"), (_SR, "start")),
+          ((_AL, "start"), (_SL, "end")), ((_AR, "start"), (_SR, "end")),
+          ((_LL, "start"), (_T, "end")), ((_LR, "start"), (_T, "end")), ((_LL, "start"), (_LR, "start")))
+#: an arm whose shoulder is not drawn starts near the neck
+_NECK_JOINS = (((_AL, "start"), (_T, "neck"), _SL), ((_AR, "start"), (_T, "neck"), _SR))
 
 
 def orientations(strokes: dict[int, torch.Tensor]) -> dict[int, bool]:
     """For each drawn part, whether its stroke runs backwards (drawn from its chain's end).
+
+    Every join costs a 2 x 2 table of distances (the two strokes' flags); all 2^K readings are
+    scored at once from the tables.
 
     Args:
         strokes: ``{part index: (N, 2) canvas points}`` as drawn (y down).
@@ -99,21 +73,41 @@ def orientations(strokes: dict[int, torch.Tensor]) -> dict[int, bool]:
     pts = {k: torch.as_tensor(strokes[k], dtype=torch.float64) for k in parts}
     every = torch.cat(list(pts.values()))
     size = max(float((every.amax(0) - every.amin(0)).norm()), 1e-9)  # the sketch's diagonal
-    ends = {k: (p[0], p[-1]) for k, p in pts.items()}
-    necks = {r: point_at(pts[_T], 1.0 - NECK_FRACTION if r else NECK_FRACTION) for r in (False, True)} \
-        if _T in pts else {}
-    best, choice = math.inf, {k: False for k in parts}
-    for flags in itertools.product((False, True), repeat=len(parts)):
-        flip = dict(zip(parts, flags))
-        oriented = {k: (e[1], e[0]) if flip[k] else e for k, e in ends.items()}
-        cost = _gaps(oriented, necks.get(flip.get(_T, False))) / size + TURN_COST * sum(flags)
-        if cost < best - 1e-12:
-            best, choice = cost, flip
-    return choice
+    # each part's points by its flag: [not turned, turned]
+    at = {(k, "start"): torch.stack([p[0], p[-1]]) for k, p in pts.items()}
+    at |= {(k, "end"): torch.stack([p[-1], p[0]]) for k, p in pts.items()}
+    if _T in pts:
+        at[(_T, "neck")] = split_at(pts[_T], pts[_T].new_tensor([[NECK_FRACTION, 1.0 - NECK_FRACTION]]))[0]
+    joins = [(a, b) for a, b in _JOINS if a in at and b in at]
+    joins += [(a, b) for a, b, sh in _NECK_JOINS if sh not in pts and a in at and b in at]
+    column = {k: i for i, k in enumerate(parts)}
+    flags = torch.cartesian_prod(*[torch.tensor([0, 1])] * len(parts)).reshape(-1, len(parts))  # (2^K, K)
+    cost = TURN_COST * flags.sum(1).double()
+    for a, b in joins:
+        table = (at[a][:, None] - at[b][None]).norm(dim=-1) / size  # (2, 2): a's flag x b's flag
+        cost = cost + table[flags[:, column[a[0]]], flags[:, column[b[0]]]]
+    best = flags[int(cost.argmin())]  # of exact equals, the first (the earlier parts kept)
+    return {k: bool(best[column[k]]) for k in parts}
+
+
+def in_chain_order(parts, points, before=()) -> tuple[torch.Tensor, ...]:
+    """Strokes ``points`` (``(N, 2)`` each) of ``parts`` (indices, unique) in their chains' order
+    (:func:`orientations`): a stroke that needs no turn is returned as it is (the same object).
+
+    Args:
+        before: ``(points, in chain order)`` pairs of an earlier call, aligned with these
+            strokes: a stroke given again and turned the same way keeps that tensor.
+    """
+    flips = orientations(dict(zip(parts, points)))
+    out = []
+    for i, (k, p) in enumerate(zip(parts, points)):
+        if i < len(before) and before[i][0] is p and (before[i][1] is not p) == flips[k]:
+            out.append(before[i][1])
+        else:
+            out.append(torch.flip(torch.as_tensor(p), [0]) if flips[k] else p)
+    return tuple(out)
 
 
 def orient(strokes: dict[int, torch.Tensor]) -> dict[int, torch.Tensor]:
-    """The strokes with each one's points in its chain's order (:func:`orientations`);
-    strokes that need no turn are returned as they are (the same objects)."""
-    flips = orientations(strokes)
-    return {k: (torch.flip(torch.as_tensor(v), [0]) if flips[k] else v) for k, v in strokes.items()}
+    """:func:`in_chain_order` of ``{part index: (N, 2) points}``."""
+    return dict(zip(strokes, in_chain_order(list(strokes), list(strokes.values()))))

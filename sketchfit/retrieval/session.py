@@ -55,7 +55,7 @@ from ..formats.records import Candidate
 from ..formats.sketch import stroke_budget
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
 from .kernel import StrokeQuery
-from .orient import orientations
+from .orient import in_chain_order
 from .parts import assign_parts, frame_for, infer_part, placed_joints
 from .prune import Ranker, Rescorer, ScoreTable
 from .scale import ScaleGrid
@@ -101,15 +101,9 @@ def _next_state(db: PoseDatabase, canvas_px: float, old: _State, strokes: tuple[
     """
     if not strokes:
         return _State()
-    flips = orientations({s.part: s.points for s in strokes})  # every stroke's direction, from all of them
-
-    def chain_order(i: int, s: Stroke) -> torch.Tensor:  # a stroke kept in the same direction keeps its tensor
-        kept = i < len(old.strokes) and old.strokes[i].points is s.points
-        if kept and (old.oriented[i] is not s.points) == flips[s.part]:
-            return old.oriented[i]
-        return s.points.flip(0) if flips[s.part] else s.points
-
-    oriented = tuple(chain_order(i, s) for i, s in enumerate(strokes))
+    # every stroke's direction, from all of them (a stroke turned the same way keeps its tensor)
+    oriented = in_chain_order([s.part for s in strokes], [s.points for s in strokes],
+                              tuple(zip([s.points for s in old.strokes], old.oriented)))
     f = next((i for i, s in enumerate(strokes) if s.part == 0), 0)  # the trunk if drawn, else the first stroke
     frame = frame_for(db, oriented[f], strokes[f].part)
     same = frame == old.frame

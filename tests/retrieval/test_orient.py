@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from conftest import figure
 
 from sketchfit.core import skeleton as sk
 from sketchfit.fitting.fitter import FitSettings, Fitter
@@ -13,8 +14,8 @@ from sketchfit.fitting.noise import NoiseConfig, draw_sketch
 from sketchfit.formats import Sketch, Stroke
 from sketchfit.refine import Polish, RefineConfig
 from sketchfit.retrieval import RetrievalSession
-from sketchfit.retrieval.orient import NECK_FRACTION, orientations, point_at
-from conftest import figure
+from sketchfit.retrieval.orient import NECK_FRACTION, orientations
+from sketchfit.retrieval.rerank import split_at
 
 T, SL, SR, AL, AR, LL, LR = range(7)
 
@@ -31,7 +32,7 @@ def hand_drawn(db, e: int, seed: int, noise=NoiseConfig()) -> list[np.ndarray]:
 def test_neck_fraction_is_the_rest_trunks():
     trunk = torch.tensor([[0.0, 0.0], [0.0, 10.0]], dtype=torch.float64)
     assert 0.3 < NECK_FRACTION < 0.45
-    assert torch.allclose(point_at(trunk, NECK_FRACTION), torch.tensor([0.0, 10.0 * NECK_FRACTION], dtype=torch.float64))
+    assert torch.allclose(split_at(trunk, trunk.new_tensor([[NECK_FRACTION]]))[0, 0], torch.tensor([0.0, 10.0 * NECK_FRACTION], dtype=torch.float64))
 
 
 @pytest.mark.parametrize("e", [0, 137, 1201, -1900])
