@@ -13,10 +13,14 @@ for all drawn strokes jointly, which of them run backwards, by how the chains jo
 * both legs start at the pelvis, where the trunk ends.
 
 Every one of the 2^K ways to orient the K drawn strokes is scored by the sum of the gaps
-between the points that must meet (over the diagonal of the sketch's bounding box) plus
-:data:`TURN_COST` for each stroke turned, and the least wins (Lv et
-al.'s strokes are connected polylines; this is the connectivity a person keeps however
-they hold the pen). A stroke that nothing ties to keeps the direction it was drawn in
+between the points that must meet (over the diagonal of the sketch's bounding box), and
+the least wins (Lv et al.'s strokes are connected polylines; this is the connectivity a
+person keeps however they hold the pen). The score of a reading depends only on which end
+of each stroke is taken for its chain's start, never on the pen's direction, so a sketch
+drawn with any strokes reversed is read the same (a cost per stroke turned, tried first,
+broke that: a shoulder seen end-on was then read the way it was drawn, and the pose fitted
+to the same strokes differed by up to 19 degrees). Only exact ties keep the direction drawn:
+a stroke that nothing ties to keeps the direction it was drawn in
 (a trunk alone is read head first, as DESIGN.md draws it: a prior of "the head is up"
 measured worse, since it turns the trunks of cartwheels and handstands round and free-hand
 part inference then goes wrong from the second stroke on). A partial sketch may be read one
@@ -38,11 +42,6 @@ from .rerank import split_at
 _TRUNK_BONES = [math.dist((0.0, 0.0, 0.0), sk.REST_OFFSETS_M[sk.JOINT_INDEX[n]]) for n in ("head", "neck", "chest")]
 #: where the neck lies along a trunk stroke, as a share of its length from the head (rest pose)
 NECK_FRACTION = _TRUNK_BONES[0] / sum(_TRUNK_BONES)
-
-#: the cost of turning a stroke round, in sketch diagonals: a stroke is turned only when that
-#: closes the gaps by more (a limb's or a trunk's wrong reading opens gaps of 0.1-0.5 diagonals;
-#: a part seen end-on, a few pixels long, reads the same either way and keeps its direction)
-TURN_COST = 0.02
 
 _T, _SL, _SR, _AL, _AR, _LL, _LR = range(sk.NUM_PARTS)
 
@@ -82,7 +81,7 @@ def orientations(strokes: dict[int, torch.Tensor]) -> dict[int, bool]:
     joins += [(a, b) for a, b, sh in _NECK_JOINS if sh not in pts and a in at and b in at]
     column = {k: i for i, k in enumerate(parts)}
     flags = torch.cartesian_prod(*[torch.tensor([0, 1])] * len(parts)).reshape(-1, len(parts))  # (2^K, K)
-    cost = TURN_COST * flags.sum(1).double()
+    cost = torch.zeros(len(flags), dtype=torch.float64)
     for a, b in joins:
         table = (at[a][:, None] - at[b][None]).norm(dim=-1) / size  # (2, 2): a's flag x b's flag
         cost = cost + table[flags[:, column[a[0]]], flags[:, column[b[0]]]]

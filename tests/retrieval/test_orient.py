@@ -14,7 +14,7 @@ from sketchfit.fitting.noise import NoiseConfig, draw_sketch
 from sketchfit.formats import Sketch, Stroke
 from sketchfit.refine import Polish, RefineConfig
 from sketchfit.retrieval import RetrievalSession
-from sketchfit.retrieval.orient import NECK_FRACTION, orientations
+from sketchfit.retrieval.orient import NECK_FRACTION, orient, orientations
 from sketchfit.retrieval.rerank import split_at
 
 T, SL, SR, AL, AR, LL, LR = range(7)
@@ -46,6 +46,21 @@ def test_every_subset_of_reversed_strokes_is_found(small_db, e):
         # a shoulder seen end-on is a dot: either reading is the same drawing
         assert [found[k] for k in range(7) if float((strokes[k][0] - strokes[k][-1]).norm()) > 8] == \
             [bool(flip[k]) for k in range(7) if float((strokes[k][0] - strokes[k][-1]).norm()) > 8]
+
+
+@pytest.mark.parametrize("e", [0, 137, -1900])
+def test_the_pen_direction_never_matters(small_db, e):
+    """Whatever subset of strokes is drawn reversed, the strokes in chain order are the same,
+    also for a shoulder seen end-on (a few pixels long, its gaps nearly equal either way)."""
+    strokes = [torch.from_numpy(s) for s in hand_drawn(small_db, e, seed=abs(e))]
+    neck = split_at(strokes[T], strokes[T].new_tensor([[NECK_FRACTION]]))[0, 0]
+    strokes[SL] = torch.stack([neck + torch.tensor([1.5, 0.5], dtype=torch.float64),
+                               neck + torch.tensor([3.0, 1.5], dtype=torch.float64)])
+    ref = orient(dict(enumerate(strokes)))
+    rng = np.random.default_rng(abs(e) + 1)
+    for flip in [np.ones(7, bool)] + [rng.uniform(size=7) < 0.5 for _ in range(10)]:
+        turned = orient({k: s.flip(0) if f else s for k, (s, f) in enumerate(zip(strokes, flip))})
+        assert all(torch.equal(turned[k], ref[k]) for k in range(7)), flip
 
 
 def test_a_lone_trunk_keeps_its_direction_and_later_strokes_overrule_it():
