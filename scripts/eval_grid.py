@@ -27,6 +27,7 @@ candidates, top-1, refined, the drawn joints' own 2D error, best of the depth al
     python scripts/eval_grid.py --split report [--per-clip 4] [--noise 0,0.5,1,1.5,2]
         [--habits plain,habits] [--sources studios,loo,unusual] [--csv out.csv] [--md out.md] [--png out.png]
         [--refine prior_weight=0.05] [--polish steps=100]
+        [--budget 1.0]   # each fit's time budget (the app's), seconds
         [--no-orient]    # strokes taken as drawn (the code before issue 22's item 2)
 """
 
@@ -182,6 +183,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=None, help="default: 11 (dev) or 23 (report)")
     ap.add_argument("--refine", default="", help="RefineConfig overrides, e.g. 'prior_weight=0.05,evidence_weight=30'")
     ap.add_argument("--polish", default="", help="Polish overrides, e.g. 'steps=100,plausibility=0'")
+    ap.add_argument("--budget", type=float, default=None, help="time budget of each fit, seconds (default: none, "
+                    "the counts decide)")
     ap.add_argument("--no-orient", action="store_true", help="take strokes as drawn (before issue 22's item 2)")
     ap.add_argument("--csv", default=None)
     ap.add_argument("--md", default=None)
@@ -203,7 +206,7 @@ def main() -> None:
 
     refine = RefineConfig(**overrides(args.refine))
     refine = dataclasses.replace(refine, polish=dataclasses.replace(refine.polish, **overrides(args.polish)))
-    settings = FitSettings(alternatives=args.alternatives, refine=refine,
+    settings = FitSettings(alternatives=args.alternatives, refine=refine, time_budget_s=args.budget,
                            **({"method": args.method} if args.method else {}))
     rows = []
     t_start = time.time()
@@ -233,6 +236,7 @@ def main() -> None:
             w.writerows(rows)
     lines = [f"`python scripts/eval_grid.py --split {args.split}{' --no-orient' if args.no_orient else ''}` "
              f"(seed {seed}, {args.per_clip} per clip, method {settings.method}, {args.alternatives} alternatives, "
+             f"{'no' if args.budget is None else f'a {args.budget:g} s'} time budget, "
              f"one torch thread): {len(rows)} fits", "", f"refine: {refine}", "",
              "Means. 3D: bone-direction error in the camera frame, degrees; 2D: joint error, % of body height.", "",
              "## By source, noise and habit", ""]

@@ -86,8 +86,10 @@ def combine(weight: torch.Tensor, w_r: torch.Tensor, w_a: torch.Tensor) -> torch
     turn on: exact for an even N).
     """
     opposite = torch.roll(w_a, w_a.shape[-1] // 2, dims=-1)
-    return (torch.einsum("...k,...km,...kn->...mn", weight, w_r[..., 0, :], w_a)
-            + torch.einsum("...k,...km,...kn->...mn", weight, w_r[..., 1, :], opposite))
+    # both halves in one product: (*, M, 2n) @ (*, 2n, A)
+    rings = (weight[..., None, None] * w_r).transpose(-3, -2).flatten(-3, -2)  # (*, 2n, M): near then far
+    sectors = torch.cat([w_a, opposite], dim=-2)  # (*, 2n, A)
+    return rings.transpose(-1, -2) @ sectors
 
 
 def soft_bin(xy: torch.Tensor, weight: torch.Tensor, centre: torch.Tensor, radius: torch.Tensor,

@@ -26,7 +26,7 @@ import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import torch
 
@@ -89,7 +89,8 @@ class SketchObjective:
         samples = {p: resample(v, CHAMFER_SAMPLES) for p, v in strokes.items()}
         bends = {p: corners(v) for p, v in strokes.items()}
         for name, value in (("strokes", strokes), ("parts", parts), ("w", w / w.sum()), ("arp", arp),
-                            ("queries", queries), ("samples", samples), ("corners", bends)):
+                            ("queries", queries), ("samples", samples), ("corners", bends),
+                            ("_chains", chain_groups(parts, samples, bends))):
             object.__setattr__(self, name, value)
 
     def joints(self, x: torch.Tensor) -> torch.Tensor:
@@ -113,7 +114,11 @@ class SketchObjective:
 
     def part_scores(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:
         """dist2 of each drawn part, ``(B, K)`` (K drawn parts, ascending part index)."""
-        seg = stick_segments(self.pixels(x, placement))
+        return self.part_scores_at(self.pixels(x, placement))
+
+    def part_scores_at(self, px: torch.Tensor) -> torch.Tensor:
+        """:meth:`part_scores` of canvas joints ``(B, 16, 2)`` (:meth:`pixels`)."""
+        seg = stick_segments(px)
         d = arp_from_segments(seg, self.arp, self.frame.centre_px, self.frame.radius_px, segment_parts(),
                               sk.NUM_PARTS)
         d = normalize(d[:, list(self.parts)])  # (B, K, D)
@@ -139,26 +144,27 @@ class SketchObjective:
         directions right far more often than lengths (a drawn length error moves every joint
         below it; it turns no bone).
         """
-        px = self.pixels(x, placement)
-        place, turn = [], []
-        for k in self.parts:
-            j = [sk.JOINT_INDEX[c] for c in sk.PARTS[k][1]]
-            chain = px[:, j]
-            target = joint_evidence(self.samples[k].to(px), chain, self.corners[k].to(px))  # (B, m + 1, 2)
-            d2 = ((chain - target) ** 2).sum(-1)
-            place.append((torch.sqrt(d2 + eps_px ** 2) - eps_px).mean(-1))
-            if direction_share > 0:
-                u = (target[:, 1:] - target[:, :-1]).detach()  # (B, m, 2) the drawn bones
-                length = u.norm(dim=-1, keepdim=True)
-                u = u / length.clamp_min(1e-9)
-                v = chain[:, 1:] - chain[:, :-1]
-                along = (v * u).sum(-1, keepdim=True).clamp_min(0)
-                e2 = ((v - along * u) ** 2).sum(-1)
-                w = (length[..., 0] / (2 * eps_px)).clamp(max=1.0)  # a bone drawn a dot long has no direction
-                turn.append(((torch.sqrt(e2 + eps_px ** 2) - eps_px) * w).mean(-1))
-        out = torch.stack(place, -1).mean(-1)
+        return self.evidence_at(self.pixels(x, placement), eps_px, direction_share)
+
+    def evidence_at(self, px: torch.Tensor, eps_px: float = 2.0, direction_share: float = 0.0) -> torch.Tensor:
+        """:meth:`evidence` of canvas joints ``(B, 16, 2)`` (:meth:`pixels`). All drawn chains
+        are cut in one batched call, padded to the longest chain (:func:`chain_groups`)."""
+        chains = self._chains
+        chain = px[:, chains.joints]  # (B, K, L, 2): the chains, each padded with its last joint
+        target = chain_evidence(chains.samples.to(px), chain, chains.corners.to(px), interior=chains.interior)
+        d2 = ((chain - target) ** 2).sum(-1)
+        jw = chains.joint_weights.to(px)  # (K, L): 1 / the chain's joints, 0 on the padding
+        out = ((torch.sqrt(d2 + eps_px ** 2) - eps_px) * jw).sum(-1).mean(-1)  # the mean over the drawn chains
         if direction_share > 0:
-            out = (1 - direction_share) * out + direction_share * torch.stack(turn, -1).mean(-1)
+            u = (target[..., 1:, :] - target[..., :-1, :]).detach()  # (B, K, L - 1, 2) the drawn bones
+            length = u.norm(dim=-1, keepdim=True)
+            u = u / length.clamp_min(1e-9)
+            v = chain[..., 1:, :] - chain[..., :-1, :]
+            along = (v * u).sum(-1, keepdim=True).clamp_min(0)
+            e2 = ((v - along * u) ** 2).sum(-1)
+            w = (length[..., 0] / (2 * eps_px)).clamp(max=1.0)  # a bone drawn a dot long has no direction
+            turn = ((torch.sqrt(e2 + eps_px ** 2) - eps_px) * w * chains.bone_weights.to(px)).sum(-1).mean(-1)
+            out = (1 - direction_share) * out + direction_share * turn
         return out / self.frame.radius_px
 
     def chamfer(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:
@@ -190,10 +196,11 @@ class Fitness:
     prior_weight: float = 0.0
 
     def __call__(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:
-        f = self.objective(x, placement)
+        obj = self.objective
+        px = obj.pixels(x, placement)  # one forward kinematics for both terms
+        f = obj.part_scores_at(px) @ obj.w.to(px)
         if self.evidence_weight > 0:
-            f = f - self.evidence_weight * self.objective.evidence(x, placement,
-                                                                   direction_share=self.direction_share)
+            f = f - self.evidence_weight * obj.evidence_at(px, direction_share=self.direction_share)
         if self.prior is not None and self.prior_weight > 0:
             f = f - self.prior_weight * self.prior.nll(x)
         return f
@@ -213,23 +220,86 @@ def joint_evidence(stroke: torch.Tensor, chain: torch.Tensor, bends: torch.Tenso
     the joint's evidence moves to the nearest such corner by the corner's confidence: a bent
     elbow or knee is where the stroke turns, whatever the drawn bone lengths.
     """
-    blen = (chain[:, 1:] - chain[:, :-1]).norm(dim=-1)
-    cum = torch.cat([blen.new_zeros(blen.shape[0], 1), blen.cumsum(-1)], dim=-1)
-    frac = cum / cum[:, -1:].clamp_min(1e-9)
-    seg = (stroke[1:] - stroke[:-1]).norm(dim=-1)
-    at = torch.cat([seg.new_zeros(1), seg.cumsum(0)])
-    t = frac * at[-1]
-    i = torch.searchsorted(at, t.detach().contiguous(), right=True).clamp(1, stroke.shape[0] - 1)
-    c0, c1 = at[i - 1], at[i]
+    bends = None if bends is None or bends.shape[0] == 0 else bends[None]
+    return chain_evidence(stroke[None], chain[:, None], bends, reach)[:, 0]
+
+
+def chain_evidence(strokes: torch.Tensor, chains: torch.Tensor, bends: torch.Tensor | None = None,
+                   reach: float = 0.12, interior: torch.Tensor | None = None) -> torch.Tensor:
+    """:func:`joint_evidence` of G strokes at once: strokes ``(G, n, 2)``, chains
+    ``(B, G, L, 2)``, bends ``(G, C, 4)`` (a stroke with fewer corners padded with rows of
+    confidence 0 at an infinite arc fraction) or None -> ``(B, G, L, 2)``.
+
+    ``interior`` ``(G, L)`` bool: the joints that may move to a corner (default: all but
+    each chain's two ends); a chain padded with copies of its last joint (zero-length
+    bones) is cut as the chain itself when its padding and last joint are not interior.
+    """
+    b, g, length = chains.shape[:3]
+    n = strokes.shape[1]
+    blen = (chains[..., 1:, :] - chains[..., :-1, :]).norm(dim=-1)  # (B, G, L - 1)
+    cum = torch.cat([blen.new_zeros(b, g, 1), blen.cumsum(-1)], dim=-1)
+    frac = cum / cum[..., -1:].clamp_min(1e-9)  # (B, G, L)
+    seg = (strokes[:, 1:] - strokes[:, :-1]).norm(dim=-1)
+    at = torch.cat([seg.new_zeros(g, 1), seg.cumsum(-1)], dim=-1).expand(b, g, n)  # (B, G, n)
+    t = frac * at[..., -1:]
+    i = torch.searchsorted(at.contiguous(), t.detach().contiguous(), right=True).clamp(1, n - 1)
+    c0, c1 = at.gather(-1, i - 1), at.gather(-1, i)
     w = ((t - c0) / (c1 - c0).clamp_min(1e-12)).clamp(0, 1)[..., None]
-    cut = stroke[i - 1] + w * (stroke[i] - stroke[i - 1])
-    if bends is None or bends.shape[0] == 0 or chain.shape[1] < 3:
+    grp = torch.arange(g, device=strokes.device)[None, :, None]
+    p0, p1 = strokes[grp, i - 1], strokes[grp, i]  # (B, G, L, 2)
+    cut = p0 + w * (p1 - p0)
+    if interior is None:
+        interior = torch.zeros(g, length, dtype=torch.bool, device=strokes.device)
+        interior[:, 1:-1] = True
+    if bends is None or bends.shape[1] == 0 or not bool(interior.any()):
         return cut
-    gap = (frac.detach()[..., None] - bends[:, 0]).abs()  # (B, m + 1, C)
-    gap[:, [0, -1]] = math.inf  # the ends are the stroke's ends
+    gap = (frac.detach()[..., None] - bends[:, None, :, 0]).abs()  # (B, G, L, C)
+    gap = gap.masked_fill(~interior[..., None], math.inf)  # the ends are the stroke's ends
     near, c = gap.min(-1)
-    conf = torch.where(near <= reach, bends[c, 3], torch.zeros_like(near))[..., None]
-    return cut + conf * (bends[c, 1:3] - cut)
+    picked = bends[grp, c]  # (B, G, L, 4): each joint's nearest corner
+    conf = torch.where(near <= reach, picked[..., 3], torch.zeros_like(near))[..., None]
+    return cut + conf * (picked[..., 1:3] - cut)
+
+
+class ChainTable(NamedTuple):
+    """The drawn chains side by side, padded to the longest (:func:`chain_groups`).
+
+    Attributes:
+        joints: ``(K, L)`` joint indices, each chain padded with its last joint.
+        samples: ``(K, n, 2)`` the strokes' samples; corners: ``(K, C, 4)`` their corners,
+            padded with rows of confidence 0 at an infinite arc fraction.
+        interior: ``(K, L)`` bool, the chains' interior joints (those that may move to a corner).
+        joint_weights: ``(K, L)`` 1 / the chain's joints on its joints, 0 on the padding;
+            bone_weights: ``(K, L - 1)`` the same for its bones.
+    """
+
+    joints: torch.Tensor
+    samples: torch.Tensor
+    corners: torch.Tensor
+    interior: torch.Tensor
+    joint_weights: torch.Tensor
+    bone_weights: torch.Tensor
+
+
+def chain_groups(parts: tuple[int, ...], samples: dict[int, torch.Tensor],
+                 bends: dict[int, torch.Tensor]) -> ChainTable:
+    """The drawn parts' chains, strokes and corners as one padded table (:class:`ChainTable`)."""
+    chains = [[sk.JOINT_INDEX[c] for c in sk.PARTS[k][1]] for k in parts]
+    longest = max(len(c) for c in chains)
+    most = max(1, max(bends[k].shape[0] for k in parts))
+    k = len(parts)
+    joints = torch.tensor([c + [c[-1]] * (longest - len(c)) for c in chains])
+    corners = torch.zeros(k, most, 4, dtype=torch.float64)
+    corners[..., 0] = math.inf
+    interior = torch.zeros(k, longest, dtype=torch.bool)
+    jw = torch.zeros(k, longest, dtype=torch.float64)
+    bw = torch.zeros(k, longest - 1, dtype=torch.float64)
+    for r, (part, c) in enumerate(zip(parts, chains)):
+        corners[r, :bends[part].shape[0]] = bends[part]
+        interior[r, 1:len(c) - 1] = True
+        jw[r, :len(c)] = 1.0 / len(c)
+        bw[r, :len(c) - 1] = 1.0 / (len(c) - 1)
+    return ChainTable(joints, torch.stack([samples[p] for p in parts]), corners, interior, jw, bw)
 
 
 def free_mask(objective: SketchObjective, start: torch.Tensor, threshold: float | None) -> torch.Tensor:

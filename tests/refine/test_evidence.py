@@ -103,3 +103,66 @@ def test_direction_share_is_checked_and_reaches_the_fitness():
     x = torch.zeros(1, 16, 3, dtype=torch.float64)
     a, b = Fitness(obj, 30.0, 0.0)(x), Fitness(obj, 30.0, 1.0)(x)
     assert float(a) != pytest.approx(float(b))
+
+
+def reference_evidence(obj: SketchObjective, px: torch.Tensor, share: float, eps: float = 2.0) -> torch.Tensor:
+    """The evidence term by its definition, one chain at a time (no padding)."""
+    place, turn = [], []
+    for k in obj.parts:
+        chain = px[:, [sk.JOINT_INDEX[c] for c in sk.PARTS[k][1]]]
+        target = joint_evidence(obj.samples[k], chain, obj.corners[k])
+        place.append((torch.sqrt(((chain - target) ** 2).sum(-1) + eps ** 2) - eps).mean(-1))
+        u = (target[:, 1:] - target[:, :-1]).detach()  # directions pull the pose, not the cut
+        length = u.norm(dim=-1)
+        u = u / length[..., None].clamp_min(1e-9)
+        v = chain[:, 1:] - chain[:, :-1]
+        off = v - (v * u).sum(-1, keepdim=True).clamp_min(0) * u
+        w = (length / (2 * eps)).clamp(max=1.0)
+        turn.append(((torch.sqrt((off ** 2).sum(-1) + eps ** 2) - eps) * w).mean(-1))
+    out = (1 - share) * torch.stack(place, -1).mean(-1) + share * torch.stack(turn, -1).mean(-1)
+    return out / obj.frame.radius_px
+
+
+@pytest.mark.parametrize("drawn_parts", [tuple(range(sk.NUM_PARTS)), (1,), (0, 3), (2, 5, 6)])
+def test_the_batched_evidence_of_padded_chains_is_each_chains_own(drawn_parts):
+    """All drawn chains are cut in one padded call: chains of 2, 3 and 4 joints side by side,
+    strokes with and without corners. The padding changes nothing: the same numbers as each
+    chain cut alone, for random poses (float64 rounding), and the same gradients."""
+    gen = torch.Generator().manual_seed(len(drawn_parts))
+    frame = CanvasFrame()
+    pose = torch.zeros(1, 16, 3, dtype=torch.float64)
+    pose[0, 11, 0], pose[0, 5, 2], pose[0, 8, 2] = 1.2, -1.0, 0.9  # a bent knee and elbows: corners
+    px = SketchObjective({0: torch.tensor([[0.0, 0.0], [1.0, 1.0]])}, frame).pixels(pose)[0]
+    strokes = {}
+    for i, k in enumerate(drawn_parts):
+        chain = px[[sk.JOINT_INDEX[c] for c in sk.PARTS[k][1]]].numpy()
+        strokes[k] = drawn(chain, seed=i)
+    obj = SketchObjective(strokes, frame)
+    assert any(obj.corners[k].shape[0] for k in obj.parts) or len(drawn_parts) < 3
+    x = (pose + 0.3 * torch.randn(6, 16, 3, generator=gen, dtype=torch.float64)).requires_grad_(True)
+    for share in (0.0, 0.5, 1.0):
+        got = obj.evidence(x, direction_share=share)
+        want = reference_evidence(obj, obj.pixels(x), share)
+        assert torch.allclose(got, want, rtol=1e-12, atol=1e-14)
+        (g1,) = torch.autograd.grad(got.sum(), x)
+        (g2,) = torch.autograd.grad(want.sum(), x)
+        assert torch.allclose(g1, g2, rtol=1e-9, atol=1e-12)
+
+
+def test_the_ends_and_the_padding_of_a_chain_never_move_to_a_corner():
+    """An arm drawn with its bend near the wrist (a corner within reach of the chain's end) and
+    a shoulder beside it (padded to the arm's three joints): every chain's last joint and its
+    padding stay on the stroke's last point."""
+    from sketchfit.refine.objective import chain_evidence
+
+    arm = torch.tensor([[300.0, 200.0], [392.0, 200.0], [392.0, 208.0]]).double()  # the bend at 0.92
+    strokes = {ARM: arm, 1: torch.tensor([[300.0, 180.0], [260.0, 190.0]]).double()}
+    obj = SketchObjective(strokes, CanvasFrame())
+    assert obj.corners[ARM].shape[0] == 1 and float(obj.corners[ARM][0, 0]) > 0.88
+    t = obj._chains
+    chains = torch.stack([torch.tensor([[300.0, 180.0], [260.0, 190.0], [260.0, 190.0]]),
+                          torch.tensor([[300.0, 200.0], [380.0, 200.0], [380.0, 208.0]])]).double()[None]
+    target = chain_evidence(t.samples, chains, t.corners, interior=t.interior)[0]
+    assert torch.allclose(target[0, 1:], strokes[1][-1].expand(2, 2), atol=1e-9)  # the shoulder's padding
+    assert torch.allclose(target[1, -1], arm[-1], atol=1e-9)  # the wrist
+    assert math.dist(target[1, 1].tolist(), (392, 200)) < 3.0  # the elbow did move to the corner
