@@ -32,7 +32,7 @@ from ..database.table import PoseDatabase
 from ..errors import SketchfitError
 from ..formats.records import Candidate, DepthAlternative, FitResult, PoseRecord
 from ..formats.sketch import Sketch
-from ..refine.objective import SketchObjective
+from ..refine.objective import SketchObjective, figure_placement
 from ..refine.pipeline import METHODS, Hold, RefineConfig, RefineResult, refine
 from ..refine.polish import warm_up
 from ..refine.prior import pose_prior
@@ -117,7 +117,7 @@ def pose_record(objective: SketchObjective, pose: torch.Tensor, placement: torch
     (at the sketch's own ``placement``, when refinement found one)."""
     with torch.no_grad():
         joints = objective.joints(pose[None])[0]
-        canvas = objective.pixels(pose[None], placement)[0]
+        canvas = objective.pixels(pose[None], figure_placement(placement))[0]
     return PoseRecord(joints.numpy(), canvas.numpy(), local_rotvecs(pose), pose.detach().numpy())
 
 

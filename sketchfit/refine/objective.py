@@ -103,14 +103,19 @@ class SketchObjective:
         Args:
             placement: optional ``(3,)`` or ``(B, 3)``: ``(log scale, dx, dy)`` of the figure
                 about the frame's centre (canvas px): the sketch's own scale and shift, beside
-                the retrieved entry's (None: none, as zeros).
+                the retrieved entry's (None: none, as zeros); or ``(3 + 16,)`` / ``(B, 3 + 16)``
+                with the drawing's own bone lengths as well: the log scale of each joint's
+                offset from its parent (:func:`figure_placement` keeps the first three).
         """
-        px = self.frame.project(self.joints(x))
         if placement is None:
-            return px
-        pl = placement.to(px).reshape(-1, 3)
+            return self.frame.project(self.joints(x))
+        pl = placement.to(x).reshape(-1, placement.shape[-1])
+        if pl.shape[-1] > 3:  # and the drawn length of each bone: log scale of each joint's offset
+            px = self.frame.project(forward_kinematics_euler(x, bone_scale=torch.exp(pl[:, 3:]).expand(x.shape[0], -1)))
+        else:
+            px = self.frame.project(self.joints(x))
         c = px.new_tensor(self.frame.centre_px)
-        return c + (px - c) * torch.exp(pl[:, 0])[:, None, None] + pl[:, None, 1:]
+        return c + (px - c) * torch.exp(pl[:, 0])[:, None, None] + pl[:, None, 1:3]
 
     def part_scores(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:
         """dist2 of each drawn part, ``(B, K)`` (K drawn parts, ascending part index)."""
@@ -300,6 +305,13 @@ def chain_groups(parts: tuple[int, ...], samples: dict[int, torch.Tensor],
         jw[r, :len(c)] = 1.0 / len(c)
         bw[r, :len(c) - 1] = 1.0 / (len(c) - 1)
     return ChainTable(joints, torch.stack([samples[p] for p in parts]), corners, interior, jw, bw)
+
+
+def figure_placement(placement: torch.Tensor | None) -> torch.Tensor | None:
+    """The figure's own ``(log scale, dx, dy)`` of a placement (``(..., 3)``), without the
+    drawing's bone lengths a gradient polish may have fitted beside it (:meth:`SketchObjective.pixels`):
+    what places the pose itself, at the skeleton's lengths, on the canvas."""
+    return None if placement is None else placement[..., :3]
 
 
 def free_mask(objective: SketchObjective, start: torch.Tensor, threshold: float | None) -> torch.Tensor:

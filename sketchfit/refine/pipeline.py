@@ -33,7 +33,7 @@ from ..core import skeleton as sk
 from ..core.pose import pose_limits
 from ..errors import SketchfitError
 from .depth import Alternative, depth_alternatives
-from .objective import Fitness, SketchObjective, free_mask
+from .objective import Fitness, SketchObjective, figure_placement, free_mask
 from .polish import Polish
 from .pso import PSO
 from .stage import Seeds, Stage
@@ -118,8 +118,9 @@ class RefineResult:
     Attributes:
         method: the method's name (its stages' names joined by ``+``, ``"none"`` for none).
         pose: ``(16, 3)`` Euler angles (root in the camera frame).
-        joints_camera: ``(16, 3)`` metres, pelvis at 0; joints_canvas: ``(16, 2)`` pixels.
-        score: the objective (weighted mean dist2 of the drawn parts, 1 = perfect);
+        joints_camera: ``(16, 3)`` metres, pelvis at 0; joints_canvas: ``(16, 2)`` pixels (the
+            pose at the skeleton's bone lengths, placed by the figure's own scale and shift).
+        score: the objective at the placement (weighted mean dist2 of the drawn parts, 1 = perfect);
             start_score: the top retrieval's; part_scores: per part, NaN if not drawn.
         history: the best fitness so far (the score less the weighted 2D evidence, see
             ``RefineConfig.evidence_weight``): the start, then after each iteration / step.
@@ -129,7 +130,9 @@ class RefineResult:
         alternatives: depth alternatives (:func:`~sketchfit.refine.depth.depth_alternatives`,
             the fitted pose first) when asked for.
         placement: ``(3,)`` the sketch's own ``(log scale, dx, dy)`` the pose is scored and
-            placed at (:meth:`~sketchfit.refine.objective.SketchObjective.pixels`), or None.
+            placed at, or ``(3 + 16,)`` with the drawing's bone lengths the gradient polish
+            fitted (:meth:`~sketchfit.refine.objective.SketchObjective.pixels`;
+            :func:`~sketchfit.refine.objective.figure_placement` places the pose itself), or None.
         stopped: the refinement was stopped (:meth:`~sketchfit.refine.watch.FitWatch.stop`)
             and this is the best pose it had seen (no depth alternatives then).
     """
@@ -191,7 +194,8 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
         best = float(fitness(seeds[:1])[0])  # the score itself when the fitness adds no term
     if watch is not None:  # the start pose is the first best; a stop asked for already ends the first stage
         watch.start()
-        watch.describe = lambda p, pl: (objective.pixels(p[None], pl)[0].numpy(), float(objective(p[None], pl)[0]))
+        watch.describe = lambda p, pl: (objective.pixels(p[None], figure_placement(pl))[0].numpy(),
+                                        float(objective(p[None], pl)[0]))
         watch.seen(seeds[:1], None, torch.tensor([best], dtype=seeds.dtype))
         fitness = Watched(fitness, watch)
     free = free_mask(objective, seeds[0], cfg.freeze_threshold)
@@ -225,7 +229,7 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
         parts = objective.part_scores(pose[None], placement)[0]
         score = float(parts @ objective.w)
         joints = objective.joints(pose[None])[0]
-        canvas = objective.pixels(pose[None], placement)[0]
+        canvas = objective.pixels(pose[None], figure_placement(placement))[0]  # at the skeleton's lengths
     per_part = [math.nan] * sk.NUM_PARTS
     for k, s in zip(objective.parts, parts.tolist()):
         per_part[k] = s

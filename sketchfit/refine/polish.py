@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import torch
 
+from ..core import skeleton as sk
 from ..core.pose import clamp_pose, pose_limits
 from ..errors import SketchfitError
 from .stage import Seeds, StageResult, check_count, check_nonneg
@@ -83,6 +84,18 @@ class Polish:
             19.9 -> 19.2 deg on the development set; 1 is one pose, the paper's polish). The
             others are returned as :attr:`~sketchfit.refine.stage.StageResult.runners_up`
             (the candidates of the depth alternatives).
+        bone_lengths: weight of the prior ``mean((log s / bone_sigma)^2)`` on the drawing's own
+            bone lengths, fitted beside the placement: each bone's drawn length as ``s`` times
+            the skeleton's, so that a bone drawn 15 % short need not be read as a bone tilted out
+            of the canvas. The lengths only place the drawing; the pose and its projection keep
+            the skeleton's (:func:`~sketchfit.refine.objective.figure_placement`). 0 (off) by
+            default: on development sketches (``scripts/eval_grid.py --split dev``) 0.01 gave 3D
+            24.7 -> 23.6 deg at the default hand but 16.4 -> 17.1 on exact drawings, and the
+            pose's own projection strays from the strokes (2D 0.99 -> 1.70 % exact, 2.66 -> 2.79 %
+            at the default hand): with lengths free, a bone's tilt out of the canvas is not
+            observed at all (tilt and length trade off), so it drifts (hand-on-hips arms
+            drawn by hand: mean tilt 18 -> 26 deg). It needs a prior on tilt to pay off.
+        bone_sigma: how far a drawn bone's length may stray (log scale; 0.1: about 10 %).
     """
 
     steps: int = 60
@@ -94,6 +107,8 @@ class Polish:
     hypotheses: int = 4
     plausibility: float = 5.0
     plausibility_margin: float | None = None
+    bone_lengths: float = 0.0
+    bone_sigma: float = 0.1
 
     name = "grad"
 
@@ -102,7 +117,9 @@ class Polish:
         if self.hypotheses < 1:
             raise ValueError(f"polish.hypotheses must be at least 1, got {self.hypotheses}")
         check_nonneg("polish", lr=self.lr, prior_weight=self.prior_weight, chamfer_weight=self.chamfer_weight,
-                     scale_prior=self.scale_prior, plausibility=self.plausibility)
+                     scale_prior=self.scale_prior, plausibility=self.plausibility, bone_lengths=self.bone_lengths)
+        if not (isinstance(self.bone_sigma, (int, float)) and math.isfinite(self.bone_sigma) and self.bone_sigma > 0):
+            raise ValueError(f"polish.bone_sigma must be a positive number, got {self.bone_sigma!r}")
         if self.plausibility_margin is not None:
             check_nonneg("polish", plausibility_margin=self.plausibility_margin)
         if not isinstance(self.placement, bool):
@@ -126,7 +143,9 @@ class Polish:
         placed = self.placement and _takes_placement(objective)
         pl0 = (seeds.placement.detach().clone().to(start) if seeds.placement is not None
                else torch.zeros(3, dtype=start.dtype, device=start.device))
-        pl = pl0.expand(m, 3).clone()
+        if placed and self.bone_lengths > 0 and pl0.shape[-1] == 3:  # and the drawing's bone lengths
+            pl0 = torch.cat([pl0, pl0.new_zeros(sk.NUM_JOINTS)])
+        pl = pl0.expand(m, pl0.shape[-1]).clone()
         if placed:
             pl.requires_grad_(True)
         opt = torch.optim.Adam([x, pl] if placed else [x], lr=self.lr)
@@ -160,6 +179,8 @@ class Polish:
                 loss = loss + self.chamfer_weight * (objective.chamfer(x, pl) if placed else objective.chamfer(x)).sum()
             if placed:
                 loss = loss + self.scale_prior * ((pl[:, 0] / 0.1) ** 2).sum()
+                if pl.shape[-1] > 3:  # the root's offset is zero: its column has no length
+                    loss = loss + self.bone_lengths * ((pl[:, 4:] / self.bone_sigma) ** 2).mean(-1).sum()
             masked_step(opt, x, loss, free)
             with torch.no_grad():
                 x.copy_(torch.where(free, clamp_pose(x), fixed))

@@ -35,8 +35,9 @@ class Seeds:
     Attributes:
         start: ``(16, 3)`` the best pose so far (before any stage: ``poses[0]``).
         poses: ``(S, 16, 3)`` the retrieved poses, best first (the data, fixed through a method).
-        placement: ``(3,)`` the sketch's own ``(log scale, dx, dy)`` found so far
-            (:meth:`~sketchfit.refine.objective.SketchObjective.pixels`), or None (none yet).
+        placement: ``(3,)`` the sketch's own ``(log scale, dx, dy)`` found so far, maybe with
+            the drawing's bone lengths (``(3 + 16,)``:
+            :meth:`~sketchfit.refine.objective.SketchObjective.pixels`), or None (none yet).
     """
 
     start: torch.Tensor

@@ -104,7 +104,7 @@ class FitWatch:
             i = int(torch.where(ok, fv, torch.full_like(fv, -math.inf)).argmax())
             v = float(fv[i])
             if self.best is None or v > self.best.fitness:
-                pl = None if placement is None else placement.detach().reshape(-1, 3)
+                pl = None if placement is None else placement.detach().reshape(-1, placement.shape[-1])
                 pl = None if pl is None else pl[i if pl.shape[0] > 1 else 0].clone()
                 self.best = Progress(x.detach()[i].clone(), pl, v, time.perf_counter() - self._t0, self._evals)
         self.report()

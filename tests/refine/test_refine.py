@@ -20,7 +20,7 @@ from sketchfit.fitting.fitter import objective_for, refine_candidates
 from sketchfit.formats.records import Candidate
 from sketchfit.refine import PSO, Polish, RefineConfig, Seeds, SketchObjective, depth_alternatives, free_mask
 from sketchfit.refine.depth import LIMBS
-from sketchfit.refine.objective import Fitness
+from sketchfit.refine.objective import Fitness, figure_placement
 from sketchfit.render.frames import CanvasFrame
 from sketchfit.retrieval import RetrievalSession
 
@@ -300,7 +300,7 @@ def test_refined_poses_respect_the_joint_limits(db, case, method, limits):
     obj = objective_for(db, strokes, cands[0])
     with torch.no_grad():
         assert r.score == pytest.approx(float(obj(r.pose[None], r.placement)[0]), abs=1e-12)
-        assert torch.allclose(r.joints_canvas, obj.pixels(r.pose[None], r.placement)[0], atol=1e-9)
+        assert torch.allclose(r.joints_canvas, obj.pixels(r.pose[None], figure_placement(r.placement))[0], atol=1e-9)
 
 
 def test_candidate_poses_are_within_the_limits(db):
@@ -717,11 +717,34 @@ def test_polish_finds_the_sketch_own_scale(db):
     start = candidate_pose(db, e)
     fitness = Fitness(obj, 8.0)
     fixed = Polish(steps=40, placement=False, hypotheses=1)(fitness, Seeds.of(start[None]), None, None, None)
-    placed = Polish(steps=40, hypotheses=1)(fitness, Seeds.of(start[None]), None, None, None)
-    assert placed.placement is not None and math.exp(float(placed.placement[0])) > 1.05
+    placed = Polish(steps=40, hypotheses=1, bone_lengths=0.0)(fitness, Seeds.of(start[None]), None, None, None)
+    assert placed.placement is not None and placed.placement.shape == (3,)
+    assert math.exp(float(placed.placement[0])) > 1.05
     with torch.no_grad():
         assert float(obj.evidence(placed.pose[None], placed.placement)[0]) < float(obj.evidence(fixed.pose[None])[0])
     assert fixed.placement is None
+
+
+def test_polish_finds_the_drawing_own_bone_lengths(db):
+    """The same limbs drawn 15 % long, with the drawing's bone lengths free (``bone_lengths``): the
+    limbs' bones come out about 15 % longer than the skeleton's in the drawing (the figure's
+    scale times each bone's), the trunk's stroke keeps its length, and the strokes are followed
+    closer than at the skeleton's lengths."""
+    e, centre = 1200, torch.tensor([360.0, 360.0], dtype=torch.float64)
+    strokes = {k: (v if k == 0 else centre + (v - centre) * 1.15) for k, v in enumerate(draw_entry(db, e))}
+    obj = entry_objective(db, strokes)
+    start = candidate_pose(db, e)
+    fitness = Fitness(obj, 8.0)
+    plain = Polish(steps=40, hypotheses=1, bone_lengths=0.0)(fitness, Seeds.of(start[None]), None, None, None)
+    free = Polish(steps=40, hypotheses=1, bone_lengths=0.01)(fitness, Seeds.of(start[None]), None, None, None)
+    assert free.placement.shape == (3 + sk.NUM_JOINTS,)
+    drawn = torch.exp(free.placement[0] + free.placement[3:])  # each joint's offset as drawn / the skeleton's
+    limbs = [J[n] for n in ("elbow_l", "wrist_l", "elbow_r", "wrist_r", "knee_l", "ankle_l", "knee_r", "ankle_r")]
+    assert float(drawn[limbs].mean()) == pytest.approx(1.15, abs=0.04)
+    assert float(drawn[J["chest"]]) == pytest.approx(1.0, abs=0.06)
+    with torch.no_grad():
+        assert float(obj.evidence(free.pose[None], free.placement)[0]) < float(obj.evidence(plain.pose[None],
+                                                                                            plain.placement)[0])
 
 
 def test_with_the_evidence_term_the_fitness_never_drops_and_the_fit_follows_the_strokes(db):
