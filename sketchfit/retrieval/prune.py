@@ -196,7 +196,10 @@ class Ranker:
         self.ranked()
         t = self.table
         self.complete(torch.arange(self.size) if self.lsh is None else t.pool.nonzero().squeeze(1))
-        return torch.where(t.have == self.bits, t.acc, torch.full_like(t.acc, -math.inf))
+        done = t.have == self.bits
+        if self.lsh is not None:  # entries an early query took in full (its pool too small) are not the pool's
+            done &= t.pool
+        return torch.where(done, t.acc, torch.full_like(t.acc, -math.inf))
 
 
 class Rescorer:

@@ -50,10 +50,13 @@ def test_scan_and_gathered_rows_agree_with_the_float64_reference(db, scale):
         ref = reference_scores(part_db, q, grid, db.frame.radius_px)
         full = scan(part_db, q, grid)
         assert full.dtype == torch.float32 and full.shape == (db.num_entries,)
-        assert torch.allclose(full.double(), ref, atol=1e-5, rtol=0)
+        # float32 dot products of unit descriptors over D terms, summed in any order (each CPU's
+        # kernels have their own): within D * 2^-24 of the exact value (3.2e-5 for D = 540)
+        tol = part_db.shape[-1] * 2.0 ** -24
+        assert torch.allclose(full.double(), ref, atol=tol, rtol=0)
         some = score_rows(part_db, q, grid, rows)
-        assert torch.allclose(some.double(), ref[rows], atol=1e-5, rtol=0)
-        assert torch.allclose(some, full[rows], atol=1e-6, rtol=0)
+        assert torch.allclose(some.double(), ref[rows], atol=tol, rtol=0)
+        assert torch.allclose(some, full[rows], atol=2 * tol, rtol=0)
         assert torch.allclose(reference_scores(part_db, q, grid, db.frame.radius_px, rows), ref[rows])
 
 
