@@ -2,8 +2,9 @@
 scripts all run it.
 
 :meth:`Fitter.fit` feeds the sketch's strokes, in their order, to an exact
-:class:`~sketchfit.retrieval.RetrievalSession` (free-order sketches get their unknown parts
-inferred), re-ranks the descriptor's best entries by how well their placed bones follow the
+:class:`~sketchfit.retrieval.RetrievalSession` (a whole free-hand sketch is first labelled by
+how its strokes join, :meth:`Fitter.free_hand`; other free-order sketches get their unknown
+parts inferred stroke by stroke), re-ranks the descriptor's best entries by how well their placed bones follow the
 strokes (:mod:`sketchfit.retrieval.rerank`: the final candidates), then refines
 (:func:`refine_candidates`) seeded with the final candidates followed by the top lists
 after the earlier strokes (the paper's candidates kept after each stroke), and returns a
@@ -31,14 +32,16 @@ from ..database.poses import entry_poses
 from ..database.table import PoseDatabase
 from ..errors import SketchfitError
 from ..formats.records import Candidate, DepthAlternative, FitResult, PoseRecord
-from ..formats.sketch import Sketch
-from ..refine.objective import SketchObjective, figure_placement
+from ..formats.sketch import Sketch, Stroke
+from ..refine.objective import Fitness, SketchObjective, figure_placement
 from ..refine.pipeline import METHODS, Hold, RefineConfig, RefineResult, refine
+from ..refine.depth import mirror_twin
 from ..refine.polish import warm_up
 from ..refine.prior import pose_prior
 from ..refine.watch import FitWatch
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
 from ..retrieval import RerankConfig, RetrievalSession, rerank, seed_candidates
+from ..retrieval.labels import label_strokes, mirror_choices
 from ..retrieval.orient import orient
 
 EQUAL_WEIGHTS = tuple([1.0 / sk.NUM_PARTS] * sk.NUM_PARTS)
@@ -186,6 +189,81 @@ class Fitter:
             points = [turned[k] for k in ids]
         return session, [session.add_stroke(p, s.part) for s, p in zip(sketch.strokes, points)]
 
+    def reranked(self, session: RetrievalSession, lists: list[list[Candidate]]) -> list[Candidate]:
+        """The final candidates: the session's best re-ranked by the strokes' geometry (or its
+        last top list, without re-ranking)."""
+        s = self.settings
+        if s.rerank is None:
+            return lists[-1]
+        pool = session.top(max(s.rerank.pool, s.top_k))
+        return rerank(self.db, stroke_parts(dict(session.drawn_strokes()))[0], pool, s.rerank)[:s.top_k]
+
+    def free_hand(self, sketch: Sketch) -> list[tuple[RetrievalSession, list[list[Candidate]], list[Candidate],
+                                                      tuple[str, ...]]] | None:
+        """A whole free-hand sketch (seven strokes in any order) labelled by how its strokes join
+        (:func:`~sketchfit.retrieval.labels.label_strokes`), then retrieved as the fixed-order
+        sketch of those parts: ``(session, top lists, final candidates, the parts in drawing
+        order)`` of each labelling tried, the chosen first.
+
+        Of the labelling and its mirror twin (every side swapped: the joins cannot tell a
+        figure seen from the front from one seen from behind), the one whose best final
+        candidate has the highest fitness (the refinement's: the ARP score less the weighted
+        2D evidence, :class:`~sketchfit.refine.objective.Fitness`) is kept, the other's fit
+        becomes the first depth alternative (:meth:`fit`); the half twins (only the legs' or
+        only the arms' sides swapped) are not tried (:mod:`~sketchfit.retrieval.labels`);
+        parts the sketch gives are kept as given (twins that contradict them are not tried).
+        None when the sketch is not free order, not whole, or the joins contradict its given
+        parts: the session infers the parts stroke by stroke then (:mod:`~sketchfit.retrieval.parts`)."""
+        if not sketch.free_order or len(sketch.strokes) != sk.NUM_PARTS:
+            return None
+        points = [np.array(st.points, dtype=np.float64) for st in sketch.strokes]
+        given = [None if st.part is None else sk.PART_NAMES.index(st.part) for st in sketch.strokes]
+        labelling = label_strokes([torch.from_numpy(p) for p in points])
+        choices = [c for c in mirror_choices(labelling.parts) if all(g is None or g == k for g, k in zip(given, c))]
+        tried = []
+        for parts in choices:
+            order = sorted(range(sk.NUM_PARTS), key=lambda i: parts[i])
+            fixed = Sketch(sketch.canvas_width, sketch.canvas_height,
+                           tuple(Stroke(sk.PART_NAMES[parts[i]], points[i]) for i in order), sketch.category)
+            session, lists = self.retrieve(fixed)
+            final = self.reranked(session, lists)
+            strokes = dict(session.drawn_strokes())
+            cfg = self.refine_config
+            fitness = Fitness(objective_for(self.db, strokes, final[0], canvas=(sketch.canvas_width,
+                                                                                sketch.canvas_height)),
+                              cfg.evidence_weight, cfg.direction_share)
+            with torch.no_grad():
+                top = float(fitness(entry_poses(self.db, [final[0].entry]))[0])
+            tried.append((top, session, lists, final, tuple(sk.PART_NAMES[k] for k in parts)))
+        tried.sort(key=lambda t: -t[0])  # stable: of equals, the joins' own labelling first
+        return [t[1:] for t in tried] or None
+
+    def _alternatives(self, obj: SketchObjective, r: RefineResult, labelled, sketch: Sketch,
+                      t0: float) -> tuple[DepthAlternative, ...]:
+        """The result's depth alternatives. A free-hand fit's first is the whole figure mirrored
+        in depth, which the strokes' joins cannot tell apart (the same lines seen from behind,
+        left and right swapped; flipped: every part): without a time budget, the fit of the
+        strokes labelled that way (its own retrieval and refinement); with one, the fitted
+        pose mirrored (:func:`~sketchfit.refine.depth.mirror_twin`, its score the fit's by symmetry)."""
+        s = self.settings
+        out = [DepthAlternative(a.flipped, a.score, pose_record(obj, a.pose, a.placement if a.placement is not None
+                                                                else r.placement))
+               for a in r.alternatives[1:]]
+        if labelled is None or s.alternatives == 0 or r.stopped:
+            return tuple(out)
+        chosen = labelled[0][3]
+        mirrored = tuple(sk.PART_NAMES[sk.PART_MIRROR[sk.PART_NAMES.index(n)]] for n in chosen)
+        other = next((t for t in labelled[1:] if t[3] == mirrored), None)
+        if other is None or s.time_budget_s is not None:
+            twin = DepthAlternative(tuple(sk.PART_NAMES), r.score, pose_record(obj, mirror_twin(r.pose), r.placement))
+        else:
+            session, lists, final, _ = other
+            tr, tobj = refine_candidates(self.db, dict(session.drawn_strokes()), seed_candidates(lists[:-1] + [final]),
+                                         s.method, self.refine_config,
+                                         canvas=(sketch.canvas_width, sketch.canvas_height))
+            twin = DepthAlternative(tuple(sk.PART_NAMES), tr.score, pose_record(tobj, tr.pose, tr.placement))
+        return tuple([twin] + out[:s.alternatives - 1])
+
     def fit(self, sketch: Sketch, source: str = "", watch: FitWatch | None = None,
             hold: Hold | None = None) -> FitResult:
         """Retrieve and refine one sketch (see the module docstring).
@@ -197,12 +275,13 @@ class Fitter:
         """
         s = self.settings
         t0 = time.perf_counter()
-        session, lists = self.retrieve(sketch)
+        labelled = self.free_hand(sketch)
+        if labelled is not None:
+            session, lists, final, parts = labelled[0]
+        else:
+            session, lists = self.retrieve(sketch)
+            final, parts = self.reranked(session, lists), None
         strokes = dict(session.drawn_strokes())
-        final = lists[-1]
-        if s.rerank is not None:  # the best of a larger pool by the strokes' geometry
-            pool = session.top(max(s.rerank.pool, s.top_k))
-            final = rerank(self.db, stroke_parts(strokes)[0], pool, s.rerank)[:s.top_k]
         t1 = time.perf_counter()
         budget = None if s.time_budget_s is None else max(0.0, s.time_budget_s - (t1 - t0))  # retrieval counts
         r, obj = refine_candidates(self.db, strokes, seed_candidates(lists[:-1] + [final]), s.method,
@@ -214,10 +293,8 @@ class Fitter:
             method=s.method, retrieval_ms=1e3 * (t1 - t0), refinement_ms=1e3 * (t2 - t1),
             start_score=r.start_score,
             part_scores={sk.PART_NAMES[k]: v for k, v in enumerate(r.part_scores) if v == v},
-            parts=tuple(session.parts), seed=s.seed, evaluations=r.evaluations, frozen_joints=r.frozen,
+            parts=parts or tuple(session.parts), seed=s.seed, evaluations=r.evaluations, frozen_joints=r.frozen,
             history=r.history,
-            alternatives=tuple(DepthAlternative(a.flipped, a.score, pose_record(
-                obj, a.pose, a.placement if a.placement is not None else r.placement))
-                               for a in r.alternatives[1:]),
+            alternatives=self._alternatives(obj, r, labelled, sketch, t0),
             database=str(self.db.info.get("path", "default")),
             retrieved=tuple(lists[-1]) if final is not lists[-1] else (), stopped=r.stopped)

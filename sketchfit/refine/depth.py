@@ -146,3 +146,24 @@ def depth_alternatives(objective: SketchObjective, pose: torch.Tensor, k: int = 
             seen.add(frozenset(a.flipped))
             out.append(a)
     return out
+
+
+def mirror_twin(pose: torch.Tensor) -> torch.Tensor:
+    """The whole figure mirrored in depth, ``(16, 3)`` Euler angles for a pose ``(16, 3)``.
+
+    Reflecting a pose through the canvas plane (z -> -z) draws the same lines, with its left
+    and right sides swapped: the figure seen from behind instead of from the front, the one
+    ambiguity of a free-hand sketch whose strokes carry no part names. As a pose of the same
+    skeleton: the left/right mirror (x -> -x, the joints swapping sides, as the database's
+    mirrored clips: ``Rx(a) Rz(c) Ry(b)`` becomes ``Rx(a) Rz(-c) Ry(-b)``, within the
+    mirrored joint's limits, which are the mirror of the joint's), turned half a turn about
+    the vertical axis; the pelvis stays where it is.
+    """
+    from scipy.spatial.transform import Rotation
+
+    from ..core.rotations import euler_to_matrix, rotvec_to_euler
+
+    out = pose[list(sk.MIRROR)] * pose.new_tensor([1.0, -1.0, -1.0])
+    root = Rotation.from_euler("y", math.pi) * Rotation.from_matrix(euler_to_matrix(out[0], sk.EULER_ORDER).numpy())
+    out[0] = torch.from_numpy(rotvec_to_euler(root.as_rotvec(), sk.EULER_ORDER)).to(pose)
+    return out
