@@ -107,7 +107,7 @@ def main() -> None:
                     tally["fitter"][0] += r
                     tally["fitter"][1] += t
                     fixed = torch.from_numpy(fitter.fit(sketch).pose.joints_camera)
-                    readings = [fit.pose] + [a.pose for a in fit.alternatives if len(a.flipped) == sk.NUM_PARTS]
+                    readings = [fit.pose] + [a.pose for a in fit.alternatives[:1]]  # the first: the twin
                     d = []
                     for x in readings:  # the fit, and the whole figure mirrored in depth
                         cos = (bone_directions(torch.from_numpy(x.joints_camera)) * bone_directions(fixed)).sum(-1)

@@ -35,7 +35,7 @@ from ..formats.records import Candidate, DepthAlternative, FitResult, PoseRecord
 from ..formats.sketch import Sketch, Stroke
 from ..refine.objective import Fitness, SketchObjective, figure_placement
 from ..refine.pipeline import METHODS, Hold, RefineConfig, RefineResult, refine
-from ..refine.depth import mirror_twin
+from ..refine.depth import LIMBS, mirror_twin
 from ..refine.polish import warm_up
 from ..refine.prior import pose_prior
 from ..refine.watch import FitWatch
@@ -160,6 +160,10 @@ class FitSettings:
             raise ValueError(f"alternatives must be >= 0, got {self.alternatives}")
 
 
+#: a free-hand fit's mirror twin flips every limb (and the trunk) front <-> back
+EVERY_LIMB = tuple(name for name, *_ in LIMBS)
+
+
 class Fitter:
     """Fits sketches against one database with one set of :class:`FitSettings`."""
 
@@ -242,7 +246,7 @@ class Fitter:
                       t0: float) -> tuple[DepthAlternative, ...]:
         """The result's depth alternatives. A free-hand fit's first is the whole figure mirrored
         in depth, which the strokes' joins cannot tell apart (the same lines seen from behind,
-        left and right swapped; flipped: every part): without a time budget, the fit of the
+        left and right swapped; flipped: every limb): without a time budget, the fit of the
         strokes labelled that way (its own retrieval and refinement); with one, the fitted
         pose mirrored (:func:`~sketchfit.refine.depth.mirror_twin`, its score the fit's by symmetry)."""
         s = self.settings
@@ -255,13 +259,13 @@ class Fitter:
         mirrored = tuple(sk.PART_NAMES[sk.PART_MIRROR[sk.PART_NAMES.index(n)]] for n in chosen)
         other = next((t for t in labelled[1:] if t[3] == mirrored), None)
         if other is None or s.time_budget_s is not None:
-            twin = DepthAlternative(tuple(sk.PART_NAMES), r.score, pose_record(obj, mirror_twin(r.pose), r.placement))
+            twin = DepthAlternative(EVERY_LIMB, r.score, pose_record(obj, mirror_twin(r.pose), r.placement))
         else:
             session, lists, final, _ = other
             tr, tobj = refine_candidates(self.db, dict(session.drawn_strokes()), seed_candidates(lists[:-1] + [final]),
                                          s.method, self.refine_config,
                                          canvas=(sketch.canvas_width, sketch.canvas_height))
-            twin = DepthAlternative(tuple(sk.PART_NAMES), tr.score, pose_record(tobj, tr.pose, tr.placement))
+            twin = DepthAlternative(EVERY_LIMB, tr.score, pose_record(tobj, tr.pose, tr.placement))
         return tuple([twin] + out[:s.alternatives - 1])
 
     def fit(self, sketch: Sketch, source: str = "", watch: FitWatch | None = None,

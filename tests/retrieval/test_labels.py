@@ -92,6 +92,6 @@ def test_a_free_hand_fit_is_the_fixed_order_fit_or_its_first_alternative(small_d
         a, b = fitter.fit(fixed), fitter.fit(free)
         assert structure(sk.PART_NAMES.index(p) for p in b.parts) == structure(int(k) for k in order)
         twin = b.alternatives[0]
-        assert twin.flipped == tuple(sk.PART_NAMES)
+        assert twin.flipped == ("arm_l", "arm_r", "leg_l", "leg_r")
         same += min(float(np.abs(p.joints_camera - a.pose.joints_camera).max()) for p in (b.pose, twin.pose)) < 1e-6
     assert same >= 5, f"the fixed-order fit is the free-hand fit or its twin in {same} of 6"
