@@ -7,8 +7,11 @@ the neck, on the trunk at :data:`~sketchfit.retrieval.orient.NECK_FRACTION` of i
 from the head; each arm starts where a shoulder ends. :func:`label_strokes` scores every
 structure (which stroke is the trunk and which way it runs, which two are legs, which two
 are shoulders, which arm hangs from which shoulder: 7 x 2 x 15 x 6 x 2 = 2,520) by the gaps
-between the points that must meet, each stroke taken from whichever end fits best, over
-the sketch's diagonal, and keeps the least.
+between the points that must meet, each stroke taken from whichever end fits best, plus by
+how much a shoulder stroke is longer than :data:`SHOULDER_PER_ARM` of its arm's (the joins
+alone swapped a short arm and its shoulder in 6 of 60 development sketches at twice the
+default hand with the habits; 3 with a shoulder no longer than its arm, none with 0.6 of it),
+all over the sketch's diagonal, and keeps the least.
 
 Left and right are not in the joins: a figure seen from the front and the same figure seen
 from behind draw the same strokes with left and right swapped (the mirror twin, a depth
@@ -40,6 +43,10 @@ from .orient import NECK_FRACTION
 from .rerank import split_at
 
 _T, _SL, _SR, _AL, _AR, _LL, _LR = range(sk.NUM_PARTS)
+
+#: a shoulder stroke longer than this share of its arm's costs the excess as a gap: at rest a
+#: shoulder is a third of its arm, and drawn bones stray by about 15 %
+SHOULDER_PER_ARM = 0.6
 
 _LEG_BONES = [math.dist((0.0, 0.0, 0.0), sk.REST_OFFSETS_M[sk.JOINT_INDEX[n]]) for n in ("hip_l", "knee_l", "ankle_l")]
 #: where the hip lies along a leg stroke, as a share of its length from the pelvis (rest pose)
@@ -89,6 +96,7 @@ def label_strokes(strokes: list[torch.Tensor]) -> Labelling:
     every = torch.cat(pts)
     size = max(float((every.amax(0) - every.amin(0)).norm()), 1e-9)
     ends = _ends(pts)  # (K, 2, 2)
+    lengths = [float((p[1:] - p[:-1]).norm(dim=-1).sum()) / size for p in pts]  # over the diagonal
     k = len(pts)
     # gap[i, a, j, b]: end a of stroke i to end b of stroke j, over the diagonal
     gap = (ends[:, :, None, None] - ends[None, None]).norm(dim=-1) / size
@@ -112,6 +120,9 @@ def label_strokes(strokes: list[torch.Tensor]) -> Labelling:
                     arms = [r for r in upper if r not in shoulders]
                     for pairing in (arms, arms[::-1]):
                         c = leg_cost + _upper_cost(gap, to_neck[t][a], shoulders, pairing)
+                        # a shoulder drawn longer than SHOULDER_PER_ARM of its arm: rather the arm
+                        c += sum(max(0.0, lengths[sh] - SHOULDER_PER_ARM * lengths[arm])
+                                 for sh, arm in zip(shoulders, pairing))
                         labels = [0] * k
                         labels[t] = _T
                         labels[shoulders[0]], labels[shoulders[1]] = _SL, _SR
