@@ -224,6 +224,7 @@ class Fitter:
         given = [None if st.part is None else sk.PART_NAMES.index(st.part) for st in sketch.strokes]
         labelling = label_strokes([torch.from_numpy(p) for p in points])
         choices = [c for c in mirror_choices(labelling.parts) if all(g is None or g == k for g, k in zip(given, c))]
+        cfg, canvas = self.refine_config, (sketch.canvas_width, sketch.canvas_height)
         tried = []
         for parts in choices:
             order = sorted(range(sk.NUM_PARTS), key=lambda i: parts[i])
@@ -231,10 +232,7 @@ class Fitter:
                            tuple(Stroke(sk.PART_NAMES[parts[i]], points[i]) for i in order), sketch.category)
             session, lists = self.retrieve(fixed)
             final = self.reranked(session, lists)
-            strokes = dict(session.drawn_strokes())
-            cfg = self.refine_config
-            fitness = Fitness(objective_for(self.db, strokes, final[0], canvas=(sketch.canvas_width,
-                                                                                sketch.canvas_height)),
+            fitness = Fitness(objective_for(self.db, dict(session.drawn_strokes()), final[0], canvas=canvas),
                               cfg.evidence_weight, cfg.direction_share)
             with torch.no_grad():
                 top = float(fitness(entry_poses(self.db, [final[0].entry]))[0])
@@ -242,8 +240,8 @@ class Fitter:
         tried.sort(key=lambda t: -t[0])  # stable: of equals, the joins' own labelling first
         return [t[1:] for t in tried] or None
 
-    def _alternatives(self, obj: SketchObjective, r: RefineResult, labelled, sketch: Sketch,
-                      t0: float) -> tuple[DepthAlternative, ...]:
+    def _alternatives(self, obj: SketchObjective, r: RefineResult, labelled,
+                      sketch: Sketch) -> tuple[DepthAlternative, ...]:
         """The result's depth alternatives. A free-hand fit's first is the whole figure mirrored
         in depth, which the strokes' joins cannot tell apart (the same lines seen from behind,
         left and right swapped; flipped: every limb): without a time budget, the fit of the
@@ -255,9 +253,7 @@ class Fitter:
                for a in r.alternatives[1:]]
         if labelled is None or s.alternatives == 0 or r.stopped:
             return tuple(out)
-        chosen = labelled[0][3]
-        mirrored = tuple(sk.PART_NAMES[sk.PART_MIRROR[sk.PART_NAMES.index(n)]] for n in chosen)
-        other = next((t for t in labelled[1:] if t[3] == mirrored), None)
+        other = labelled[1] if len(labelled) > 1 else None  # the chosen labelling's mirror twin
         if other is None or s.time_budget_s is not None:
             twin = DepthAlternative(EVERY_LIMB, r.score, pose_record(obj, mirror_twin(r.pose), r.placement))
         else:
@@ -299,6 +295,6 @@ class Fitter:
             part_scores={sk.PART_NAMES[k]: v for k, v in enumerate(r.part_scores) if v == v},
             parts=parts or tuple(session.parts), seed=s.seed, evaluations=r.evaluations, frozen_joints=r.frozen,
             history=r.history,
-            alternatives=self._alternatives(obj, r, labelled, sketch, t0),
+            alternatives=self._alternatives(obj, r, labelled, sketch),
             database=str(self.db.info.get("path", "default")),
             retrieved=tuple(lists[-1]) if final is not lists[-1] else (), stopped=r.stopped)

@@ -18,7 +18,8 @@ from typing import NamedTuple
 import torch
 
 from ..core import skeleton as sk
-from ..core.pose import clamp_pose, pose_limits
+from ..core.pose import clamp_pose, matrix_to_euler, pose_limits
+from ..core.rotations import euler_to_matrix
 from .objective import SketchObjective
 from .polish import masked_step
 
@@ -159,11 +160,8 @@ def mirror_twin(pose: torch.Tensor) -> torch.Tensor:
     mirrored joint's limits, which are the mirror of the joint's), turned half a turn about
     the vertical axis; the pelvis stays where it is.
     """
-    from scipy.spatial.transform import Rotation
-
-    from ..core.rotations import euler_to_matrix, rotvec_to_euler
-
     out = pose[list(sk.MIRROR)] * pose.new_tensor([1.0, -1.0, -1.0])
-    root = Rotation.from_euler("y", math.pi) * Rotation.from_matrix(euler_to_matrix(out[0], sk.EULER_ORDER).numpy())
-    out[0] = torch.from_numpy(rotvec_to_euler(root.as_rotvec(), sk.EULER_ORDER)).to(pose)
+    half_turn = torch.diag(pose.new_tensor([-1.0, 1.0, -1.0]))  # about the vertical axis
+    root = half_turn @ euler_to_matrix(out[0], sk.EULER_ORDER)
+    out[0] = torch.from_numpy(matrix_to_euler(root.detach().numpy())).to(pose)
     return out

@@ -90,7 +90,7 @@ class SketchObjective:
         bends = {p: corners(v) for p, v in strokes.items()}
         for name, value in (("strokes", strokes), ("parts", parts), ("w", w / w.sum()), ("arp", arp),
                             ("queries", queries), ("samples", samples), ("corners", bends),
-                            ("_chains", chain_groups(parts, samples, bends))):
+                            ("_chains", chain_table(parts, samples, bends))):
             object.__setattr__(self, name, value)
 
     def joints(self, x: torch.Tensor) -> torch.Tensor:
@@ -153,7 +153,7 @@ class SketchObjective:
 
     def evidence_at(self, px: torch.Tensor, eps_px: float = 2.0, direction_share: float = 0.0) -> torch.Tensor:
         """:meth:`evidence` of canvas joints ``(B, 16, 2)`` (:meth:`pixels`). All drawn chains
-        are cut in one batched call, padded to the longest chain (:func:`chain_groups`)."""
+        are cut in one batched call, padded to the longest chain (:func:`chain_table`)."""
         chains = self._chains
         chain = px[:, chains.joints]  # (B, K, L, 2): the chains, each padded with its last joint
         target = chain_evidence(chains.samples.to(px), chain, chains.corners.to(px), interior=chains.interior)
@@ -267,7 +267,7 @@ def chain_evidence(strokes: torch.Tensor, chains: torch.Tensor, bends: torch.Ten
 
 
 class ChainTable(NamedTuple):
-    """The drawn chains side by side, padded to the longest (:func:`chain_groups`).
+    """The drawn chains side by side, padded to the longest (:func:`chain_table`).
 
     Attributes:
         joints: ``(K, L)`` joint indices, each chain padded with its last joint.
@@ -286,7 +286,7 @@ class ChainTable(NamedTuple):
     bone_weights: torch.Tensor
 
 
-def chain_groups(parts: tuple[int, ...], samples: dict[int, torch.Tensor],
+def chain_table(parts: tuple[int, ...], samples: dict[int, torch.Tensor],
                  bends: dict[int, torch.Tensor]) -> ChainTable:
     """The drawn parts' chains, strokes and corners as one padded table (:class:`ChainTable`)."""
     chains = [[sk.JOINT_INDEX[c] for c in sk.PARTS[k][1]] for k in parts]

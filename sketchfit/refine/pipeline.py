@@ -225,21 +225,32 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
         history += list(r.history)
         evals += r.evaluations
         nan += r.nan_evaluations
-    with torch.no_grad():
-        parts = objective.part_scores(pose[None], placement)[0]
-        score = float(parts @ objective.w)
-        joints = objective.joints(pose[None])[0]
-        canvas = objective.pixels(pose[None], figure_placement(placement))[0]  # at the skeleton's lengths
-    per_part = [math.nan] * sk.NUM_PARTS
-    for k, s in zip(objective.parts, parts.tolist()):
-        per_part[k] = s
-    lo, hi = pose_limits(seeds.dtype, seeds.device)
-    movable = (hi > lo).any(-1)
-    frozen = tuple(sk.JOINT_NAMES[j] for j in range(sk.NUM_JOINTS) if movable[j] and not free[j].any())
+    score, per_part, joints, canvas = _described(objective, pose, placement)
+    frozen = _frozen(free)
     alts_budget = None if time_budget_s is None else max(0.0, time_budget_s - (time.perf_counter() - t0))
     alts = tuple(depth_alternatives(objective, pose, alternatives, placement=placement, budget_s=alts_budget,
                                     others=hypotheses)) if alternatives > 0 and not stopped else ()
     if watch is not None:
         evals = max(evals, watch.evaluations)
-    return RefineResult(name, pose.detach(), joints, canvas, score, start_score, tuple(per_part), tuple(history),
+    return RefineResult(name, pose.detach(), joints, canvas, score, start_score, per_part, tuple(history),
                         evals, nan, time.perf_counter() - t0, frozen, alts, placement, stopped)
+
+
+def _frozen(free: torch.Tensor) -> tuple[str, ...]:
+    """The joints that could move (a range on some axis) but were held fixed: no angle free."""
+    lo, hi = pose_limits(torch.float64, free.device)
+    movable = (hi > lo).any(-1)
+    return tuple(sk.JOINT_NAMES[j] for j in range(sk.NUM_JOINTS) if movable[j] and not free[j].any())
+
+
+@torch.no_grad()
+def _described(objective: SketchObjective, pose: torch.Tensor, placement: torch.Tensor | None
+               ) -> tuple[float, tuple[float, ...], torch.Tensor, torch.Tensor]:
+    """A refined pose's score, per-part scores (NaN where not drawn), camera-frame joints and
+    canvas joints (at the skeleton's bone lengths, placed by the figure's own scale and shift)."""
+    parts = objective.part_scores(pose[None], placement)[0]
+    per_part = [math.nan] * sk.NUM_PARTS
+    for k, v in zip(objective.parts, parts.tolist()):
+        per_part[k] = v
+    canvas = objective.pixels(pose[None], figure_placement(placement))[0]
+    return float(parts @ objective.w), tuple(per_part), objective.joints(pose[None])[0], canvas

@@ -60,13 +60,10 @@ class Labelling:
     Attributes:
         parts: the part index of each stroke, in the strokes' order.
         cost: the summed gaps of the joins (over the sketch's diagonal; 0: every join closes).
-        runner_up: the cost of the best structure that labels the strokes otherwise (up to
-            left and right), ``inf`` if none: how sure the structure is.
     """
 
     parts: tuple[int, ...]
     cost: float
-    runner_up: float
 
 
 def _ends(strokes: list[torch.Tensor]) -> torch.Tensor:
@@ -105,7 +102,7 @@ def label_strokes(strokes: list[torch.Tensor]) -> Labelling:
     necks = [split_at(p, p.new_tensor([[NECK_FRACTION, 1 - NECK_FRACTION]]))[0] for p in pts]
     to_neck = [[[[float((ends[j, b] - necks[t][a]).norm()) / size for b in range(2)] for j in range(k)]
                 for a in range(2)] for t in range(k)]  # [t][a][j][b]
-    best: list[tuple[float, tuple[int, ...], int, dict[int, int]]] = []
+    best: tuple[float, tuple[int, ...], int, dict[int, int]] | None = None
     for t in range(k):
         rest = [i for i in range(k) if i != t]
         for a in range(2):  # the trunk's head is its end a; the pelvis its end 1 - a
@@ -128,12 +125,10 @@ def label_strokes(strokes: list[torch.Tensor]) -> Labelling:
                         labels[shoulders[0]], labels[shoulders[1]] = _SL, _SR
                         labels[pairing[0]], labels[pairing[1]] = _AL, _AR
                         labels[i], labels[j] = _LL, _LR
-                        best.append((c, tuple(labels), a, {i: bi, j: bj}))
-    best.sort(key=lambda x: x[0])
-    cost, labels, head, pelvis_end = best[0]
-    key = _structure(labels)
-    runner = next((c for c, lab, *_ in best[1:] if _structure(lab) != key), math.inf)
-    return Labelling(_sided(pts, labels, head, pelvis_end), cost, runner)
+                        if best is None or c < best[0]:  # of equals, the first
+                            best = (c, tuple(labels), a, {i: bi, j: bj})
+    cost, labels, head, pelvis_end = best
+    return Labelling(_sided(pts, labels, head, pelvis_end), cost)
 
 
 def _upper_cost(gap, neck, shoulders, arms) -> float:
@@ -148,14 +143,9 @@ def _upper_cost(gap, neck, shoulders, arms) -> float:
     return out
 
 
-def _structure(labels: tuple[int, ...]) -> tuple[int, ...]:
-    """A labelling up to left and right."""
-    return tuple(sk.PART_MIRROR[p] if p in (_SR, _AR, _LR) else p for p in labels)
-
-
 def _sided(pts: list[torch.Tensor], labels: tuple[int, ...], head: int, pelvis_end: dict[int, int]) -> tuple[int, ...]:
     """``labels`` with each pair's left on the image's right of the trunk (the figure seen
-    from the front): the shoulders by their far ends, the legs by their hips (the point at
+    from the front): the shoulders by their strokes, the legs by their hips (the point at
     :data:`HIP_FRACTION` of a leg's length from the pelvis), so that shoulders and hips, which
     a spine keeps roughly parallel, agree; the trunk's head is its end ``head`` (0: its first
     point); ``pelvis_end`` gives each leg's end at the pelvis."""
