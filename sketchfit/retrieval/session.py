@@ -106,7 +106,7 @@ def _next_state(db: PoseDatabase, canvas_px: float, old: _State, strokes: tuple[
                               tuple(zip([s.points for s in old.strokes], old.oriented)))
     f = next((i for i, s in enumerate(strokes) if s.part == 0), 0)  # the trunk if drawn, else the first stroke
     frame = frame_for(db, oriented[f], strokes[f].part)
-    same = frame == old.frame
+    same = frame == old.frame and old.grid is not None  # (a released session has no grid)
     grid = old.grid if same else ScaleGrid.build(frame[1], db.entry_trunk_px, db.frame.radius_px)
     # strokes are described in chain order, so a sketch drawn backwards gives the same numbers
     # (not merely the same up to rounding: near-ties then rank alike); a stroke turned round
@@ -258,12 +258,12 @@ class RetrievalSession:
     @property
     def queries(self) -> tuple[StrokeQuery, ...]:
         """Each stroke's descriptors at the grid radii (aligned with :attr:`strokes`)."""
-        return self._state.queries
+        return self._live().queries
 
     @property
     def grid(self) -> ScaleGrid | None:
         """The scale grid of the current frame (None before the first stroke)."""
-        return self._state.grid
+        return self._live().grid
 
     @property
     def centre(self) -> tuple[float, float] | None:
@@ -303,7 +303,7 @@ class RetrievalSession:
 
     def entry_scale(self, entry: int) -> float:
         """Sketch pixels per database pixel at which ``entry`` is compared."""
-        if self._state.grid is None:
+        if self._live().grid is None:
             raise SketchfitError("no stroke drawn yet")
         return float(self._state.grid.implied[entry])
 
@@ -401,7 +401,22 @@ class RetrievalSession:
 
     # -------------------------------------------------------------- results
 
+    def release(self) -> None:
+        """Let go of what the strokes' ranking holds (the scale grid, the descriptors at its
+        radii, the score table: about 1.5 MiB for seven strokes on the default database),
+        keeping the strokes, their parts and the frame; the next ranking (or grid, or
+        queries) builds them again from the strokes, with the same result."""
+        st = self._state
+        self._state, self._ranker = _State(st.strokes, st.oriented, st.frame), None
+
+    def _live(self) -> _State:
+        """The state, rebuilt from its strokes after :meth:`release`."""
+        if self._state.strokes and self._state.grid is None:
+            self._set_strokes(self._state.strokes)
+        return self._state
+
     def _ranked(self, k: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        self._live()
         if self._ranker is None:
             raise SketchfitError("no stroke drawn yet")
         return self._ranker.ranked(k)

@@ -93,6 +93,18 @@ class UIState:
         self.undo_poses, self.redo_poses = [], []
 
 
+#: pose undo steps (drags, picks of an alternative) a page keeps; the oldest go beyond
+MAX_UNDO_STEPS = 100
+
+
+def push_undo(state: UIState, shown: FitResult) -> None:
+    """Make ``shown`` (the pose before a drag or a pick) an undo step; the redo steps go, and
+    the oldest step beyond :data:`MAX_UNDO_STEPS`."""
+    state.undo_poses.append(shown)
+    del state.undo_poses[:-MAX_UNDO_STEPS]
+    state.redo_poses.clear()
+
+
 def release(state: UIState | None) -> None:
     """Remove the temporary download folder ``state`` made (the session ended or the state
     was replaced); the ``gr.State``'s delete callback."""
@@ -137,6 +149,21 @@ def strokes_from_text(text: str) -> list:
     return doc["strokes"]
 
 
+def _pairs(raw, k: int) -> np.ndarray:
+    """A stroke's points, a list of ``[x, y]`` pairs of JSON numbers, as ``(N, 2)`` float64:
+    anything else (flat lists, bools, strings, nulls, deeper nesting) is refused, not coerced."""
+    for pair in raw:
+        if type(pair) not in (list, tuple) or len(pair) != 2 or type(pair[0]) not in (int, float) \
+                or type(pair[1]) not in (int, float):
+            raise SketchfitError(f"stroke {k + 1}: points must be a list of [x, y] pairs of numbers, got {_shown(pair)}")
+    return np.array(raw, dtype=np.float64).reshape(-1, 2)
+
+
+def _shown(v, limit: int = 40) -> str:
+    text = json.dumps(v) if isinstance(v, (list, tuple, dict, str, int, float, bool, type(None))) else repr(v)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
 def parse_strokes(payload, canvas_px: float | None = None) -> list[np.ndarray]:
     """The page's stroke list -> ``(N, 2)`` arrays (strokes of fewer than 2 points dropped: a
     click, not a stroke), within the input budget of the library
@@ -144,32 +171,39 @@ def parse_strokes(payload, canvas_px: float | None = None) -> list[np.ndarray]:
     anything is allocated for the points.
 
     Raises:
-        SketchfitError: naming the stroke: more than 7 strokes, points that are not numbers,
+        SketchfitError: naming the stroke: not a list of strokes, more than 7 strokes, points
+            that are not ``[x, y]`` pairs of numbers (bools and strings are not numbers),
             NaN or infinite coordinates (refused: dropping the stroke would shift every later
-            stroke onto the wrong part), too many points, drawn too long.
+            stroke onto the wrong part), points a whole canvas or more outside the canvas, too
+            many points, drawn too long.
     """
-    strokes = list(payload or [])
+    if payload is None:
+        payload = []
+    if not isinstance(payload, (list, tuple)):
+        raise SketchfitError(f"strokes must be a list of strokes, got {_shown(payload)}")
+    strokes = list(payload)
     if len(strokes) > sk.NUM_PARTS:
         raise SketchfitError(f"at most {sk.NUM_PARTS} strokes, got {len(strokes)}")
+    size = float(canvas_px or DEFAULT_CANVAS_PX)
     out, total = [], 0
     for k, s in enumerate(strokes):
         raw = s.get("points") if isinstance(s, dict) else s
-        n = len(raw) if isinstance(raw, (list, tuple)) else -1
-        if n < 0:
+        if not isinstance(raw, (list, tuple)):
             raise SketchfitError(f"stroke {k + 1}: points must be a list of [x, y] pairs")
+        n = len(raw)
         total += n
         if n > MAX_POINTS_PER_STROKE or total > MAX_POINTS_PER_SKETCH:
             raise SketchfitError(f"stroke {k + 1}: {n} points (the strokes so far: {total}); at most "
                                  f"{MAX_POINTS_PER_STROKE} in a stroke and {MAX_POINTS_PER_SKETCH} in a sketch")
-        try:
-            pts = np.asarray(raw, dtype=np.float64).reshape(-1, 2)
-        except (TypeError, ValueError):
-            raise SketchfitError(f"stroke {k + 1}: points must be a list of [x, y] pairs of numbers") from None
+        pts = _pairs(raw, k)
         if not np.isfinite(pts).all():
             raise SketchfitError(f"stroke {k + 1}: NaN or infinite coordinates; the stroke was not added")
         if pts.shape[0] < 2:
             continue
-        why = stroke_budget(pts, canvas_px or DEFAULT_CANVAS_PX)
+        if ((pts < -size) | (pts > 2.0 * size)).any():  # the descriptor's own bound (check_polyline)
+            raise SketchfitError(f"stroke {k + 1}: points lie a whole canvas or more outside the {size:g} px "
+                                 "canvas; the stroke was not added")
+        why = stroke_budget(pts, size)
         if why is not None:
             raise SketchfitError(f"stroke {k + 1}: {why}")
         out.append(pts)
@@ -196,6 +230,23 @@ def update_strokes(db: PoseDatabase, state: UIState | None, strokes: list[np.nda
     keep, before = 0, len(state.strokes)
     while keep < min(len(state.strokes), len(strokes)) and _same(state.strokes[keep], strokes[keep]):
         keep += 1
+    old = list(state.strokes)
+    try:
+        _bring(db, state, strokes, keep, cat, free, presets)
+    except (ValueError, SketchfitError) as e:  # refused by the session: back to the strokes it had
+        state.session, state.strokes, state.tops = _session(db, cat, free, presets), [], []
+        _bring(db, state, old, 0, cat, free, presets)
+        raise SketchfitError(f"{e}; the strokes were not changed") from None
+    if not keep == before == len(strokes):  # another sketch: the fit (and its drags, locks) is gone
+        state.clear_fit()
+        state.version += 1
+    state.last_ms = 1e3 * (time.perf_counter() - t0)
+    return state
+
+
+def _bring(db: PoseDatabase, state: UIState, strokes: list[np.ndarray], keep: int, cat: str, free: bool,
+           presets: UIPresets) -> None:
+    """Feed the session ``strokes``, the first ``keep`` of which it already has."""
     if keep == 0 and state.strokes:  # cleared (or the first stroke redrawn): a fresh session, no re-scoring
         state.session = _session(db, cat, free, presets)
         state.strokes, state.tops = [], []
@@ -206,11 +257,6 @@ def update_strokes(db: PoseDatabase, state: UIState | None, strokes: list[np.nda
     for pts in strokes[len(state.strokes):]:
         state.tops.append(state.session.add_stroke(pts))
         state.strokes.append(pts)
-    if not keep == before == len(strokes):  # another sketch: the fit (and its drags, locks) is gone
-        state.clear_fit()
-        state.version += 1
-    state.last_ms = 1e3 * (time.perf_counter() - t0)
-    return state
 
 
 def part_lines(joints: np.ndarray, decimals: int = 1) -> list[list[list[float]]]:
@@ -326,8 +372,7 @@ def choose_alternative(state: UIState, index: int, out_dir: str | None = None) -
         a = fit.alternatives[index - 1]
         state.result = dataclasses.replace(fit, pose=a.pose, score=a.score, chosen_alternative=index)
     if before is not None and before is not state.result:  # one undo step, as a drag is
-        state.undo_poses.append(before)
-        state.redo_poses.clear()
+        push_undo(state, before)
     folder = downloads_folder(state, out_dir)
     state.files = write_downloads(current_sketch(state), state.result, folder)
     return state

@@ -15,7 +15,6 @@ import functools
 import json
 import os
 import tempfile
-import uuid
 from pathlib import Path
 
 os.environ.setdefault("GRADIO_ANALYTICS_ENABLED", "False")
@@ -220,7 +219,7 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None, fit_procs: int
             # the page made its id: its store entry becomes this session's state (the same object)
             data = getattr(evt, "_data", None) or {}
             try:
-                page = store.get(data.get("page"))
+                page = store.bind(data.get("page"))
             except SketchfitError:
                 return st
             with page.lock:
@@ -233,7 +232,7 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None, fit_procs: int
         def on_strokes(st, cat, fr, text):
             try:
                 strokes = H.parse_strokes(H.strokes_from_text(text), pre.canvas_px)
-                st = st if st is not None else store.get(f"api-{uuid.uuid4().hex}")
+                st = store.adopt(st if st is not None else H.UIState(presets=pre))
                 with st.lock:
                     H.update_strokes(db, st, strokes, cat, fr, pre)
             except (SketchfitError, ValueError) as e:

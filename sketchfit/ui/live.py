@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
+import logging
 import math
 import queue
 import re
@@ -87,12 +89,25 @@ FOREGROUND = Foreground()
 
 
 class PageStore:
-    """The pages' states by page id, the least recently used forgotten beyond ``max_pages``
-    (its downloads removed)."""
+    """The pages' states by page id, and a bound on the memory they hold.
 
-    def __init__(self, presets: UIPresets | None = None, max_pages: int = 64):
-        self.presets, self.max_pages = presets or default_presets(), max_pages
+    * A page that said hello (:meth:`bind`: its Gradio session's ``gr.State`` holds the same
+      object) is kept until that session ends (:meth:`forget`, the state's delete callback):
+      never dropped while its page is open, however many other pages come and go.
+    * An id seen only in direct calls (no page said hello with it) is kept among the
+      ``max_pages`` most recently used such ids; older ones are forgotten.
+    * Memory: only the ``max_warm`` most recently used states keep their retrieval session's
+      ranking (:meth:`~sketchfit.retrieval.session.RetrievalSession.release`: about 1.5 MiB
+      each on the default database); the others keep their strokes, fit and undo steps and
+      rebuild the ranking from their strokes at their next call (the same hints, one
+      re-scoring later). API sessions' states (:meth:`adopt`) count among them too.
+    """
+
+    def __init__(self, presets: UIPresets | None = None, max_pages: int = 64, max_warm: int = 32):
+        self.presets, self.max_pages, self.max_warm = presets or default_presets(), max_pages, max_warm
         self._pages: OrderedDict[str, H.UIState] = OrderedDict()
+        self._bound: set[str] = set()
+        self._warm: OrderedDict[int, H.UIState] = OrderedDict()
         self._lock = threading.Lock()
 
     def get(self, page_id) -> H.UIState:
@@ -107,20 +122,91 @@ class PageStore:
             st = self._pages.get(page_id)
             if st is None:
                 st = self._pages[page_id] = H.UIState(presets=self.presets)
-                while len(self._pages) > self.max_pages:
-                    H.release(self._pages.popitem(last=False)[1])
+                self._evict_unbound()
             self._pages.move_to_end(page_id)
-            return st
+        self.touch(st)
+        return st
+
+    def bind(self, page_id) -> H.UIState:
+        """The page ``page_id`` said hello from its Gradio session: its state is kept until
+        :meth:`forget` (see the class docstring)."""
+        st = self.get(page_id)
+        with self._lock:
+            if self._pages.get(page_id) is st:
+                self._bound.add(page_id)
+        return st
+
+    def adopt(self, state: H.UIState) -> H.UIState:
+        """A state made outside the store (an API session's): its memory is bounded with the pages'."""
+        self.touch(state)
+        return state
+
+    def touch(self, state: H.UIState) -> None:
+        """``state`` is in use: the most recently used; the least recently used beyond
+        ``max_warm`` release their rankings (those busy now are left for later)."""
+        with self._lock:
+            self._warm[id(state)] = state
+            self._warm.move_to_end(id(state))
+            over = list(self._warm.values())[:max(0, len(self._warm) - self.max_warm)]
+        for st in over:
+            if st.lock.acquire(blocking=False):
+                try:
+                    if st.session is not None:
+                        st.session.release()
+                    with self._lock:
+                        self._warm.pop(id(st), None)
+                finally:
+                    st.lock.release()
+
+    def _evict_unbound(self) -> None:
+        unbound = [k for k in self._pages if k not in self._bound]
+        for k in unbound[:max(0, len(unbound) - self.max_pages)]:
+            st = self._pages.pop(k)
+            self._warm.pop(id(st), None)
+            H.release(st)
 
     def forget(self, state: H.UIState | None) -> None:
         """Drop a state (its page closed) and remove its downloads."""
         with self._lock:
             for k in [k for k, v in self._pages.items() if v is state]:
                 del self._pages[k]
+                self._bound.discard(k)
+            self._warm.pop(id(state), None)
         H.release(state)
 
     def __len__(self) -> int:
         return len(self._pages)
+
+    @property
+    def warm(self) -> int:
+        """States holding their ranking now."""
+        return len(self._warm)
+
+
+_LOG = logging.getLogger(__name__)
+
+
+def answered(fn):
+    """A page call that always answers: what it refuses (a :class:`SketchfitError`) as
+    ``{"error": why}`` (with the payload's ``serial``), and any other failure as ``{"error"}``
+    too, logged with its traceback once: never an HTTP 500 the page cannot read."""
+
+    @functools.wraps(fn)
+    def call(*args, **kwargs):
+        payload = args[-1]
+        serial = payload.get("serial") if isinstance(payload, dict) else None
+        try:
+            return fn(*args, **kwargs)
+        except SketchfitError as e:
+            out = {"error": str(e)}
+        except Exception as e:  # a bug: the page still gets an answer, the log the traceback
+            _LOG.exception("%s failed", fn.__name__)
+            out = {"error": f"the server failed ({type(e).__name__}); the request was not applied"}
+        if serial is not None:
+            out["serial"] = serial
+        return out
+
+    return call
 
 
 def _payload(payload) -> dict:
@@ -139,6 +225,7 @@ def fit_doc(st: H.UIState) -> dict | None:
             "score": round(float(r.score), 4), "undo": len(st.undo_poses), "redo": len(st.redo_poses)}
 
 
+@answered
 def stroke(db: PoseDatabase, store: PageStore, payload) -> dict:
     """The page's strokes after a stroke (or undo, redo, clear): ``{"page", "serial",
     "strokes": [{"points": [[x, y], ...]}, ...]}`` -> ``{"serial", "hints": {...}}`` (the
@@ -183,6 +270,7 @@ def placement_of(objective, result: FitResult) -> torch.Tensor:
     return torch.tensor([math.log(max(s, 1e-6)), dx, dy], dtype=torch.float64)
 
 
+@answered
 def drag(db: PoseDatabase, store: PageStore, payload) -> dict:
     """One step of dragging a joint of the shown pose: ``{"page", "joint", "x", "y", "phase":
     "start" | "move" | "end"}`` -> ``{"fit": {...}}`` (the pose after the step) or ``{"error"}``.
@@ -200,10 +288,13 @@ def drag(db: PoseDatabase, store: PageStore, payload) -> dict:
             return {"error": "a drag needs a joint and a point"}
         if not 0 <= joint < sk.NUM_JOINTS or not torch.isfinite(target).all():
             return {"error": "no such joint, or not a point"}
+        size = float(st.presets.canvas_px)
+        if bool(((target < -size) | (target > 2.0 * size)).any()):  # where strokes may be drawn, no further
+            return {"error": f"a joint may be dragged at most one canvas ({size:g} px) outside the canvas",
+                    "fit": fit_doc(st)}
         obj, placement = _objective(db, st)
         if p.get("phase") == "start":
-            st.undo_poses.append(st.result)
-            st.redo_poses.clear()
+            H.push_undo(st, st.result)
         pose = torch.from_numpy(np.asarray(st.result.pose.euler_xzy_rad, dtype=np.float64))
         try:
             if moves_figure(joint):
@@ -222,6 +313,7 @@ def drag(db: PoseDatabase, store: PageStore, payload) -> dict:
         return {"fit": fit_doc(st)}
 
 
+@answered
 def lock(store: PageStore, payload) -> dict:
     """Lock or unlock a joint: ``{"page", "joint"}`` -> ``{"fit": {...}}``; locked joints
     stay put in drags and are held in later fits."""
@@ -240,6 +332,7 @@ def lock(store: PageStore, payload) -> dict:
         return {"fit": fit_doc(st)}
 
 
+@answered
 def undo_pose(store: PageStore, payload, redo: bool = False) -> dict:
     """Undo (or redo) the last drag: ``{"page"}`` -> ``{"fit": {...}}``."""
     p = _payload(payload)

@@ -54,8 +54,9 @@ def test_strokes_come_back_as_hints_and_pages_stay_apart(db):
     bad = L.stroke(db, store, {"page": PAGE, "serial": 4, "strokes": strokes[:2] + [{"points": [[1, 2], [float("nan"), 3]]}]})
     assert "NaN" in bad["error"] and store.get(PAGE).session.num_strokes == 3  # refused: nothing changed
     for page in (None, "short", "x" * 65, "../../etc", 5):
+        assert L.stroke(db, store, {"page": page, "strokes": []}) == {"error": "not a page id"}
         with pytest.raises(SketchfitError):
-            L.stroke(db, store, {"page": page, "strokes": []})
+            store.get(page)
     small = L.PageStore(max_pages=2)
     for k in range(3):
         small.get(f"page-{k:08d}")
