@@ -2,7 +2,8 @@
 
 :func:`main` parses the command line, loads the database and the presets and serves
 :func:`sketchfit.ui.layout.build_app`. The app binds to 127.0.0.1, never opens a share
-link and sends no analytics.
+link and sends no analytics; it reads no request body over
+:data:`~sketchfit.ui.limits.MAX_REQUEST_BYTES` (:mod:`sketchfit.ui.limits`).
 """
 
 from __future__ import annotations
@@ -22,9 +23,14 @@ def launch(db: PoseDatabase, host: str = "127.0.0.1", port: int | None = None, b
     # threads hand the interpreter over every 1 ms instead of 5: a page call waiting behind a
     # running fit (or another user's call) waits less at each of its Python steps
     sys.setswitchinterval(0.001)
+    from starlette.middleware import Middleware
+
+    from .limits import BodyLimit
+
     demo = build_app(db, presets or default_presets(), fit_procs)
     demo.launch(server_name=host, server_port=port, share=False, ssr_mode=False, max_file_size="2mb",
-                prevent_thread_lock=not block, show_error=True, quiet=not block)
+                prevent_thread_lock=not block, show_error=True, quiet=not block,
+                app_kwargs={"middleware": [Middleware(BodyLimit)]})  # every request body bounded
     return demo
 
 

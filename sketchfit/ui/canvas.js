@@ -356,8 +356,12 @@
     else if (!mod && (ev.key === "Delete" || ev.key === "Backspace")) { ev.preventDefault(); clear(); }
   });
 
+  // The props' names are never written alone in quotes here: Gradio's gr.HTML takes any quoted name
+  // in this script for a custom event, and then its prop updates hold an event listener that the
+  // plain HTTP API routes (/gradio_api/call/...) cannot serialise.
+  const [SKETCH_DOC, HINT_DATA, FIT_DATA] = "sketch_doc hint_data fit_data".split(" ");
   // the server replaces the stroke list (a loaded sketch, the mirror image, a new mode): serial-stamped
-  watch("sketch_doc", () => {
+  watch(SKETCH_DOC, () => {
     let doc = null;
     try { doc = props.sketch_doc ? JSON.parse(props.sketch_doc) : null; } catch (e) { doc = null; }
     if (!doc || doc.serial === state.loaded) return;
@@ -371,12 +375,12 @@
     send();
   });
   // hints the server sets as a prop (the page's first load, a new category or mode)
-  watch("hint_data", () => {
+  watch(HINT_DATA, () => {
     try { state.hints = props.hint_data ? JSON.parse(props.hint_data) : {}; } catch (e) { state.hints = {}; }
     drawHints();
   });
   // the fit streams its best pose so far, then the result (fit_data: {serial, lines, joints, score, running})
-  watch("fit_data", () => {
+  watch(FIT_DATA, () => {
     let f = null;
     try { f = props.fit_data ? JSON.parse(props.fit_data) : null; } catch (e) { f = null; }
     if (!f || f.serial === state.fitSerial) return;

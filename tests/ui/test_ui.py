@@ -490,3 +490,37 @@ def test_the_app_works_through_gradio_api_routes(db, api_url, tmp_path):
     again = client.predict("none", 1.0, api_name="/on_fit")
     again_file = again[-1]["value"] if isinstance(again[-1], dict) else again[-1]
     assert json.loads(Path(again_file).read_text())["pose"] == result["pose"]
+
+
+def test_every_api_route_works_with_plain_http_and_bodies_are_bounded(db, api_url):
+    """``/gradio_api/call/...`` as curl uses it (before: "Object of type partial is not JSON
+    serializable": gr.HTML took the canvas script's quoted prop names for custom events), and a
+    20 MB body refused with 413 before anything parses it (before: read, parsed and held)."""
+    import urllib.request
+
+    from sketchfit.ui.limits import MAX_REQUEST_BYTES
+
+    def post(path, body: bytes):
+        req = urllib.request.Request(api_url + "gradio_api/" + path, data=body, method="POST",
+                                     headers={"Content-Type": "application/json"})
+        try:
+            with urllib.request.urlopen(req, timeout=60) as r:
+                return r.status, r.read()
+        except urllib.error.HTTPError as e:
+            return e.code, e.read()
+
+    strokes = json.dumps({"strokes": [np.asarray(p).tolist() for p in figure(db, 60)]})
+    status, body = post("call/on_strokes", json.dumps({"data": ["any", False, strokes]}).encode())
+    assert status == 200
+    with urllib.request.urlopen(f"{api_url}gradio_api/call/on_strokes/{json.loads(body)['event_id']}",
+                                timeout=60) as r:
+        events = r.read().decode()
+    assert "event: complete" in events and "hint_data" in events, events[:300]
+    status, body = post("call/on_fit", json.dumps({"data": ["none", 1.0]}).encode())
+    assert status == 200
+    with urllib.request.urlopen(f"{api_url}gradio_api/call/on_fit/{json.loads(body)['event_id']}", timeout=60) as r:
+        events = r.read().decode()
+    assert "event: complete" in events and "event: error" not in events, events[-300:]
+    status, body = post("component_server", b"x" * (MAX_REQUEST_BYTES + 2**20))
+    assert status == 413 and "at most" in json.loads(body)["error"]
+    assert post("call/on_strokes", json.dumps({"data": ["any", False, strokes]}).encode())[0] == 200
