@@ -5,8 +5,9 @@ runs too) and written as DESIGN.md's result file, a BVH, a GLB and a PNG overlay
 (:func:`write_outputs`).
 
 :func:`run_fit` fits many: every output is written atomically, a sketch whose result
-file already exists (and reads back) is skipped, so a killed run resumes where it
-stopped; a sketch that fails is reported with its reason and the others go on; with
+file already exists (and reads back) and was fitted with the same settings and database
+is skipped, so a killed run resumes where it stopped (one fitted with other settings is
+fitted again, the difference named: :func:`fitted_differently`); a sketch that fails is reported with its reason and the others go on; with
 ``jobs > 1`` sketches are spread over worker processes (each loads the database once and
 runs torch on one thread). The summary CSV is rebuilt at the end from the result files
 of all inputs, in input order, so a resumed run ends with the same summary as an
@@ -210,6 +211,40 @@ def _done(out: Path, stem: str) -> tuple[FitResult | None, str | None]:
         return None, str(e)
 
 
+def _flat(doc: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in doc.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def _database_file(name: str | None) -> Path:
+    from ..database.store import default_database_path
+
+    return (default_database_path() if name in (None, "", "default") else Path(name)).resolve()
+
+
+def fitted_differently(result: FitResult, cfg: FitConfig) -> str | None:
+    """How ``result`` was fitted otherwise than ``cfg`` would fit it now: the settings that
+    differ (``refine.pso.particles: 20 -> 40``) and the database, or None when it is the same.
+    A result without recorded settings (older files) is compared by method and seed."""
+    want = cfg.settings.to_json()
+    if result.settings is not None:
+        old, new = _flat(result.settings), _flat(want)
+        diffs = [f"{k}: {old.get(k)} -> {new.get(k)}" for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
+    else:
+        diffs = [f"{k}: {a} -> {b}" for k, a, b in (("method", result.method, cfg.method), ("seed", result.seed, cfg.seed))
+                 if a != b]
+    if result.database is not None and _database_file(result.database) != _database_file(cfg.database):
+        diffs.append(f"database: {result.database} -> {cfg.database or 'default'}")
+    if not diffs:
+        return None
+    return "; ".join(diffs[:4]) + (f" and {len(diffs) - 4} more" if len(diffs) > 4 else "")
+
+
 SUMMARY_COLUMNS = ("file", "status", "score", "start_score", "method", "retrieval_ms", "refinement_ms",
                    "top1_clip", "top1_frame", "error")
 
@@ -268,10 +303,15 @@ def run_fit(cfg: FitConfig, progress: Callable[[int, int], None] | None = None,
     check_output_names(files, out)
     out.mkdir(parents=True, exist_ok=True)
     results = {}
-    for f in files:  # finished earlier: skipped, read once; an unreadable result is fitted again
+    for f in files:  # finished earlier: skipped, read once; unreadable or fitted otherwise: fitted again
         results[f], why = _done(out, f.stem)
         if why is not None and on_notice:
             on_notice(display(f), f"the earlier result does not read back ({why}); fitting it again")
+        other = fitted_differently(results[f], cfg) if results[f] is not None else None
+        if other is not None:
+            results[f] = None
+            if on_notice:
+                on_notice(display(f), f"fitted before with other settings ({other}); fitting it again")
     todo = [f for f in files if results[f] is None]
     skipped = len(files) - len(todo)
     failed: dict[str, str] = {}

@@ -19,6 +19,7 @@ poses (:func:`~sketchfit.database.poses.entry_poses`), then
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -159,6 +160,10 @@ class FitSettings:
         if self.alternatives < 0:
             raise ValueError(f"alternatives must be >= 0, got {self.alternatives}")
 
+    def to_json(self) -> dict:
+        """Every setting, nested as in a fitting config (a result file's ``settings``)."""
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
 
 #: a free-hand fit's mirror twin flips every limb (and the trunk) front <-> back
 EVERY_LIMB = tuple(name for name, *_ in LIMBS)
@@ -297,4 +302,5 @@ class Fitter:
             history=r.history,
             alternatives=self._alternatives(obj, r, labelled, sketch),
             database=str(self.db.info.get("path", "default")),
-            retrieved=tuple(lists[-1]) if final is not lists[-1] else (), stopped=r.stopped)
+            retrieved=tuple(lists[-1]) if final is not lists[-1] else (), stopped=r.stopped,
+            settings=s.to_json())

@@ -196,6 +196,9 @@ class FitResult:
         database: the database file fitted against (``"default"``: the default database).
         stopped: the fit was stopped before its end (the UI's Cancel): the best pose it had
             found by then (written only when true).
+        settings: every fitting setting the result was fitted with
+            (:meth:`~sketchfit.fitting.fitter.FitSettings.to_json`), or None (older files):
+            what a resumed batch run compares with its own.
     """
 
     sketch: str
@@ -217,6 +220,7 @@ class FitResult:
     retrieved: tuple[Candidate, ...] = ()
     database: str | None = None
     stopped: bool = False
+    settings: dict | None = None
 
     @property
     def timing_ms(self) -> float:
@@ -240,6 +244,8 @@ class FitResult:
             out["database"] = self.database
         if self.stopped:
             out["stopped"] = True
+        if self.settings is not None:
+            out["settings"] = self.settings
         return out
 
     @classmethod
@@ -268,7 +274,8 @@ class FitResult:
             chosen_alternative=opt.whole("chosen_alternative"),
             retrieved=tuple(Candidate.from_json(c, f"retrieved[{i}]", path)
                             for i, c in enumerate(J.array_of(doc.get("retrieved", []), "retrieved", path))),
-            database=opt.string("database"), stopped=opt.flag("stopped"))
+            database=opt.string("database"), stopped=opt.flag("stopped"),
+            settings=None if doc.get("settings") is None else dict(J.obj(doc["settings"], "settings", path)))
 
 
 class _Optional:

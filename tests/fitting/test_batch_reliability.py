@@ -88,6 +88,31 @@ def test_resume_refits_a_result_file_that_is_json_but_not_a_result(db_file, sket
     json.loads((out / f"{sketches[0].stem}.result.json").read_text())["pose"]  # a real result again
 
 
+def test_resume_refits_what_was_fitted_with_other_settings_and_names_the_difference(db_file, sketches, tmp_path,
+                                                                                    capsys):
+    """Before: ``--method none`` then ``--method pso --seed 7`` said "0 fitted (3 already done)"
+    and the summary still said ``none``."""
+    out = tmp_path / "out"
+    base = ["fit", *map(str, sketches[:3]), "--database", db_file, "--out", str(out), "--quiet"]
+    assert main(base + ["--method", "none"]) == 0
+    capsys.readouterr()
+    assert main(base + ["--method", "pso", "--seed", "7"]) == 0
+    io_ = capsys.readouterr()
+    assert "3 fitted" in io_.out.replace("fitted:   3", "3 fitted") and "0 already done" in io_.out
+    assert io_.err.count("fitted before with other settings (method: none -> pso; seed: 0 -> 7)") == 3
+    assert {r["method"] for r in rows(out / "summary.csv")} == {"pso"}
+    doc = json.loads((out / f"{sketches[0].stem}.result.json").read_text())
+    assert doc["settings"]["method"] == "pso" and doc["settings"]["refine"]["pso"]["particles"] > 0
+    assert main(base + ["--method", "pso", "--seed", "7"]) == 0  # the same settings: resumed, nothing to do
+    assert "3 already done" in capsys.readouterr().out
+    other = tmp_path / "other.npz"
+    other.write_bytes(Path(db_file).read_bytes())
+    assert main([*base[:4], "--database", str(other), "--out", str(out), "--quiet", "--method", "pso",
+                 "--seed", "7"]) == 0  # another database file: fitted again
+    io_ = capsys.readouterr()
+    assert "0 already done" in io_.out and "database:" in io_.err
+
+
 def test_a_file_name_that_is_not_utf8_is_fitted_and_summarised_on_every_run(db_file, sketches, tmp_path):
     """Before: the summary could not be written (every rerun failed)."""
     folder = tmp_path / "in"
