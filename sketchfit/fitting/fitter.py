@@ -19,7 +19,6 @@ poses (:func:`~sketchfit.database.poses.entry_poses`), then
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -27,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from ..config import to_dict
 from ..core import skeleton as sk
 from ..core.pose import local_rotvecs
 from ..database.poses import entry_poses
@@ -153,6 +153,8 @@ class FitSettings:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a whole number >= 0, got {self.seed!r}")
         if self.top_k < 1:
             raise ValueError(f"top_k must be >= 1, got {self.top_k}")
         if self.time_budget_s is not None and not (math.isfinite(self.time_budget_s) and self.time_budget_s > 0):
@@ -162,7 +164,7 @@ class FitSettings:
 
     def to_json(self) -> dict:
         """Every setting, nested as in a fitting config (a result file's ``settings``)."""
-        return json.loads(json.dumps(dataclasses.asdict(self)))
+        return to_dict(self)
 
 
 #: a free-hand fit's mirror twin flips every limb (and the trunk) front <-> back

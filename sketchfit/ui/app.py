@@ -9,6 +9,7 @@ link and sends no analytics; it reads no request body over
 from __future__ import annotations
 
 import argparse
+import sys
 
 from ..database.table import PoseDatabase
 from ..progress import progress_bar
@@ -43,11 +44,15 @@ def main(argv: list[str] | None = None) -> None:
                     help="the page's presets, a YAML like sketchfit/ui/presets.yaml (canvas size, methods, budget)")
     args = ap.parse_args(argv)
     from ..database.store import default_database, default_database_path, load_database
+    from ..errors import SketchfitError
 
-    presets = load_presets(args.presets) if args.presets else default_presets()
-    if args.database:
-        db = load_database(args.database)
-    else:
+    try:  # what is wrong with the presets or the database: one line, exit 2 (DESIGN.md's CLI rule)
+        presets = load_presets(args.presets) if args.presets else default_presets()
+        db = load_database(args.database) if args.database else None
+    except (SketchfitError, OSError, ValueError) as e:
+        print(f"app.py: error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+    if db is None:
         if not default_database_path().is_file():
             print(f"building the default database into {default_database_path()} (first run, about 10 s)")
         db = default_database(progress=progress_bar())

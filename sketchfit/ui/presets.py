@@ -17,6 +17,12 @@ from ..refine.pipeline import METHODS, RefineConfig
 from ..render.frames import DEFAULT_CANVAS_PX
 
 
+#: the most hints per stroke a page may ask for (each is drawn as a shadow)
+MAX_TOP_K = 200
+#: the most depth alternatives offered after a fit
+MAX_ALTERNATIVES = 16
+
+
 @dataclass(frozen=True)
 class UIPresets:
     """See ``presets.yaml`` for the values the app starts with.
@@ -54,6 +60,18 @@ class UIPresets:
             raise ValueError(f"method {self.method!r} is not among methods {list(self.methods)}")
         if not 0 < self.budget_min_s <= self.budget_s <= self.budget_max_s or not self.budget_step_s > 0:
             raise ValueError("the budget slider needs 0 < budget_min_s <= budget_s <= budget_max_s and a step > 0")
+        if isinstance(self.top_k, bool) or not isinstance(self.top_k, int) or not 1 <= self.top_k <= MAX_TOP_K:
+            raise ValueError(f"top_k must be a whole number from 1 to {MAX_TOP_K}, got {self.top_k!r}")
+        if isinstance(self.alternatives, bool) or not isinstance(self.alternatives, int) \
+                or not 0 <= self.alternatives <= MAX_ALTERNATIVES:
+            raise ValueError(f"alternatives must be a whole number from 0 to {MAX_ALTERNATIVES}, got {self.alternatives!r}")
+        # every method offered must be able to run: what would fail at the first fit fails now
+        if any("pso" in m for m in self.methods) and self.refine.pso.particles < 1:
+            raise ValueError(f"refine.pso.particles must be at least 1 when pso is offered, got {self.refine.pso.particles}")
+        if any("grad" in m for m in self.methods) and self.refine.polish.steps < 1:
+            raise ValueError(f"refine.polish.steps must be at least 1 when grad is offered, got {self.refine.polish.steps}")
+        for m in self.methods:
+            self.fit_settings(m, self.budget_s)  # FitSettings' own checks (seed, ...)
 
     def fit_settings(self, method: str, budget_s: float | None, alternatives: int | None = None) -> FitSettings:
         """The fitting settings of one fit from the page (``budget_s`` None: the counts decide)."""
