@@ -77,7 +77,9 @@ class FirstStage:
         entries and descriptor length ``dim``.
 
         Raises:
-            ValueError: another format version, missing arrays, wrong shapes or dtypes.
+            ValueError: another format version, missing arrays, wrong shapes or dtypes, no
+                directions, values that are not finite, a basis whose columns are not
+                orthonormal, shares outside 0..1.
         """
         for name in ("format_version", "mean", "basis", "rows", "explained"):
             if name not in arrays:
@@ -88,11 +90,21 @@ class FirstStage:
         t = {k: torch.from_numpy(np.asarray(arrays[k])) for k in ("mean", "basis", "rows", "explained")}
         k = sk.NUM_PARTS
         d = int(t["basis"].shape[-1]) if t["basis"].dim() == 3 else -1
+        if d == 0:
+            raise ValueError("the first stage has no directions (a basis of zero columns)")
         for name, shape, dtype in (("mean", (k, dim), torch.float32), ("basis", (k, dim, d), torch.float32),
                                    ("rows", (k, size, d + 1), torch.float16), ("explained", (k,), torch.float32)):
             if tuple(t[name].shape) != shape or t[name].dtype != dtype:
                 raise ValueError(f"first-stage array {name!r} is {t[name].dtype} {tuple(t[name].shape)}, "
                                  f"expected {dtype} {shape}")
+        for name in ("mean", "basis", "explained", "rows"):  # a checksum vouches for bytes, not for values
+            if not bool(torch.isfinite(t[name]).all()):
+                raise ValueError(f"first-stage array {name!r} holds NaN or infinite values")
+        gram = t["basis"].double().transpose(1, 2) @ t["basis"].double()
+        if float((gram - torch.eye(d, dtype=torch.float64)).abs().max()) > 1e-3:
+            raise ValueError("the first stage's basis is not orthonormal")
+        if bool(((t["explained"] < 0) | (t["explained"] > 1 + 1e-6)).any()):
+            raise ValueError("the first stage's explained shares lie outside 0..1")
         return cls(t["mean"], t["basis"], t["rows"].permute(1, 0, 2), t["explained"])
 
 

@@ -66,7 +66,7 @@ def array_checksum(arrays: dict[str, np.ndarray]) -> str:
                     crc = zlib.crc32(chunk, crc)
                     left -= len(chunk)
         else:
-            crc = zlib.crc32(memoryview(np.ascontiguousarray(a)).cast("B"), crc)
+            crc = zlib.crc32(np.ascontiguousarray(a).reshape(-1).view(np.uint8), crc)  # (a zero-size array too)
     return f"crc32:{crc:08x}"
 
 

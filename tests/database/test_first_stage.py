@@ -177,3 +177,48 @@ def test_per_part_lsh_functions_are_built_and_stored(tmp_path):
         LSHConfig(part_k=(3, 4))
     with pytest.raises(ValueError, match="part_k must be 7 integers"):
         LSHConfig(part_k=(3, 4, 5, 6, 7, 8, 99))
+
+
+def _tampered(db_file, path, name: str, change):
+    """A copy of the database with first-stage array ``name`` changed and a valid checksum."""
+    import io
+
+    from sketchfit.database.store import array_checksum
+
+    with np.load(db_file, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays[f"first_stage.{name}"] = change(arrays[f"first_stage.{name}"].copy())
+    arrays.pop("checksum")
+    arrays["checksum"] = np.frombuffer(array_checksum(arrays).encode("ascii"), dtype=np.uint8)
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    path.write_bytes(buf.getvalue())
+    return path
+
+
+def _nan_at(a):
+    a.reshape(-1)[a.size // 2] = np.nan
+    return a
+
+
+@pytest.mark.parametrize("name, change, says", [
+    ("mean", _nan_at, "NaN"),
+    ("basis", _nan_at, "NaN"),
+    ("rows", _nan_at, "NaN"),
+    ("explained", _nan_at, "NaN"),
+    ("basis", lambda a: a * 3.0, "orthonormal"),
+    ("basis", lambda a: a[:, :, :0], "directions"),
+], ids=["nan-mean", "nan-basis", "nan-rows", "nan-explained", "scaled-basis", "zero-size-basis"])
+def test_a_first_stage_with_bad_values_and_a_valid_checksum_is_refused_on_load(db_file, tmp_path, name, change, says):
+    """Before: NaN loaded and the LSH hints were silently wrong; a zero-size basis was a
+    TypeError inside the checksum."""
+    from sketchfit.database.table import DatabaseError
+
+    bad = _tampered(db_file, tmp_path / "bad.npz", name, change)
+    with pytest.raises(DatabaseError, match=f"bad.npz: its first stage is invalid: .*{says}"):
+        load_database(bad)
+
+
+def test_the_tampering_itself_keeps_a_loadable_file(db_file, tmp_path):
+    same = load_database(_tampered(db_file, tmp_path / "same.npz", "mean", lambda a: a))
+    assert same.first_stage is not None
