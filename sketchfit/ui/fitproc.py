@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing as mp
 import os
+import signal
 import sys
 import threading
 from collections.abc import Callable
@@ -35,8 +36,6 @@ NICENESS = 10
 
 def _serve(control, results, db_path: str, niceness: int) -> None:
     """The fitting process: load the database, then fit what comes, one sketch at a time."""
-    import signal
-
     from ..fitting.batch import die_with_parent, load_db
     from ..fitting.fitter import Fitter
     from ..formats.jsonio import parse_json
@@ -137,23 +136,42 @@ class FitProcess:
             every_s: float) -> FitResult:
         """Fit one sketch (its file's JSON) there; ``on_best`` gets the best pose so far (in this
         thread); setting ``stop`` stops it (it returns the best pose so far)."""
-        self._control.send(("fit", sketch_text, settings, hold, every_s))
-        asked = False
-        while True:
-            if stop.is_set() and not asked:
-                self._control.send(("stop",))
-                asked = True
-            if not self._results.poll(0.02):
-                if not self.proc.is_alive():
-                    raise SketchfitError("the fitting process ended unexpectedly")
-                continue
-            kind, value = self._results.recv()
-            if kind == "progress":
-                on_best(value)
-            elif kind == "done":
-                return value
-            elif kind == "error":
-                raise SketchfitError(value)
+        try:
+            self._control.send(("fit", sketch_text, settings, hold, every_s))
+            asked = False
+            while True:
+                if stop.is_set() and not asked:
+                    self._control.send(("stop",))
+                    asked = True
+                if not self._results.poll(0.02):
+                    if not self.proc.is_alive():
+                        raise EOFError
+                    continue
+                kind, value = self._results.recv()
+                if kind == "progress":
+                    on_best(value)
+                elif kind == "done":
+                    return value
+                elif kind == "error":
+                    raise SketchfitError(value)
+        except (EOFError, OSError):  # the pipe broke: the process is gone
+            raise SketchfitError(f"the fitting process ended during the fit ({self.death()}); "
+                                 "fit again (a new process starts)") from None
+
+    def death(self) -> str:
+        """How the process ended, in words (after it did)."""
+        self.proc.join(timeout=2)
+        code = self.proc.exitcode
+        if code is None:
+            return "it stopped answering"
+        if code < 0:
+            try:
+                name = signal.Signals(-code).name
+            except ValueError:
+                name = f"signal {-code}"
+            why = ": out of memory, or by hand" if -code == signal.SIGKILL else ""
+            return f"killed by {name}{why}"
+        return f"exit code {code}"
 
     def close(self) -> None:
         if self.proc.is_alive():

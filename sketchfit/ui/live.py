@@ -403,7 +403,8 @@ def fit_stream(db: PoseDatabase, st: H.UIState, method: str | None = None, budge
             else:
                 out["result"] = Fitter(db, settings).fit(sketch, "sketchfit-ui", watch=watch, hold=hold)
         except Exception as e:  # reported to the page, not raised in a thread nobody joins
-            out["error"] = e if isinstance(e, SketchfitError) else SketchfitError(f"the fit failed: {e}")
+            out["error"] = e if isinstance(e, SketchfitError) else SketchfitError(
+                f"the fit failed: {type(e).__name__}{': ' + str(e) if str(e) else ''}")
         finally:
             news.put(None)
 

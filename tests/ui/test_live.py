@@ -234,3 +234,35 @@ def test_a_fit_in_its_own_process_streams_stops_and_matches_the_thread(db, tmp_p
         assert len(procs._procs) == 1 and procs._procs[0].alive()  # the same process did both fits
     finally:
         procs.close()
+
+
+def test_a_fitting_process_that_dies_mid_fit_says_so_and_the_next_fit_works(db, tmp_path):
+    """Before: "the fit failed: " and nothing more (an EOFError from the broken pipe)."""
+    import os
+    import signal
+
+    from sketchfit.database import save_database
+    from sketchfit.ui.fitproc import FitProcesses
+
+    path = tmp_path / "db.npz"
+    save_database(db, path)
+    procs = FitProcesses(str(path), size=1)
+    try:
+        procs.start()
+        store = L.PageStore(H.default_presets().replace(refine=RefineConfig(pso=PSO(iterations=100_000))))
+        L.stroke(db, store, {"page": PAGE, "serial": 1, "strokes": _strokes(db, 18)})
+        st = store.get(PAGE)
+        victim = procs._procs[0].proc.pid
+        updates = L.fit_stream(db, st, "pso", 60.0, every_s=0.05, procs=procs)
+        for u in updates:  # the fit runs there: kill it
+            if u.best is not None and u.best.pose is not None and u.elapsed_s > 0.3:
+                os.kill(victim, signal.SIGKILL)
+                break
+        *_, last = updates
+        assert last.done and last.result is None
+        assert "fitting process ended during the fit" in last.error and "SIGKILL" in last.error, last.error
+        *_, again = L.fit_stream(db, st, "none", 1.0, procs=procs)
+        assert again.result is not None, again.error
+        assert procs._procs[0].proc.pid != victim  # a new process
+    finally:
+        procs.close()
