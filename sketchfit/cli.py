@@ -71,7 +71,7 @@ def cmd_build_db(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else default_database_path()
     out.parent.mkdir(parents=True, exist_ok=True)
     progress = None if args.quiet else progress_bar()
-    if args.scheduler:
+    if args.scheduler is not None:
         from .cluster import dask_client
         from .database.dask_build import dask_map
 

@@ -66,6 +66,10 @@ class FitConfig(FitSettings):
         super().__post_init__()
         if self.jobs < 1:
             raise ValueError(f"jobs must be >= 1, got {self.jobs}")
+        if self.scheduler is not None:
+            from ..cluster import check_scheduler
+
+            check_scheduler(self.scheduler)  # before any work: empty, malformed, too many workers
 
     @property
     def settings(self) -> FitSettings:
@@ -301,7 +305,17 @@ def run_fit(cfg: FitConfig, progress: Callable[[int, int], None] | None = None,
         raise ConfigError("no sketch files given")
     out = Path(cfg.out)
     check_output_names(files, out)
+    made = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
+    try:
+        return _run_fit(cfg, files, out, progress, on_error, on_notice)
+    except SketchfitError:  # nothing could be fitted (no workers, no scheduler): no empty folder left
+        if made and not any(out.iterdir()):
+            out.rmdir()
+        raise
+
+
+def _run_fit(cfg: FitConfig, files: list[Path], out: Path, progress, on_error, on_notice) -> FitReport:
     results = {}
     for f in files:  # finished earlier: skipped, read once; unreadable or fitted otherwise: fitted again
         results[f], why = _done(out, f.stem)
@@ -332,7 +346,7 @@ def run_fit(cfg: FitConfig, progress: Callable[[int, int], None] | None = None,
     interrupted = False
     if todo:
         try:
-            if cfg.scheduler:
+            if cfg.scheduler is not None:
                 from .dask_fit import fit_on_dask
 
                 fit_on_dask(todo, cfg, out, record)

@@ -155,3 +155,34 @@ def test_ctrl_c_mid_way_then_resume_gives_the_uninterrupted_summary(db_file, ske
     assert rc.returncode == 0, rc.stderr[-2000:]
     assert f"{len(done)} already done" in rc.stdout
     assert _stable(rows(out)) == _stable(rows(whole))
+
+
+@pytest.mark.parametrize("scheduler, says", [
+    ("local:100000", "at most"),
+    ("tcp://127.0.0.1:1", "cannot reach the Dask scheduler at tcp://127.0.0.1:1: Connection refused"),
+    ("", "is empty"),
+    ("  ", "is empty"),
+    ("local:zero", "whole number"),
+    ("ftp://127.0.0.1:21", "expected local:N or tcp://host:port"),
+    ("tcp://127.0.0.1", "expected local:N or tcp://host:port"),
+], ids=["too-many-workers", "refused-port", "empty", "blank", "not-a-count", "other-scheme", "no-port"])
+def test_a_scheduler_that_cannot_work_is_one_line_exit_2_and_leaves_no_folder(sketches, tmp_path, capsys,
+                                                                              scheduler, says):
+    """Before: local:100000 started no worker in 200 s and grew past 1 GiB, a refused port waited
+    the whole 20 s timeout, an empty one fitted here silently, and an empty --out stayed behind."""
+    out = tmp_path / "out"
+    code = main(["fit", str(sketches[0]), "--out", str(out), "--scheduler", scheduler, "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and says in err and len(err.strip().splitlines()) == 1, err
+    assert not out.exists()
+    cfg = tmp_path / "fit.yaml"  # a config's scheduler: key is checked the same way
+    cfg.write_text(f"sketches: [{sketches[0]}]\nout: {out}\nscheduler: '{scheduler}'\n")
+    assert main(["fit", "--config", str(cfg), "--quiet"]) == 2 and says in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_the_local_worker_limit_is_the_machines_cores():
+    from sketchfit.cluster import check_scheduler, max_local_workers
+
+    n = max_local_workers()
+    assert check_scheduler(f"local:{n}") == n and check_scheduler("tcp://10.0.0.1:8786") == ("10.0.0.1", 8786)
