@@ -2,14 +2,21 @@
 
 :func:`main` parses the command line, loads the database and the presets and serves
 :func:`sketchfit.ui.layout.build_app`. The app binds to 127.0.0.1, never opens a share
-link and sends no analytics; it reads no request body over
+link and sends no analytics; what it writes goes into one temporary folder, removed when it
+ends (:func:`own_temp_root`); it reads no request body over
 :data:`~sketchfit.ui.limits.MAX_REQUEST_BYTES` (:mod:`sketchfit.ui.limits`).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import re
+import shutil
+import signal
 import sys
+import tempfile
+from pathlib import Path
 
 from ..database.table import PoseDatabase
 from ..progress import progress_bar
@@ -35,6 +42,37 @@ def launch(db: PoseDatabase, host: str = "127.0.0.1", port: int | None = None, b
     return demo
 
 
+def own_temp_root() -> Path:
+    """A temporary folder for everything this app process writes (the downloads, the 3D view's
+    rest pose), removed when the app ends (:func:`main`; the fitting processes remove their own
+    on the way out, :mod:`sketchfit.ui.fitproc`). Those of app processes that no longer run
+    (killed without a chance to clean up) are removed first. (Not handed to the fitting
+    processes as their ``TMPDIR``: a long temporary path makes multiprocessing's socket paths
+    too long for ``AF_UNIX``.)"""
+    base = Path(tempfile.gettempdir())
+    for old in base.glob("sketchfit-app-*"):
+        m = re.match(r"sketchfit-app-(\d+)-", old.name)
+        if m and not _running(int(m.group(1))):
+            shutil.rmtree(old, ignore_errors=True)
+    root = Path(tempfile.mkdtemp(prefix=f"sketchfit-app-{os.getpid()}-", dir=base))
+    tempfile.tempdir = str(root)
+    return root
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _stop(signum, frame):  # SIGTERM ends the app as Ctrl-C does: its temporary files go too
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description="The sketchfit sketching interface.")
     ap.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
@@ -57,4 +95,14 @@ def main(argv: list[str] | None = None) -> None:
             print(f"building the default database into {default_database_path()} (first run, about 10 s)")
         db = default_database(progress=progress_bar())
     print(f"database: {db.num_entries:,} entries ({db.num_poses:,} poses)")
-    launch(db, args.host, args.port, presets=presets)
+    root = own_temp_root()
+    signal.signal(signal.SIGTERM, _stop)
+    demo = None
+    try:
+        demo = launch(db, args.host, args.port, presets=presets)
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+        if demo is not None:  # Gradio's cached copies of this app's downloads (they hold the user's sketches)
+            from gradio.route_utils import delete_files_created_by_app
+
+            delete_files_created_by_app(demo, None)

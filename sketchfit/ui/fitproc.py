@@ -43,6 +43,9 @@ def _serve(control, results, db_path: str, niceness: int) -> None:
     from ..refine import FitWatch, warm_up
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the server's
+    # the server ends its fitting processes with SIGTERM: exit as Python does, so that
+    # multiprocessing removes this process's temporary folder (pymp-*)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     # the parent's pid watched, not the kernel's parent-death signal: that one comes when the
     # *thread* that started this process ends (a fit's thread), not the server
     die_with_parent(signal_on_death=False)

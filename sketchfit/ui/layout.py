@@ -177,7 +177,9 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None, fit_procs: int
     def redo_pose(payload):
         return L.redo_pose(store, payload)
 
-    with gr.Blocks(title="sketchfit", analytics_enabled=False, fill_width=True) as demo:
+    # Gradio's copies of the served downloads: those older than an hour removed every hour
+    # (and all of them when the app starts again)
+    with gr.Blocks(title="sketchfit", analytics_enabled=False, fill_width=True, delete_cache=(3600, 3600)) as demo:
         state = gr.State(None, delete_callback=store.forget)  # a closed session's state and downloads go too
         serial = gr.State(0)
         gr.Markdown("## sketchfit: draw a stick figure, get a 3D pose")

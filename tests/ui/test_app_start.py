@@ -54,3 +54,59 @@ def test_a_database_that_does_not_load_is_one_line_and_exit_2(tmp_path, capsys, 
         main(["--database", str(bad)])
     err = capsys.readouterr().err
     assert e.value.code == 2 and "db.npz" in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_ctrl_c_leaves_no_temporary_files(small_db, tmp_path):
+    """Before: ``sketchfit-view-*``, ``sketchfit-*`` (the user's sketch and result) and the
+    fitting processes' ``pymp-*`` stayed in ``$TMPDIR`` after a clean Ctrl-C."""
+    import json
+    import os
+    import signal
+    import socket
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    import numpy as np
+    from conftest import figure
+    from gradio_client import Client
+
+    from sketchfit.database import save_database
+
+    root = Path(__file__).resolve().parents[2]
+    db = save_database(small_db, tmp_path / "db.npz")
+    tmp = tmp_path / "T"
+    tmp.mkdir()
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    env = dict(os.environ, TMPDIR=str(tmp), GRADIO_TEMP_DIR=str(tmp / "gradio"), OMP_NUM_THREADS="1",
+               PYTHONPATH=str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    app = subprocess.Popen([sys.executable, str(root / "app.py"), "--database", str(db), "--port", str(port)],
+                           env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        client = None
+        for _ in range(240):
+            try:
+                client = Client(f"http://127.0.0.1:{port}/", verbose=False)
+                break
+            except Exception:  # not up yet
+                time.sleep(0.5)
+        assert client is not None, "the app did not start"
+        strokes = json.dumps({"strokes": [np.asarray(p).tolist() for p in figure(small_db, 60)]})
+        client.predict("any", False, strokes, api_name="/on_strokes")
+        status = client.predict("grad", 0.3, api_name="/on_fit")[0]
+        assert "score" in status, status
+        made = {p.name for p in tmp.iterdir()}
+        assert any(n.startswith("sketchfit-app-") for n in made), made  # the app wrote its files there
+        app.send_signal(signal.SIGINT)
+        assert app.wait(60) == 0
+    finally:
+        if app.poll() is None:
+            app.kill()
+    left = sorted(p.name for p in tmp.iterdir() if p.name != "gradio")
+    assert left == [], left
+    kept = [p.name for p in (tmp / "gradio").rglob("*") if p.is_file()]
+    assert not any(n in ("sketch.json", "pose.result.json", "pose.bvh", "pose.glb") for n in kept), kept
