@@ -24,8 +24,35 @@ from .layout import build_app
 from .presets import UIPresets, default_presets, load_presets
 
 
+def read_auth(path: str | Path) -> list[tuple[str, str]]:
+    """``user:password`` lines of a file (blank lines and ``#`` comments skipped) for Gradio's
+    login (``auth=``).
+
+    Raises:
+        SketchfitError: the file does not read, a line is not ``user:password``, no user.
+    """
+    from ..errors import SketchfitError
+
+    try:
+        lines = Path(path).read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as e:
+        raise SketchfitError(f"{path}: cannot read the login file: {e}") from None
+    users = []
+    for n, line in enumerate(lines, 1):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        user, sep, password = line.partition(":")
+        if not sep or not user or not password:
+            raise SketchfitError(f"{path}:{n}: expected user:password")
+        users.append((user, password))
+    if not users:
+        raise SketchfitError(f"{path}: no user:password line")
+    return users
+
+
 def launch(db: PoseDatabase, host: str = "127.0.0.1", port: int | None = None, block: bool = True,
-           presets: UIPresets | None = None, fit_procs: int = 2):
+           presets: UIPresets | None = None, fit_procs: int = 2, auth: list[tuple[str, str]] | None = None):
     import sys
 
     # threads hand the interpreter over every 1 ms instead of 5: a page call waiting behind a
@@ -37,7 +64,7 @@ def launch(db: PoseDatabase, host: str = "127.0.0.1", port: int | None = None, b
 
     demo = build_app(db, presets or default_presets(), fit_procs)
     demo.launch(server_name=host, server_port=port, share=False, ssr_mode=False, max_file_size="2mb",
-                prevent_thread_lock=not block, show_error=True, quiet=not block,
+                prevent_thread_lock=not block, show_error=True, quiet=not block, auth=auth,
                 app_kwargs={"middleware": [Middleware(BodyLimit)]})  # every request body bounded
     return demo
 
@@ -78,6 +105,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
     ap.add_argument("--port", type=int, default=None, help="port (default: Gradio's, 7860 or the next free one)")
     ap.add_argument("--database", default=None, help="a database file (default: the built-in one)")
+    ap.add_argument("--auth-file", default=None,
+                    help="a file of user:password lines: the page asks to log in (for an address others can reach)")
     ap.add_argument("--presets", default=None,
                     help="the page's presets, a YAML like sketchfit/ui/presets.yaml (canvas size, methods, budget)")
     args = ap.parse_args(argv)
@@ -86,6 +115,7 @@ def main(argv: list[str] | None = None) -> None:
 
     try:  # what is wrong with the presets or the database: one line, exit 2 (DESIGN.md's CLI rule)
         presets = load_presets(args.presets) if args.presets else default_presets()
+        auth = read_auth(args.auth_file) if args.auth_file else None
         db = load_database(args.database) if args.database else None
     except (SketchfitError, OSError, ValueError) as e:
         print(f"app.py: error: {e}", file=sys.stderr)
@@ -99,7 +129,7 @@ def main(argv: list[str] | None = None) -> None:
     signal.signal(signal.SIGTERM, _stop)
     demo = None
     try:
-        demo = launch(db, args.host, args.port, presets=presets)
+        demo = launch(db, args.host, args.port, presets=presets, auth=auth)
     finally:
         shutil.rmtree(root, ignore_errors=True)
         if demo is not None:  # Gradio's cached copies of this app's downloads (they hold the user's sketches)

@@ -14,8 +14,10 @@
   const inkCanvas = element.querySelector("canvas.sf-ink");
   const hctx = hintCanvas.getContext("2d");
   const ictx = inkCanvas.getContext("2d");
-  const page = (window.crypto && crypto.randomUUID) ? crypto.randomUUID()
-    : "p" + Math.random().toString(36).slice(2) + Date.now().toString(36);
+  // the page's id, its only key to its state on the server: 128 random bits from the browser's
+  // cryptographic generator (getRandomValues works on plain HTTP too, where crypto's UUID helper is missing)
+  const page = "p" + Array.from(crypto.getRandomValues(new Uint8Array(16)),
+                                (b) => b.toString(16).padStart(2, "0")).join("");
   const state = {
     page, strokes: [], redo: [], current: null, hints: {}, fit: null, fitUpdates: 0, hintsVersion: 0,
     sent: 0, applied: 0, inflight: false, dirty: false, actions: [], redoActions: [], drag: null, errors: 0,

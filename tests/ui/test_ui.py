@@ -524,3 +524,32 @@ def test_every_api_route_works_with_plain_http_and_bodies_are_bounded(db, api_ur
     status, body = post("component_server", b"x" * (MAX_REQUEST_BYTES + 2**20))
     assert status == 413 and "at most" in json.loads(body)["error"]
     assert post("call/on_strokes", json.dumps({"data": ["any", False, strokes]}).encode())[0] == 200
+
+
+def test_the_page_id_is_128_random_bits_and_a_login_guards_the_direct_calls(db, tmp_path):
+    """Before: ``Math.random()`` + ``Date.now()`` (about 52 bits, not cryptographic) wherever
+    ``crypto.randomUUID`` is missing (plain HTTP on a non-localhost name)."""
+    import re
+    import urllib.request
+
+    from sketchfit.ui.app import launch, read_auth
+    from sketchfit.ui.layout import canvas_js
+
+    js = canvas_js()
+    assert "Math.random" not in js and "randomUUID" not in js
+    assert re.search(r"const page = .*crypto\.getRandomValues\(new Uint8Array\(16\)\)", js, re.S)
+    users = tmp_path / "users.txt"
+    users.write_text("# who may draw\nann:s3cret\n")
+    assert read_auth(users) == [("ann", "s3cret")]
+    port = _free_port()
+    demo = launch(db, "127.0.0.1", port, block=False, auth=read_auth(users))
+    try:
+        body = json.dumps({"session_hash": "x", "component_id": 1, "fn_name": "stroke",
+                           "data": {"page": "page-aaaaaaaa", "strokes": []}}).encode()
+        req = urllib.request.Request(f"http://127.0.0.1:{port}/gradio_api/component_server", data=body,
+                                     method="POST", headers={"Content-Type": "application/json"})
+        with pytest.raises(urllib.error.HTTPError) as e:
+            urllib.request.urlopen(req, timeout=30)
+        assert e.value.code in (401, 403)
+    finally:
+        demo.close()
