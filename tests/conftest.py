@@ -51,6 +51,14 @@ def small_db():
     return build_database(SMALL)
 
 
+def score_tol(db) -> float:
+    """How far two float32 computations of the same retrieval score may differ: the sums behind
+    a score (dot products of D terms, a few parts) rounded in another order (another kernel,
+    another CPU's vector width, a pruned pass) differ by at most about D * 2^-24 of its size
+    (scores are at most about 2). A bound from float32 rounding, not from one machine."""
+    return 2.0 * db.descriptors.shape[-1] * 2.0 ** -24
+
+
 def draw_entry(db, e: int, scale: float = 1.0, offset: tuple[float, float] = (0.0, 0.0)) -> list[torch.Tensor]:
     """Entry e's stick figure as 7 mouse-like canvas strokes, in the fixed order (pelvis at 360 + offset)."""
     px = CanvasFrame(centre_px=(360.0 + offset[0], 360.0 + offset[1]), scale=scale, image=db.frame).place(db.entry_pixels(e)[0])

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from conftest import draw_entry
+from conftest import draw_entry, score_tol
 
 from sketchfit.core import skeleton as sk
 from sketchfit.retrieval import SCALE_RANGE, RetrievalSession, ScaleGrid
@@ -69,5 +69,5 @@ def test_the_session_scores_are_the_reference_sum(db):
             s.add_stroke(st)
         want = sum(w[k] * reference_scores(db.descriptors[:, k], q, s.grid, db.frame.radius_px)
                    for k, q in enumerate(s.queries))
-        assert torch.allclose(s.scores().double(), want, atol=1e-5, rtol=0)
-        assert [c.score for c in s.top()] == pytest.approx(torch.topk(want, s.top_k).values.tolist(), abs=1e-5)
+        assert torch.allclose(s.scores().double(), want, atol=score_tol(db), rtol=0)
+        assert [c.score for c in s.top()] == pytest.approx(torch.topk(want, s.top_k).values.tolist(), abs=score_tol(db))

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
-from conftest import SMALL, draw_entry
+from conftest import SMALL, draw_entry, score_tol
 
 from sketchfit.core import skeleton as sk
 from sketchfit.database.build import build_database
@@ -121,7 +121,7 @@ def test_pruning_returns_what_scoring_every_entry_returns(db, order):
         if kw["category"] is None:
             assert full.num_scored == db.num_entries
             assert np.mean(pruned[1:]) < 0.5 * db.num_entries  # the later strokes score a fraction
-        assert torch.allclose(fast.scores(), full.scores(), atol=1e-6)  # scores() is complete
+        assert torch.allclose(fast.scores(), full.scores(), rtol=0, atol=score_tol(db))  # scores() is complete
 
 
 def test_entries_pixels_is_entry_pixels_batched(db):
@@ -152,7 +152,7 @@ def test_free_order_with_named_parts_scores_as_fixed_order(db):
     for k in perm:
         free.add_stroke(strokes[k], sk.PART_NAMES[k])
     assert free.parts == [sk.PART_NAMES[k] for k in perm]
-    assert torch.allclose(free.scores(), fixed.scores(), atol=1e-5)
+    assert torch.allclose(free.scores(), fixed.scores(), rtol=0, atol=score_tol(db))
     assert [c.entry for c in free.top()] == [c.entry for c in fixed.top()]
 
 
@@ -178,7 +178,7 @@ def test_undoing_the_trunk_reanchors_the_frame(db):
     fresh = RetrievalSession(db, index="exact", order="free")
     for k in (3, 5):
         fresh.add_stroke(strokes[k], sk.PART_NAMES[k])
-    assert torch.allclose(s.scores(), fresh.scores(), atol=1e-6)
+    assert torch.allclose(s.scores(), fresh.scores(), rtol=0, atol=score_tol(db))
 
 
 def _mirror_name(name: str) -> str:
@@ -231,7 +231,7 @@ def test_lsh_session_uses_the_buckets_and_scores_exactly(db):
     assert torch.equal(pool, want)
     sc, ex = s.scores(), exact.scores()
     assert torch.isinf(sc[~pool]).all()
-    assert torch.allclose(sc[pool], ex[pool], atol=1e-6)
+    assert torch.allclose(sc[pool], ex[pool], rtol=0, atol=score_tol(ldb))
     # the top 20 are the best of the pool by exact score
     assert [c.entry for c in top] == torch.topk(ex.masked_fill(~pool, -float("inf")), 20).indices.tolist()
 
