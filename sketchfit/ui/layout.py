@@ -309,6 +309,9 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None, fit_procs: int
                     how = "cancelled: the best pose so far" if r.stopped else m
                     msg = (f"**{how}**: score {r.score:.3f} (top-1 retrieval {r.start_score:.3f}), "
                            f"{r.refinement_ms:.0f} ms of {float(b):.1f} s; drag a joint to adjust, click one to lock it")
+                    if u.kept is not None:
+                        msg = (f"**kept the earlier fit** (score {r.score:.3f}): this one reached {u.kept:.3f} "
+                               f"within {float(b):.1f} s; a longer budget searches further")
                     doc = {"serial": f"{id(st)}-{n}", "running": False, **L.fit_doc(st)}
                     yield (st, msg, gr.HTML(fit_data=json.dumps(doc)), st.files["view"], H.thumbnails(st),
                            *downloads(st))

@@ -358,6 +358,9 @@ class FitUpdate:
         done: the fit ended (``result`` set, or ``error``).
         elapsed_s: seconds since the fit began; best: the best pose so far (progress), or None.
         result: the final result (done; ``stopped`` when cancelled); error: why it failed.
+        kept: set when an earlier fit of the same strokes scored better than this one (a fit
+            cut short by its budget on a busy machine) and was kept as ``result``: this fit's
+            own score.
     """
 
     done: bool
@@ -365,6 +368,7 @@ class FitUpdate:
     best: Progress | None = None
     result: FitResult | None = None
     error: str | None = None
+    kept: float | None = None
 
 
 def fit_stream(db: PoseDatabase, st: H.UIState, method: str | None = None, budget_s: float | None = 1.0,
@@ -434,12 +438,22 @@ def fit_stream(db: PoseDatabase, st: H.UIState, method: str | None = None, budge
         if st.version != version:
             yield FitUpdate(True, time.perf_counter() - t0, best, error="the strokes changed while fitting: fit again")
             return
+        prev = st.fit
+        if (prev is not None and st.result is prev and not locked and hold is None and prev.method == r.method
+                and _fitness(prev) > _fitness(r)):  # Fit again never gives a worse pose of the same strokes
+            yield FitUpdate(True, time.perf_counter() - t0, best, result=prev, kept=float(r.score))
+            return
         st.fit = st.result = r
         st.objective = None
         st.undo_poses, st.redo_poses = [], []
         st.locked = locked
         st.files = H.write_downloads(sketch, r, H.downloads_folder(st, out_dir))
     yield FitUpdate(True, time.perf_counter() - t0, best, result=r)
+
+
+def _fitness(r: FitResult) -> float:
+    """What the fit maximised (the score less the weighted 2D evidence: its history's last), or the score."""
+    return float(r.history[-1]) if r.history else float(r.score)
 
 
 def _retrieved(db: PoseDatabase, st: H.UIState) -> Progress | None:

@@ -266,3 +266,25 @@ def test_a_fitting_process_that_dies_mid_fit_says_so_and_the_next_fit_works(db, 
         assert procs._procs[0].proc.pid != victim  # a new process
     finally:
         procs.close()
+
+
+def test_fitting_the_same_strokes_again_never_shows_a_worse_pose(db):
+    """Before: the same sketch fitted four times at 1 s on a busy machine scored 0.556, 0.928,
+    0.818, 0.955. A fit that ends worse than the one shown (here: cut to one step) keeps it."""
+    full = H.default_presets().replace(refine=RefineConfig(pso=PSO(particles=8, iterations=12), polish=Polish(steps=20)))
+    store = L.PageStore(full)
+    rng = np.random.default_rng(0)  # a hand's wobble: the database pose is a start, not the answer
+    strokes = [{"points": (np.asarray(s["points"]) + rng.normal(0, 6.0, (len(s["points"]), 2))).tolist()}
+               for s in _strokes(db, 25)]
+    L.stroke(db, store, {"page": PAGE, "serial": 1, "strokes": strokes})
+    st = store.get(PAGE)
+    *_, first = L.fit_stream(db, st, "pso+grad", None)
+    assert first.result is not None and first.kept is None
+    assert first.result.history[-1] > first.result.history[0]  # the fit improved on its start
+    st.presets = full.replace(refine=RefineConfig(pso=PSO(particles=2, iterations=1), polish=Polish(steps=1)))
+    *_, again = L.fit_stream(db, st, "pso+grad", None)
+    assert again.kept is not None and again.kept <= first.result.score + 1e-9
+    assert again.result is first.result and st.fit is first.result  # the better fit stays, with its downloads
+    st.presets = full
+    *_, third = L.fit_stream(db, st, "pso+grad", None)  # the same counts as the first: the same pose, replaced
+    assert third.kept is None and np.array_equal(third.result.pose.euler_xzy_rad, first.result.pose.euler_xzy_rad)

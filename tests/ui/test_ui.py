@@ -76,8 +76,10 @@ def test_hints_widen_with_the_match_and_show_torsos_first(db):
 
 
 def test_fit_writes_downloads_that_re_import(db, tmp_path):
-    st = H.update_strokes(db, None, [densify(s) for s in figure(db, 25)])
-    st = H.fit_pose(db, st, "pso+grad", 2.0, alternatives=3, out_dir=str(tmp_path))  # time for alternatives
+    # the counts decide, not a budget: the depth alternatives are there however busy the machine is
+    small = H.default_presets().replace(refine=RefineConfig(pso=PSO(particles=8, iterations=6), polish=Polish(steps=12)))
+    st = H.update_strokes(db, None, [densify(s) for s in figure(db, 25)], presets=small)
+    st = H.fit_pose(db, st, "pso+grad", None, alternatives=3, out_dir=str(tmp_path))
     assert st.result.history[-1] >= st.result.history[0]  # the fitness (score and 2D evidence) never drops
     back = load_motion(st.files["bvh"])
     names = back.skeleton.joint_names
