@@ -1,5 +1,5 @@
 """Time per sketch of the library default fit (``Fitter`` with ``FitSettings()``: pso+grad with its
-counts, no time budget, no depth alternatives), one torch thread, and where the time goes.
+counts, no time budget, no depth alternatives), one torch thread (``--threads``), and where the time goes.
 
 Sketches of the shared clips (``../shared/data``, the report split's other studios) drawn by the
 synthesiser's default hand, fitted against the default database after one warm-up fit. Printed
@@ -8,7 +8,7 @@ swarm and the gradient polish (from the stages' own clocks), and the machine's l
 before and after (this machine's speed varies between runs: compare revisions side by side in
 one run, e.g. with ``git stash`` between two calls).
 
-    python scripts/bench_fit_time.py [--sketches 12] [--seed 11]
+    python scripts/bench_fit_time.py [--sketches 12] [--seed 11] [--threads 1]
 """
 
 from __future__ import annotations
@@ -52,8 +52,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sketches", type=int, default=12)
     ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (the library's choice for fits: 1)")
     args = ap.parse_args()
-    torch.set_num_threads(1)
+    torch.set_num_threads(args.threads)
     files = [SHARED / f for f in FILES if (SHARED / f).is_file()]
     if not files:
         raise SystemExit(f"no clips under {SHARED}: this benchmark needs ../shared/data")
@@ -82,7 +83,7 @@ def main() -> None:
     for r in rows:
         print(" | ".join(f"{v:.3f}" for v in r))
     cols = list(zip(*rows))
-    print(f"{len(rows)} sketches, one thread: fit median {statistics.median(cols[0]):.3f} s, mean "
+    print(f"{len(rows)} sketches, {args.threads} thread(s): fit median {statistics.median(cols[0]):.3f} s, mean "
           f"{statistics.fmean(cols[0]):.3f} s (retrieval {statistics.fmean(cols[1]):.3f}, pso "
           f"{statistics.fmean(cols[2]):.3f}, polish {statistics.fmean(cols[3]):.3f}); load average "
           f"{load0:.2f} before, {os.getloadavg()[0]:.2f} after")

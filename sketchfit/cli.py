@@ -243,6 +243,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from .threads import use_measured_threads
+
+    use_measured_threads()  # one torch thread unless told: measured faster, idle or busy (threads.py)
     try:
         return int(args.func(args) or 0)
     except SketchfitError as e:

@@ -111,6 +111,9 @@ def main(argv: list[str] | None = None) -> None:
                     help="the page's presets, a YAML like sketchfit/ui/presets.yaml (canvas size, methods, budget)")
     args = ap.parse_args(argv)
     from ..database.store import default_database, default_database_path, load_database
+    from ..threads import use_measured_threads
+
+    use_measured_threads()  # hints 5x faster on a busy machine with one torch thread (threads.py)
     from ..errors import SketchfitError
 
     try:  # what is wrong with the presets or the database: one line, exit 2 (DESIGN.md's CLI rule)
@@ -122,7 +125,7 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(2) from None
     if db is None:
         if not default_database_path().is_file():
-            print(f"building the default database into {default_database_path()} (first run, about 10 s)")
+            print(f"building the default database into {default_database_path()} (first run: 10-25 s)")
         db = default_database(progress=progress_bar())
     print(f"database: {db.num_entries:,} entries ({db.num_poses:,} poses)")
     root = own_temp_root()
