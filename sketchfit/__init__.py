@@ -5,6 +5,7 @@ The package follows the pipeline; a folder imports only from the folders before 
 
 * ``errors``, ``config``, ``progress``: the exception family, strict settings files, a
   progress bar (used everywhere); ``cluster``: Dask clusters for batch fits and builds;
+  ``threads``: torch's thread count for the command line and the app (one, measured);
 * ``core``: the canonical skeleton, its parts and joint limits, rotations, forward
   kinematics, poses (heading, limits, Euler <-> axis-angle);
 * ``formats``: strict JSON, DESIGN.md's records (candidates, poses, results, truth), the

@@ -555,3 +555,42 @@ def test_the_page_id_is_128_random_bits_and_a_login_guards_the_direct_calls(db, 
         assert e.value.code in (401, 403)
     finally:
         demo.close()
+
+
+def test_a_stroke_drawn_far_off_the_canvas_is_refused_and_page_and_server_keep_the_same_strokes(
+        db, browser, app_url, tmp_path):
+    """Before: a stroke more than a canvas outside it (the mouse in a wide window) was an HTTP
+    500; the page kept it, the server had dropped every stroke, and Fit said "draw at least one
+    stroke first" with seven strokes drawn."""
+    ctx = browser.new_context(viewport={"width": 2600, "height": 1150}, accept_downloads=True)
+    page = ctx.new_page()
+    page.goto(app_url, wait_until="load")
+    page.wait_for_function(f"window.sketchfit && {S} && {S}.hintsVersion >= 1", timeout=30000)
+    page.wait_for_selector("#sf-fit")
+    time.sleep(0.5)
+    parts = figure(db, 60)
+    for pts in parts:
+        v = _version(page)
+        _draw(page, pts)
+        _wait_hints(page, v)
+    drawn = page.evaluate(f"{S}.strokes.map((s) => s.points)")
+    page.select_option(".sf-redraw", "0")  # redraw the trunk: from the canvas to 1,700 px right of it
+    v, errors = _version(page), page.evaluate(f"{S}.errors")
+    _draw(page, np.array([[360.0, 200.0], [900.0, 300.0], [1500.0, 380.0], [2440.0, 420.0]]))
+    page.wait_for_function(f"{S}.errors > {errors} && !{S}.inflight", timeout=20000)
+    assert "outside" in page.evaluate(f"{S}.lastError") and "not kept" in page.inner_text(".sf-next")
+    assert page.evaluate(f"{S}.strokes.map((s) => s.points)") == drawn  # the page went back to what it had
+    page.locator(".sf-root").screenshot(path=str(_shots(tmp_path) / "far_off_stroke_refused.png"))
+    page.click("#sf-fit")  # the server has the same seven strokes: the fit runs on them
+    page.wait_for_function("document.querySelector('#sf-status').innerText.includes('ms of')", timeout=60000)
+    page.wait_for_function("!document.querySelector('#sf-dl-sketch').hasAttribute('disabled')", timeout=20000)
+    with page.expect_download() as dl:
+        page.click("#sf-dl-sketch")
+    path = tmp_path / "sketch.json"
+    dl.value.save_as(path)
+    sent = json.loads(path.read_text())["strokes"]
+    assert len(sent) == 7
+    for got, want in zip(sent, drawn):
+        assert np.allclose(np.asarray(got["points"]), np.asarray(want), atol=0.01)
+    assert _version(page) >= v
+    ctx.close()

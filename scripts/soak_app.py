@@ -1,0 +1,213 @@
+"""Soak the app: many pages drawing, fitting and dragging against one server for minutes,
+through the same HTTP calls the page makes (issue 23). Not a test: it prints numbers.
+
+Each simulated page makes its own page id and Gradio session, says hello (the page's
+``hello`` event: its id becomes its session's state), then loops: the seven strokes of a
+figure one at a time (the page's direct ``stroke`` call with the whole list), a fit through
+the queue (``on_fit``, the app's fitting processes), a few joint drags (direct ``drag``
+calls), a clear. Every page draws its figure at a place of its own, so a state that got
+mixed up shows (the strokes' count in the hints, the fitted pelvis near its own strokes),
+and a lost one too ("fit a pose first" after a fit). Every ten seconds the server's memory
+(this process, the app in a thread, plus its fitting processes) is sampled.
+
+    python scripts/soak_app.py [--pages 50] [--minutes 10] [--budget 0.5] [--database FILE]
+
+Printed: the memory curve (MiB against minutes), requests by kind with their median and
+p95 latency, HTTP errors (any status but 200), state mismatches and losses.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import statistics
+import sys
+import threading
+import time
+import uuid
+from collections import defaultdict
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+
+def rss_mib(pid: int) -> float:
+    try:
+        for line in open(f"/proc/{pid}/status"):
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return 0.0
+
+
+def children(pid: int) -> list[int]:
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                stat = open(f"/proc/{d}/stat").read()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(d))
+    return out
+
+
+class Page:
+    """One simulated page: its id, its Gradio session, its figure."""
+
+    def __init__(self, base: str, ids: dict, strokes: list[np.ndarray], stats, lock):
+        self.base, self.ids, self.strokes, self.stats, self.lock = base, ids, strokes, stats, lock
+        self.page, self.session = "p" + uuid.uuid4().hex, uuid.uuid4().hex[:11]
+        self.http = httpx.Client(timeout=120)
+
+    def _note(self, kind: str, seconds: float, status: int, problem: str | None = None) -> None:
+        with self.lock:
+            self.stats["t"][kind].append(seconds)
+            if status != 200:
+                self.stats["http"].append((kind, status))
+            if problem:
+                self.stats["problems"].append(f"{kind}: {problem}")
+
+    def direct(self, fn: str, data: dict) -> dict:
+        t = time.perf_counter()
+        r = self.http.post(f"{self.base}/gradio_api/component_server",
+                           json={"data": data, "component_id": self.ids["canvas"], "fn_name": fn,
+                                 "session_hash": self.session})
+        self._note(fn, time.perf_counter() - t, r.status_code)
+        return r.json() if r.status_code == 200 else {}
+
+    def hello(self) -> None:
+        t = time.perf_counter()
+        r = self.http.post(f"{self.base}/gradio_api/run/predict",
+                           json={"data": [None, "any", False], "event_data": {"page": self.page},
+                                 "fn_index": self.ids["hello"], "trigger_id": self.ids["canvas"],
+                                 "session_hash": self.session})
+        self._note("hello", time.perf_counter() - t, r.status_code)
+
+    def fit(self, budget: float) -> str:
+        t = time.perf_counter()
+        r = self.http.post(f"{self.base}/gradio_api/queue/join",
+                           json={"data": [None, "grad", budget], "fn_index": self.ids["fit"],
+                                 "trigger_id": self.ids["fit_button"], "session_hash": self.session,
+                                 "event_data": None})
+        status, last = r.status_code, ""
+        if status == 200:
+            with self.http.stream("GET", f"{self.base}/gradio_api/queue/data",
+                                  params={"session_hash": self.session}) as s:
+                for line in s.iter_lines():
+                    if not line.startswith("data:"):
+                        continue
+                    msg = json.loads(line[5:])
+                    if msg.get("msg") == "process_completed":
+                        out = msg.get("output") or {}
+                        data = out.get("data") or [None, ""]
+                        last = str(data[1]) if msg.get("success") else f"error: {out.get('error')}"
+                        break
+        self._note("fit", time.perf_counter() - t, status)
+        return last
+
+    def cycle(self, budget: float, rng: np.random.Generator) -> None:
+        sent = []
+        for k, pts in enumerate(self.strokes):
+            sent.append({"points": (pts + rng.normal(0, 0.5, pts.shape)).round(2).tolist()})
+            r = self.direct("stroke", {"page": self.page, "serial": k + 1, "strokes": sent})
+            if "hints" not in r:
+                self._note("stroke", 0.0, 200, f"no hints: {r.get('error')}")
+            elif len(r["hints"]["parts"]) != k + 1:
+                self._note("stroke", 0.0, 200, f"{len(r['hints']['parts'])} strokes on the server, {k + 1} sent")
+        status = self.fit(budget)
+        if "score" not in status:
+            self._note("fit", 0.0, 200, f"status {status[:120]!r}")
+            return
+        pelvis = self.strokes[0][-1]
+        for _ in range(3):
+            r = self.direct("drag", {"page": self.page, "joint": 6, "x": float(pelvis[0] + 80), "y": float(pelvis[1]),
+                                     "phase": "start"})
+            if "fit" not in r:
+                self._note("drag", 0.0, 200, f"{r.get('error')}")  # "fit a pose first": the state was lost
+                return
+            fitted = np.asarray(r["fit"]["joints"][0])
+            if np.linalg.norm(fitted - pelvis) > 60:  # another page's pose
+                self._note("drag", 0.0, 200, f"the pelvis at {fitted.round()} far from this page's {pelvis.round()}")
+        self.direct("stroke", {"page": self.page, "serial": 99, "strokes": []})  # clear
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--pages", type=int, default=50)
+    ap.add_argument("--minutes", type=float, default=10.0)
+    ap.add_argument("--budget", type=float, default=0.5)
+    ap.add_argument("--database", default=None)
+    args = ap.parse_args()
+    from conftest import densify, figure
+
+    from sketchfit.database import default_database, load_database
+    from sketchfit.threads import use_measured_threads
+    from sketchfit.ui.app import launch
+
+    use_measured_threads()
+    db = load_database(args.database) if args.database else default_database()
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    demo = launch(db, "127.0.0.1", port, block=False)
+    base = f"http://127.0.0.1:{port}"
+    cfg = httpx.get(f"{base}/config", timeout=30).json()
+    deps = {d.get("api_name"): d for d in cfg["dependencies"]}
+    ids = {"hello": deps["on_hello"]["id"], "fit": deps["on_fit"]["id"], "canvas": deps["on_hello"]["targets"][0][0],
+           "fit_button": deps["on_fit"]["targets"][0][0]}
+    stats, lock = {"t": defaultdict(list), "http": [], "problems": []}, threading.Lock()
+    stop = time.time() + 60 * args.minutes
+    entries = np.linspace(-(db.num_entries // 4), db.num_entries // 4 - 1, args.pages).astype(int)  # from the middle
+
+    def run(i: int) -> None:
+        rng = np.random.default_rng(i)
+        shift = np.array([(i % 7 - 3) * 30.0, (i // 7 % 5 - 2) * 25.0])  # a place of its own on the canvas
+        page = Page(base, ids, [densify(p) + shift for p in figure(db, int(entries[i]))], stats, lock)
+        page.hello()
+        while time.time() < stop:
+            try:
+                page.cycle(args.budget, rng)
+            except (httpx.HTTPError, ValueError, KeyError) as e:
+                with lock:
+                    stats["problems"].append(f"{type(e).__name__}: {e}")
+                time.sleep(1.0)
+
+    me = os.getpid()
+    curve = []
+    t0 = time.time()
+    threads = [threading.Thread(target=run, args=(i,), daemon=True) for i in range(args.pages)]
+    for th in threads:
+        th.start()
+        time.sleep(0.05)
+    while any(th.is_alive() for th in threads):
+        kids = children(me)
+        curve.append((time.time() - t0, rss_mib(me), sum(rss_mib(k) for k in kids)))
+        print(f"[{curve[-1][0] / 60:5.1f} min] server {curve[-1][1]:7.0f} MiB, fitting processes {curve[-1][2]:6.0f} MiB, "
+              f"requests {sum(len(v) for v in stats['t'].values())}, HTTP errors {len(stats['http'])}, "
+              f"problems {len(stats['problems'])}", flush=True)
+        time.sleep(10)
+    demo.close()
+    print("\nmemory (minutes, server MiB, fitting processes MiB):")
+    for t, a, b in curve[:: max(1, len(curve) // 30)]:
+        print(f"  {t / 60:5.1f}  {a:7.0f}  {b:6.0f}")
+    print(f"peak server {max(a for _, a, _ in curve):.0f} MiB; first third {max(a for t, a, _ in curve if t < 20 * args.minutes):.0f}, "
+          f"last third {max(a for t, a, _ in curve if t >= 40 * args.minutes):.0f}")
+    print("\nrequests: kind, count, median ms, p95 ms")
+    for kind, v in sorted(stats["t"].items()):
+        v = [x for x in v if x > 0]
+        if v:
+            print(f"  {kind:7s} {len(v):6d} {1e3 * statistics.median(v):8.1f} {1e3 * sorted(v)[int(0.95 * len(v))]:8.1f}")
+    print(f"HTTP errors: {len(stats['http'])} {stats['http'][:10]}")
+    print(f"state problems: {len(stats['problems'])} {stats['problems'][:10]}")
+
+
+if __name__ == "__main__":
+    main()
