@@ -2,7 +2,8 @@
 in order, in a scratch folder laid out like a checkout (``configs/``, ``examples/`` and
 ``../shared/data`` beside it), with its own cache for the default database. A block preceded
 by ``<!-- readme-test: skip: why -->`` is not run (it installs, serves until stopped, needs a
-cluster or takes minutes); the test lists those and fails if a block that runs fails.
+cluster, takes minutes, or is the very command another test runs: the Dask examples); the test
+fails if a block that runs fails.
 Python blocks run in one interpreter, in order (a later block uses an earlier one's names)."""
 
 from __future__ import annotations
@@ -45,12 +46,11 @@ def test_the_readme_blocks_are_found_and_the_skipped_ones_say_why():
     shell = [b for b in blocks if b[0] in ("", "bash", "sh")]
     assert len(shell) >= 8 and any(b[0] == "python" for b in blocks)
     assert all(reason for _, _, reason in blocks if reason is not None)
-    assert sum(reason is None for lang, _, reason in shell) >= 5  # most of them run
+    assert sum(reason is None for lang, _, reason in shell) >= 3  # inspect, build, synth + fit + score
 
 
 @pytest.mark.skipif(not SHARED_DATA.is_dir(), reason="the README's examples read ../shared/data beside the checkout")
 def test_every_readme_command_runs_as_written(tmp_path):
-    pytest.importorskip("distributed", reason="the README's Dask examples need the dask extra")
     work = tmp_path / "checkout"
     work.mkdir()
     for name in ("configs", "examples"):
@@ -75,10 +75,8 @@ def test_every_readme_command_runs_as_written(tmp_path):
                        text=True, timeout=600)
     assert r.returncode == 0, f"README Python blocks failed:\n{r.stderr[-3000:]}"
     # what the blocks say they make is there
-    for f in ("131_01.png", "shared.npz", "default_dask.npz", "scores.csv", "results/summary.csv",
-              "results_dask/summary.csv"):
+    for f in ("131_01.png", "shared.npz", "scores.csv", "results/summary.csv"):
         assert (work / f).is_file(), f
-    for out, n in (("results", 8), ("results_dask", len(list((ROOT / "examples").glob("*.json"))))):
-        with open(work / out / "summary.csv", newline="") as fh:
-            rows = list(csv.DictReader(fh))
-        assert len(rows) == n and {row["status"] for row in rows} == {"ok"}, out
+    with open(work / "results" / "summary.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 8 and {row["status"] for row in rows} == {"ok"}

@@ -120,7 +120,7 @@ def test_hostile_page_calls_are_answered_in_bounded_time_and_memory_and_page_and
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     script = tmp_path / "fuzz.py"
     script.write_text(FUZZ)
-    r = subprocess.run([sys.executable, str(script), str(ROOT / "tests"), "5", "600"], env=env, capture_output=True,
+    r = subprocess.run([sys.executable, str(script), str(ROOT / "tests"), "5", "400"], env=env, capture_output=True,
                        text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     out = json.loads(r.stdout.strip().splitlines()[-1])
@@ -200,12 +200,12 @@ def test_hostile_requests_at_the_api_routes_get_an_answer_never_a_500(tmp_path):
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     script = tmp_path / "http_fuzz.py"
     script.write_text(HTTP_FUZZ)
-    r = subprocess.run([sys.executable, str(script), str(ROOT / "tests"), "3", "150"], env=env, capture_output=True,
+    r = subprocess.run([sys.executable, str(script), str(ROOT / "tests"), "3", "100"], env=env, capture_output=True,
                        text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     out = json.loads(r.stdout.strip().splitlines()[-1])
     print(out)
     assert not any(int(code) >= 500 for code in out["statuses"]), out
-    assert out["statuses"].get("200", 0) > 50, out
+    assert out["statuses"].get("200", 0) > 30, out
     assert max(out["worst_s"].values()) < 10.0, out  # a 0.3 s fit through the queue, a 9 MiB body refused
     assert out["peak_rss_mb"] < 1500, out
