@@ -51,6 +51,27 @@ def small_db():
     return build_database(SMALL)
 
 
+def run_measured(tmp_path, text: str, *args: str, timeout: float = 600) -> dict:
+    """Run the Python script ``text`` in a fresh interpreter (one torch thread, this checkout
+    importable; its first argument the tests folder, then ``args``) and return the JSON object
+    it prints last: the fuzz tests measure their own peak memory there, apart from pytest's."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    script = tmp_path / "measured.py"
+    script.write_text(text)
+    r = subprocess.run([sys.executable, str(script), str(root / "tests"), *args], env=env, capture_output=True,
+                       text=True, timeout=timeout)
+    assert r.returncode == 0, r.stderr[-3000:]  # an undocumented exception escapes as a traceback
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    print(out)
+    return out
+
+
 def score_tol(db) -> float:
     """How far two float32 computations of the same retrieval score may differ: the sums behind
     a score (dot products of D terms, a few parts) rounded in another order (another kernel,

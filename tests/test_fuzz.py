@@ -8,11 +8,8 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
 
 FUZZ = r'''
 import json, math, resource, sys, time
@@ -125,14 +122,9 @@ print(json.dumps({"worst_s": worst, "calls": calls, **outcome, "peak_rss_mb": pe
 
 
 def test_any_stroke_is_described_within_fixed_time_and_memory_or_refused(tmp_path):
-    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    script = tmp_path / "fuzz.py"
-    script.write_text(FUZZ)
-    r = subprocess.run([sys.executable, str(script), str(ROOT / "tests"), "16", "40"], env=env, capture_output=True,
-                       text=True, timeout=600)
-    assert r.returncode == 0, r.stderr[-3000:]  # an undocumented exception escapes as a traceback
-    out = json.loads(r.stdout.strip().splitlines()[-1])
-    print(out)
+    from conftest import run_measured
+
+    out = run_measured(tmp_path, FUZZ, "16", "40")
     assert out["calls"] == 3 * 40 + 3 and out["ok"] > 10 and out["refused"] > 10
     assert max(out["worst_s"].values()) < 2.0, out  # a 0.5 s fit, or a describe of a bounded stroke
     assert out["peak_rss_mb"] < 1500, out  # the process with torch and a small database: ~400 MB

@@ -7,13 +7,7 @@ refusal, as ``canvas.js`` does). In a subprocess, so that its peak memory can be
 
 from __future__ import annotations
 
-import json
-import os
-import subprocess
-import sys
-from pathlib import Path
-
-ROOT = Path(__file__).resolve().parents[2]
+from conftest import run_measured
 
 FUZZ = r'''
 import json, math, sys, time
@@ -117,14 +111,7 @@ print(json.dumps({"worst_s": worst, "answers": answers, "mismatches": mismatches
 
 
 def test_hostile_page_calls_are_answered_in_bounded_time_and_memory_and_page_and_server_agree(tmp_path):
-    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    script = tmp_path / "fuzz.py"
-    script.write_text(FUZZ)
-    r = subprocess.run([sys.executable, str(script), str(ROOT / "tests"), "5", "400"], env=env, capture_output=True,
-                       text=True, timeout=600)
-    assert r.returncode == 0, r.stderr[-3000:]
-    out = json.loads(r.stdout.strip().splitlines()[-1])
-    print(out)
+    out = run_measured(tmp_path, FUZZ, "5", "400")
     assert out["mismatches"] == [], out  # page and server held the same strokes after every call
     assert all(v > 20 for v in out["answers"].values()), out  # hints, poses and refusals all came
     assert out["pages"] <= 8 and out["warm"] <= 3, out
@@ -197,14 +184,7 @@ print(json.dumps({"worst_s": worst, "statuses": statuses, "peak_rss_mb": peak_rs
 
 
 def test_hostile_requests_at_the_api_routes_get_an_answer_never_a_500(tmp_path):
-    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    script = tmp_path / "http_fuzz.py"
-    script.write_text(HTTP_FUZZ)
-    r = subprocess.run([sys.executable, str(script), str(ROOT / "tests"), "3", "100"], env=env, capture_output=True,
-                       text=True, timeout=600)
-    assert r.returncode == 0, r.stderr[-3000:]
-    out = json.loads(r.stdout.strip().splitlines()[-1])
-    print(out)
+    out = run_measured(tmp_path, HTTP_FUZZ, "3", "100")
     assert not any(int(code) >= 500 for code in out["statuses"]), out
     assert out["statuses"].get("200", 0) > 30, out
     assert max(out["worst_s"].values()) < 10.0, out  # a 0.3 s fit through the queue, a 9 MiB body refused
