@@ -10,10 +10,13 @@ mixed up shows (the strokes' count in the hints, the fitted pelvis near its own 
 and a lost one too ("fit a pose first" after a fit). Every ten seconds the server's memory
 (this process, the app in a thread, plus its fitting processes) is sampled.
 
-    python scripts/soak_app.py [--pages 50] [--minutes 10] [--budget 0.5] [--database FILE]
+    python scripts/soak_app.py [--pages 50] [--minutes 10] [--budget 0.5] [--database FILE] [--trace]
 
 Printed: the memory curve (MiB against minutes), requests by kind with their median and
-p95 latency, HTTP errors (any status but 200), state mismatches and losses.
+p95 latency, HTTP errors (any status but 200), state mismatches and losses; with ``--trace``,
+the source lines whose Python allocations grew most after the first minute (tracemalloc:
+what the server's resident memory gains beyond them is native memory, torch's or the C
+allocator's).
 """
 
 from __future__ import annotations
@@ -145,7 +148,13 @@ def main() -> None:
     ap.add_argument("--minutes", type=float, default=10.0)
     ap.add_argument("--budget", type=float, default=0.5)
     ap.add_argument("--database", default=None)
+    ap.add_argument("--trace", action="store_true", help="trace Python allocations (tracemalloc, slower): the "
+                    "lines whose memory grew most between the end of the first minute and the end")
     args = ap.parse_args()
+    if args.trace:
+        import tracemalloc
+
+        tracemalloc.start(1)
     from conftest import densify, figure
 
     from sketchfit.database import default_database, load_database
@@ -187,13 +196,20 @@ def main() -> None:
     for th in threads:
         th.start()
         time.sleep(0.05)
+    first = None
     while any(th.is_alive() for th in threads):
+        if args.trace and first is None and time.time() - t0 > 60:
+            first = tracemalloc.take_snapshot()
         kids = children(me)
         curve.append((time.time() - t0, rss_mib(me), sum(rss_mib(k) for k in kids)))
         print(f"[{curve[-1][0] / 60:5.1f} min] server {curve[-1][1]:7.0f} MiB, fitting processes {curve[-1][2]:6.0f} MiB, "
               f"requests {sum(len(v) for v in stats['t'].values())}, HTTP errors {len(stats['http'])}, "
               f"problems {len(stats['problems'])}", flush=True)
         time.sleep(10)
+    if first is not None:
+        print("\nPython allocations that grew most since the first minute:")
+        for stat in tracemalloc.take_snapshot().compare_to(first, "lineno")[:15]:
+            print(f"  {stat.size_diff / 2**20:+8.2f} MiB in {stat.count_diff:+7d} blocks  {stat.traceback[0]}")
     demo.close()
     print("\nmemory (minutes, server MiB, fitting processes MiB):")
     for t, a, b in curve[:: max(1, len(curve) // 30)]:
