@@ -51,6 +51,28 @@ def read_auth(path: str | Path) -> list[tuple[str, str]]:
     return users
 
 
+#: the C allocator's arenas the server may use (glibc's default: 8 per core)
+MALLOC_ARENAS = 2
+
+
+def bound_malloc_arenas(n: int = MALLOC_ARENAS) -> bool:
+    """Cap glibc's malloc arenas for the threads started from now on (``mallopt(M_ARENA_MAX)``;
+    what ``MALLOC_ARENA_MAX`` does at a process's start). The server runs dozens of threads
+    (Gradio's, anyio's, the fits'); each may get an arena of its own, which keeps the pages of
+    the tensors freed in it resident. Measured (``scripts/soak_app.py``, 50 pages, 2 cores): the
+    server's memory grew 1,248 -> 1,331 MiB in 10 minutes without the cap, and stayed at
+    1,077-1,080 MiB from the second to the fifth minute with it. False where the C library is
+    not glibc (nothing done)."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        return bool(libc.mallopt(-8, int(n)))  # M_ARENA_MAX
+    except (OSError, AttributeError):
+        return False
+
+
 def launch(db: PoseDatabase, host: str = "127.0.0.1", port: int | None = None, block: bool = True,
            presets: UIPresets | None = None, fit_procs: int = 2, auth: list[tuple[str, str]] | None = None):
     import sys
@@ -58,6 +80,7 @@ def launch(db: PoseDatabase, host: str = "127.0.0.1", port: int | None = None, b
     # threads hand the interpreter over every 1 ms instead of 5: a page call waiting behind a
     # running fit (or another user's call) waits less at each of its Python steps
     sys.setswitchinterval(0.001)
+    bound_malloc_arenas()  # before the server's threads start: its memory levels off
     from starlette.middleware import Middleware
 
     from .limits import BodyLimit

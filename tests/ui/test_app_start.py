@@ -110,3 +110,15 @@ def test_ctrl_c_leaves_no_temporary_files(small_db, tmp_path):
     assert left == [], left
     kept = [p.name for p in (tmp / "gradio").rglob("*") if p.is_file()]
     assert not any(n in ("sketch.json", "pose.result.json", "pose.bvh", "pose.glb") for n in kept), kept
+
+
+def test_the_server_caps_the_c_allocators_arenas():
+    """Its memory levels off under many pages only with the cap (report/soak.md): the call
+    must take effect where the C library is glibc."""
+    import platform
+
+    from sketchfit.ui.app import MALLOC_ARENAS, bound_malloc_arenas
+
+    if platform.libc_ver()[0] != "glibc":
+        pytest.skip("mallopt(M_ARENA_MAX) is glibc's")
+    assert MALLOC_ARENAS >= 1 and bound_malloc_arenas() is True
