@@ -189,7 +189,8 @@ class FitResult:
         parts: the part of each stroke, in drawing order (free-order sketches: as inferred).
         seed: the refinement's random seed; evaluations: poses scored.
         frozen_joints: joints held fixed; history: best score after each step.
-        alternatives: depth alternatives other than the fitted pose, best first.
+        alternatives: depth alternatives other than the fitted pose, each the most different from
+            the fit and those before it (:func:`~sketchfit.refine.depth.depth_alternatives`).
         chosen_alternative: set when the pose is one of the alternatives (the UI's pick).
         retrieved: the descriptor ranking's top list when ``candidates`` is another order
             (re-ranked); empty when they are the same.

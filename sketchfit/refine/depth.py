@@ -1,9 +1,14 @@
 """Depth alternatives: other 3D poses with the same drawing (limbs flipped front <-> back).
 
 An orthographic drawing does not say whether a limb reaches towards the viewer or away;
-:func:`depth_alternatives` offers the plausible other readings of a fitted pose, best
-first: the other hypotheses refinement polished side by side (each saying which limbs lie
-differently in depth from the chosen pose) and the fitted pose's own limbs mirrored in depth.
+:func:`depth_alternatives` offers the plausible other readings of a fitted pose: the other
+hypotheses refinement polished side by side (each saying which limbs lie differently in
+depth from the chosen pose), then the fitted pose's own limbs mirrored in depth; each the
+most different from the fit and those before it (farthest-point sampling), since a near
+copy of the fit is not worth a look. Measured on development sketches
+(``scripts/eval_grid.py --split dev``, 32 a cell, 4 alternatives): the best of the 4 is
+2.3 / 3.9 / 3.1 deg better in 3D than the fit at 0 / 1 / 2x the default hand, against
+2.0 / 2.9 / 2.3 when they were ranked by score (pooling flips and hypotheses: 2.2 / 3.7 / 3.0).
 
 Glossary: J = 16 joints, C flip combinations.
 """
@@ -70,7 +75,7 @@ def differing_limbs(objective: SketchObjective, pose: torch.Tensor, other: torch
 def depth_alternatives(objective: SketchObjective, pose: torch.Tensor, k: int = 4, steps: int = 300,
                        min_score_ratio: float = 0.97, max_shift_px: float = 3.0,
                        min_depth_change_m: float = 0.01, placement: torch.Tensor | None = None,
-                       budget_s: float | None = None, others=()) -> list[Alternative]:
+                       budget_s: float | None = None, others=(), hypotheses_first: bool = True) -> list[Alternative]:
     """Other 3D poses with the same 2D fit: other hypotheses, and limbs flipped front <-> back.
 
     ``others`` are ``(pose, placement)`` pairs refined against the same sketch (the
@@ -85,7 +90,11 @@ def depth_alternatives(objective: SketchObjective, pose: torch.Tensor, k: int = 
     A solution counts when its joints stay within ``max_shift_px`` of the drawing's on the
     canvas, some joint moves in depth by at least ``min_depth_change_m`` (a limb lying in
     the image plane has no other side) and it keeps ``min_score_ratio`` of the score.
-    Returned best first, at most k in all, the input pose first (no flip).
+
+    Of those that count, at most k in all are returned, the input pose first (no flip), then
+    each the most different from those before it (farthest-point sampling on the mean
+    bone-direction angle, one per set of limbs differing), the other hypotheses before the
+    flips when ``hypotheses_first``: readings worth looking at, not near copies of the fit.
 
     Args:
         placement: the sketch's own scale and shift the pose is scored at (None: none).
@@ -93,7 +102,7 @@ def depth_alternatives(objective: SketchObjective, pose: torch.Tensor, k: int = 
             flips solved so far are judged when it runs out).
 
     Returns:
-        :class:`Alternative` s, best first.
+        :class:`Alternative` s, the fitted pose first.
     """
     base = objective.joints(pose[None])[0]
     combos = [c for r in range(1, 5) for c in itertools.combinations(range(4), r)]
@@ -139,13 +148,44 @@ def depth_alternatives(objective: SketchObjective, pose: torch.Tensor, k: int = 
         limbs = differing_limbs(objective, pose, other)
         if limbs and math.isfinite(s) and s >= min_score_ratio * base_score:
             found.append(Alternative(other.detach().clone(), s, limbs, pl, "hypothesis"))
-    out, seen = [Alternative(pose.detach().clone(), base_score, (), None, "fit")], set()
-    for a in sorted(found, key=lambda a: -a.score):
-        if len(out) >= k:
-            break
-        if frozenset(a.flipped) not in seen:
-            seen.add(frozenset(a.flipped))
-            out.append(a)
+    return _most_different(objective, Alternative(pose.detach().clone(), base_score, (), None, "fit"), found, k,
+                           hypotheses_first)
+
+
+def bone_directions(objective: SketchObjective, poses: torch.Tensor) -> torch.Tensor:
+    """Unit bone directions ``(B, 15, 3)`` of poses ``(B, 16, 3)`` in the camera frame."""
+    j = objective.joints(poses)
+    child = [c for c, p in enumerate(sk.PARENTS) if p >= 0]
+    v = j[:, child] - j[:, [sk.PARENTS[c] for c in child]]
+    return v / v.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+
+
+def _most_different(objective: SketchObjective, fitted: Alternative, found: list[Alternative], k: int,
+                    hypotheses_first: bool) -> list[Alternative]:
+    """The fitted pose, then up to ``k - 1`` of ``found``, each the one farthest from those
+    already chosen (its smallest mean bone-direction angle to them the largest: farthest-point
+    sampling), one per set of limbs differing; the other hypotheses before the flips when
+    ``hypotheses_first``. Ties go to the better score."""
+    out = [fitted]
+    pools = ([[a for a in found if a.kind == "hypothesis"], [a for a in found if a.kind != "hypothesis"]]
+             if hypotheses_first else [list(found)])
+    seen = set()
+    with torch.no_grad():
+        chosen = bone_directions(objective, fitted.pose[None])
+        for pool in pools:
+            pool = sorted(pool, key=lambda a: -a.score)
+            while pool and len(out) < k:
+                pool = [a for a in pool if frozenset(a.flipped) not in seen]
+                if not pool:
+                    break
+                d = bone_directions(objective, torch.stack([a.pose for a in pool]))  # (P, 15, 3)
+                cos = torch.einsum("pbc,qbc->pqb", d, chosen).clamp(-1, 1)
+                gap = torch.rad2deg(torch.acos(cos)).mean(-1).amin(-1)  # (P,) to the nearest chosen
+                i = int(torch.argmax(gap))  # the first of equals: the better scored
+                a = pool.pop(i)
+                seen.add(frozenset(a.flipped))
+                out.append(a)
+                chosen = torch.cat([chosen, d[i:i + 1]])
     return out
 
 

@@ -547,11 +547,24 @@ def test_a_pose_scores_the_same_alone_and_in_a_batch(db, case):
 # ----------------------------------------------------------------------------- depth alternatives
 
 
+def farthest_point_gaps(obj, alts):
+    """Each alternative's mean bone-direction angle (deg) to the nearest of those before it."""
+    from sketchfit.refine.depth import bone_directions
+
+    with torch.no_grad():
+        d = bone_directions(obj, torch.stack([a.pose for a in alts]))
+    ang = torch.rad2deg(torch.acos(torch.einsum("pbc,qbc->pqb", d, d).clamp(-1, 1))).mean(-1)
+    return [float(ang[i, :i].min()) for i in range(1, len(alts))]
+
+
 def check_alternatives(obj, pose, alts, k, px_tol=3.0, z_min=0.01):
     assert 2 <= len(alts) <= k
     p0, s0, l0 = alts[0].pose, alts[0].score, alts[0].flipped
     assert torch.equal(p0, pose) and l0 == () and alts[0].kind == "fit"
-    assert [a.score for a in alts[1:]] == sorted((a.score for a in alts[1:]), reverse=True)  # ranked
+    assert len({frozenset(a.flipped) for a in alts}) == len(alts)  # one per set of limbs
+    if all(a.kind == "flip" for a in alts[1:]):  # farthest-point order: each one's gap to those before shrinks
+        gaps = farthest_point_gaps(obj, alts)
+        assert all(g1 <= g0 + 1e-9 for g0, g1 in zip(gaps, gaps[1:])), gaps
     with torch.no_grad():
         assert s0 == pytest.approx(float(obj(pose[None])[0]), abs=1e-12)
         base_j, base_px = obj.joints(pose[None])[0], obj.pixels(pose[None])[0]
@@ -580,8 +593,29 @@ def test_depth_alternatives_keep_the_drawing_and_change_the_depth(db):
     assert len(every) == 16 and len({a.flipped for a in every}) == 16
     kept = depth_alternatives(obj, r.pose, 16)
     assert 2 <= len(kept) < 16 and all(a.score >= 0.97 * kept[0].score for a in kept)
-    scores = [a.score for a in kept[1:]]
-    assert scores == sorted(scores, reverse=True)
+    # the first alternative is the most different of those kept, not the best scored
+    gaps = farthest_point_gaps(obj, kept)
+    assert gaps[0] == max(farthest_point_gaps(obj, [kept[0], a])[0] for a in kept[1:])
+
+
+def test_the_alternatives_are_the_most_different_readings_not_near_copies_of_the_fit(db):
+    strokes = dict(enumerate(draw_entry(db, 1200)))
+    obj, pose = entry_objective(db, strokes), candidate_pose(db, 1200)
+    every = depth_alternatives(obj, pose, 16, min_score_ratio=0.0, max_shift_px=math.inf, min_depth_change_m=0.0)
+    arm = next(a for a in every if a.flipped == ("arm_l",))
+    four = next(a for a in every if len(a.flipped) == 4)
+    assert arm.score > four.score  # the near reading fits better, the far one differs more
+    others = [(arm.pose, None), (four.pose, None)]
+    alts = depth_alternatives(obj, pose, 2, steps=0, min_score_ratio=0.0, others=others)
+    assert alts[1].flipped == four.flipped  # the farthest, whatever the scores
+    both = depth_alternatives(obj, pose, 3, steps=0, min_score_ratio=0.0, others=others)
+    assert [a.flipped for a in both[1:]] == [four.flipped, ("arm_l",)]
+    # other hypotheses come before flips of the fit, unless asked otherwise
+    kw = dict(min_score_ratio=0.0, max_shift_px=math.inf, others=[(arm.pose, None)])
+    first = depth_alternatives(obj, pose, 3, **kw)
+    assert [a.kind for a in first] == ["fit", "hypothesis", "flip"]
+    pooled = depth_alternatives(obj, pose, 2, hypotheses_first=False, **kw)
+    assert pooled[1].kind == "flip" and len(pooled[1].flipped) >= 2  # farther than one arm
 
 
 def test_depth_alternatives_k1_is_the_pose_alone(db):
@@ -590,7 +624,7 @@ def test_depth_alternatives_k1_is_the_pose_alone(db):
     assert len(depth_alternatives(obj, candidate_pose(db, 1200), 1, steps=5)) == 1
 
 
-def test_other_hypotheses_become_ranked_alternatives_naming_the_limbs_that_differ(db):
+def test_other_hypotheses_become_alternatives_naming_the_limbs_that_differ(db):
     from sketchfit.refine.depth import differing_limbs
 
     strokes = dict(enumerate(draw_entry(db, 1200)))
@@ -605,7 +639,7 @@ def test_other_hypotheses_become_ranked_alternatives_naming_the_limbs_that_diffe
                                                                                    (arm, None)])
     assert [a.kind for a in alts] == ["fit", "hypothesis", "hypothesis"]
     assert {a.flipped for a in alts[1:]} == {("arm_l",), ("leg_l", "leg_r")}
-    assert alts[1].score >= alts[2].score  # ranked
+    assert alts[1].flipped == ("leg_l", "leg_r")  # two limbs differ more than one: the farther first
     # a demanding score ratio keeps only what still fits the drawing as well
     strict = depth_alternatives(obj, pose, 4, steps=0, min_score_ratio=1.0 + 1e-9, others=[(arm, None)])
     assert len(strict) == 1
