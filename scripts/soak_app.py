@@ -22,6 +22,8 @@ allocator's).
 from __future__ import annotations
 
 import argparse
+import ctypes
+import ctypes.util
 import json
 import os
 import socket
@@ -142,6 +144,52 @@ class Page:
         self.direct("stroke", {"page": self.page, "serial": 99, "strokes": []})  # clear
 
 
+class MallInfo2(ctypes.Structure):
+    _fields_ = [(n, ctypes.c_size_t) for n in ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks",
+                                               "fsmblks", "uordblks", "fordblks", "keepcost")]
+
+
+def c_heap_mib() -> tuple[float, float, float] | None:
+    """glibc's own count (``mallinfo2``, all arenas): MiB in use, MiB free but kept, MiB mapped
+    for large blocks; None where the C library has no ``mallinfo2``."""
+    try:
+        f = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").mallinfo2
+    except (OSError, AttributeError):
+        return None
+    f.restype = MallInfo2
+    m = f()
+    return m.uordblks / 2**20, m.fordblks / 2**20, m.hblkhd / 2**20
+
+
+def tensor_census() -> tuple[float, int, dict]:
+    """The live torch tensors' storages in this process: MiB (each storage once), tensors,
+    and MiB by (dtype, shape) (tracemalloc does not see torch's allocations), with the count of
+    objects the garbage collector tracks by ``("objects", type)``."""
+    import gc
+
+    import torch
+
+    seen, total, count, by = set(), 0, 0, defaultdict(float)
+    for o in gc.get_objects():
+        t = type(o)
+        by[("objects", f"{t.__dict__.get('__module__', '?') if isinstance(t.__dict__.get('__module__'), str) else '?'}"
+                       f".{t.__qualname__}")] += 1
+        try:
+            if not isinstance(o, torch.Tensor):
+                continue
+            st = o.untyped_storage()
+            count += 1
+            key = (st.data_ptr(), st.nbytes())
+            if key in seen or st.nbytes() == 0:
+                continue
+            seen.add(key)
+            total += st.nbytes()
+            by[(str(o.dtype), tuple(o.shape))] += st.nbytes() / 2**20
+        except Exception:  # noqa: BLE001 - a tensor freed or odd while we look
+            continue
+    return total / 2**20, count, by
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--pages", type=int, default=50)
@@ -150,6 +198,8 @@ def main() -> None:
     ap.add_argument("--database", default=None)
     ap.add_argument("--trace", action="store_true", help="trace Python allocations (tracemalloc, slower): the "
                     "lines whose memory grew most between the end of the first minute and the end")
+    ap.add_argument("--census", action="store_true", help="every minute, glibc's heap in use and free, and the live "
+                    "torch tensors' memory (which tracemalloc does not see); at the end, the tensor shapes that grew most")
     args = ap.parse_args()
     if args.trace:
         import tracemalloc
@@ -196,10 +246,18 @@ def main() -> None:
     for th in threads:
         th.start()
         time.sleep(0.05)
-    first = None
+    first, census_first, census_at = None, None, 0.0
     while any(th.is_alive() for th in threads):
         if args.trace and first is None and time.time() - t0 > 60:
             first = tracemalloc.take_snapshot()
+        if args.census and time.time() - census_at >= 60:
+            census_at = time.time()
+            mib, n, by = tensor_census()
+            heap = c_heap_mib()
+            census_first = census_first if census_first is not None or time.time() - t0 < 60 else by
+            print(f"[{(time.time() - t0) / 60:5.1f} min] census: torch tensors {mib:7.1f} MiB in {n} tensors; C heap "
+                  + ("-" if heap is None else f"in use {heap[0]:.0f} MiB, free kept {heap[1]:.0f} MiB, mapped {heap[2]:.0f} MiB"),
+                  flush=True)
         kids = children(me)
         curve.append((time.time() - t0, rss_mib(me), sum(rss_mib(k) for k in kids)))
         print(f"[{curve[-1][0] / 60:5.1f} min] server {curve[-1][1]:7.0f} MiB, fitting processes {curve[-1][2]:6.0f} MiB, "
@@ -210,6 +268,15 @@ def main() -> None:
         print("\nPython allocations that grew most since the first minute:")
         for stat in tracemalloc.take_snapshot().compare_to(first, "lineno")[:15]:
             print(f"  {stat.size_diff / 2**20:+8.2f} MiB in {stat.count_diff:+7d} blocks  {stat.traceback[0]}")
+    if census_first is not None:
+        _, _, by = tensor_census()
+        grown = sorted(((by.get(k, 0.0) - census_first.get(k, 0.0), k) for k in set(by) | set(census_first)), reverse=True)
+        print("\ntorch tensors whose memory grew most since the first minute (MiB, dtype, shape):")
+        for d, k in [g for g in grown if g[1][0] != "objects"][:10]:
+            print(f"  {d:+8.2f}  {k[0]} {k[1]}")
+        print("\nobjects (tracked by the garbage collector) whose count grew most since the first minute:")
+        for d, k in [g for g in grown if g[1][0] == "objects"][:12]:
+            print(f"  {d:+8.0f}  {k[1]}")
     demo.close()
     print("\nmemory (minutes, server MiB, fitting processes MiB):")
     for t, a, b in curve[:: max(1, len(curve) // 30)]:

@@ -102,6 +102,8 @@ def cmd_fit(args: argparse.Namespace) -> int:
         v = getattr(args, key)
         if v is not None:
             over[key] = v
+    if args.plugin:
+        over["plugins"] = cfg.plugins + tuple(args.plugin)
     swarm = {k: getattr(args, k) for k in ("particles", "iterations") if getattr(args, k) is not None}
     if swarm:
         over["refine"] = dataclasses.replace(cfg.refine, pso=dataclasses.replace(cfg.refine.pso, **swarm))
@@ -207,7 +209,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="fitting config (YAML/TOML), e.g. configs/fit_default.yaml")
     p.add_argument("--out", help="output folder (default fit_out)")
     p.add_argument("--database", help="database file (default: the built-in database)")
-    p.add_argument("--method", choices=("none", "pso", "grad", "pso+grad"))
+    p.add_argument("--method", help="none, pso, grad, pso+grad (the default), another registered method, or "
+                   "stage names joined by + (sketchfit.refine.registry)")
+    p.add_argument("--plugin", action="append", metavar="MODULE", help="import a module or a .py file first (it "
+                   "registers stages the method may name; in every worker too); repeatable")
     p.add_argument("--seed", type=int)
     p.add_argument("--jobs", type=int, help="worker processes")
     p.add_argument("--scheduler", help="fit on Dask: local:N (a local cluster of N workers) or a scheduler's address "

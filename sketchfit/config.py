@@ -89,6 +89,10 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
         if not isinstance(value, dict):
             raise ConfigError(f"{where}: expected a mapping, got {value!r}")
         return {_convert(k, kt, f"{where}") : _convert(v, vt, f"{where}.{k}") for k, v in value.items()}
+    if tp is dict:  # a mapping read as it is (its owner checks its contents)
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected a mapping, got {value!r}")
+        return value
     if tp is bool:
         if not isinstance(value, bool):
             raise ConfigError(f"{where}: expected true or false, got {value!r}")

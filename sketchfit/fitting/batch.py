@@ -78,14 +78,22 @@ class FitConfig(FitSettings):
 
 
 def load_fit_config(path: str | Path) -> FitConfig:
-    """Read a fitting config; sketch patterns, database and out are relative to the file."""
-    from ..config import load_config
+    """Read a fitting config; sketch patterns, database, out and plugin files (``.py``) are
+    relative to the file."""
+    from ..config import from_dict, read_document
 
-    cfg = load_config(path, FitConfig)
     base = Path(path).resolve().parent
 
     def rel(p: str | None) -> str | None:
         return None if p is None else (p if Path(p).is_absolute() else os.path.normpath(base / p))
+
+    doc = read_document(path)
+    if isinstance(doc.get("plugins"), list):  # plugin files before they are imported (the settings check)
+        doc["plugins"] = [rel(m) if isinstance(m, str) and m.endswith(".py") else m for m in doc["plugins"]]
+    try:
+        cfg = from_dict(FitConfig, doc)
+    except ConfigError as e:
+        raise ConfigError(f"{path}: {e}") from None
 
     return dataclasses.replace(cfg, sketches=tuple(rel(s) for s in cfg.sketches),
                                database=rel(cfg.database) if cfg.database else None, out=rel(cfg.out))

@@ -124,7 +124,9 @@ class Decomposition:
     floor_entry: int
 
 
-def _candidate_errors(db: PoseDatabase, c: Candidate, truth: Truth, canvas: tuple[int, int]) -> tuple[float, float]:
+def candidate_errors(db: PoseDatabase, c: Candidate, truth: Truth, canvas: tuple[int, int]) -> tuple[float, float]:
+    """A retrieved candidate's 3D bone-direction error (deg) and 2D joint error (% of the body
+    height, the entry placed where retrieval put it) against the truth."""
     cam = entry_camera_joints(db, [c.entry])[0].double().numpy()
     frame = CanvasFrame(canvas[0], canvas[1], c.centre, c.scale, image=db.frame)
     return err3d_deg(cam, truth), err2d_pct(frame.place(db.entry_pixels(c.entry)[0]).numpy(), truth)
@@ -145,11 +147,11 @@ def decompose(db: PoseDatabase, result: FitResult, truth: Truth,
     e3["floor"] = err3d_deg(entry_camera_joints(db, [floor])[0].double().numpy(), truth)
     e2["floor"] = err2d_pct(best_placement(db.entry_pixels(floor)[0].numpy(), truth.joints_canvas), truth)
     if result.candidates:
-        errs = [_candidate_errors(db, c, truth, canvas) for c in result.candidates]
+        errs = [candidate_errors(db, c, truth, canvas) for c in result.candidates]
         best = min(range(len(errs)), key=lambda i: errs[i][0])
         e3["best"], e2["best"] = errs[best]
         e3["seed"], e2["seed"] = errs[0]  # the fitter seeds from the first of the final list
-        e3["top1"], e2["top1"] = (_candidate_errors(db, result.retrieved[0], truth, canvas) if result.retrieved
+        e3["top1"], e2["top1"] = (candidate_errors(db, result.retrieved[0], truth, canvas) if result.retrieved
                                   else errs[0])
     e3["refined"] = err3d_deg(result.pose.joints_camera, truth)
     e2["refined"] = err2d_pct(result.pose.joints_canvas, truth)

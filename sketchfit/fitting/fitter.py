@@ -35,7 +35,8 @@ from ..errors import SketchfitError
 from ..formats.records import Candidate, DepthAlternative, FitResult, PoseRecord
 from ..formats.sketch import Sketch, Stroke
 from ..refine.objective import Fitness, SketchObjective, figure_placement
-from ..refine.pipeline import METHODS, Hold, RefineConfig, RefineResult, refine
+from ..refine.pipeline import Hold, RefineConfig, RefineResult, refine
+from ..refine.registry import load_plugins, method_name, method_stages
 from ..refine.depth import LIMBS, mirror_twin
 from ..refine.polish import warm_up
 from ..refine.prior import pose_prior
@@ -96,7 +97,7 @@ def refine_candidates(db: PoseDatabase, strokes, candidates: list[Candidate], me
     Args:
         strokes: the sketch (see :func:`stroke_parts`).
         candidates: retrieved entries, best first (each entry once is used).
-        method: a name of :data:`~sketchfit.refine.pipeline.METHODS` or a sequence of stages.
+        method: a method's name (:func:`~sketchfit.refine.registry.method_stages`) or a sequence of stages.
         time_budget_s: wall-clock budget, the setup here included.
         watch, hold: see :func:`~sketchfit.refine.pipeline.refine`.
 
@@ -104,8 +105,8 @@ def refine_candidates(db: PoseDatabase, strokes, candidates: list[Candidate], me
         the result and the objective it was refined against (its frame places the poses).
     """
     t0 = time.perf_counter()
-    if isinstance(method, str) and method not in METHODS:
-        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    if isinstance(method, str):
+        method_stages(method)  # an unknown name is an error before any work
     if not candidates:
         raise SketchfitError("no retrieved candidates to start from")
     obj = objective_for(db, strokes, candidates[0], weights, canvas)
@@ -130,7 +131,9 @@ class FitSettings:
     """How sketches are fitted (the non-file part of a fitting config).
 
     Attributes:
-        method: ``none``, ``pso``, ``grad`` or ``pso+grad``.
+        method: ``none``, ``pso``, ``grad``, ``pso+grad``, another registered method, stage
+            names joined by ``+`` or a list of them (:mod:`sketchfit.refine.registry`); kept as
+            one string (a list becomes its names joined by ``+``).
         seed: random seed of the refinement (same seed, same poses; overrides ``refine.seed``).
         top_k: candidates kept per stroke (and written to the result).
         time_budget_s: wall-clock budget of the whole fit of a sketch, retrieval and depth
@@ -140,19 +143,24 @@ class FitSettings:
         rerank: the geometric re-ranking of the descriptor's best ``rerank.pool`` entries
             (:mod:`sketchfit.retrieval.rerank`) that orders the final candidates and the
             seeds; None keeps the descriptor's order (the paper's).
+        plugins: modules imported first (in every worker too): they register stages
+            (:func:`~sketchfit.refine.registry.register_stage`) the method may name.
     """
 
-    method: str = "pso+grad"
+    method: str | tuple[str, ...] = "pso+grad"
     seed: int = 0
     top_k: int = 20
     time_budget_s: float | None = None
     alternatives: int = 0
     refine: RefineConfig = field(default_factory=RefineConfig)
     rerank: RerankConfig | None = field(default_factory=RerankConfig)
+    plugins: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ValueError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if not isinstance(self.plugins, tuple) or not all(isinstance(m, str) for m in self.plugins):
+            raise ValueError(f"plugins must be a list of module names, got {self.plugins!r}")
+        load_plugins(self.plugins)  # they register stages before the method is read
+        object.__setattr__(self, "method", method_name(self.method))  # one string: a name or stages joined by +
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be a whole number >= 0, got {self.seed!r}")
         if self.top_k < 1:
@@ -175,6 +183,7 @@ class Fitter:
     """Fits sketches against one database with one set of :class:`FitSettings`."""
 
     def __init__(self, db: PoseDatabase, settings: FitSettings = FitSettings()):
+        load_plugins(settings.plugins)  # a worker process unpickles settings without importing them
         self.db, self.settings = db, settings
         if settings.method != "none":
             warm_up()  # torch's one-time costs, outside every fit's budget

@@ -6,12 +6,14 @@ from __future__ import annotations
 
 from .depth import Alternative, depth_alternatives
 from .objective import Fitness, SketchObjective, free_mask
-from .pipeline import METHODS, Hold, RefineConfig, RefineResult, refine
+from .pipeline import Hold, RefineConfig, RefineResult, refine
 from .polish import Polish, warm_up
 from .prior import PosePrior, pose_prior
 from .pso import PSO
+from .registry import METHODS, STAGES, register_method, register_stage
 from .stage import Seeds, Stage, StageResult
 from .watch import FitWatch, Progress, Stopped
 
 __all__ = ["METHODS", "PSO", "Alternative", "FitWatch", "Fitness", "Hold", "Polish", "PosePrior", "Progress", "RefineConfig", "RefineResult", "Seeds", "SketchObjective",
-           "Stage", "StageResult", "Stopped", "depth_alternatives", "free_mask", "pose_prior", "refine", "warm_up"]
+           "STAGES", "Stage", "StageResult", "Stopped", "depth_alternatives", "free_mask", "pose_prior", "refine",
+           "register_method", "register_stage", "warm_up"]

@@ -3,8 +3,10 @@
 A method is a tuple of stages (:mod:`sketchfit.refine.stage`): ``"pso"`` is
 ``(PSO(...),)``, ``"grad"`` is ``(Polish(...),)``, ``"pso+grad"`` is ``(PSO(...), Polish(...))``
 and ``"none"`` is ``()`` (the top retrieved pose as it is). :class:`RefineConfig` holds
-each stage's settings (its ``pso`` and ``polish`` sections) and builds the named methods;
-a researcher passes a tuple of stages of their own instead of a name.
+each stage's settings (its ``pso`` and ``polish`` sections, and ``stage_settings`` for the
+other registered stages) and builds the methods by name (:mod:`sketchfit.refine.registry`:
+a researcher's stage registered there runs through configs, the CLI and batch fits); a
+tuple of stage objects may be passed instead of a name.
 
 :func:`refine` scores the start pose (the top retrieved one), decides which angles are
 free (the joints of parts that already match well are frozen), then runs the stages in
@@ -34,16 +36,16 @@ from ..core.pose import pose_limits
 from ..errors import SketchfitError
 from .depth import Alternative, depth_alternatives
 from .objective import Fitness, SketchObjective, figure_placement, free_mask
+from ..config import from_dict
 from .polish import Polish
 from .pso import PSO
+from .registry import STAGES, method_name, method_stages
 from .stage import Seeds, Stage
 from .watch import FitWatch, Stopped, Watched
 
 #: the share of a time budget kept for the depth alternatives when they are asked for
 ALTERNATIVES_SHARE = 0.2
 
-#: the named methods: the stages each runs, by stage name
-METHODS: dict[str, tuple[str, ...]] = {"none": (), "pso": ("pso",), "grad": ("grad",), "pso+grad": ("pso", "grad")}
 
 
 @dataclass(frozen=True)
@@ -68,6 +70,8 @@ class RefineConfig:
             feature) in the fitness (:class:`~sketchfit.refine.prior.PosePrior`, fitted to the
             database's poses; 0: no prior).
         seed: random seed; the same seed gives the same pose.
+        stage_settings: the settings of other registered stages (:mod:`sketchfit.refine.registry`),
+            by stage name: each a mapping of the stage class's fields (absent: its defaults).
     """
 
     pso: PSO = field(default_factory=PSO)
@@ -77,6 +81,7 @@ class RefineConfig:
     direction_share: float = 0.5
     prior_weight: float = 0.0
     seed: int = 0
+    stage_settings: dict[str, dict] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.freeze_threshold is not None and not math.isfinite(self.freeze_threshold):
@@ -89,12 +94,29 @@ class RefineConfig:
             raise ValueError(f"refine.direction_share must be a number from 0 to 1, got {self.direction_share!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"refine.seed must be a whole number >= 0, got {self.seed!r}")
+        if not isinstance(self.stage_settings, dict):
+            raise ValueError(f"refine.stage_settings must be a mapping of stage names, got {self.stage_settings!r}")
+        for name, values in self.stage_settings.items():
+            if name not in STAGES or name in ("pso", "grad"):
+                raise ValueError(f"refine.stage_settings.{name}: not a registered stage other than pso and grad "
+                                 f"(their settings are refine.pso and refine.polish; stages: {', '.join(sorted(STAGES))})")
+            self.stage(name)  # its settings are checked now, not at the first fit
 
-    def stages(self, method: str) -> tuple[Stage, ...]:
-        """The stages of a named method (:data:`METHODS`)."""
-        if method not in METHODS:
-            raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
-        return tuple({"pso": self.pso, "grad": self.polish}[name] for name in METHODS[method])
+    def stage(self, name: str) -> Stage:
+        """The registered stage ``name`` with these settings."""
+        if name == "pso":
+            return self.pso
+        if name == "grad":
+            return self.polish
+        values = self.stage_settings.get(name, {})
+        if not isinstance(values, dict):
+            raise ValueError(f"refine.stage_settings.{name} must be a mapping, got {values!r}")
+        return from_dict(STAGES[name], values, f"refine.stage_settings.{name}")
+
+    def stages(self, method: str | Sequence[str]) -> tuple[Stage, ...]:
+        """The stages of a method: a name of :data:`~sketchfit.refine.registry.METHODS`, stage
+        names joined by ``+``, or a list of stage names (:func:`~sketchfit.refine.registry.method_stages`)."""
+        return tuple(self.stage(name) for name in method_stages(method))
 
 
 class Hold(NamedTuple):
@@ -164,7 +186,8 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
         objective: the sketch's objective.
         seeds: ``(S, 16, 3)`` retrieved poses, best first (the paper's p'_0 and the
             candidates kept after each stroke).
-        method: a name of :data:`METHODS`, or a sequence of stages.
+        method: a method's name (:func:`~sketchfit.refine.registry.method_stages`), or a
+            sequence of stages.
         cfg: the stages' settings, the freezing threshold and the seed.
         time_budget_s: wall-clock budget of everything here, the depth alternatives
             included (they get :data:`ALTERNATIVES_SHARE` of it; the stages share the rest
@@ -179,14 +202,14 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
     """
     t0 = time.perf_counter()
     stages = cfg.stages(method) if isinstance(method, str) else tuple(method)
-    name = method if isinstance(method, str) else "+".join(s.name for s in stages) or "none"
+    name = method_name(method) if isinstance(method, str) else "+".join(s.name for s in stages) or "none"
     if seeds.dim() == 3 and seeds.shape[0] == 0:
         raise SketchfitError("no retrieved candidates to start from")
     if hold is not None:
         held, held_mask = hold.pose.to(seeds), hold.mask.to(torch.bool)
         seeds = torch.where(held_mask, held, seeds)
         if hold.placement is not None:  # the figure stays where it is: no stage fits the placement
-            stages = tuple(dataclasses.replace(st, placement=False) if isinstance(st, Polish) else st for st in stages)
+            stages = tuple(dataclasses.replace(st, placement=False) if fits_placement(st) else st for st in stages)
     start = Seeds.of(seeds)
     fitness = Fitness(objective, cfg.evidence_weight, cfg.direction_share, prior, cfg.prior_weight)
     with torch.no_grad():
@@ -234,6 +257,14 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
         evals = max(evals, watch.evaluations)
     return RefineResult(name, pose.detach(), joints, canvas, score, start_score, per_part, tuple(history),
                         evals, nan, time.perf_counter() - t0, frozen, alts, placement, stopped)
+
+
+def fits_placement(stage) -> bool:
+    """Whether a stage fits the sketch's own placement: by convention, a stage dataclass with a
+    boolean ``placement`` field set (as :class:`~sketchfit.refine.polish.Polish`); a hold of the
+    placement turns it off."""
+    return (dataclasses.is_dataclass(stage) and any(f.name == "placement" for f in dataclasses.fields(stage))
+            and getattr(stage, "placement") is True)
 
 
 def _frozen(free: torch.Tensor) -> tuple[str, ...]:

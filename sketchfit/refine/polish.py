@@ -22,6 +22,7 @@ import torch
 from ..core import skeleton as sk
 from ..core.pose import clamp_pose, pose_limits
 from ..errors import SketchfitError
+from .registry import register_stage
 from .stage import Seeds, StageResult, check_count, check_nonneg
 
 
@@ -59,6 +60,7 @@ def _takes_placement(objective) -> bool:
         return False
 
 
+@register_stage
 @dataclass(frozen=True)
 class Polish:
     """Gradient polish settings; calling it runs Adam (see :mod:`sketchfit.refine.stage`).

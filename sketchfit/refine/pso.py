@@ -22,6 +22,7 @@ import torch
 from ..core import skeleton as sk
 from ..core.pose import clamp_pose, pose_limits
 from ..errors import SketchfitError
+from .registry import register_stage
 from .stage import Seeds, StageResult, check_count, check_nonneg
 
 
@@ -32,6 +33,7 @@ def finite_scores(objective, x: torch.Tensor) -> tuple[torch.Tensor, int]:
     return torch.where(bad, torch.full_like(f, -math.inf), f), int(bad.sum())
 
 
+@register_stage
 @dataclass(frozen=True)
 class PSO:
     """Particle swarm settings; calling it runs the swarm (see :mod:`sketchfit.refine.stage`).

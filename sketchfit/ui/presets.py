@@ -13,7 +13,8 @@ from pathlib import Path
 
 from ..config import load_config
 from ..fitting.fitter import FitSettings
-from ..refine.pipeline import METHODS, RefineConfig
+from ..refine.pipeline import RefineConfig
+from ..refine.registry import METHODS, method_stages
 from ..render.frames import DEFAULT_CANVAS_PX
 
 
@@ -53,9 +54,13 @@ class UIPresets:
     def __post_init__(self) -> None:
         if not 64 <= self.canvas_px <= 4096:
             raise ValueError(f"canvas_px must lie in 64 .. 4096, got {self.canvas_px}")
-        bad = [m for m in self.methods if m not in METHODS]
-        if bad or not self.methods:
+        if not self.methods:
             raise ValueError(f"methods must be some of {', '.join(METHODS)}, got {list(self.methods)}")
+        for m in self.methods:
+            try:
+                method_stages(m)  # a registered method or stages joined by +
+            except ValueError as e:
+                raise ValueError(f"methods: {e}") from None
         if self.method not in self.methods:
             raise ValueError(f"method {self.method!r} is not among methods {list(self.methods)}")
         if not 0 < self.budget_min_s <= self.budget_s <= self.budget_max_s or not self.budget_step_s > 0:
