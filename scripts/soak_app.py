@@ -96,25 +96,33 @@ class Page:
                                  "session_hash": self.session})
         self._note("hello", time.perf_counter() - t, r.status_code)
 
-    def fit(self, budget: float) -> str:
-        t = time.perf_counter()
+    def queued(self, fn: str, data: list, trigger: int | None = None) -> tuple[int, list | None, str]:
+        """One queued event as the page runs it: join, then read its stream to the end: ``(HTTP
+        status, the output data or None, the error)``."""
         r = self.http.post(f"{self.base}/gradio_api/queue/join",
-                           json={"data": [None, "grad", budget], "fn_index": self.ids["fit"],
-                                 "trigger_id": self.ids["fit_button"], "session_hash": self.session,
-                                 "event_data": None})
-        status, last = r.status_code, ""
+                           json={"data": data, "fn_index": self.ids[fn], "trigger_id": trigger,
+                                 "session_hash": self.session, "event_data": None})
+        if r.status_code != 200:
+            return r.status_code, None, ""
+        with self.http.stream("GET", f"{self.base}/gradio_api/queue/data", params={"session_hash": self.session}) as s:
+            for line in s.iter_lines():
+                if line.startswith("data:") and (msg := json.loads(line[5:])).get("msg") == "process_completed":
+                    out = msg.get("output") or {}
+                    return 200, (out.get("data") if msg.get("success") else None), str(out.get("error"))
+        return 200, None, "the stream ended"
+
+    def fit(self, budget: float) -> str:
+        """The Fit button's chain: the 3D view first, the fit's stream, then its results."""
+        t = time.perf_counter()
+        status, _, err = self.queued("fit_view", [None], self.ids["fit_button"])
+        last = ""
         if status == 200:
-            with self.http.stream("GET", f"{self.base}/gradio_api/queue/data",
-                                  params={"session_hash": self.session}) as s:
-                for line in s.iter_lines():
-                    if not line.startswith("data:"):
-                        continue
-                    msg = json.loads(line[5:])
-                    if msg.get("msg") == "process_completed":
-                        out = msg.get("output") or {}
-                        data = out.get("data") or [None, ""]
-                        last = str(data[1]) if msg.get("success") else f"error: {out.get('error')}"
-                        break
+            status, data, err = self.queued("fit", [None, "grad", budget])
+            last = str(data[1]) if data else f"error: {err}"
+        if status == 200:
+            status, data, err = self.queued("fit_shown", [None])
+            if data is None:
+                last = f"error after the fit: {err}"
         self._note("fit", time.perf_counter() - t, status)
         return last
 
@@ -220,8 +228,9 @@ def main() -> None:
     base = f"http://127.0.0.1:{port}"
     cfg = httpx.get(f"{base}/config", timeout=30).json()
     deps = {d.get("api_name"): d for d in cfg["dependencies"]}
-    ids = {"hello": deps["on_hello"]["id"], "fit": deps["on_fit"]["id"], "canvas": deps["on_hello"]["targets"][0][0],
-           "fit_button": deps["on_fit"]["targets"][0][0]}
+    ids = {"hello": deps["on_hello"]["id"], "fit": deps["on_fit"]["id"], "fit_view": deps["on_fit_view"]["id"],
+           "fit_shown": deps["on_fit_shown"]["id"], "canvas": deps["on_hello"]["targets"][0][0],
+           "fit_button": deps["on_fit_view"]["targets"][0][0]}
     stats, lock = {"t": defaultdict(list), "http": [], "problems": []}, threading.Lock()
     stop = time.time() + 60 * args.minutes
     entries = np.linspace(-(db.num_entries // 4), db.num_entries // 4 - 1, args.pages).astype(int)  # from the middle

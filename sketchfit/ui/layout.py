@@ -279,31 +279,33 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None, fit_procs: int
                     gr.DownloadButton(value=f["sketch"], interactive=True),
                     gr.DownloadButton(value=f["result"], interactive=True))
 
-        keep = (gr.skip(),) * 6  # the 3D view, the alternatives and the downloads, while the fit runs
+        # The 3D view, the alternatives and the downloads get values only, never a "no change"
+        # (gr.skip): Gradio builds a new component for every prop update of a session, and the file
+        # components built so stay alive, one Model3D and one Gallery per fit (a soak of 50 pages grew
+        # 2.6 MiB a minute). So the fit streams its state, status and canvas alone; the view is sent
+        # before it (the rest pose at a page's first fit: the viewer starts up, seconds in software
+        # WebGL, while the fit runs) and the results after it.
+
+        def on_fit_view(st):
+            return st.files["view"] if st is not None and st.files else rest_view()
 
         def on_fit(st, m, b):
             if st is None or not st.strokes:
-                yield (st, "**draw at least one stroke first**", gr.HTML(), *keep)
+                yield st, "**draw at least one stroke first**", gr.HTML()
                 return
-            n, first = 0, not st.files
+            n = 0
             for u in L.fit_stream(db, st, m, float(b), procs=procs):
                 n += 1
-                if first and not u.done:
-                    # the 3D viewer starts up (seconds, in software WebGL) while the fit runs; a model
-                    # sent to it before it is up is dropped, so it gets the rest pose first
-                    first = False
-                    yield (st, f"fitting ({m}, {float(b):.1f} s budget)...", gr.HTML(), rest_view(), *keep[1:])
-                    continue
                 if not u.done:
                     if u.best is None:
-                        yield (st, f"fitting ({m}, {float(b):.1f} s budget)... {u.elapsed_s:.1f} s", gr.HTML(), *keep)
+                        yield st, f"fitting ({m}, {float(b):.1f} s budget)... {u.elapsed_s:.1f} s", gr.HTML()
                         continue
                     doc = {"serial": f"{id(st)}-{n}", "running": True, "score": round(u.best.score, 4),
                            "lines": H.part_lines(u.best.joints_canvas)}
                     yield (st, f"fitting ({m})... {u.elapsed_s:.1f} s of {float(b):.1f}: score {u.best.score:.3f}",
-                           gr.HTML(fit_data=json.dumps(doc)), *keep)
+                           gr.HTML(fit_data=json.dumps(doc)))
                 elif u.error:
-                    yield (st, f"**{u.error}**", gr.HTML(), *keep)
+                    yield st, f"**{u.error}**", gr.HTML()
                 else:
                     r = u.result
                     how = "cancelled: the best pose so far" if r.stopped else m
@@ -313,12 +315,17 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None, fit_procs: int
                         msg = (f"**kept the earlier fit** (score {r.score:.3f}): this one reached {u.kept:.3f} "
                                f"within {float(b):.1f} s; a longer budget searches further")
                     doc = {"serial": f"{id(st)}-{n}", "running": False, **L.fit_doc(st)}
-                    yield (st, msg, gr.HTML(fit_data=json.dumps(doc)), st.files["view"], H.thumbnails(st),
-                           *downloads(st))
+                    yield st, msg, gr.HTML(fit_data=json.dumps(doc))
 
-        fit.click(on_fit, [state, method, budget],
-                  [state, status, canvas, view3d, gallery, dl_bvh, dl_glb, dl_sketch, dl_result],
-                  concurrency_limit=2, concurrency_id="fit", show_progress="hidden")
+        def on_fit_shown(st):
+            if st is None or not st.files:  # nothing fitted yet: the rest pose, no alternatives, no downloads
+                return (rest_view(), [], *(gr.DownloadButton(value=None, interactive=False),) * 4)
+            return (st.files["view"], H.thumbnails(st), *downloads(st))
+
+        fit.click(on_fit_view, [state], [view3d], show_progress="hidden").then(
+            on_fit, [state, method, budget], [state, status, canvas], concurrency_limit=2, concurrency_id="fit",
+            show_progress="hidden").then(
+            on_fit_shown, [state], [view3d, gallery, dl_bvh, dl_glb, dl_sketch, dl_result], show_progress="hidden")
         def on_cancel(st):
             L.cancel(st)  # the fit keeps its best pose so far and ends with it
 
@@ -329,7 +336,7 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None, fit_procs: int
             try:
                 L.refresh_downloads(st)
             except SketchfitError:
-                return (gr.skip(),) * 6
+                return (gr.skip(),) * 6  # rare (a drag before any fit): the skips' components are few
             return (f"moved: score {st.result.score:.3f}", st.files["view"], *downloads(st))
 
         canvas.posed(on_posed, [state], [status, view3d, dl_bvh, dl_glb, dl_sketch, dl_result],

@@ -481,15 +481,17 @@ def test_the_app_works_through_gradio_api_routes(db, api_url, tmp_path):
     assert status == ""  # loaded: the page would now send these strokes back
     strokes = json.dumps({"strokes": [np.asarray(p).tolist() for p in parts]})
     client.predict("any", False, strokes, api_name="/on_strokes")
-    out = client.predict("none", 1.0, api_name="/on_fit")
-    status, glb = out[0], out[2]
+    status = client.predict("none", 1.0, api_name="/on_fit")[0]
+    out = client.predict(api_name="/on_fit_shown")  # what the Fit button's chain shows after the fit
+    glb = out[0]
     assert "score" in status.lower() and Path(glb).stat().st_size > 1000, status
     result_file = out[-1]["value"] if isinstance(out[-1], dict) else out[-1]  # a DownloadButton update
     result = json.loads(Path(result_file).read_text())
     assert len(result["pose"]["joints_canvas"]) == 16
     # a bad payload (NaN) is refused (a warning to the page) and the user's strokes stay as they were
     client.predict("any", False, '{"strokes": [[[1, 2], [NaN, 3]]]}', api_name="/on_strokes")
-    again = client.predict("none", 1.0, api_name="/on_fit")
+    client.predict("none", 1.0, api_name="/on_fit")
+    again = client.predict(api_name="/on_fit_shown")
     again_file = again[-1]["value"] if isinstance(again[-1], dict) else again[-1]
     assert json.loads(Path(again_file).read_text())["pose"] == result["pose"]
 
