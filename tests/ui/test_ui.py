@@ -496,6 +496,38 @@ def test_the_app_works_through_gradio_api_routes(db, api_url, tmp_path):
     assert json.loads(Path(again_file).read_text())["pose"] == result["pose"]
 
 
+def test_fits_leave_no_components_behind(db, api_url):
+    """Issue 23's soak: every fit used to leave one ``Model3D`` and one ``Gallery`` alive (the
+    ``gr.skip()`` prop updates of the streaming fit built a new component per session each time;
+    2.6 MiB a minute under 50 pages). The Fit button's chain gives those components values only:
+    fitting again and again keeps the count of live ones where it was."""
+    import gc
+
+    import gradio as gr
+    from gradio_client import Client
+
+    def alive() -> tuple[int, int]:
+        gc.collect()
+        objs = gc.get_objects()
+        return sum(isinstance(o, gr.Model3D) for o in objs), sum(isinstance(o, gr.Gallery) for o in objs)
+
+    client = Client(api_url, verbose=False)
+    client.predict("any", False, json.dumps({"strokes": [np.asarray(p).tolist() for p in figure(db, 90)]}),
+                   api_name="/on_strokes")
+
+    def fit_chain():  # what the page runs on a click of Fit
+        client.predict(api_name="/on_fit_view")
+        status = client.predict("none", 1.0, api_name="/on_fit")[0]
+        shown = client.predict(api_name="/on_fit_shown")
+        assert "score" in status and Path(shown[0]).stat().st_size > 1000, status
+
+    fit_chain()
+    first = alive()
+    for _ in range(4):
+        fit_chain()
+    assert alive() == first
+
+
 def test_every_api_route_works_with_plain_http_and_bodies_are_bounded(db, api_url):
     """``/gradio_api/call/...`` as curl uses it (before: "Object of type partial is not JSON
     serializable": gr.HTML took the canvas script's quoted prop names for custom events), and a
