@@ -10,6 +10,8 @@ import json
 import os
 from pathlib import Path
 
+import pytest
+
 
 FUZZ = r'''
 import json, math, resource, sys, time
@@ -121,6 +123,7 @@ print(json.dumps({"worst_s": worst, "calls": calls, **outcome, "peak_rss_mb": pe
 '''
 
 
+@pytest.mark.slow
 def test_any_stroke_is_described_within_fixed_time_and_memory_or_refused(tmp_path):
     from conftest import run_measured
 

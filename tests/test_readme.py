@@ -49,6 +49,7 @@ def test_the_readme_blocks_are_found_and_the_skipped_ones_say_why():
     assert sum(reason is None for lang, _, reason in shell) >= 3  # inspect, build, synth + fit + score
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not SHARED_DATA.is_dir(), reason="the README's examples read ../shared/data beside the checkout")
 def test_every_readme_command_runs_as_written(tmp_path):
     work = tmp_path / "checkout"

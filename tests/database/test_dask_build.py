@@ -29,6 +29,7 @@ first_stage: {enabled: true, dims: 12}
 """
 
 
+@pytest.mark.slow
 def test_a_dask_build_equals_the_serial_build_array_for_array(shared_data, tmp_path):
     """Two sources (the embedded clips and the CMU ASF/AMC folder: two kinds of reader), LSH
     and a first stage; blocks of 64 poses so that the describing runs as many tasks."""
@@ -47,6 +48,7 @@ def test_a_dask_build_equals_the_serial_build_array_for_array(shared_data, tmp_p
     assert db.num_entries == db.num_poses * 8 and db.first_stage is not None and len(db.clip_names) == 17
 
 
+@pytest.mark.slow
 def test_the_task_map_does_not_change_the_build(tmp_path):
     """In process: a Dask build with small blocks (many tasks, finishing in any order) and a
     serial build with other blocks give the same arrays."""

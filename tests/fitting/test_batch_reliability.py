@@ -127,6 +127,7 @@ def test_a_file_name_that_is_not_utf8_is_fitted_and_summarised_on_every_run(db_f
         assert row["status"] == "ok" and row["file"].endswith("caf\\xe9.json")
 
 
+@pytest.mark.slow
 def test_a_bad_database_with_jobs_is_one_line_and_exit_2(sketches, tmp_path):
     """Before: one traceback per worker (the pool initializer)."""
     for bad in (tmp_path / "missing.npz", tmp_path / "junk.npz"):
@@ -213,6 +214,7 @@ def start_jobs_run(db_file: str, tmp_path: Path, n: int = 16) -> tuple[subproces
     return proc, out
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_ctrl_c_stops_a_jobs_run_within_5_s_with_a_summary_of_what_finished(db_file, tmp_path):
     """Before: all 16 were fitted over the next 13 s, then exit 130 with no summary."""
@@ -235,6 +237,7 @@ def test_ctrl_c_stops_a_jobs_run_within_5_s_with_a_summary_of_what_finished(db_f
     assert not [w for w in workers if alive(w)], "workers outlived the interrupted run"
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_workers_die_with_their_parent(db_file, tmp_path):
     """Before: after the parent was killed, the workers went on and then sat idle (~620 MB each)."""

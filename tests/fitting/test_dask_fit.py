@@ -46,6 +46,7 @@ def poses(out: Path) -> dict[str, np.ndarray]:
     return {p.name: np.asarray(json.loads(p.read_text())["pose"]["euler_xzy_rad"]) for p in out.glob("*.result.json")}
 
 
+@pytest.mark.slow
 def test_a_dask_fit_gives_the_serial_fits_results_and_resumes(db_file, sketches, tmp_path):
     assert len(sketches) == 8
     files = [str(s) for s in sketches]
@@ -68,6 +69,7 @@ def test_a_dask_fit_gives_the_serial_fits_results_and_resumes(db_file, sketches,
     assert sorted(map(key, rows(tmp_path / "dask"))) == sorted(map(key, rows(tmp_path / "serial")))
 
 
+@pytest.mark.slow
 def test_a_worker_killed_during_a_task_does_not_lose_the_sketch(db_file, sketches, tmp_path):
     """One worker process is killed while the tasks run: the scheduler runs its task again on the other."""
     import distributed
@@ -119,6 +121,7 @@ def _stable(summary: list[dict]) -> list[tuple]:
                   for r in summary)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="signals a process group")
 def test_ctrl_c_mid_way_then_resume_gives_the_uninterrupted_summary(db_file, sketches, tmp_path):
     """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) while the Dask run

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 import torch
 
 from sketchfit.core import skeleton as sk
@@ -72,6 +73,7 @@ def test_an_akimbo_sketch_is_fitted_with_each_elbow_at_its_drawn_corner(small_db
     assert min(bends) > 60.0, f"elbows bend by {bends} degrees only"
 
 
+@pytest.mark.slow
 def test_akimbo_sketches_drawn_by_hand_are_fitted_with_the_elbows_at_their_corners(small_db):
     """12 hand-drawn akimbo sketches (the synthesiser's default noise: bone lengths drawn ~8 %
     off, jitter, wobble): at least 22 of the 24 elbows within 5 % of the height of the corner

@@ -57,6 +57,7 @@ def _stable(rows: list[dict]) -> list[tuple]:
             for r in rows]
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not SHARED.is_dir(), reason="../shared/data is not here: the end-to-end fit uses its clips")
 def test_synth_fit_score_end_to_end(db_file, tmp_path, capsys):
     clips = [str(SHARED / "cmu_bvh" / n) for n in sorted(os.listdir(SHARED / "cmu_bvh")) if n.endswith(".bvh")]
@@ -98,6 +99,7 @@ def test_synth_fit_score_end_to_end(db_file, tmp_path, capsys):
     assert np.allclose(pos, np.asarray(res["pose"]["joints_camera"]), atol=1e-5)
 
 
+@pytest.mark.slow
 def test_a_killed_run_resumes_to_the_same_summary(db_file, tmp_path):
     sketches = tmp_path / "sketches"
     synthesize(default_clip_paths()[:3], sketches, count=8, seed=11)
@@ -173,6 +175,7 @@ def test_bvh_export_round_trips_through_two_readers(tmp_path):
         bvh_text(np.full((1, 16, 3), np.nan))
 
 
+@pytest.mark.slow
 def test_jobs_and_noise_options(db_file, tmp_path, capsys):
     sketches = tmp_path / "sketches"
     noise = tmp_path / "noise.yaml"

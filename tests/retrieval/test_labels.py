@@ -75,6 +75,7 @@ def test_the_mirror_twin_draws_the_same_lines_seen_from_behind():
         assert torch.allclose(back, forward_kinematics_euler(x[None])[0], atol=1e-12)
 
 
+@pytest.mark.slow
 def test_a_free_hand_fit_is_the_fixed_order_fit_or_its_first_alternative(small_db):
     """The same strokes as a fixed-order sketch and shuffled without parts (6 hand-drawn
     entries): the free-hand fit names each stroke's part, or its twin's, and in at least 5 of

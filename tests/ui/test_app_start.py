@@ -56,6 +56,7 @@ def test_a_database_that_does_not_load_is_one_line_and_exit_2(tmp_path, capsys, 
     assert e.value.code == 2 and "db.npz" in err and len(err.strip().splitlines()) == 1, err
 
 
+@pytest.mark.slow
 def test_ctrl_c_leaves_no_temporary_files(small_db, tmp_path):
     """Before: ``sketchfit-view-*``, ``sketchfit-*`` (the user's sketch and result) and the
     fitting processes' ``pymp-*`` stayed in ``$TMPDIR`` after a clean Ctrl-C."""

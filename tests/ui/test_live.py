@@ -63,6 +63,7 @@ def test_strokes_come_back_as_hints_and_pages_stay_apart(db):
     assert len(small) == 2  # the least recently used page is forgotten
 
 
+@pytest.mark.slow
 def test_the_fit_streams_its_best_pose_and_ends_with_the_fitters_result(db):
     store = L.PageStore(H.default_presets().replace(refine=RefineConfig(pso=PSO(particles=12, iterations=40),
                                                                         polish=Polish(steps=200))))
@@ -204,6 +205,7 @@ def test_fits_wait_while_a_page_call_runs():
         assert 0.25 < time.perf_counter() - t < 0.6
 
 
+@pytest.mark.slow
 def test_a_fit_in_its_own_process_streams_stops_and_matches_the_thread(db, tmp_path):
     """The app's way: a spawned fitting process (its own interpreter, the database from its
     file, a lower priority). The same sketch and settings give the same pose as in a thread."""
@@ -236,6 +238,7 @@ def test_a_fit_in_its_own_process_streams_stops_and_matches_the_thread(db, tmp_p
         procs.close()
 
 
+@pytest.mark.slow
 def test_a_fitting_process_that_dies_mid_fit_says_so_and_the_next_fit_works(db, tmp_path):
     """Before: "the fit failed: " and nothing more (an EOFError from the broken pipe)."""
     import os

@@ -7,6 +7,7 @@ refusal, as ``canvas.js`` does). In a subprocess, so that its peak memory can be
 
 from __future__ import annotations
 
+import pytest
 from conftest import run_measured
 
 FUZZ = r'''
@@ -110,6 +111,7 @@ print(json.dumps({"worst_s": worst, "answers": answers, "mismatches": mismatches
 '''
 
 
+@pytest.mark.slow
 def test_hostile_page_calls_are_answered_in_bounded_time_and_memory_and_page_and_server_agree(tmp_path):
     out = run_measured(tmp_path, FUZZ, "5", "400")
     assert out["mismatches"] == [], out  # page and server held the same strokes after every call
@@ -183,6 +185,7 @@ print(json.dumps({"worst_s": worst, "statuses": statuses, "peak_rss_mb": peak_rs
 '''
 
 
+@pytest.mark.slow
 def test_hostile_requests_at_the_api_routes_get_an_answer_never_a_500(tmp_path):
     out = run_measured(tmp_path, HTTP_FUZZ, "3", "100")
     assert not any(int(code) >= 500 for code in out["statuses"]), out

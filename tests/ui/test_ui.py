@@ -232,6 +232,7 @@ def _wait_hints(page, v: int) -> None:
     page.wait_for_function(f"{S}.hintsVersion > {v} && !{S}.inflight", timeout=20000)
 
 
+@pytest.mark.slow
 def test_draw_seven_strokes_fit_and_download_in_a_real_browser(db, browser, app_url, tmp_path):
     shots = _shots(tmp_path)
     ctx, page = _open(browser, app_url)
@@ -329,6 +330,7 @@ def _dark_share(path: Path) -> float:
     return float((a < 200).mean())
 
 
+@pytest.mark.slow
 def test_a_fit_streams_and_cancels_then_a_dragged_wrist_follows_the_pointer(db, browser, app_url, tmp_path):
     shots = _shots(tmp_path)
     ctx, page = _open(browser, app_url)
@@ -591,6 +593,7 @@ def test_the_page_id_is_128_random_bits_and_a_login_guards_the_direct_calls(db, 
         demo.close()
 
 
+@pytest.mark.slow
 def test_a_stroke_drawn_far_off_the_canvas_is_refused_and_page_and_server_keep_the_same_strokes(
         db, browser, app_url, tmp_path):
     """Before: a stroke more than a canvas outside it (the mouse in a wide window) was an HTTP
