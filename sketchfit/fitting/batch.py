@@ -36,6 +36,7 @@ from ..formats.sketchfile import load_sketch
 from ..mocap.bvh import write_bvh
 from ..render.mannequin import write_glb
 from .evaluate import RESULT_SUFFIX, load_result
+from ..refine.registry import load_plugins
 from .fitter import FitSettings, Fitter
 from .overlay import overlay_png
 
@@ -88,11 +89,12 @@ def load_fit_config(path: str | Path) -> FitConfig:
         return None if p is None else (p if Path(p).is_absolute() else os.path.normpath(base / p))
 
     doc = read_document(path)
-    if isinstance(doc.get("plugins"), list):  # plugin files before they are imported (the settings check)
-        doc["plugins"] = [rel(m) if isinstance(m, str) and m.endswith(".py") else m for m in doc["plugins"]]
     try:
+        if isinstance(doc.get("plugins"), list):  # imported first: the stages they register are checked below
+            doc["plugins"] = [rel(m) if isinstance(m, str) and m.endswith(".py") else m for m in doc["plugins"]]
+            load_plugins([m for m in doc["plugins"] if isinstance(m, str)])
         cfg = from_dict(FitConfig, doc)
-    except ConfigError as e:
+    except (ConfigError, ValueError) as e:
         raise ConfigError(f"{path}: {e}") from None
 
     return dataclasses.replace(cfg, sketches=tuple(rel(s) for s in cfg.sketches),

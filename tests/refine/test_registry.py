@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -17,6 +19,7 @@ from sketchfit.mocap.deepmimic import default_clip_paths
 from sketchfit.refine import PSO, STAGES, RefineConfig, register_stage
 from sketchfit.refine.registry import load_plugins, method_name, method_stages
 
+ROOT = Path(__file__).resolve().parents[2]
 TOY = str(Path(__file__).resolve().parents[1] / "plugins" / "toy_stage.py")
 
 
@@ -59,6 +62,12 @@ def test_a_stage_registered_outside_the_package_runs_through_the_cli_and_a_confi
     listed = result(cfg.parent / "out", sketch[0])
     assert listed["method"] == "pso+hillclimb" and listed["evaluations"] == pso["evaluations"] + 1 + 2 * 3
     assert result(cfg.parent / "out", sketch[1])["method"] == "pso+hillclimb"
+    # and from a fresh interpreter, where only the config names the plugin
+    fresh = subprocess.run([sys.executable, "-m", "sketchfit.cli", "fit", "--config", str(cfg), "--out",
+                            str(tmp_path / "fresh"), "--jobs", "1", "--quiet"], capture_output=True, text=True,
+                           timeout=300, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert fresh.returncode == 0, fresh.stderr
+    assert result(tmp_path / "fresh", sketch[0])["evaluations"] == listed["evaluations"]
 
 
 def test_unknown_methods_stage_settings_and_plugins_are_one_line_errors(db_file, sketch, tmp_path, capsys):
