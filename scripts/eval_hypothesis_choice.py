@@ -34,7 +34,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from eval_grid import sources  # noqa: E402  (the same splits and sources)
 
-from sketchfit.core import skeleton as sk  # noqa: E402
+from sketchfit.core.kinematics import bone_directions  # noqa: E402
 from sketchfit.database.poses import entry_poses  # noqa: E402
 from sketchfit.fitting.decompose import candidate_errors, err3d_deg  # noqa: E402
 from sketchfit.fitting.evaluate import load_truth  # noqa: E402
@@ -46,13 +46,8 @@ from sketchfit.refine import Fitness, Seeds, free_mask, pose_prior, refine  # no
 from sketchfit.refine.polish import wrap_angle  # noqa: E402
 from sketchfit.retrieval.session import seed_candidates  # noqa: E402
 
-BONES = [(c, p) for c, p in enumerate(sk.PARENTS) if p >= 0]
-
-
 def bone_dirs(joints) -> np.ndarray:
-    j = np.asarray(joints)
-    v = np.stack([j[c] - j[p] for c, p in BONES])
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+    return bone_directions(torch.as_tensor(np.asarray(joints, np.float64))).numpy()
 
 
 def angle_deg(a: np.ndarray, b: np.ndarray) -> float:

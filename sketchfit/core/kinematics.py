@@ -199,3 +199,11 @@ def forward_kinematics_euler(
     rot = euler_to_matrix(euler_xzy, order)
     t = _canonical_translations(euler_xzy, offsets, bone_scale, root_translation)
     return forward_kinematics_matrices(rot, t, sk.PARENTS)[0]
+
+
+def bone_directions(joints: torch.Tensor) -> torch.Tensor:
+    """Unit bone directions ``(..., 15, 3)`` of joints ``(..., 16, 3)``."""
+    par = [p for p, _ in sk.bones()]
+    chi = [c for _, c in sk.bones()]
+    d = joints[..., chi, :] - joints[..., par, :]
+    return d / d.norm(dim=-1, keepdim=True).clamp_min(1e-9)

@@ -31,6 +31,7 @@ import numpy as np
 import torch
 
 from ..core import skeleton as sk
+from ..core.kinematics import bone_directions
 from ..database.table import PoseDatabase
 from ..formats.records import Candidate, FitResult, Truth
 from ..mocap.retarget import bone_direction_errors_deg
@@ -57,14 +58,6 @@ def entry_camera_joints(db: PoseDatabase, entries=None) -> torch.Tensor:
     joints = db.joints[db.entry_pose[e].long()]
     joints = joints - joints[:, :1]
     return torch.einsum("eij,ekj->eki", rot[inverse], joints)
-
-
-def bone_directions(joints: torch.Tensor) -> torch.Tensor:
-    """Unit bone directions ``(..., 15, 3)`` of joints ``(..., 16, 3)``."""
-    par = [p for p, _ in sk.bones()]
-    chi = [c for _, c in sk.bones()]
-    d = joints[..., chi, :] - joints[..., par, :]
-    return d / d.norm(dim=-1, keepdim=True).clamp_min(1e-9)
 
 
 def err3d_deg(joints_camera: np.ndarray, truth: Truth) -> float:

@@ -23,6 +23,7 @@ from typing import NamedTuple
 import torch
 
 from ..core import skeleton as sk
+from ..core.kinematics import bone_directions
 from ..core.pose import clamp_pose, matrix_to_euler, pose_limits
 from ..core.rotations import euler_to_matrix
 from .objective import SketchObjective
@@ -152,40 +153,33 @@ def depth_alternatives(objective: SketchObjective, pose: torch.Tensor, k: int = 
                            hypotheses_first)
 
 
-def bone_directions(objective: SketchObjective, poses: torch.Tensor) -> torch.Tensor:
-    """Unit bone directions ``(B, 15, 3)`` of poses ``(B, 16, 3)`` in the camera frame."""
-    j = objective.joints(poses)
-    child = [c for c, p in enumerate(sk.PARENTS) if p >= 0]
-    v = j[:, child] - j[:, [sk.PARENTS[c] for c in child]]
-    return v / v.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-
-
 def _most_different(objective: SketchObjective, fitted: Alternative, found: list[Alternative], k: int,
                     hypotheses_first: bool) -> list[Alternative]:
     """The fitted pose, then up to ``k - 1`` of ``found``, each the one farthest from those
     already chosen (its smallest mean bone-direction angle to them the largest: farthest-point
     sampling), one per set of limbs differing; the other hypotheses before the flips when
     ``hypotheses_first``. Ties go to the better score."""
+    found = sorted(found, key=lambda a: (hypotheses_first and a.kind != "hypothesis", -a.score))
     out = [fitted]
-    pools = ([[a for a in found if a.kind == "hypothesis"], [a for a in found if a.kind != "hypothesis"]]
-             if hypotheses_first else [list(found)])
-    seen = set()
+    if not found:
+        return out
     with torch.no_grad():
-        chosen = bone_directions(objective, fitted.pose[None])
-        for pool in pools:
-            pool = sorted(pool, key=lambda a: -a.score)
-            while pool and len(out) < k:
-                pool = [a for a in pool if frozenset(a.flipped) not in seen]
-                if not pool:
-                    break
-                d = bone_directions(objective, torch.stack([a.pose for a in pool]))  # (P, 15, 3)
-                cos = torch.einsum("pbc,qbc->pqb", d, chosen).clamp(-1, 1)
-                gap = torch.rad2deg(torch.acos(cos)).mean(-1).amin(-1)  # (P,) to the nearest chosen
-                i = int(torch.argmax(gap))  # the first of equals: the better scored
-                a = pool.pop(i)
-                seen.add(frozenset(a.flipped))
-                out.append(a)
-                chosen = torch.cat([chosen, d[i:i + 1]])
+        dirs = bone_directions(objective.joints(torch.stack([fitted.pose] + [a.pose for a in found])))
+        # (F,) each one's mean angle to the nearest chosen so far (the fit first)
+        gap = torch.rad2deg(torch.acos((dirs[1:] * dirs[0]).sum(-1).clamp(-1, 1))).mean(-1)
+    left, seen = list(range(len(found))), set()
+    while left and len(out) < k:
+        left = [i for i in left if frozenset(found[i].flipped) not in seen]
+        if not left:
+            break
+        pool = [i for i in left if not hypotheses_first or found[i].kind == found[left[0]].kind]
+        i = max(pool, key=lambda j: (float(gap[j]), -pool.index(j)))  # the first of equals: the better scored
+        left.remove(i)
+        seen.add(frozenset(found[i].flipped))
+        out.append(found[i])
+        with torch.no_grad():
+            to_i = torch.rad2deg(torch.acos((dirs[1:] * dirs[1 + i]).sum(-1).clamp(-1, 1))).mean(-1)
+        gap = torch.minimum(gap, to_i)
     return out
 
 

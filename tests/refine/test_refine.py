@@ -549,10 +549,10 @@ def test_a_pose_scores_the_same_alone_and_in_a_batch(db, case):
 
 def farthest_point_gaps(obj, alts):
     """Each alternative's mean bone-direction angle (deg) to the nearest of those before it."""
-    from sketchfit.refine.depth import bone_directions
+    from sketchfit.core.kinematics import bone_directions
 
     with torch.no_grad():
-        d = bone_directions(obj, torch.stack([a.pose for a in alts]))
+        d = bone_directions(obj.joints(torch.stack([a.pose for a in alts])))
     ang = torch.rad2deg(torch.acos(torch.einsum("pbc,qbc->pqb", d, d).clamp(-1, 1))).mean(-1)
     return [float(ang[i, :i].min()) for i in range(1, len(alts))]
 
