@@ -132,6 +132,14 @@ class Hold(NamedTuple):
     mask: torch.Tensor
     placement: torch.Tensor | None = None
 
+    def applied(self, seeds: torch.Tensor, stages: tuple[Stage, ...]) -> tuple[torch.Tensor, tuple[Stage, ...]]:
+        """The seeds with the held angles set, and the stages, none fitting the placement when
+        it is held (the figure stays where it is)."""
+        seeds = torch.where(self.mask.to(torch.bool), self.pose.to(seeds), seeds)
+        if self.placement is not None:
+            stages = tuple(dataclasses.replace(st, placement=False) if fits_placement(st) else st for st in stages)
+        return seeds, stages
+
 
 @dataclass(frozen=True, eq=False)
 class RefineResult:
@@ -206,10 +214,7 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
     if seeds.dim() == 3 and seeds.shape[0] == 0:
         raise SketchfitError("no retrieved candidates to start from")
     if hold is not None:
-        held, held_mask = hold.pose.to(seeds), hold.mask.to(torch.bool)
-        seeds = torch.where(held_mask, held, seeds)
-        if hold.placement is not None:  # the figure stays where it is: no stage fits the placement
-            stages = tuple(dataclasses.replace(st, placement=False) if fits_placement(st) else st for st in stages)
+        seeds, stages = hold.applied(seeds, stages)
     start = Seeds.of(seeds)
     fitness = Fitness(objective, cfg.evidence_weight, cfg.direction_share, prior, cfg.prior_weight)
     with torch.no_grad():
@@ -223,7 +228,7 @@ def refine(objective: SketchObjective, seeds: torch.Tensor, method: str | Sequen
         fitness = Watched(fitness, watch)
     free = free_mask(objective, seeds[0], cfg.freeze_threshold)
     if hold is not None:
-        free = free & ~held_mask
+        free = free & ~hold.mask.to(torch.bool)
     generator = torch.Generator(device=seeds.device).manual_seed(int(cfg.seed))
     pose, history, evals, nan = seeds[0], [best], 1, 0
     placement = None if hold is None or hold.placement is None else hold.placement.to(seeds)
