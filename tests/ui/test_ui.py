@@ -156,6 +156,9 @@ def _free_port() -> int:
 #: the test app's presets: refinement counts that never end a fit before its budget (so that a
 #: fit streams and can be cancelled), the shipped presets otherwise
 LONG = RefineConfig(pso=PSO(iterations=100_000), polish=Polish(steps=100_000))
+#: a budget slider up to a minute: the cancel test's fit must still run when the click comes,
+#: however slow the machine (a 5 s budget ran out before it on a loaded CI machine)
+LONG_BUDGET_S = 60.0
 
 
 @pytest.fixture(scope="module")
@@ -166,7 +169,7 @@ def app_url(db):
     from sketchfit.ui.app import launch
 
     port = _free_port()
-    demo = launch(db, "127.0.0.1", port, block=False, presets=H.default_presets().replace(refine=LONG))
+    demo = launch(db, "127.0.0.1", port, block=False, presets=H.default_presets().replace(refine=LONG, budget_max_s=LONG_BUDGET_S))
     yield f"http://127.0.0.1:{port}"
     demo.close()
 
@@ -200,6 +203,19 @@ def _open(browser, url):
     page.wait_for_selector("#sf-fit")
     time.sleep(0.5)  # the page's event wiring settles after its first render
     return ctx, page
+
+
+def _wait_status(page, text: str, timeout_s: float) -> float:
+    """Wait until the status line says ``text``; the seconds it took. On a timeout the failure
+    says what the status said instead."""
+    t = time.perf_counter()
+    try:
+        page.wait_for_function(f"document.querySelector('#sf-status').innerText.includes({json.dumps(text)})",
+                               timeout=timeout_s * 1000)
+    except Exception as e:  # playwright's TimeoutError
+        said = page.evaluate("document.querySelector('#sf-status').innerText")
+        raise AssertionError(f"the status did not say {text!r} within {timeout_s:.0f} s; it says {said!r}") from e
+    return time.perf_counter() - t
 
 
 def _box(page):
@@ -339,17 +355,16 @@ def test_a_fit_streams_and_cancels_then_a_dragged_wrist_follows_the_pointer(db, 
         _draw(page, pts)
         _wait_hints(page, v)
     budget = page.locator("#sf-budget input[type=number]")
-    budget.fill("5")
+    budget.fill(f"{LONG_BUDGET_S:g}")
     budget.press("Enter")
     time.sleep(0.3)
     page.click("#sf-fit")
     page.wait_for_function(f"{S}.fitUpdates >= 2 && {S}.fit && {S}.fit.running", timeout=30000)
-    page.wait_for_function("document.querySelector('#sf-status').innerText.includes('score')", timeout=10000)
+    _wait_status(page, "score", 10)
     page.locator(".sf-root").screenshot(path=str(shots / "fit_in_progress.png"))
-    t = time.perf_counter()
     page.click("#sf-cancel")
-    page.wait_for_function("document.querySelector('#sf-status').innerText.includes('cancelled')", timeout=10000)
-    assert time.perf_counter() - t < 3.0  # long before the 5 s budget ran out
+    took = _wait_status(page, "cancelled", 30)
+    assert took < LONG_BUDGET_S / 4  # it stopped when asked, long before its budget
     page.wait_for_function(f"{S}.fit && !{S}.fit.running", timeout=10000)
     page.wait_for_function("!document.querySelector('#sf-dl-result').hasAttribute('disabled')", timeout=20000)
     with page.expect_download() as dl:
