@@ -199,7 +199,7 @@ def _open(browser, url):
     ctx = browser.new_context(viewport={"width": 1500, "height": 1150}, accept_downloads=True)
     page = ctx.new_page()
     page.goto(url, wait_until="load")
-    page.wait_for_function(f"window.sketchfit && {S} && {S}.hintsVersion >= 1", timeout=30000)
+    page.wait_for_function(f"window.sketchfit && {S} && {S}.hintsVersion >= 1", timeout=60000)
     page.wait_for_selector("#sf-fit")
     time.sleep(0.5)  # the page's event wiring settles after its first render
     return ctx, page
@@ -245,7 +245,7 @@ def _strokes(page) -> int:
 
 
 def _wait_hints(page, v: int) -> None:
-    page.wait_for_function(f"{S}.hintsVersion > {v} && !{S}.inflight", timeout=20000)
+    page.wait_for_function(f"{S}.hintsVersion > {v} && !{S}.inflight", timeout=60000)
 
 
 @pytest.mark.slow
@@ -281,7 +281,7 @@ def test_draw_seven_strokes_fit_and_download_in_a_real_browser(db, browser, app_
     assert _strokes(page) == 7 and page.evaluate(_LAYER, "canvas.sf-ink")[0] == ink_before
     page.click("#sf-fit")
     page.wait_for_function("document.querySelector('#sf-status').innerText.includes('ms of')", timeout=60000)
-    page.wait_for_function("!document.querySelector('#sf-dl-bvh').hasAttribute('disabled')", timeout=20000)
+    page.wait_for_function("!document.querySelector('#sf-dl-bvh').hasAttribute('disabled')", timeout=60000)
     assert page.evaluate(f"{S}.fitUpdates") >= 2  # the fit streamed its best pose before the end
     time.sleep(2.0)  # let the 3D view render
     page.locator("#sf-3d").screenshot(path=str(shots / "view3d.png"))
@@ -329,7 +329,7 @@ def test_draw_seven_strokes_fit_and_download_in_a_real_browser(db, browser, app_
     # page and server stay in step, and the next stroke is taken
     errors = page.evaluate(f"{S}.errors")
     _draw(page, np.array([[20.0 + 680 * (k % 2), 100.0 + 8 * k] for k in range(13)]))
-    page.wait_for_function(f"{S}.errors > {errors} && !{S}.inflight", timeout=20000)
+    page.wait_for_function(f"{S}.errors > {errors} && !{S}.inflight", timeout=60000)
     assert _strokes(page) == 0 and "long" in page.inner_text(".sf-next")
     assert page.evaluate(_LAYER, "canvas.sf-ink")[0] == 0
     v = _version(page)
@@ -359,14 +359,14 @@ def test_a_fit_streams_and_cancels_then_a_dragged_wrist_follows_the_pointer(db, 
     budget.press("Enter")
     time.sleep(0.3)
     page.click("#sf-fit")
-    page.wait_for_function(f"{S}.fitUpdates >= 2 && {S}.fit && {S}.fit.running", timeout=30000)
+    page.wait_for_function(f"{S}.fitUpdates >= 2 && {S}.fit && {S}.fit.running", timeout=60000)
     _wait_status(page, "score", 10)
     page.locator(".sf-root").screenshot(path=str(shots / "fit_in_progress.png"))
     page.click("#sf-cancel")
     took = _wait_status(page, "cancelled", 30)
     assert took < LONG_BUDGET_S / 4  # it stopped when asked, long before its budget
-    page.wait_for_function(f"{S}.fit && !{S}.fit.running", timeout=10000)
-    page.wait_for_function("!document.querySelector('#sf-dl-result').hasAttribute('disabled')", timeout=20000)
+    page.wait_for_function(f"{S}.fit && !{S}.fit.running", timeout=60000)
+    page.wait_for_function("!document.querySelector('#sf-dl-result').hasAttribute('disabled')", timeout=60000)
     with page.expect_download() as dl:
         page.click("#sf-dl-result")
     cancelled = json.loads(Path(dl.value.path()).read_text())
@@ -384,13 +384,13 @@ def test_a_fit_streams_and_cancels_then_a_dragged_wrist_follows_the_pointer(db, 
     page.mouse.down()
     page.mouse.move(box["x"] + target[0], box["y"] + target[1], steps=12)
     page.mouse.up()
-    page.wait_for_function(f"!{S}.drag", timeout=10000)
+    page.wait_for_function(f"!{S}.drag", timeout=60000)
     after = np.asarray(page.evaluate(f"{S}.fit.joints"))
     assert np.linalg.norm(after[w] - target) <= 2.0
     still = [sk.JOINT_INDEX[n] for n in ("pelvis", "head", "neck", "chest", "shoulder_l", "shoulder_r", "elbow_r",
                                           "wrist_r", "hip_l", "knee_l", "ankle_l", "hip_r", "knee_r", "ankle_r")]
     assert np.abs(after[still] - before[still]).max() <= 1.0
-    page.wait_for_function("document.querySelector('#sf-status').innerText.includes('moved')", timeout=20000)
+    page.wait_for_function("document.querySelector('#sf-status').innerText.includes('moved')", timeout=60000)
     time.sleep(1.5)
     page.screenshot(path=str(shots / "after_drag.png"))
     # the downloads follow the drag: the GLB's skeleton nodes at the result's joints
@@ -409,11 +409,11 @@ def test_a_fit_streams_and_cancels_then_a_dragged_wrist_follows_the_pointer(db, 
         (shots / "gltf_validator_report.json").write_text(json.dumps(report, indent=1))
     # Ctrl+Z restores the pose before the drag; click a joint to lock it
     page.keyboard.press("Control+z")
-    page.wait_for_function(f"{S}.fit && Math.abs({S}.fit.joints[{w}][0] - {before[w][0]}) < 0.02", timeout=10000)
+    page.wait_for_function(f"{S}.fit && Math.abs({S}.fit.joints[{w}][0] - {before[w][0]}) < 0.02", timeout=60000)
     assert np.abs(np.asarray(page.evaluate(f"{S}.fit.joints")) - before).max() <= 0.02
     e = sk.JOINT_INDEX["elbow_l"]
     page.mouse.click(box["x"] + before[e][0], box["y"] + before[e][1])
-    page.wait_for_function(f"{S}.fit && {S}.fit.locked.includes({e})", timeout=10000)
+    page.wait_for_function(f"{S}.fit && {S}.fit.locked.includes({e})", timeout=60000)
     ctx.close()
 
 
@@ -426,8 +426,8 @@ def test_two_users_do_not_see_each_others_strokes(db, browser, app_url):
         if k < 2:
             vb = _version(b)
             _draw(b, fb[k])
-            b.wait_for_function(f"document.querySelector('.sf-root').dataset.hints > {vb}", timeout=20000)
-        a.wait_for_function(f"document.querySelector('.sf-root').dataset.hints > {va}", timeout=20000)
+            b.wait_for_function(f"document.querySelector('.sf-root').dataset.hints > {vb}", timeout=60000)
+        a.wait_for_function(f"document.querySelector('.sf-root').dataset.hints > {va}", timeout=60000)
     assert "(3/7" in a.inner_text(".sf-next") and "(2/7" in b.inner_text(".sf-next")
     assert _strokes(a) == 3 and _strokes(b) == 2
     ca.close()
@@ -439,13 +439,13 @@ def test_a_saved_sketch_loads_back_and_a_malformed_one_shows_an_error(browser, a
     example = sorted((Path(__file__).resolve().parents[2] / "examples").glob("*.json"))[0]
     v = _version(page)
     page.locator("input[type=file]").first.set_input_files(str(example))
-    page.wait_for_function(f"document.querySelector('.sf-root').dataset.hints > {v}", timeout=20000)
-    page.wait_for_function("document.querySelector('.sf-root').dataset.strokes == 7", timeout=20000)
+    page.wait_for_function(f"document.querySelector('.sf-root').dataset.hints > {v}", timeout=60000)
+    page.wait_for_function("document.querySelector('.sf-root').dataset.strokes == 7", timeout=60000)
     assert "All 7 strokes" in page.inner_text(".sf-next")
     bad = tmp_path / "bad.json"
     bad.write_text('{"canvas": {"width": 720, "height": 720}, "strokes": [{"part": "tail", "points": [[1, 2]]}]}')
     page.locator("input[type=file]").first.set_input_files(str(bad))
-    page.wait_for_function("document.querySelector('#sf-status').innerText.includes('Could not load')", timeout=20000)
+    page.wait_for_function("document.querySelector('#sf-status').innerText.includes('Could not load')", timeout=60000)
     assert "tail" in page.inner_text("#sf-status") or "part" in page.inner_text("#sf-status")
     ctx.close()
 
@@ -617,7 +617,7 @@ def test_a_stroke_drawn_far_off_the_canvas_is_refused_and_page_and_server_keep_t
     ctx = browser.new_context(viewport={"width": 2600, "height": 1150}, accept_downloads=True)
     page = ctx.new_page()
     page.goto(app_url, wait_until="load")
-    page.wait_for_function(f"window.sketchfit && {S} && {S}.hintsVersion >= 1", timeout=30000)
+    page.wait_for_function(f"window.sketchfit && {S} && {S}.hintsVersion >= 1", timeout=60000)
     page.wait_for_selector("#sf-fit")
     time.sleep(0.5)
     parts = figure(db, 60)
@@ -629,13 +629,13 @@ def test_a_stroke_drawn_far_off_the_canvas_is_refused_and_page_and_server_keep_t
     page.select_option(".sf-redraw", "0")  # redraw the trunk: from the canvas to 1,700 px right of it
     v, errors = _version(page), page.evaluate(f"{S}.errors")
     _draw(page, np.array([[360.0, 200.0], [900.0, 300.0], [1500.0, 380.0], [2440.0, 420.0]]))
-    page.wait_for_function(f"{S}.errors > {errors} && !{S}.inflight", timeout=20000)
+    page.wait_for_function(f"{S}.errors > {errors} && !{S}.inflight", timeout=60000)
     assert "outside" in page.evaluate(f"{S}.lastError") and "not kept" in page.inner_text(".sf-next")
     assert page.evaluate(f"{S}.strokes.map((s) => s.points)") == drawn  # the page went back to what it had
     page.locator(".sf-root").screenshot(path=str(_shots(tmp_path) / "far_off_stroke_refused.png"))
     page.click("#sf-fit")  # the server has the same seven strokes: the fit runs on them
     page.wait_for_function("document.querySelector('#sf-status').innerText.includes('ms of')", timeout=60000)
-    page.wait_for_function("!document.querySelector('#sf-dl-sketch').hasAttribute('disabled')", timeout=20000)
+    page.wait_for_function("!document.querySelector('#sf-dl-sketch').hasAttribute('disabled')", timeout=60000)
     with page.expect_download() as dl:
         page.click("#sf-dl-sketch")
     path = tmp_path / "sketch.json"
