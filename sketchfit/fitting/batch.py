@@ -26,19 +26,16 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-import torch
 
 from ..errors import ConfigError, FormatError, SketchfitError
-from ..formats.atomic import write_atomic, write_json
+from ..formats.atomic import write_atomic
 from ..formats.records import FitResult
-from ..formats.sketch import Sketch
 from ..formats.sketchfile import load_sketch
-from ..mocap.bvh import write_bvh
-from ..render.mannequin import write_glb
-from .evaluate import RESULT_SUFFIX, load_result
 from ..refine.registry import load_plugins
-from .fitter import FitSettings, Fitter
-from .overlay import overlay_png
+from .evaluate import RESULT_SUFFIX, load_result
+from .fitter import FitSettings
+from .worker import (WorkerStartError, failure_reason, fit_one, load_db, process_database, start_worker,
+                     write_outputs)
 
 
 @dataclass(frozen=True)
@@ -121,96 +118,29 @@ def expand_sketches(patterns) -> list[Path]:
 # ----------------------------------------------------------------------------- one sketch
 
 
-def write_outputs(sketch: Sketch, result: FitResult, out: Path, stem: str) -> None:
-    """``<stem>.png``, ``.bvh``, ``.glb``, then ``<stem>.result.json`` last (its presence marks the sketch done)."""
-    write_atomic(out / f"{stem}.png", overlay_png(sketch, result))
-    write_bvh(out / f"{stem}.bvh", result.pose.joint_rotations)
-    write_glb(out / f"{stem}.glb", result.pose.joint_rotations)
-    write_json(out / f"{stem}.result.json", result.to_json())
-
-
-# ----------------------------------------------------------------------------- many sketches
-
-_WORKER_DB = None
-_WORKER_ERROR: str | None = None
-
-
-def load_db(path: str | None):
-    """The database of a file, or the default one (None)."""
-    from ..database.store import default_database, load_database
-
-    return load_database(path) if path else default_database()
-
-
-def die_with_parent(signal_on_death: bool = True) -> None:
-    """End this worker when the process that started it goes (even by SIGKILL): the kernel's
-    parent-death signal where there is one (Linux; it comes when the *thread* that started the
-    worker ends: ``signal_on_death=False`` for workers started from short-lived threads), and a
-    thread watching the parent's pid."""
-    import signal
-    import sys
-    import threading
-    import time
-
-    parent = os.getppid()
-    if signal_on_death and sys.platform.startswith("linux"):
-        try:
-            import ctypes
-
-            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-        except (OSError, AttributeError):
-            pass
-
-    def watch() -> None:
-        while True:
-            time.sleep(0.5)
-            if os.getppid() != parent:
-                os._exit(1)
-
-    threading.Thread(target=watch, daemon=True, name="sketchfit-parent-watch").start()
-
-
-def _worker_init(db_path: str | None) -> None:
-    """A worker's start: Ctrl-C is the parent's to handle (it stops the workers), die with the
-    parent, one torch thread, the database loaded once. A failure is kept and reported with
-    the first task (one line in the parent, not a traceback per worker)."""
-    import signal
-
-    global _WORKER_DB, _WORKER_ERROR
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    die_with_parent()
-    torch.set_num_threads(1)
-    try:
-        _WORKER_DB = load_db(db_path)
-    except (SketchfitError, OSError, ValueError) as e:
-        _WORKER_ERROR = str(e)
-    except Exception as e:  # noqa: BLE001 - reported in the parent as one line
-        _WORKER_ERROR = f"{type(e).__name__}: {e}"
-
-
-class WorkerStartError(SketchfitError):
-    """The worker processes could not start (their database did not load)."""
-
-
 def _fit_file(path: str, cfg: FitConfig, out: str, db=None) -> tuple[str, str | None]:
-    """Fit one file; returns (path, error message or None)."""
-    if db is None and _WORKER_ERROR is not None:
-        raise WorkerStartError(_WORKER_ERROR)
-    db = db if db is not None else _WORKER_DB
+    """Fit one file (against ``db``, or this worker process's database) and write its outputs;
+    returns (path, why it failed or None)."""
     p = Path(path)
     try:
         sketch = load_sketch(p)
-        result = Fitter(db, cfg.settings).fit(sketch, str(p))
-        write_outputs(sketch, result, Path(out), p.stem)
-        return path, None
+        outcome = fit_one(db if db is not None else process_database(cfg.database), sketch, cfg.settings, str(p))
+        if outcome.error is None:
+            write_outputs(sketch, outcome.result, Path(out), p.stem)
+        return path, outcome.error
+    except WorkerStartError:
+        raise  # the run's failure, not this sketch's: the parent stops the pool
     except Exception as e:  # noqa: BLE001 - one bad sketch must not stop a batch
         return path, failure_reason(e)
 
 
-def failure_reason(e: Exception) -> str:
-    """A sketch's failure as the summary says it: our errors (and bad values, files) by their
-    message, anything else with its type."""
-    return str(e) if isinstance(e, (SketchfitError, ValueError, OSError)) else f"{type(e).__name__}: {e}"
+def _worker_init(db_path: str | None) -> None:
+    """A pool worker's start (:func:`~sketchfit.fitting.worker.start_worker`); a database that
+    does not load fails the first task (one line in the parent, not a traceback per worker)."""
+    start_worker(db_path, keep_error=True)
+
+
+# ----------------------------------------------------------------------------- many sketches
 
 
 def _done(out: Path, stem: str) -> tuple[FitResult | None, str | None]:
@@ -361,7 +291,7 @@ def _run_fit(cfg: FitConfig, files: list[Path], out: Path, progress, on_error, o
 
                 fit_on_dask(todo, cfg, out, record)
             elif cfg.jobs == 1 or len(todo) == 1:
-                db = load_db(cfg.database)
+                db = load_db(cfg.database)  # here, not this process's worker database: nothing kept
                 for f in todo:
                     record(*_fit_file(str(f), cfg, str(out), db))
             else:

@@ -4,7 +4,7 @@ One task per sketch. Every worker loads the database once, from a path every wor
 read (a worker plugin: :class:`DatabasePlugin`); the client reads the sketch files and
 sends the sketches, so the workers need only the database. Results stream back as tasks
 finish, and the client writes each one's outputs atomically, as a local run does
-(:func:`~sketchfit.fitting.batch.write_outputs`). So resume, per-sketch failures, the summary
+(:func:`~sketchfit.fitting.worker.write_outputs`). So resume, per-sketch failures, the summary
 and the exit codes are those of :func:`~sketchfit.fitting.batch.run_fit`. A worker that dies
 during a task has the task run again elsewhere (Dask's own rescheduling, plus one retry).
 On Ctrl-C the client cancels what is left; nothing is half-written, because only the client
@@ -22,10 +22,8 @@ from pathlib import Path
 
 from ..cluster import dask_client, distributed_module
 from ..errors import SketchfitError
-
-#: the database a worker process loaded (set by :class:`DatabasePlugin` in that process)
-_WORKER_DB = None
-_WORKER_DB_PATH: str | None = None
+from ..formats.sketchfile import load_sketch
+from .worker import failure_reason, fit_one, process_database, write_outputs
 
 
 def database_path(path: str | None) -> str:
@@ -48,7 +46,7 @@ except ImportError:  # pragma: no cover - without the extra, --scheduler says ho
 
 class DatabasePlugin(_PluginBase):
     """A Dask worker plugin: load the database from ``path`` once per worker process, with one
-    torch thread (the worker's tasks run one at a time)."""
+    torch thread (the worker's tasks run one at a time): :func:`~sketchfit.fitting.worker.process_database`."""
 
     name = "sketchfit-database"
 
@@ -56,40 +54,26 @@ class DatabasePlugin(_PluginBase):
         self.path = path
 
     def setup(self, worker=None) -> None:
-        global _WORKER_DB, _WORKER_DB_PATH
         import torch
 
-        from .batch import load_db
-
         torch.set_num_threads(1)
-        if _WORKER_DB is None or _WORKER_DB_PATH != self.path:
-            _WORKER_DB, _WORKER_DB_PATH = load_db(self.path), self.path
-
-    def teardown(self, worker=None) -> None:
-        global _WORKER_DB, _WORKER_DB_PATH
-        _WORKER_DB, _WORKER_DB_PATH = None, None
+        process_database(self.path)
 
 
 def fit_task(name: str, sketch, settings, db_path: str):
     """One sketch on a worker: ``("ok", result)`` or ``("error", reason)`` (a bad sketch is
     the sketch's failure, not the run's)."""
-    from .batch import failure_reason
-    from .fitter import Fitter
-
     try:
-        if _WORKER_DB is None or _WORKER_DB_PATH != db_path:  # a worker that joined without the plugin
-            DatabasePlugin(db_path).setup()
-        return "ok", Fitter(_WORKER_DB, settings).fit(sketch, name)
-    except Exception as e:  # noqa: BLE001 - one bad sketch must not stop a batch
+        db = process_database(db_path)  # loaded by the plugin; a worker that joined without it loads it now
+    except Exception as e:  # noqa: BLE001 - the sketch's failure, said as every worker says it
         return "error", failure_reason(e)
+    outcome = fit_one(db, sketch, settings, name)
+    return ("ok", outcome.result) if outcome.error is None else ("error", outcome.error)
 
 
 def fit_on_dask(todo: list[Path], cfg, out: Path, record) -> None:
     """Fit ``todo`` on ``cfg.scheduler``'s workers; the client writes each result as it comes
     and records it (see the module docstring)."""
-    from ..formats.sketchfile import load_sketch
-    from .batch import failure_reason, write_outputs
-
     distributed = distributed_module()
     db_path = database_path(cfg.database)
     futures = {}

@@ -18,13 +18,10 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
-import os
 import signal
 import sys
 import threading
 from collections.abc import Callable
-
-import torch
 
 from ..errors import SketchfitError
 from ..formats.records import FitResult
@@ -35,30 +32,23 @@ NICENESS = 10
 
 
 def _serve(control, results, db_path: str, niceness: int) -> None:
-    """The fitting process: load the database, then fit what comes, one sketch at a time."""
-    from ..fitting.batch import die_with_parent, load_db
-    from ..fitting.fitter import Fitter
+    """The fitting process: a :func:`~sketchfit.fitting.worker.start_worker` (at ``niceness``),
+    then fit what comes, one sketch at a time."""
+    from ..fitting.worker import failure_reason, fit_one, start_worker
     from ..formats.jsonio import parse_json
     from ..formats.sketchfile import parse_sketch
     from ..refine import FitWatch, warm_up
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the server's
     # the server ends its fitting processes with SIGTERM: exit as Python does, so that
     # multiprocessing removes this process's temporary folder (pymp-*)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
-    # the parent's pid watched, not the kernel's parent-death signal: that one comes when the
-    # *thread* that started this process ends (a fit's thread), not the server
-    die_with_parent(signal_on_death=False)
     try:
-        os.nice(niceness)
-    except (AttributeError, OSError):
-        pass
-    torch.set_num_threads(1)
-    try:
-        db = load_db(db_path)
+        # the parent's pid watched, not the kernel's parent-death signal: that one comes when
+        # the *thread* that started this process ends (a fit's thread), not the server
+        db = start_worker(db_path, niceness, parent_death_signal=False)
         warm_up()
     except Exception as e:  # noqa: BLE001 - told to the server as one line
-        results.send(("ready", f"{type(e).__name__}: {e}"))
+        results.send(("ready", failure_reason(e)))
         return
     results.send(("ready", None))
     while True:
@@ -70,15 +60,16 @@ def _serve(control, results, db_path: str, niceness: int) -> None:
             continue
         _, text, settings, hold, every_s = msg
         out: dict = {}
-
         watch = FitWatch(on_best=lambda p: results.send(("progress", p)), every_s=every_s)
 
         def run() -> None:
             try:
                 sketch = parse_sketch(parse_json(text, "sketch"), "sketch")
-                out["result"] = Fitter(db, settings).fit(sketch, "sketchfit-ui", watch=watch, hold=hold)
             except Exception as e:  # noqa: BLE001 - told to the server
-                out["error"] = str(e) if isinstance(e, SketchfitError) else f"the fit failed: {type(e).__name__}: {e}"
+                out["outcome"] = ("error", failure_reason(e))
+                return
+            o = fit_one(db, sketch, settings, "sketchfit-ui", watch=watch, hold=hold)
+            out["outcome"] = ("done", o.result) if o.error is None else ("error", o.error)
 
         worker = threading.Thread(target=run, daemon=True)
         worker.start()
@@ -89,7 +80,7 @@ def _serve(control, results, db_path: str, niceness: int) -> None:
                         watch.stop()
                 except (EOFError, OSError):
                     return
-        results.send(("done", out["result"]) if "result" in out else ("error", out.get("error", "the fit failed")))
+        results.send(out.get("outcome", ("error", "the fit failed")))
 
 
 _START_LOCK = threading.Lock()

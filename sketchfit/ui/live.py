@@ -40,6 +40,7 @@ from ..core import skeleton as sk
 from ..database.table import PoseDatabase
 from ..errors import SketchfitError
 from ..fitting.fitter import Fitter, objective_for, pose_record
+from ..fitting.worker import failure_reason
 from ..formats.records import FitResult
 from ..formats.sketchfile import dumps_sketch
 from ..refine.drag import drag_joint, held_rows, moves_figure
@@ -307,8 +308,7 @@ def fit_stream(db: PoseDatabase, st: H.UIState, method: str | None = None, budge
             else:
                 out["result"] = Fitter(db, settings).fit(sketch, "sketchfit-ui", watch=watch, hold=hold)
         except Exception as e:  # reported to the page, not raised in a thread nobody joins
-            out["error"] = e if isinstance(e, SketchfitError) else SketchfitError(
-                f"the fit failed: {type(e).__name__}{': ' + str(e) if str(e) else ''}")
+            out["error"] = failure_reason(e)  # worded as every fitting worker words it
         finally:
             news.put(None)
 
