@@ -38,13 +38,12 @@ from sketchfit.core.kinematics import bone_directions  # noqa: E402
 from sketchfit.database.poses import entry_poses  # noqa: E402
 from sketchfit.fitting.decompose import candidate_errors, err3d_deg  # noqa: E402
 from sketchfit.fitting.evaluate import load_truth  # noqa: E402
-from sketchfit.fitting.fitter import FitSettings, Fitter, objective_for  # noqa: E402
+from sketchfit.fitting.fitter import FitSettings, Fitter  # noqa: E402
 from sketchfit.fitting.noise import NoiseConfig  # noqa: E402
 from sketchfit.fitting.synth import synthesize  # noqa: E402
 from sketchfit.formats import load_sketch  # noqa: E402
 from sketchfit.refine import Fitness, Seeds, free_mask, pose_prior, refine  # noqa: E402
 from sketchfit.refine.polish import wrap_angle  # noqa: E402
-from sketchfit.retrieval.session import seed_candidates  # noqa: E402
 
 def bone_dirs(joints) -> np.ndarray:
     return bone_directions(torch.as_tensor(np.asarray(joints, np.float64))).numpy()
@@ -56,11 +55,9 @@ def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
 
 def hypotheses_of(fitter: Fitter, db, sketch, truth, n_hyp: int, prior) -> dict:
     """One sketch's record: every polished hypothesis with what a choice may use and its 3D error."""
-    canvas = (sketch.canvas_width, sketch.canvas_height)
-    session, lists = fitter.retrieve(sketch)
-    final = fitter.reranked(session, lists)
-    obj = objective_for(db, dict(session.drawn_strokes()), final[0], canvas=canvas)
-    seeds = entry_poses(db, [c.entry for c in seed_candidates(lists[:-1] + [final])])
+    retrieval = fitter.retrieve(sketch)
+    obj = fitter.objective(retrieval)
+    seeds = entry_poses(db, [c.entry for c in retrieval.seeds])
     cfg = fitter.refine_config
     swarm = refine(obj, seeds, "pso", cfg)
     fitness = Fitness(obj, cfg.evidence_weight, cfg.direction_share)
@@ -80,7 +77,7 @@ def hypotheses_of(fitter: Fitter, db, sketch, truth, n_hyp: int, prior) -> dict:
                          "d2": float((d ** 2).mean(-1).amin(-1)[0]) if bool(joints_free.any()) else 0.0,
                          "nll": float(prior.nll(x)[0]), "err3d": err3d_deg(joints, truth),
                          "dirs": bone_dirs(joints).round(5).tolist()})
-    errs = [candidate_errors(db, c, truth, canvas)[0] for c in final]
+    errs = [candidate_errors(db, c, truth, retrieval.canvas_px)[0] for c in retrieval.final]
     return {"hyps": hyps, "best20": float(min(errs)), "top1": float(errs[0])}
 
 

@@ -51,7 +51,7 @@ def main() -> None:
             fitter = Fitter(db, FitSettings(top_k=args.pool))
             for sketch_file, truth_file in pairs:
                 sketch, truth = load_sketch(sketch_file), load_truth(truth_file)
-                session, lists = fitter.retrieve(sketch)
+                session, lists = fitter.session(sketch)
                 pool = lists[-1]
                 strokes = stroke_parts(dict(session.drawn_strokes()))[0]
                 dummy = PoseRecord(truth.joints_camera, truth.joints_canvas, truth.joints_camera)

@@ -32,9 +32,9 @@ from ..core.pose import local_rotvecs
 from ..database.poses import entry_poses
 from ..database.table import PoseDatabase
 from ..errors import SketchfitError
-from ..formats.records import Candidate, DepthAlternative, FitResult, PoseRecord
+from ..formats.records import Candidate, DepthAlternative, FitFrame, FitResult, PoseRecord
 from ..formats.sketch import Sketch, Stroke
-from ..refine.objective import Fitness, SketchObjective, figure_placement
+from ..refine.objective import EQUAL_WEIGHTS, Fitness, SketchObjective, figure_placement
 from ..refine.pipeline import Hold, RefineConfig, RefineResult, refine
 from ..refine.registry import load_plugins, method_name, method_stages
 from ..refine.depth import LIMBS, mirror_twin
@@ -45,9 +45,7 @@ from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
 from ..retrieval import RerankConfig, RetrievalSession, rerank, seed_candidates
 from ..retrieval.labels import label_strokes, mirror_choices
 from ..retrieval.orient import orient
-
-EQUAL_WEIGHTS = tuple([1.0 / sk.NUM_PARTS] * sk.NUM_PARTS)
-
+from ..retrieval.record import Retrieval
 
 def stroke_parts(strokes) -> tuple[dict[int, torch.Tensor], tuple[int, int] | None]:
     """A sketch's strokes by part: ``({part index: (N, 2) float64 points}, canvas (w, h) or None)``,
@@ -87,6 +85,22 @@ def objective_for(db: PoseDatabase, strokes, candidate: Candidate, weights=None,
     return SketchObjective(parts, frame, tuple(weights) if weights is not None else EQUAL_WEIGHTS, db.arp)
 
 
+def objective_in_frame(db: PoseDatabase, strokes, frame: FitFrame, weights=None) -> SketchObjective:
+    """The objective of a sketch in the frame a fit kept (:attr:`FitResult.frame`): the same
+    numbers as the objective the fit was refined against, so that its poses and their
+    placements carry over (dragging a joint of the fit, refitting with joints held).
+
+    Args:
+        strokes: see :func:`stroke_parts`.
+    """
+    if frame is None:
+        raise SketchfitError("the fit has no frame (a result file written before frames were kept)")
+    w, h = frame.canvas_px
+    canvas = CanvasFrame(w, h, frame.centre_px, frame.scale, image=db.frame)
+    return SketchObjective(stroke_parts(strokes)[0], canvas,
+                           tuple(weights) if weights is not None else EQUAL_WEIGHTS, db.arp)
+
+
 def refine_candidates(db: PoseDatabase, strokes, candidates: list[Candidate], method="pso+grad",
                       cfg: RefineConfig = RefineConfig(), *, time_budget_s: float | None = None, weights=None,
                       alternatives: int = 0, canvas: tuple[int, int] | None = None,
@@ -110,11 +124,20 @@ def refine_candidates(db: PoseDatabase, strokes, candidates: list[Candidate], me
     if not candidates:
         raise SketchfitError("no retrieved candidates to start from")
     obj = objective_for(db, strokes, candidates[0], weights, canvas)
-    seeds = entry_poses(db, [c.entry for c in seed_candidates([candidates])])
     budget = None if time_budget_s is None else time_budget_s - (time.perf_counter() - t0)
+    return _refine(db, obj, candidates, method, cfg, budget, alternatives, watch, hold), obj
+
+
+def _refine(db: PoseDatabase, obj: SketchObjective, candidates, method, cfg: RefineConfig, budget_s: float | None,
+            alternatives: int, watch: FitWatch | None, hold: Hold | None) -> RefineResult:
+    """Refine ``candidates`` (as seeds, each entry once) against ``obj``; ``budget_s`` counts
+    from this call (its own setup included)."""
+    t0 = time.perf_counter()
+    seeds = entry_poses(db, [c.entry for c in seed_candidates([candidates])])
     prior = pose_prior(db) if cfg.prior_weight > 0 else None
+    budget = None if budget_s is None else budget_s - (time.perf_counter() - t0)
     return refine(obj, seeds, method, cfg, time_budget_s=budget, alternatives=alternatives, watch=watch,
-                  hold=hold, prior=prior), obj
+                  hold=hold, prior=prior)
 
 
 def pose_record(objective: SketchObjective, pose: torch.Tensor, placement: torch.Tensor | None = None) -> PoseRecord:
@@ -123,7 +146,8 @@ def pose_record(objective: SketchObjective, pose: torch.Tensor, placement: torch
     with torch.no_grad():
         joints = objective.joints(pose[None])[0]
         canvas = objective.pixels(pose[None], figure_placement(placement))[0]
-    return PoseRecord(joints.numpy(), canvas.numpy(), local_rotvecs(pose), pose.detach().numpy())
+    at = (0.0, 0.0, 0.0) if placement is None else tuple(float(v) for v in placement.reshape(-1)[:3])
+    return PoseRecord(joints.numpy(), canvas.numpy(), local_rotvecs(pose), pose.detach().numpy(), at)
 
 
 @dataclass(frozen=True)
@@ -191,7 +215,7 @@ class Fitter:
         if self.refine_config.prior_weight > 0 and settings.method != "none":
             pose_prior(db)  # fitted once per database, outside every fit's budget
 
-    def retrieve(self, sketch: Sketch) -> tuple[RetrievalSession, list[list[Candidate]]]:
+    def session(self, sketch: Sketch) -> tuple[RetrievalSession, list[list[Candidate]]]:
         """The exact session fed the sketch's strokes, and its top list after each stroke.
 
         The whole sketch is known, so where its parts are, every stroke is turned into its
@@ -209,21 +233,28 @@ class Fitter:
             points = [turned[k] for k in ids]
         return session, [session.add_stroke(p, s.part) for s, p in zip(sketch.strokes, points)]
 
-    def reranked(self, session: RetrievalSession, lists: list[list[Candidate]]) -> list[Candidate]:
-        """The final candidates: the session's best re-ranked by the strokes' geometry (or its
-        last top list, without re-ranking)."""
+    def retrieve(self, sketch: Sketch) -> Retrieval:
+        """The sketch's :class:`~sketchfit.retrieval.record.Retrieval`: its strokes fed to an
+        exact session (:meth:`session`), the top list after each, and the final candidates:
+        the session's best re-ranked by the strokes' geometry (or its last top list, without
+        re-ranking)."""
+        session, lists = self.session(sketch)
+        strokes = stroke_parts(dict(session.drawn_strokes()))[0]
         s = self.settings
-        if s.rerank is None:
-            return lists[-1]
-        pool = session.top(max(s.rerank.pool, s.top_k))
-        return rerank(self.db, stroke_parts(dict(session.drawn_strokes()))[0], pool, s.rerank)[:s.top_k]
+        final = lists[-1] if s.rerank is None else rerank(
+            self.db, strokes, session.top(max(s.rerank.pool, s.top_k)), s.rerank)[:s.top_k]
+        return Retrieval(strokes, (sketch.canvas_width, sketch.canvas_height), tuple(tuple(t) for t in lists),
+                         tuple(final), tuple(session.parts))
 
-    def free_hand(self, sketch: Sketch) -> list[tuple[RetrievalSession, list[list[Candidate]], list[Candidate],
-                                                      tuple[str, ...]]] | None:
+    def objective(self, retrieval: Retrieval) -> SketchObjective:
+        """The objective of a retrieved sketch, in its best final candidate's frame."""
+        return SketchObjective.from_retrieval(retrieval, self.db.frame, self.db.arp)
+
+    def free_hand(self, sketch: Sketch) -> list[Retrieval] | None:
         """A whole free-hand sketch (seven strokes in any order) labelled by how its strokes join
         (:func:`~sketchfit.retrieval.labels.label_strokes`), then retrieved as the fixed-order
-        sketch of those parts: ``(session, top lists, final candidates, the parts in drawing
-        order)`` of each labelling tried, the chosen first.
+        sketch of those parts: the retrieval of each labelling tried, the chosen first (its
+        ``parts`` in the sketch's drawing order).
 
         Of the labelling and its mirror twin (every side swapped: the joins cannot tell a
         figure seen from the front from one seen from behind), the one whose best final
@@ -240,24 +271,28 @@ class Fitter:
         given = [None if st.part is None else sk.PART_NAMES.index(st.part) for st in sketch.strokes]
         labelling = label_strokes([torch.from_numpy(p) for p in points])
         choices = [c for c in mirror_choices(labelling.parts) if all(g is None or g == k for g, k in zip(given, c))]
-        cfg, canvas = self.refine_config, (sketch.canvas_width, sketch.canvas_height)
+        cfg = self.refine_config
         tried = []
         for parts in choices:
             order = sorted(range(sk.NUM_PARTS), key=lambda i: parts[i])
             fixed = Sketch(sketch.canvas_width, sketch.canvas_height,
                            tuple(Stroke(sk.PART_NAMES[parts[i]], points[i]) for i in order), sketch.category)
-            session, lists = self.retrieve(fixed)
-            final = self.reranked(session, lists)
-            fitness = Fitness(objective_for(self.db, dict(session.drawn_strokes()), final[0], canvas=canvas),
-                              cfg.evidence_weight, cfg.direction_share)
+            r = dataclasses.replace(self.retrieve(fixed), parts=tuple(sk.PART_NAMES[k] for k in parts))
+            fitness = Fitness(self.objective(r), cfg.evidence_weight, cfg.direction_share)
             with torch.no_grad():
-                top = float(fitness(entry_poses(self.db, [final[0].entry]))[0])
-            tried.append((top, session, lists, final, tuple(sk.PART_NAMES[k] for k in parts)))
+                top = float(fitness(entry_poses(self.db, [r.top.entry]))[0])
+            tried.append((top, r))
         tried.sort(key=lambda t: -t[0])  # stable: of equals, the joins' own labelling first
-        return [t[1:] for t in tried] or None
+        return [t[1] for t in tried] or None
 
-    def _alternatives(self, obj: SketchObjective, r: RefineResult, labelled,
-                      sketch: Sketch) -> tuple[DepthAlternative, ...]:
+    def refine(self, objective: SketchObjective, retrieval: Retrieval, budget_s: float | None = None,
+               alternatives: int = 0, watch: FitWatch | None = None, hold: Hold | None = None) -> RefineResult:
+        """Refine the retrieval's seeds against ``objective`` with the settings' method."""
+        return _refine(self.db, objective, list(retrieval.seeds), self.settings.method, self.refine_config,
+                       budget_s, alternatives, watch, hold)
+
+    def _alternatives(self, obj: SketchObjective, r: RefineResult, labelled: list[Retrieval] | None,
+                      ) -> tuple[DepthAlternative, ...]:
         """The result's depth alternatives. A free-hand fit's first is the whole figure mirrored
         in depth, which the strokes' joins cannot tell apart (the same lines seen from behind,
         left and right swapped; flipped: every limb): without a time budget, the fit of the
@@ -273,16 +308,14 @@ class Fitter:
         if other is None or s.time_budget_s is not None:
             twin = DepthAlternative(EVERY_LIMB, r.score, pose_record(obj, mirror_twin(r.pose), r.placement))
         else:
-            session, lists, final, _ = other
-            tr, tobj = refine_candidates(self.db, dict(session.drawn_strokes()), seed_candidates(lists[:-1] + [final]),
-                                         s.method, self.refine_config,
-                                         canvas=(sketch.canvas_width, sketch.canvas_height))
+            tobj = self.objective(other)
+            tr = self.refine(tobj, other)
             twin = DepthAlternative(EVERY_LIMB, tr.score, pose_record(tobj, tr.pose, tr.placement))
         return tuple([twin] + out[:s.alternatives - 1])
 
     def fit(self, sketch: Sketch, source: str = "", watch: FitWatch | None = None,
             hold: Hold | None = None) -> FitResult:
-        """Retrieve and refine one sketch (see the module docstring).
+        """Retrieve, build the objective, refine (see the module docstring).
 
         Args:
             watch: sees the best pose while the refinement runs and may stop it (a stopped
@@ -292,26 +325,26 @@ class Fitter:
         s = self.settings
         t0 = time.perf_counter()
         labelled = self.free_hand(sketch)
-        if labelled is not None:
-            session, lists, final, parts = labelled[0]
-        else:
-            session, lists = self.retrieve(sketch)
-            final, parts = self.reranked(session, lists), None
-        strokes = dict(session.drawn_strokes())
+        retrieval = labelled[0] if labelled is not None else self.retrieve(sketch)
         t1 = time.perf_counter()
-        budget = None if s.time_budget_s is None else max(0.0, s.time_budget_s - (t1 - t0))  # retrieval counts
-        r, obj = refine_candidates(self.db, strokes, seed_candidates(lists[:-1] + [final]), s.method,
-                                   self.refine_config, time_budget_s=budget, alternatives=s.alternatives,
-                                   canvas=(sketch.canvas_width, sketch.canvas_height), watch=watch, hold=hold)
+        objective = self.objective(retrieval)
+        budget = None if s.time_budget_s is None else max(0.0, s.time_budget_s - (time.perf_counter() - t0))
+        r = self.refine(objective, retrieval, budget, s.alternatives, watch, hold)
         t2 = time.perf_counter()
+        return self.result(sketch, source, retrieval, objective, r, labelled, (t1 - t0, t2 - t1))
+
+    def result(self, sketch: Sketch, source: str, retrieval: Retrieval, objective: SketchObjective,
+               r: RefineResult, labelled: list[Retrieval] | None, times_s: tuple[float, float]) -> FitResult:
+        """The result record of a refined retrieval (its pose placed on the sketch's canvas)."""
+        s, f = self.settings, objective.frame
         return FitResult(
-            sketch=source, candidates=tuple(final), pose=pose_record(obj, r.pose, r.placement), score=r.score,
-            method=s.method, retrieval_ms=1e3 * (t1 - t0), refinement_ms=1e3 * (t2 - t1),
+            sketch=source, candidates=retrieval.final, pose=pose_record(objective, r.pose, r.placement),
+            score=r.score, method=s.method, retrieval_ms=1e3 * times_s[0], refinement_ms=1e3 * times_s[1],
             start_score=r.start_score,
             part_scores={sk.PART_NAMES[k]: v for k, v in enumerate(r.part_scores) if v == v},
-            parts=parts or tuple(session.parts), seed=s.seed, evaluations=r.evaluations, frozen_joints=r.frozen,
-            history=r.history,
-            alternatives=self._alternatives(obj, r, labelled, sketch),
+            parts=retrieval.parts, seed=s.seed, evaluations=r.evaluations, frozen_joints=r.frozen,
+            history=r.history, alternatives=self._alternatives(objective, r, labelled),
             database=str(self.db.info.get("path", "default")),
-            retrieved=tuple(lists[-1]) if final is not lists[-1] else (), stopped=r.stopped,
-            settings=s.to_json())
+            retrieved=retrieval.lists[-1] if s.rerank is not None else (), stopped=r.stopped,
+            settings=s.to_json(),
+            frame=FitFrame((int(f.width_px), int(f.height_px)), f.centre_px, f.scale, f.px_per_m))

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -95,12 +96,24 @@ class PoseRecord:
             orientation in the camera frame.
         euler_xzy_rad: ``(16, 3)`` the same as intrinsic XZY Euler angles indexed by axis
             (the refinement's parametrisation), or None when the file does not say.
+        placement: ``(log scale, dx, dy)`` that moves the figure from the fit's frame
+            (:class:`FitFrame`: the best retrieved entry's place) onto ``joints_canvas``: scaled
+            about the frame's centre, then shifted by ``(dx, dy)`` canvas pixels; ``(0, 0, 0)``
+            when the frame alone places it; None when the file does not say.
     """
 
     joints_camera: np.ndarray
     joints_canvas: np.ndarray
     joint_rotations: np.ndarray
     euler_xzy_rad: np.ndarray | None = None
+    placement: tuple[float, float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.placement is not None:
+            pl = tuple(float(v) for v in self.placement)
+            if len(pl) != 3 or not all(math.isfinite(v) for v in pl):
+                raise ValueError(f"a placement is three finite numbers (log scale, dx, dy), got {self.placement!r}")
+            object.__setattr__(self, "placement", pl)
 
     @property
     def root_orientation(self) -> np.ndarray:
@@ -113,6 +126,8 @@ class PoseRecord:
                "joint_rotations": _floats(self.joint_rotations)}
         if self.euler_xzy_rad is not None:
             out["euler_xzy_rad"] = _floats(self.euler_xzy_rad)
+        if self.placement is not None:
+            out["placement"] = {"log_scale": self.placement[0], "shift_px": list(self.placement[1:])}
         return out
 
     @classmethod
@@ -124,10 +139,59 @@ class PoseRecord:
         can = J.joint_array(J.field(doc, "joints_canvas", where, path), 2, k("joints_canvas"), path)
         J.vector(J.field(doc, "root_orientation", where, path), 3, k("root_orientation"), path)
         rot = J.joint_array(J.field(doc, "joint_rotations", where, path), 3, k("joint_rotations"), path)
+        return cls(cam, can, rot, *cls.optional_json(doc, where, path))
+
+    @staticmethod
+    def optional_json(doc: Mapping, where: str, path: PathLike = None) -> tuple[np.ndarray | None, tuple | None]:
+        """The optional keys of a pose's document: ``(euler_xzy_rad, placement)``, None where absent."""
+        k = lambda name: J.key_of(where, name)
         euler = doc.get("euler_xzy_rad")
         if euler is not None:
             euler = J.joint_array(euler, 3, k("euler_xzy_rad"), path)
-        return cls(cam, can, rot, euler)
+        placement = None
+        if doc.get("placement") is not None:
+            pl = J.obj(doc["placement"], k("placement"), path)
+            log_scale = J.number(J.field(pl, "log_scale", k("placement"), path), k("placement") + ".log_scale", path)
+            dx, dy = J.vector(J.field(pl, "shift_px", k("placement"), path), 2, k("placement") + ".shift_px", path)
+            placement = (log_scale, float(dx), float(dy))
+        return euler, placement
+
+
+@dataclass(frozen=True)
+class FitFrame:
+    """Where a fit's figure sits on the sketch's canvas before its own placement: the best
+    retrieved entry's place (:meth:`~sketchfit.retrieval.record.Retrieval.frame`), the frame
+    of the objective the pose was refined against.
+
+    Attributes:
+        canvas_px: the canvas ``(width, height)``.
+        centre_px: ``(x, y)`` canvas pixel of the pelvis.
+        scale: canvas pixels per pixel of the database's image frame.
+        px_per_m: canvas pixels per metre of the body.
+    """
+
+    canvas_px: tuple[int, int]
+    centre_px: tuple[float, float]
+    scale: float
+    px_per_m: float
+
+    def to_json(self) -> dict:
+        return {"canvas_px": list(self.canvas_px), "centre_px": list(self.centre_px), "scale": self.scale,
+                "px_per_m": self.px_per_m}
+
+    @classmethod
+    def from_json(cls, doc: Any, where: str = "frame", path: PathLike = None) -> FitFrame:
+        J.obj(doc, where, path)
+        k = lambda name: J.key_of(where, name)
+        size = J.array_of(J.field(doc, "canvas_px", where, path), k("canvas_px"), path)
+        if len(size) != 2:
+            raise FormatError(f"expected [width, height], got {len(size)} numbers", path, k("canvas_px"))
+        w, h = (J.whole(v, f"{k('canvas_px')}[{i}]", path, low=1) for i, v in enumerate(size))
+        cx, cy = J.vector(J.field(doc, "centre_px", where, path), 2, k("centre_px"), path)
+        scale, ppm = (J.number(J.field(doc, name, where, path), k(name), path) for name in ("scale", "px_per_m"))
+        if not (scale > 0 and ppm > 0):
+            raise FormatError(f"scale and px_per_m must be > 0, got {scale} and {ppm}", path, where)
+        return cls((w, h), (float(cx), float(cy)), scale, ppm)
 
 
 @dataclass(frozen=True, eq=False)
@@ -148,8 +212,9 @@ class DepthAlternative:
         p = self.pose.to_json()
         out = {"flipped": list(self.flipped), "score": self.score, "joint_rotations": p["joint_rotations"],
                "joints_camera": p["joints_camera"], "joints_canvas": p["joints_canvas"]}
-        if "euler_xzy_rad" in p:
-            out["euler_xzy_rad"] = p["euler_xzy_rad"]
+        for key in ("euler_xzy_rad", "placement"):
+            if key in p:
+                out[key] = p[key]
         return out
 
     @classmethod
@@ -165,11 +230,8 @@ class DepthAlternative:
         rot = J.joint_array(J.field(doc, "joint_rotations", where, path), 3, k("joint_rotations"), path)
         cam = J.joint_array(J.field(doc, "joints_camera", where, path), 3, k("joints_camera"), path)
         can = J.joint_array(J.field(doc, "joints_canvas", where, path), 2, k("joints_canvas"), path)
-        euler = doc.get("euler_xzy_rad")
-        if euler is not None:
-            euler = J.joint_array(euler, 3, k("euler_xzy_rad"), path)
         return cls(tuple(flipped), J.number(J.field(doc, "score", where, path), k("score"), path),
-                   PoseRecord(cam, can, rot, euler))
+                   PoseRecord(cam, can, rot, *PoseRecord.optional_json(doc, where, path)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -200,6 +262,8 @@ class FitResult:
         settings: every fitting setting the result was fitted with
             (:meth:`~sketchfit.fitting.fitter.FitSettings.to_json`), or None (older files):
             what a resumed batch run compares with its own.
+        frame: the frame the pose and its alternatives were refined in (their ``placement``
+            is relative to it), or None (older files).
     """
 
     sketch: str
@@ -222,6 +286,7 @@ class FitResult:
     database: str | None = None
     stopped: bool = False
     settings: dict | None = None
+    frame: FitFrame | None = None
 
     @property
     def timing_ms(self) -> float:
@@ -247,6 +312,8 @@ class FitResult:
             out["stopped"] = True
         if self.settings is not None:
             out["settings"] = self.settings
+        if self.frame is not None:
+            out["frame"] = self.frame.to_json()
         return out
 
     @classmethod
@@ -276,7 +343,8 @@ class FitResult:
             retrieved=tuple(Candidate.from_json(c, f"retrieved[{i}]", path)
                             for i, c in enumerate(J.array_of(doc.get("retrieved", []), "retrieved", path))),
             database=opt.string("database"), stopped=opt.flag("stopped"),
-            settings=None if doc.get("settings") is None else dict(J.obj(doc["settings"], "settings", path)))
+            settings=None if doc.get("settings") is None else dict(J.obj(doc["settings"], "settings", path)),
+            frame=None if doc.get("frame") is None else FitFrame.from_json(doc["frame"], "frame", path))
 
 
 class _Optional:

@@ -36,15 +36,20 @@ from ..core.pose import pose_limits
 from ..descriptor.arp import ARPConfig, normalize
 from ..descriptor.softbin import arp_from_polylines, arp_from_segments
 from ..errors import SketchfitError
-from ..render.frames import CanvasFrame
+from ..render.frames import CanvasFrame, ImageFrame
 from ..render.polylines import chamfer, corners, resample
 from ..render.sticks import segment_parts, stick_segments
 
 if TYPE_CHECKING:
+    from ..retrieval.record import Retrieval
     from .prior import PosePrior
 
 #: stroke samples the chamfer term compares with each projected part
 CHAMFER_SAMPLES = 32
+
+
+#: every part weighs the same (the objective's default)
+EQUAL_WEIGHTS = tuple([1.0 / sk.NUM_PARTS] * sk.NUM_PARTS)
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,7 +70,7 @@ class SketchObjective:
 
     strokes: dict[int, torch.Tensor]
     frame: CanvasFrame
-    weights: tuple[float, ...] = tuple([1.0 / sk.NUM_PARTS] * sk.NUM_PARTS)
+    weights: tuple[float, ...] = EQUAL_WEIGHTS
     arp: ARPConfig = field(default_factory=ARPConfig)
 
     def __post_init__(self) -> None:
@@ -92,6 +97,15 @@ class SketchObjective:
                             ("queries", queries), ("samples", samples), ("corners", bends),
                             ("_chains", chain_table(parts, samples, bends))):
             object.__setattr__(self, name, value)
+
+    @classmethod
+    def from_retrieval(cls, retrieval: Retrieval, image: ImageFrame, arp: ARPConfig,
+                       weights: tuple[float, ...] | None = None) -> SketchObjective:
+        """The objective of a retrieved sketch (:class:`~sketchfit.retrieval.record.Retrieval`):
+        its strokes, in the frame of its best final candidate on the database's image frame
+        ``image``, with the database's ARP settings ``arp`` (default weights: equal)."""
+        return cls(dict(retrieval.strokes), retrieval.frame(image),
+                   tuple(weights) if weights is not None else EQUAL_WEIGHTS, arp)
 
     def joints(self, x: torch.Tensor) -> torch.Tensor:
         """Poses ``(B, 16, 3)`` -> camera-frame joints ``(B, 16, 3)`` metres, pelvis at 0."""

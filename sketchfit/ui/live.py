@@ -39,7 +39,7 @@ import torch
 from ..core import skeleton as sk
 from ..database.table import PoseDatabase
 from ..errors import SketchfitError
-from ..fitting.fitter import Fitter, objective_for, pose_record
+from ..fitting.fitter import Fitter, objective_in_frame, pose_record
 from ..fitting.worker import failure_reason
 from ..formats.records import FitResult
 from ..formats.sketchfile import dumps_sketch
@@ -149,26 +149,15 @@ def stroke(db: PoseDatabase, store: PageStore, payload) -> dict:
 
 
 def _objective(db: PoseDatabase, st: H.UIState):
-    """The fitted pose's objective (its canvas frame), built once per fit, and the placement of
-    the pose shown (derived from it: :func:`placement_of`)."""
+    """The fitted pose's objective, built once per fit in the frame the fit kept
+    (:attr:`~sketchfit.formats.records.FitResult.frame`), and the placement of the pose shown
+    (kept in its record: the fit's, an alternative's or the last drag's)."""
     if st.objective is None:
-        size = st.presets.canvas_px
-        st.objective = objective_for(db, dict(st.session.drawn_strokes()), st.fit.candidates[0], canvas=(size, size))
-    return st.objective, placement_of(st.objective, st.result)
-
-
-def placement_of(objective, result: FitResult) -> torch.Tensor:
-    """The ``(log scale, dx, dy)`` that puts the result's pose on its canvas joints in the
-    objective's frame (least squares; exact for a placed pose)."""
-    pose = torch.from_numpy(np.asarray(result.pose.euler_xzy_rad, dtype=np.float64))
-    raw = objective.pixels(pose[None])[0].numpy()
-    placed = np.asarray(result.pose.joints_canvas, dtype=np.float64)
-    c = np.asarray(objective.frame.centre_px, dtype=np.float64)
-    a = np.zeros((2 * sk.NUM_JOINTS, 3))
-    a[:, 0] = (raw - c).reshape(-1)
-    a[0::2, 1], a[1::2, 2] = 1.0, 1.0
-    s, dx, dy = np.linalg.lstsq(a, (placed - c).reshape(-1), rcond=None)[0]
-    return torch.tensor([math.log(max(s, 1e-6)), dx, dy], dtype=torch.float64)
+        st.objective = objective_in_frame(db, dict(st.session.drawn_strokes()), st.fit.frame)
+    placement = st.result.pose.placement
+    if placement is None:  # every pose the app shows comes from a fit or a drag, which keep it
+        raise SketchfitError("the pose shown has no placement on the canvas: fit again")
+    return st.objective, torch.tensor(placement, dtype=torch.float64)
 
 
 @answered
