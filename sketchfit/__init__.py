@@ -6,12 +6,15 @@ The package follows the pipeline; a folder imports only from the folders before 
 * ``errors``, ``config``, ``progress``: the exception family, strict settings files, a
   progress bar (used everywhere); ``cluster``: Dask clusters for batch fits and builds;
   ``threads``: torch's thread count for the command line and the app (one, measured);
+  ``plugins``: importing the modules that ``--plugin`` and configs' ``plugins:`` name (they
+  register refinement stages and mocap readers);
 * ``core``: the canonical skeleton, its parts and joint limits, rotations, forward
   kinematics, poses (heading, limits, Euler <-> axis-angle);
 * ``formats``: strict JSON, DESIGN.md's records (candidates, poses, results, truth), the
   sketch file, atomic writes;
-* ``mocap``: motion files in (one module per format, BVH read and write), joint maps,
-  retargeting to the canonical skeleton;
+* ``mocap``: motion files in (one module per format, BVH read and write; the table of
+  readers by extension that loading and folder scans both read), joint maps, retargeting
+  to the canonical skeleton;
 * ``render``: frames (the database's image frame; ``CanvasFrame``, the one placement of
   figures on a canvas), views, hard and soft stick rasters, polylines, the part palette,
   contact sheets, the GLB mannequin;

@@ -15,11 +15,21 @@ from .progress import progress_bar
 from .render.frames import DEFAULT_CANVAS_PX
 
 
+#: what a command that reads motion files says it takes (the formats are sketchfit.mocap.load.READERS)
+MOTION_FILES_HELP = "of a registered format (built in: .bvh, .amc, DeepMimic .txt/.json; --plugin adds formats)"
+
+
+def _add_plugin_arg(p: argparse.ArgumentParser, registers: str) -> None:
+    p.add_argument("--plugin", action="append", metavar="MODULE", help="import a module or a .py file first (it "
+                   f"registers {registers}); repeatable")
+
+
 def _add_motion_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--asf", help="skeleton of an .amc (default: the .asf beside it)")
     p.add_argument("--map", dest="joint_map", help="YAML joint map (default: the built-in map that fits)")
     p.add_argument("--unit-m", type=float, help="metres per file unit (default: inferred)")
     p.add_argument("--fps", type=float, help="frame rate of an .amc (default 120)")
+    _add_plugin_arg(p, "mocap readers: sketchfit.mocap.register_reader")
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
@@ -27,7 +37,9 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     from .mocap.jointmap import builtin_map_for, load_joint_map
     from .mocap.load import load_motion
     from .mocap.retarget import retarget, retarget_report
+    from .plugins import load_plugins
 
+    load_plugins(args.plugin or ())
     motion = load_motion(args.file, asf=args.asf, unit_m=args.unit_m, fps=args.fps)
     jm = load_joint_map(args.joint_map) if args.joint_map else builtin_map_for(motion.skeleton)
     skel = motion.skeleton
@@ -63,11 +75,16 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 
 
 def cmd_build_db(args: argparse.Namespace) -> int:
+    import dataclasses
+
     from .database.build import build_database
     from .database.config import DatabaseConfig, load_database_config
     from .database.store import default_database_path, save_database
 
     cfg = load_database_config(args.config) if args.config else DatabaseConfig()
+    if args.plugin:
+        cfg = dataclasses.replace(cfg, plugins=cfg.plugins + tuple(str(Path(m).resolve()) if m.endswith(".py") else m
+                                                                   for m in args.plugin))
     out = Path(args.out) if args.out else default_database_path()
     out.parent.mkdir(parents=True, exist_ok=True)
     progress = None if args.quiet else progress_bar()
@@ -146,7 +163,9 @@ def cmd_synth_sketches(args: argparse.Namespace) -> int:
     from .config import load_config
     from .fitting.noise import NO_NOISE, NoiseConfig
     from .fitting.synth import synthesize
+    from .plugins import load_plugins
 
+    load_plugins(args.plugin or ())
     if args.noise == "none":
         noise = NO_NOISE
     else:
@@ -192,7 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sketchfit", description="Sketch-based character posing.")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("inspect", help="summary of a mocap file (+ contact sheet)")
-    p.add_argument("file", help="a .bvh, .amc or DeepMimic .txt motion file")
+    p.add_argument("file", help=f"a motion file {MOTION_FILES_HELP}")
     p.add_argument("--sheet", metavar="OUT.png", help="write a contact sheet of a few frames")
     p.add_argument("--frames", type=int, default=6, help="frames on the contact sheet (default 6)")
     _add_motion_args(p)
@@ -203,6 +222,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--scheduler", help="build on Dask: local:N (a local cluster of N workers) or a scheduler's "
                    "address (tcp://host:8786); every worker must read the config's source files")
+    _add_plugin_arg(p, "mocap readers the sources need, as a config's plugins: do; in every worker too")
     p.set_defaults(func=cmd_build_db)
     p = sub.add_parser("fit", help="fit sketch files: result JSON, BVH, PNG per sketch and summary.csv")
     p.add_argument("sketches", nargs="*", help="sketch files or glob patterns (override the config's)")
@@ -211,8 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--database", help="database file (default: the built-in database)")
     p.add_argument("--method", help="none, pso, grad, pso+grad (the default), another registered method, or "
                    "stage names joined by + (sketchfit.refine.registry)")
-    p.add_argument("--plugin", action="append", metavar="MODULE", help="import a module or a .py file first (it "
-                   "registers stages the method may name; in every worker too); repeatable")
+    _add_plugin_arg(p, "stages the method may name; in every worker too")
     p.add_argument("--seed", type=int)
     p.add_argument("--jobs", type=int, help="worker processes")
     p.add_argument("--scheduler", help="fit on Dask: local:N (a local cluster of N workers) or a scheduler's address "
@@ -223,7 +242,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_fit)
     p = sub.add_parser("synth-sketches", help="synthetic sketch files (+ ground truth) from mocap frames")
-    p.add_argument("motion_files", nargs="+", help="motion files (.bvh, .amc, DeepMimic .txt)")
+    p.add_argument("motion_files", nargs="+", help=f"motion files {MOTION_FILES_HELP}, or folders of them")
     p.add_argument("--out", required=True, help="output folder (sketches; ground truth in OUT/truth)")
     p.add_argument("--count", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)

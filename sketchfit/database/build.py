@@ -31,10 +31,11 @@ from ..core.pose import remove_heading
 from ..descriptor.arp import normalize
 from ..descriptor.describe import NUM_IMAGES, pose_descriptors, stick_pixels
 from ..errors import ConfigError, SketchfitError
-from ..mocap.deepmimic import default_clip_paths, is_deepmimic_file
+from ..mocap.deepmimic import default_clip_paths
 from ..mocap.jointmap import load_joint_map
-from ..mocap.load import load_motion
+from ..mocap.load import known_extensions, load_motion, motion_files
 from ..mocap.retarget import retarget
+from ..plugins import load_plugins
 from ..render.frames import ImageFrame
 from ..render.views import ViewSet, fixed_views, optimal_views
 from .compact import build_first_stage
@@ -42,9 +43,6 @@ from .config import DatabaseConfig, LSHConfig, SourceConfig
 from .lsh import RangeLSHIndex
 from .selection import category_of, mirror_joints, mirror_rotations, propagate_labels, select_frames
 from .table import PoseDatabase
-
-MOTION_SUFFIXES = (".bvh", ".amc", ".txt")
-
 
 def _source_files(src: SourceConfig) -> list[Path]:
     if src.path is None:
@@ -54,10 +52,10 @@ def _source_files(src: SourceConfig) -> list[Path]:
         return [p]
     if not p.is_dir():
         raise ConfigError(f"source path {p} does not exist")
-    files = sorted(q for q in p.rglob("*") if q.suffix.lower() in MOTION_SUFFIXES
-                   and (q.suffix.lower() != ".txt" or is_deepmimic_file(q)))  # other .txt files are not clips
+    files = motion_files(p)  # the files load_motion reads: other .txt or .json files are not clips
     if not files:
-        raise ConfigError(f"source folder {p} holds no .bvh, .amc or DeepMimic .txt file")
+        raise ConfigError(f"source folder {p} holds no motion file (of {', '.join(known_extensions())}; "
+                          "a plugin adds formats)")
     return files
 
 
@@ -119,6 +117,7 @@ def read_clip(src: SourceConfig, path: Path, cfg: DatabaseConfig) -> ClipPoses:
     Raises:
         SketchfitError: naming the clip.
     """
+    load_plugins(cfg.plugins)  # a worker process gets the config, not the readers the client imported
     try:
         jm = load_joint_map(src.map) if src.map else None
         motion = load_motion(path, asf=src.asf, unit_m=src.unit_m, fps=src.fps)
@@ -138,7 +137,9 @@ def read_clip(src: SourceConfig, path: Path, cfg: DatabaseConfig) -> ClipPoses:
 
 
 def source_files(cfg: DatabaseConfig) -> list[tuple[SourceConfig, Path]]:
-    """Every ``(source, clip file)`` of the config, in build order."""
+    """Every ``(source, clip file)`` of the config, in build order (its plugins imported
+    first: they may register the readers of its files)."""
+    load_plugins(cfg.plugins)
     return [(s, f) for s in cfg.sources for f in _source_files(s)]
 
 

@@ -18,7 +18,8 @@ from .selection import DEFAULT_CATEGORIES, SelectionConfig
 @dataclass(frozen=True)
 class SourceConfig:
     """One mocap source. ``path`` None: the embedded DeepMimic clips; a file or a folder
-    (searched recursively for .bvh / .amc / DeepMimic .txt) otherwise."""
+    otherwise, searched recursively for the files a registered reader takes
+    (:func:`sketchfit.mocap.load.motion_files`)."""
 
     path: str | None = None
     map: str | None = None
@@ -99,7 +100,13 @@ class FirstStageConfig:
 
 @dataclass(frozen=True)
 class DatabaseConfig:
-    """Everything a database build depends on (stored in the file)."""
+    """Everything a database build depends on (stored in the file).
+
+    ``plugins``: modules (or ``.py`` files, relative to the config file) the build imports
+    first, in every worker too: they register the mocap readers
+    (:func:`sketchfit.mocap.load.register_reader`) of formats the sources hold. Loading a
+    database file imports none of them.
+    """
 
     sources: tuple[SourceConfig, ...] = (SourceConfig(),)
     selection: SelectionConfig = SelectionConfig(threshold_m2=0.002)
@@ -109,8 +116,11 @@ class DatabaseConfig:
     categories: dict[str, str] = field(default_factory=lambda: dict(DEFAULT_CATEGORIES))
     lsh: LSHConfig = LSHConfig()
     first_stage: FirstStageConfig = FirstStageConfig()
+    plugins: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        if not isinstance(self.plugins, tuple) or not all(isinstance(m, str) and m for m in self.plugins):
+            raise ValueError(f"plugins must be a list of module names or .py files, got {self.plugins!r}")
         if self.first_stage.enabled and self.first_stage.dims > self.descriptor.size:
             raise ValueError(f"first_stage.dims ({self.first_stage.dims}) exceeds the descriptor length "
                              f"({self.descriptor.size})")
@@ -119,7 +129,8 @@ class DatabaseConfig:
 
 
 def load_database_config(path: str | Path) -> DatabaseConfig:
-    """Read a database build config (YAML/TOML); unknown keys and wrong types are errors."""
+    """Read a database build config (YAML/TOML); unknown keys and wrong types are errors.
+    Relative source paths and plugin files are relative to the config file."""
     from ..config import load_config
 
     cfg = load_config(path, DatabaseConfig)
@@ -133,4 +144,5 @@ def load_database_config(path: str | Path) -> DatabaseConfig:
             if v is not None and not Path(v).is_absolute():
                 repl[key] = str(base / v)
         fixed.append(dataclasses.replace(s, **repl))
-    return dataclasses.replace(cfg, sources=tuple(fixed))
+    plugins = tuple(str(base / m) if m.endswith(".py") and not Path(m).is_absolute() else m for m in cfg.plugins)
+    return dataclasses.replace(cfg, sources=tuple(fixed), plugins=plugins)

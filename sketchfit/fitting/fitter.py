@@ -34,12 +34,13 @@ from ..database.table import PoseDatabase
 from ..errors import SketchfitError
 from ..formats.records import Candidate, DepthAlternative, FitResult, PoseRecord
 from ..formats.sketch import Sketch, Stroke
+from ..plugins import load_plugins
 from ..refine.objective import Fitness, SketchObjective, figure_placement
 from ..refine.pipeline import Hold, RefineConfig, RefineResult, refine
-from ..refine.registry import load_plugins, method_name, method_stages
 from ..refine.depth import LIMBS, mirror_twin
 from ..refine.polish import warm_up
 from ..refine.prior import pose_prior
+from ..refine.registry import method_name, method_stages
 from ..refine.watch import FitWatch
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
 from ..retrieval import RerankConfig, RetrievalSession, rerank, seed_candidates

@@ -86,7 +86,7 @@ from ..formats.records import TRUTH_KEYS, Truth
 from ..formats.sketch import MAX_CANVAS_PX, Sketch, Stroke
 from ..formats.sketchfile import save_sketch
 from ..mocap.jointmap import JointMap, load_joint_map
-from ..mocap.load import load_motion
+from ..mocap.load import known_extensions, load_motion, motion_files as motion_files_in
 from ..mocap.retarget import CanonicalMotion, retarget
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
 from ..render.views import ViewSet, camera_rotation
@@ -161,6 +161,20 @@ def _whole(name: str, v, low: int) -> int:
     return int(v)
 
 
+def _expand_folders(motion_files: Iterable) -> list:
+    """The inputs with every folder replaced by the motion files in it (:func:`~sketchfit.mocap.load.motion_files`)."""
+    files = []
+    for f in motion_files:
+        if isinstance(f, CanonicalMotion) or not Path(f).is_dir():
+            files.append(f if isinstance(f, CanonicalMotion) else Path(f))
+            continue
+        found = motion_files_in(f)
+        if not found:
+            raise MotionFormatError(f"the folder holds no motion file (of {', '.join(known_extensions())})", f)
+        files += found
+    return files
+
+
 def _load_clips(files: list, joint_map: JointMap | None, asf, unit_m, fps) -> list[CanonicalMotion]:
     clips = []
     for p in files:
@@ -198,9 +212,10 @@ def synthesize(
     """Write ``count`` synthetic sketches and their truth files into ``out_dir`` (see the module docstring).
 
     Args:
-        motion_files: mocap files of any supported format (.bvh, .amc, DeepMimic .txt),
-            or one file; a :class:`~sketchfit.mocap.retarget.CanonicalMotion` stands for a clip
-            already on the canonical skeleton (poses made on purpose, e.g. by an evaluation).
+        motion_files: mocap files of any registered format (:data:`sketchfit.mocap.load.READERS`)
+            or folders of them (:func:`sketchfit.mocap.load.motion_files`), or one file; a
+            :class:`~sketchfit.mocap.retarget.CanonicalMotion` stands for a clip already on the
+            canonical skeleton (poses made on purpose, e.g. by an evaluation).
         out_dir: the folder for the sketches; ``out_dir/truth`` gets the truth files. Both
             are created; files of the same names are replaced.
         count: how many sketches, >= 1.
@@ -242,7 +257,7 @@ def synthesize(
         raise SketchfitError(f"margin_frac must lie in [0, 0.25), got {margin_frac}")
     if isinstance(motion_files, (str, Path, CanonicalMotion)):
         motion_files = [motion_files]
-    files = [f if isinstance(f, CanonicalMotion) else Path(f) for f in motion_files]
+    files = _expand_folders(motion_files)
     if not files:
         raise SketchfitError("no motion files given: synthetic sketches need at least one clip")
     if isinstance(joint_map, (str, Path)):

@@ -72,7 +72,8 @@ class Motion:
         local_translations_m: ``(T, J, 3)`` local translation of every joint from its
             parent (the rest offset unless the file animates it); the root's row is the
             root position in the world.
-        source_format: ``"bvh"``, ``"asf/amc"`` or ``"deepmimic"``.
+        source_format: the name of the reader that read it (``"bvh"``, ``"asf/amc"``,
+            ``"deepmimic"`` or a plugin's: :data:`sketchfit.mocap.load.READERS`).
         path: the file read.
         unit_m: metres per length unit of the file.
         unit_name: how that unit was chosen (declared, inferred name, or given).

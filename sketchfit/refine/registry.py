@@ -26,12 +26,9 @@ one); a name spelled ``a+b`` is the stages ``a`` then ``b``; ``none`` is no stag
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import importlib
-import importlib.util
-import sys
 from collections.abc import Sequence
-from pathlib import Path
+
+from ..plugins import load_plugins  # noqa: F401 - where stage plugins were first loaded from
 
 #: stage name -> its settings class (the built-in ones are registered by their modules)
 STAGES: dict[str, type] = {}
@@ -98,29 +95,3 @@ def method_name(method: str | Sequence[str]) -> str:
 def known_methods() -> list[str]:
     """The registered methods' names."""
     return list(METHODS)
-
-
-def load_plugins(modules: Sequence[str]) -> None:
-    """Import the modules that register stages (or formats): module names (``mylab.stages``)
-    or Python files (``stages.py``, imported once per process by their absolute path). A
-    module that cannot be imported is an error naming it."""
-    for m in modules:
-        try:
-            if m.endswith(".py"):
-                path = Path(m).resolve()
-                name = "sketchfit_plugin_" + hashlib.sha1(str(path).encode()).hexdigest()[:12]
-                if name not in sys.modules:
-                    spec = importlib.util.spec_from_file_location(name, path)
-                    if spec is None or not path.is_file():
-                        raise FileNotFoundError(f"no such file: {path}")
-                    module = importlib.util.module_from_spec(spec)
-                    sys.modules[name] = module
-                    try:
-                        spec.loader.exec_module(module)
-                    except BaseException:
-                        del sys.modules[name]
-                        raise
-            else:
-                importlib.import_module(m)
-        except Exception as e:  # noqa: BLE001 - any failure of the user's module, said in one line
-            raise ValueError(f"plugin {m!r} could not be imported: {type(e).__name__}: {e}") from None
