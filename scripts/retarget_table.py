@@ -14,7 +14,7 @@ from pathlib import Path
 
 from sketchfit.core import skeleton as sk
 from sketchfit.mocap.deepmimic import default_clip_paths
-from sketchfit.mocap.load import load_motion
+from sketchfit.mocap.load import load_motion, motion_files
 from sketchfit.mocap.retarget import bone_direction_errors_deg, retarget
 
 
@@ -24,7 +24,7 @@ def main() -> None:
     args = ap.parse_args()
     files = list(default_clip_paths())
     if args.shared.is_dir():
-        files += sorted(args.shared.rglob("*.bvh")) + sorted(args.shared.rglob("*.amc"))
+        files += motion_files(args.shared)  # every file a registered reader takes, by path
     names = [f"{sk.JOINT_NAMES[p]}-{sk.JOINT_NAMES[c]}" for p, c in sk.bones()]
     print("| clip | format | map | frames | mean (deg) | max (deg) | worst bone | frames outside limits |")
     print("|---|---|---|---:|---:|---:|---|---:|")

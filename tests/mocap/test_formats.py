@@ -217,3 +217,16 @@ def test_a_sniffing_reader_shares_an_extension_and_is_asked_first(tmp_path, monk
     assert load.load_motion(marked, fps=50.0).num_frames == 3  # read by the sniffing reader: it read p.bvh
     assert seen == [{"asf": None, "unit_m": None, "fps": 50.0}]
     assert load.motion_files(tmp_path) == [marked, plain]
+
+
+@pytest.mark.slow
+def test_a_dask_build_imports_the_configs_plugin_in_every_worker(toy, tmp_path):
+    """Worker processes get the config, not the client's readers: each imports the plugin."""
+    pytest.importorskip("distributed", reason="the dask extra (pip install -e '.[dask]') runs this")
+    cfg = tmp_path / "db.yaml"
+    cfg.write_text(DB_YAML % toy.parent + f"plugins: [{TOY}]\n")
+    serial, dask = tmp_path / "serial.npz", tmp_path / "dask.npz"
+    assert main(["build-db", "--config", str(cfg), "--out", str(serial), "--quiet"]) == 0
+    assert main(["build-db", "--config", str(cfg), "--out", str(dask), "--quiet", "--scheduler", "local:2"]) == 0
+    assert_toy_database(dask, toy)
+    assert serial.read_bytes() == dask.read_bytes()
