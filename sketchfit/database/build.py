@@ -44,6 +44,7 @@ from .lsh import RangeLSHIndex
 from .selection import category_of, mirror_joints, mirror_rotations, propagate_labels, select_frames
 from .table import PoseDatabase
 
+
 def _source_files(src: SourceConfig) -> list[Path]:
     if src.path is None:
         return list(default_clip_paths())

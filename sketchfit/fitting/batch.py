@@ -34,9 +34,9 @@ from ..formats.records import FitResult
 from ..formats.sketch import Sketch
 from ..formats.sketchfile import load_sketch
 from ..mocap.bvh import write_bvh
-from ..plugins import load_plugins
 from ..render.mannequin import write_glb
 from .evaluate import RESULT_SUFFIX, load_result
+from ..refine.registry import load_plugins
 from .fitter import FitSettings, Fitter
 from .overlay import overlay_png
 
