@@ -34,18 +34,20 @@ from ..database.table import PoseDatabase
 from ..errors import SketchfitError
 from ..formats.records import Candidate, DepthAlternative, FitFrame, FitResult, PoseRecord
 from ..formats.sketch import Sketch, Stroke
+from ..plugins import load_plugins
 from ..refine.objective import EQUAL_WEIGHTS, Fitness, SketchObjective, figure_placement
 from ..refine.pipeline import Hold, RefineConfig, RefineResult, refine
-from ..refine.registry import load_plugins, method_name, method_stages
 from ..refine.depth import LIMBS, mirror_twin
 from ..refine.polish import warm_up
 from ..refine.prior import pose_prior
+from ..refine.registry import method_name, method_stages
 from ..refine.watch import FitWatch
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
 from ..retrieval import RerankConfig, RetrievalSession, rerank, seed_candidates
 from ..retrieval.labels import label_strokes, mirror_choices
 from ..retrieval.orient import orient
 from ..retrieval.record import Retrieval
+
 
 def stroke_parts(strokes) -> tuple[dict[int, torch.Tensor], tuple[int, int] | None]:
     """A sketch's strokes by part: ``({part index: (N, 2) float64 points}, canvas (w, h) or None)``,
