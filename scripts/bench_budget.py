@@ -2,8 +2,8 @@
 
 For ``--sketches`` held-out sketches (the shared CMU and endorphin clips, drawn with the
 synthesiser's default noise) against the default database, every budget of ``--budgets``
-is given to ``Fitter.fit`` (the library and ``sketchfit fit``) and to the UI's handler
-(``ui.handlers.fit_pose``: the same fit, plus the downloads it writes), with the UI's
+is given to ``Fitter.fit`` (the library and ``sketchfit fit``) and to the page's fit
+(``ui.live.fit_stream`` in a thread: the same fit, streamed, plus the downloads it writes), with the UI's
 presets (their method, ``grad``, or ``--method``; 4 depth alternatives). Printed: wall time over budget, median / p95
 / max, per path and budget, and the machine's load. One torch thread.
 
@@ -28,6 +28,7 @@ from sketchfit.fitting.fitter import Fitter
 from sketchfit.fitting.synth import synthesize
 from sketchfit.formats import load_sketch
 from sketchfit.ui import handlers as H
+from sketchfit.ui.live import fit_stream
 from sketchfit.ui.presets import default_presets
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
@@ -61,9 +62,10 @@ def main() -> None:
                 lib.append((time.perf_counter() - t0) / budget)
                 state = H.update_strokes(db, None, [np.asarray(s.points) for s in sketch.strokes], "any", False, presets)
                 t0 = time.perf_counter()
-                H.fit_pose(db, state, presets.method, budget, out_dir=str(Path(d) / f"ui{i}"))
+                for _ in fit_stream(db, state, presets.method, budget, out_dir=str(Path(d) / f"ui{i}")):
+                    pass
                 ui.append((time.perf_counter() - t0) / budget)
-            for name, r in (("library (Fitter.fit)", lib), ("UI handler (fit_pose)", ui)):
+            for name, r in (("library (Fitter.fit)", lib), ("UI page (fit_stream)", ui)):
                 r = np.array(r)
                 rows.append((name, budget, np.median(r), np.percentile(r, 95), r.max()))
     print(f"{args.sketches} held-out sketches, default database, {presets.method}, {presets.alternatives} depth "

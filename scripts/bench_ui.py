@@ -39,7 +39,7 @@ def main() -> None:
         for k in range(1, 8):
             t = time.perf_counter()
             state = H.update_strokes(db, state, strokes[:k])
-            H.hints(db, state)
+            H.hints(db, state.state)
             ms = 1e3 * (time.perf_counter() - t)
             if first:
                 first = False  # the first call warms caches up: not a stroke a user waits for twice

@@ -200,7 +200,7 @@ def ui_records(api: _API) -> dict:
         for k in range(len(sketch.strokes)):
             strokes = [np.asarray(s.points) for s in sketch.strokes[:k + 1]]
             state = H.update_strokes(db, state, strokes, "any", False)
-            doc = json.loads(H.hints(db, state, "any"))
+            doc = json.loads(H.hints(db, state.state, "any"))
             doc.pop("message", None)  # holds the time the hints took
             layers.append(doc)
         out[f.stem] = layers

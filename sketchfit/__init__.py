@@ -24,7 +24,8 @@ The package follows the pipeline; a folder imports only from the folders before 
   watching and stopping a running fit, dragging a joint (inverse kinematics);
 * ``fitting``: the one fitter (sketch -> result), batch fitting, synthetic sketches,
   evaluation, overlays;
-* ``ui``: the Gradio app (presets, layout, handlers, the page's live calls, canvas.js); ``cli``: the command line;
+* ``ui``: the Gradio app (presets, the page state and its transitions, layout, handlers, the page's live calls,
+  canvas.js); ``cli``: the command line;
 * ``lab``: benchmark-only code (brute force, general LSH and its tuner), outside the
   product path.
 

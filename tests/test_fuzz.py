@@ -229,18 +229,23 @@ def test_the_app_removes_its_download_folders(small_db):
     """Before: every fit in the app left a sketchfit-* temporary folder behind."""
     from conftest import draw_entry
 
-    st = H.update_strokes(small_db, None, [s.numpy() for s in draw_entry(small_db, 300)])
-    st = H.fit_pose(small_db, st, "none", None)
+    from sketchfit.ui import live as L
+
+    def fitted(page):
+        *_, last = L.fit_stream(small_db, page, "none", None)  # the page's fit
+        assert last.result is not None, last.error
+        return page
+
+    st = fitted(H.update_strokes(small_db, None, [s.numpy() for s in draw_entry(small_db, 300)]))
     first = Path(st.download_dir)
-    assert first.is_dir() and Path(st.files["bvh"]).parent == first
-    st = H.fit_pose(small_db, st, "none", None)  # the next fit's downloads replace them
+    assert first.is_dir() and Path(st.state.files["bvh"]).parent == first
+    fitted(st)  # the next fit's downloads replace them
     assert not first.exists() and Path(st.download_dir).is_dir()
     st = H.choose_alternative(st, 0)
     second = Path(st.download_dir)
     H.update_strokes(small_db, st, [s.numpy() for s in draw_entry(small_db, 300)], category="walk")  # replaced
     assert not second.exists()
-    st = H.fit_pose(small_db, H.update_strokes(small_db, None, [s.numpy() for s in draw_entry(small_db, 300)]),
-                    "none", None)
+    st = fitted(H.update_strokes(small_db, None, [s.numpy() for s in draw_entry(small_db, 300)]))
     third = Path(st.download_dir)
-    H.release(st)  # the session ended (gr.State's delete callback)
+    st.release()  # the session ended (gr.State's delete callback: PageStore.forget)
     assert not third.exists() and st.download_dir is None

@@ -1,21 +1,18 @@
 """The sketching interface's logic, free of Gradio: typed functions the UI calls and tests call.
 
 The page owns the user's strokes (``canvas.js``); after every stroke it sends the whole
-list. :func:`update_strokes` brings the user's :class:`UIState` to that list (one more
-stroke: ``add_stroke``; one fewer: ``undo``; anything else, or another category or mode:
-a fresh session) and :func:`hints` turns the top matches into the shadow lines drawn
-under the strokes: the closer the pose, the wider and brighter.
+list. :func:`parse_strokes` checks it, :func:`update_strokes` brings the user's
+:class:`~sketchfit.ui.pages.Page` to it (:meth:`~sketchfit.ui.pages.Page.draw`: one more
+stroke is scored, one fewer undone, another category or mode starts a clean canvas) and
+:func:`hints` turns the page state's top matches into the shadow lines drawn under the
+strokes: the closer the pose, the wider and brighter. The rest reads a
+:class:`~sketchfit.ui.state.PageState`: the depth alternatives' thumbnails, the sketch
+mirrored, and a sketch file as the page's stroke list.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
-import tempfile
-import threading
-import time
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -23,111 +20,17 @@ import torch
 from ..core import skeleton as sk
 from ..database.table import PoseDatabase
 from ..errors import SketchfitError
-from ..fitting.fitter import Fitter
-from ..formats.atomic import write_atomic, write_json
 from ..formats.jsonio import parse_json
-from ..formats.records import Candidate, FitResult
-from ..formats.sketch import MAX_FILE_BYTES, MAX_POINTS_PER_SKETCH, MAX_POINTS_PER_STROKE, Sketch, Stroke, stroke_budget
-from ..formats.sketchfile import dumps_sketch, parse_sketch
-from ..mocap.bvh import write_bvh
+from ..formats.sketch import MAX_FILE_BYTES, MAX_POINTS_PER_SKETCH, MAX_POINTS_PER_STROKE, Sketch, stroke_budget
+from ..formats.sketchfile import parse_sketch
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
-from ..render.mannequin import write_glb
 from ..render.palette import PART_HEX
-from ..retrieval import RetrievalSession, placed_joints
+from ..retrieval import placed_joints
+from .pages import Page
 from .presets import UIPresets, default_presets
+from .state import PageState, PickAlternative, apply
 
 MAX_UPLOAD_BYTES = 2 * 2**20
-
-
-@dataclass
-class UIState:
-    """One user's state (a ``gr.State``: every page load has its own).
-
-    Attributes:
-        category, free: the page's category and free-hand mode.
-        strokes: the page's strokes; session: the hint session fed them; tops: its top list
-            after each stroke; last_ms: the server time of the last update.
-        fit: the fitted result; result: the result shown (the fit, or a depth alternative of it).
-        files: the downloads of ``result``.
-        presets: the app's presets (canvas size, hints per stroke, fitting settings).
-        download_dir: the temporary folder of ``files`` this state made (removed when the
-            next downloads replace it and by :func:`release`), or None.
-        lock: held by every call that reads or changes the state (page calls run in threads).
-        version: counts the stroke lists; a fit of an older one is not kept.
-        locked: the locked joints; objective: the fit's objective (its canvas frame, for drags),
-            built on the first drag; undo_poses, redo_poses: the shown results drags and
-            picks replaced; watch: the running fit's watcher (Cancel stops it), or None.
-    """
-
-    category: str = "any"
-    free: bool = False
-    strokes: list[np.ndarray] = field(default_factory=list)
-    session: RetrievalSession | None = None
-    tops: list[list[Candidate]] = field(default_factory=list)
-    fit: FitResult | None = None
-    result: FitResult | None = None
-    files: dict[str, str] = field(default_factory=dict)
-    last_ms: float = 0.0
-    presets: UIPresets = field(default_factory=default_presets)
-    download_dir: str | None = None
-    lock: threading.RLock = field(default_factory=threading.RLock, repr=False)
-    version: int = 0
-    locked: set[int] = field(default_factory=set)
-    objective: object | None = field(default=None, repr=False)
-    undo_poses: list[FitResult] = field(default_factory=list, repr=False)
-    redo_poses: list[FitResult] = field(default_factory=list, repr=False)
-    watch: object | None = field(default=None, repr=False)
-
-    def reset(self, category: str, free: bool, presets: UIPresets) -> None:
-        """A clean canvas in another category, mode or presets (in place: the page's store holds this object)."""
-        release(self)
-        self.category, self.free, self.presets = category, free, presets
-        self.strokes, self.tops, self.session = [], [], None
-        self.clear_fit()
-
-    def clear_fit(self) -> None:
-        """Forget the fit and everything that hangs on it (the strokes changed)."""
-        self.fit = self.result = None
-        self.files = {}
-        self.locked, self.objective = set(), None
-        self.undo_poses, self.redo_poses = [], []
-
-
-#: pose undo steps (drags, picks of an alternative) a page keeps; the oldest go beyond
-MAX_UNDO_STEPS = 100
-
-
-def push_undo(state: UIState, shown: FitResult) -> None:
-    """Make ``shown`` (the pose before a drag or a pick) an undo step; the redo steps go, and
-    the oldest step beyond :data:`MAX_UNDO_STEPS`."""
-    state.undo_poses.append(shown)
-    del state.undo_poses[:-MAX_UNDO_STEPS]
-    state.redo_poses.clear()
-
-
-def release(state: UIState | None) -> None:
-    """Remove the temporary download folder ``state`` made (the session ended or the state
-    was replaced); the ``gr.State``'s delete callback."""
-    import shutil
-
-    if state is not None and state.download_dir is not None:
-        shutil.rmtree(state.download_dir, ignore_errors=True)
-        state.download_dir = None
-
-
-def downloads_folder(state: UIState, out_dir: str | None) -> Path:
-    """Where the next downloads go: ``out_dir`` (the caller's, left alone), else a fresh
-    temporary folder of the state's, the previous one removed (Gradio has served or copied
-    its files by then)."""
-    if out_dir:
-        return Path(out_dir)
-    release(state)
-    state.download_dir = tempfile.mkdtemp(prefix="sketchfit-")
-    return Path(state.download_dir)
-
-
-def _same(a: np.ndarray, b: np.ndarray) -> bool:
-    return a.shape == b.shape and np.allclose(a, b, atol=1e-6)
 
 
 #: the largest strokes JSON an API client may send (a sketch file's limit)
@@ -210,53 +113,23 @@ def parse_strokes(payload, canvas_px: float | None = None) -> list[np.ndarray]:
     return out
 
 
-def _session(db: PoseDatabase, category: str, free: bool, presets: UIPresets) -> RetrievalSession:
-    return RetrievalSession(db, category=None if category == "any" else category, top_k=presets.top_k,
-                            canvas_px=float(presets.canvas_px), order="free" if free else "fixed",
-                            index="auto")  # LSH if built
+def update_strokes(db: PoseDatabase, page: Page | None, strokes: list[np.ndarray], category: str = "any",
+                   free: bool = False, presets: UIPresets | None = None) -> Page:
+    """Bring ``page`` (None: a new one) to the page's stroke list ``strokes`` in ``category`` and
+    mode ``free`` (see the module docstring); returns the page.
 
-
-def update_strokes(db: PoseDatabase, state: UIState | None, strokes: list[np.ndarray], category: str = "any",
-                   free: bool = False, presets: UIPresets | None = None) -> UIState:
-    """Bring ``state`` to ``strokes`` (see the module docstring); returns the (new) state."""
-    t0 = time.perf_counter()
+    Raises:
+        SketchfitError: the session refused a stroke (the page keeps the strokes it had).
+    """
     cat = category or "any"
-    presets = presets or (state.presets if state is not None else default_presets())
-    if state is None:
-        state = UIState(category=cat, free=free, presets=presets)
-    if state.category != cat or state.free != free or state.session is None or state.presets != presets:
-        state.reset(cat, free, presets)
-        state.session = _session(db, cat, free, presets)
-    keep, before = 0, len(state.strokes)
-    while keep < min(len(state.strokes), len(strokes)) and _same(state.strokes[keep], strokes[keep]):
-        keep += 1
-    old = list(state.strokes)
-    try:
-        _bring(db, state, strokes, keep, cat, free, presets)
-    except (ValueError, SketchfitError) as e:  # refused by the session: back to the strokes it had
-        state.session, state.strokes, state.tops = _session(db, cat, free, presets), [], []
-        _bring(db, state, old, 0, cat, free, presets)
-        raise SketchfitError(f"{e}; the strokes were not changed") from None
-    if not keep == before == len(strokes):  # another sketch: the fit (and its drags, locks) is gone
-        state.clear_fit()
-        state.version += 1
-    state.last_ms = 1e3 * (time.perf_counter() - t0)
-    return state
-
-
-def _bring(db: PoseDatabase, state: UIState, strokes: list[np.ndarray], keep: int, cat: str, free: bool,
-           presets: UIPresets) -> None:
-    """Feed the session ``strokes``, the first ``keep`` of which it already has."""
-    if keep == 0 and state.strokes:  # cleared (or the first stroke redrawn): a fresh session, no re-scoring
-        state.session = _session(db, cat, free, presets)
-        state.strokes, state.tops = [], []
-    while len(state.strokes) > keep:  # undone, or changed from stroke `keep` on: back to there
-        state.session.undo()
-        state.strokes.pop()
-        state.tops.pop()
-    for pts in strokes[len(state.strokes):]:
-        state.tops.append(state.session.add_stroke(pts))
-        state.strokes.append(pts)
+    presets = presets or (page.presets if page is not None else default_presets())
+    if page is None:
+        page = Page(presets)
+    st = page.state
+    if page.session is None or (st.category, st.free, st.presets) != (cat, free, presets):
+        page.new_canvas(cat, free, presets)
+    page.draw(db, strokes)
+    return page
 
 
 def part_lines(joints: np.ndarray, decimals: int = 1) -> list[list[list[float]]]:
@@ -285,7 +158,7 @@ def torsos(db: PoseDatabase, category: str = "any", n: int = 12, seed: int = 0,
     return [np.round(p[trunk], 1).tolist() for p in placed]
 
 
-def hints(db: PoseDatabase, state: UIState | None, category: str = "any", fit: np.ndarray | None = None,
+def hints(db: PoseDatabase, state: PageState | None, category: str = "any", fit: np.ndarray | None = None,
           presets: UIPresets | None = None) -> str:
     """The hint layer as JSON: ``{"poses": [{"w", "lines"}], "torsos", "fit", "parts", "next", "message"}``
     (``parts``: the part index of each stroke; ``next``: the part to draw next, -1 for none
@@ -293,9 +166,10 @@ def hints(db: PoseDatabase, state: UIState | None, category: str = "any", fit: n
     return json.dumps(hint_doc(db, state, category, fit, presets))
 
 
-def hint_doc(db: PoseDatabase, state: UIState | None, category: str = "any", fit: np.ndarray | None = None,
+def hint_doc(db: PoseDatabase, state: PageState | None, category: str = "any", fit: np.ndarray | None = None,
              presets: UIPresets | None = None) -> dict:
-    """:func:`hints` as a dict."""
+    """:func:`hints` as a dict (``category`` and ``presets``: those of the torsos shown on an
+    empty canvas)."""
     out: dict = {"poses": [], "torsos": [], "parts": [], "next": -1 if state is not None and state.free else 0,
                  "message": ""}
     if state is None or not state.strokes:
@@ -303,94 +177,44 @@ def hint_doc(db: PoseDatabase, state: UIState | None, category: str = "any", fit
         out["message"] = ("Draw the trunk first: head to pelvis (then shoulders, arms, legs)"
                           if not (state and state.free) else "Free hand: draw the body parts in any order")
         return out
-    top = state.tops[-1]
+    top = list(state.tops[-1])
     if top:
         s = np.array([c.score for c in top])
         span = max(float(s[0] - s[-1]), 1e-9)
         for c, j, v in zip(top, placed_joints(db, top).numpy(), s):
             out["poses"].append({"w": round(float(0.25 + 0.75 * (v - s[-1]) / span), 3), "lines": part_lines(j, 0)})
-    out["parts"] = [sk.PART_NAMES.index(p) for p in state.session.parts]
-    nxt = state.session.next_part()
-    out["next"] = sk.PART_NAMES.index(nxt) if nxt and not state.free else -1
-    n = len(state.strokes)
+    out["parts"] = [sk.PART_NAMES.index(p) for p in state.parts]
+    nxt = state.next_part
+    out["next"] = sk.PART_NAMES.index(nxt) if nxt else -1
+    n, ms = len(state.strokes), state.hints_ms
     if n >= sk.NUM_PARTS:
-        out["message"] = f"All 7 strokes drawn. Fit the pose. (hints in {state.last_ms:.0f} ms)"
+        out["message"] = f"All 7 strokes drawn. Fit the pose. (hints in {ms:.0f} ms)"
     elif state.free:
-        out["message"] = f"{n} strokes: {', '.join(state.session.parts)}. (hints in {state.last_ms:.0f} ms)"
+        out["message"] = f"{n} strokes: {', '.join(state.parts)}. (hints in {ms:.0f} ms)"
     else:
-        out["message"] = f"Next: {nxt.replace('_l', ' (left)').replace('_r', ' (right)')}  ({n}/7, hints in " \
-                         f"{state.last_ms:.0f} ms)"
+        part = nxt.replace('_l', ' (left)').replace('_r', ' (right)')
+        out["message"] = f"Next: {part}  ({n}/7, hints in {ms:.0f} ms)"
     if fit is not None:
         out["fit"] = part_lines(np.asarray(fit))
     return out
 
 
-def current_sketch(state: UIState | None) -> Sketch:
-    if state is None or not state.strokes:
-        raise SketchfitError("draw at least one stroke first")
-    parts = state.session.parts
-    size = state.presets.canvas_px
-    return Sketch(size, size, [Stroke(p, s) for p, s in zip(parts, state.strokes)],
-                  None if state.category == "any" else state.category, free_order=state.free)
+def choose_alternative(page: Page, index: int, out_dir: str | None = None) -> Page:
+    """Show depth alternative ``index`` of the page's fit (0: the fitted pose; i: its i-th
+    alternative; :class:`~sketchfit.ui.state.PickAlternative`) and write its downloads.
 
-
-def fit_pose(db: PoseDatabase, state: UIState | None, method: str | None = None, budget_s: float | None = 1.0,
-             alternatives: int | None = None, out_dir: str | None = None) -> UIState:
-    """Fit the sketch on the page with the one :class:`~sketchfit.fitting.fitter.Fitter` (the
-    path ``sketchfit fit`` runs: the same sketch, method and seed give the same result);
-    writes the BVH, GLB and JSON downloads; returns the state with the result.
-
-    Args:
-        method: default: the presets' method.
-        budget_s: seconds of refinement (None: the presets' iteration counts decide).
-        alternatives: depth alternatives (default: the presets'; the fitted pose counts).
+    Raises:
+        SketchfitError: no fit, or no such alternative.
     """
-    if state is None or not state.strokes:
-        raise SketchfitError("draw at least one stroke first")
-    pre = state.presets
-    settings = pre.fit_settings(method or pre.method, budget_s, alternatives)
-    sketch = current_sketch(state)
-    state.fit = state.result = Fitter(db, settings).fit(sketch, "sketchfit-ui")
-    state.objective = None
-    state.undo_poses, state.redo_poses = [], []
-    state.files = write_downloads(sketch, state.result, downloads_folder(state, out_dir))
-    return state
-
-
-def choose_alternative(state: UIState, index: int, out_dir: str | None = None) -> UIState:
-    """Show depth alternative ``index`` (0: the fitted pose; i: the fit's i-th alternative);
-    rewrites the downloads."""
-    if state is None or state.fit is None:
+    if page is None:
         raise SketchfitError("fit a pose first")
-    fit = state.fit
-    if not 0 <= index <= len(fit.alternatives):
-        raise SketchfitError(f"no alternative {index}")
-    before = state.result
-    if index == 0:
-        state.result = fit
-    else:
-        a = fit.alternatives[index - 1]
-        state.result = dataclasses.replace(fit, pose=a.pose, score=a.score, chosen_alternative=index)
-    if before is not None and before is not state.result:  # one undo step, as a drag is
-        push_undo(state, before)
-    folder = downloads_folder(state, out_dir)
-    state.files = write_downloads(current_sketch(state), state.result, folder)
-    return state
+    with page.lock:
+        page.state = apply(page.state, PickAlternative(index))
+        page.write_downloads(out_dir)
+    return page
 
 
-def write_downloads(sketch: Sketch, result: FitResult, folder: Path) -> dict[str, str]:
-    folder.mkdir(parents=True, exist_ok=True)
-    files = {
-        "bvh": str(write_bvh(folder / "pose.bvh", result.pose.joint_rotations)),
-        "glb": str(write_glb(folder / "pose.glb", result.pose.joint_rotations)),
-        "view": str(write_glb(folder / "view.glb", result.pose.joint_rotations, floor=True)),  # the 3D view
-        "result": str(write_json(folder / "pose.result.json", result.to_json())),
-        "sketch": str(write_atomic(folder / "sketch.json", dumps_sketch(sketch))),
-    }
-    return files
-
-
-def thumbnails(state: UIState, size: int = 160) -> list:
+def thumbnails(state: PageState | None, size: int = 160) -> list:
     """PIL images of the fitted pose and its depth alternatives, front and side (their
     difference is depth)."""
     from PIL import Image, ImageDraw
@@ -434,9 +258,11 @@ def sketch_payload(sketch: Sketch, serial: int, canvas_px: int | None = None) ->
                                                       .tolist()} for s in sketch.strokes]})
 
 
-def mirror_payload(state: UIState | None, serial: int) -> str:
+def mirror_payload(state: PageState | None, serial: int) -> str:
     """The sketch mirrored left <-> right (fixed order: only with both sides of every pair drawn)."""
-    sketch = current_sketch(state)
+    if state is None:
+        raise SketchfitError("draw at least one stroke first")
+    sketch = state.sketch()
     try:
         return sketch_payload(sketch.mirrored(allow_free_order=state.free), serial, state.presets.canvas_px)
     except ValueError as e:

@@ -1,4 +1,6 @@
-"""The Gradio page of the sketching interface, built by one function: :func:`build_app`.
+"""The Gradio page of the sketching interface: :func:`build_app` lays it out (:func:`page_layout`)
+and wires it (:func:`wire_sketch`, :func:`wire_fit`, :func:`wire_pose`: thin adapters from
+Gradio's events to :mod:`sketchfit.ui.handlers` and :mod:`sketchfit.ui.live`).
 
 Layout: the stroke canvas (``canvas.js`` inside a ``gr.HTML``: the page keeps the strokes,
 the server sends the hint layer) with undo / redo / clear; beside it the category,
@@ -15,6 +17,8 @@ import functools
 import json
 import os
 import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 os.environ.setdefault("GRADIO_ANALYTICS_ENABLED", "False")
@@ -27,6 +31,7 @@ from ..errors import SketchfitError  # noqa: E402
 from ..render.palette import PART_HEX  # noqa: E402
 from . import handlers as H  # noqa: E402
 from . import live as L  # noqa: E402
+from .pages import Page, PageStore  # noqa: E402
 from .presets import UIPresets, default_presets  # noqa: E402
 
 _HTML = """
@@ -145,8 +150,31 @@ def _quietly(fn) -> None:
         pass  # the first fit starts one itself, and says what went wrong
 
 
+@dataclass(frozen=True)
+class Controls:
+    """The page's components (:func:`page_layout`), for the wiring functions."""
+
+    state: gr.State
+    serial: gr.State
+    canvas: gr.HTML
+    category: gr.Dropdown
+    free: gr.Checkbox
+    mirror: gr.Button
+    upload: gr.UploadButton
+    method: gr.Dropdown
+    budget: gr.Slider
+    fit: gr.Button
+    cancel: gr.Button
+    status: gr.Markdown
+    view3d: gr.Model3D
+    gallery: gr.Gallery
+    downloads: tuple[gr.DownloadButton, ...]  # BVH, GLB, sketch JSON, result JSON
+    strokes_api: gr.Textbox
+
+
 def build_app(db: PoseDatabase, presets: UIPresets | None = None, fit_procs: int = 2) -> gr.Blocks:
-    """The page (see the module docstring); every control's choices and defaults come from ``presets``.
+    """The page (see the module docstring): :func:`page_layout` wired by :func:`wire_sketch`,
+    :func:`wire_fit` and :func:`wire_pose`; every control's choices and defaults come from ``presets``.
 
     Args:
         fit_procs: fitting processes (:mod:`sketchfit.ui.fitproc`: a fit then never slows
@@ -156,12 +184,23 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None, fit_procs: int
 
     warm_up()  # the first fit's gradient step would pay torch's one-time import inside its budget
     pre = presets or default_presets()
-    store = L.PageStore(pre)
+    store = PageStore(pre)
     procs = fit_processes(db, fit_procs)
-    categories = ["any", *db.categories]
-    html, css = page_html(pre.canvas_px)
+    # Gradio's copies of the served downloads: those older than an hour removed every hour
+    # (and all of them when the app starts again)
+    with gr.Blocks(title="sketchfit", analytics_enabled=False, fill_width=True, delete_cache=(3600, 3600)) as demo:
+        c = page_layout(db, pre, store)
+        wire_sketch(c, db, store, pre)
+        wire_fit(c, db, procs)
+        wire_pose(c)
+    demo.queue(default_concurrency_limit=4)
+    return demo
 
-    # the page's direct calls (gr.HTML server functions: no event queue), each with the page's id
+
+def server_functions(db: PoseDatabase, store: PageStore) -> list[Callable[[dict], dict]]:
+    """The page's direct calls (``gr.HTML`` server functions: no event queue), each with the
+    page's id; ``canvas.js`` calls them by these names."""
+
     def stroke(payload):
         return L.stroke(db, store, payload)
 
@@ -177,181 +216,206 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None, fit_procs: int
     def redo_pose(payload):
         return L.redo_pose(store, payload)
 
-    # Gradio's copies of the served downloads: those older than an hour removed every hour
-    # (and all of them when the app starts again)
-    with gr.Blocks(title="sketchfit", analytics_enabled=False, fill_width=True, delete_cache=(3600, 3600)) as demo:
-        state = gr.State(None, delete_callback=store.forget)  # a closed session's state and downloads go too
-        serial = gr.State(0)
-        gr.Markdown("## sketchfit: draw a stick figure, get a 3D pose")
-        with gr.Row():
-            with gr.Column(scale=3, min_width=pre.canvas_px + 170):
-                canvas = gr.HTML(html_template=html, css_template=css, js_on_load=canvas_js(), elem_id="sf-canvas",
-                                 server_functions=[stroke, drag, lock, undo_pose, redo_pose],
-                                 hint_data=H.hints(db, None, "any", presets=pre), sketch_doc="", fit_data="")
-            with gr.Column(scale=2):
-                category = gr.Dropdown(categories, value="any", label="Category")
-                free = gr.Checkbox(False, label="Free hand (any order, parts inferred)")
-                with gr.Row():
-                    mirror = gr.Button("Mirror left/right")
-                    upload = gr.UploadButton("Load sketch JSON", file_types=[".json"], type="binary")
-                with gr.Row():
-                    method = gr.Dropdown(list(pre.methods), value=pre.method, label="Method")
-                    budget = gr.Slider(pre.budget_min_s, pre.budget_max_s, value=pre.budget_s, step=pre.budget_step_s,
-                                       label="Budget (s)", elem_id="sf-budget")
-                with gr.Row():
-                    fit = gr.Button("Fit pose", variant="primary", elem_id="sf-fit")
-                    cancel = gr.Button("Cancel", elem_id="sf-cancel")
-                status = gr.Markdown("", elem_id="sf-status")
-                # empty until the first fit starts (a loaded 3D view redraws all the time: CPU for nothing)
-                view3d = gr.Model3D(None, label="Fitted pose (drag to orbit)", elem_id="sf-3d", height=360,
-                                    camera_position=VIEW_CAMERA, clear_color=(0.97, 0.97, 0.98, 1.0))
-                gallery = gr.Gallery(label="Depth alternatives (click to pick)", columns=4, rows=1, height=200,
-                                     object_fit="contain", elem_id="sf-alts", allow_preview=False)
-                with gr.Row():
-                    dl_bvh = gr.DownloadButton("BVH", elem_id="sf-dl-bvh", interactive=False)
-                    dl_glb = gr.DownloadButton("GLB", elem_id="sf-dl-glb", interactive=False)
-                    dl_sketch = gr.DownloadButton("Sketch JSON", elem_id="sf-dl-sketch", interactive=False)
-                    dl_result = gr.DownloadButton("Result JSON", elem_id="sf-dl-result", interactive=False)
+    return [stroke, drag, lock, undo_pose, redo_pose]
 
-        # an API client (gradio_client) has no page: it gives its strokes as JSON text in this hidden
-        # box, {"strokes": [[[x, y], ...], ...]}, and its session's state is made here
-        strokes_api = gr.Textbox(visible=False, label="strokes (JSON, for API clients)")
 
-        def on_hello(st, cat, fr, evt: gr.EventData):
-            # the page made its id: its store entry becomes this session's state (the same object)
-            data = getattr(evt, "_data", None) or {}
-            try:
-                page = store.bind(data.get("page"))
-            except SketchfitError:
-                return st
-            with page.lock:
-                if page.session is None and (page.category, page.free) != (cat, fr):
-                    page.reset(cat, fr, pre)
-            return page
+def page_layout(db: PoseDatabase, pre: UIPresets, store: PageStore) -> Controls:
+    """The page's components, inside the ``gr.Blocks`` being built (see the module docstring)."""
+    html, css = page_html(pre.canvas_px)
+    state = gr.State(None, delete_callback=store.forget)  # a closed session's page and downloads go too
+    serial = gr.State(0)
+    gr.Markdown("## sketchfit: draw a stick figure, get a 3D pose")
+    with gr.Row():
+        with gr.Column(scale=3, min_width=pre.canvas_px + 170):
+            canvas = gr.HTML(html_template=html, css_template=css, js_on_load=canvas_js(), elem_id="sf-canvas",
+                             server_functions=server_functions(db, store),
+                             hint_data=H.hints(db, None, "any", presets=pre), sketch_doc="", fit_data="")
+        with gr.Column(scale=2):
+            category = gr.Dropdown(["any", *db.categories], value="any", label="Category")
+            free = gr.Checkbox(False, label="Free hand (any order, parts inferred)")
+            with gr.Row():
+                mirror = gr.Button("Mirror left/right")
+                upload = gr.UploadButton("Load sketch JSON", file_types=[".json"], type="binary")
+            with gr.Row():
+                method = gr.Dropdown(list(pre.methods), value=pre.method, label="Method")
+                budget = gr.Slider(pre.budget_min_s, pre.budget_max_s, value=pre.budget_s, step=pre.budget_step_s,
+                                   label="Budget (s)", elem_id="sf-budget")
+            with gr.Row():
+                fit = gr.Button("Fit pose", variant="primary", elem_id="sf-fit")
+                cancel = gr.Button("Cancel", elem_id="sf-cancel")
+            status = gr.Markdown("", elem_id="sf-status")
+            # empty until the first fit starts (a loaded 3D view redraws all the time: CPU for nothing)
+            view3d = gr.Model3D(None, label="Fitted pose (drag to orbit)", elem_id="sf-3d", height=360,
+                                camera_position=VIEW_CAMERA, clear_color=(0.97, 0.97, 0.98, 1.0))
+            gallery = gr.Gallery(label="Depth alternatives (click to pick)", columns=4, rows=1, height=200,
+                                 object_fit="contain", elem_id="sf-alts", allow_preview=False)
+            with gr.Row():
+                downloads = tuple(gr.DownloadButton(label, elem_id=f"sf-dl-{key}", interactive=False)
+                                  for label, key in (("BVH", "bvh"), ("GLB", "glb"), ("Sketch JSON", "sketch"),
+                                                     ("Result JSON", "result")))
+    # an API client (gradio_client) has no page: it gives its strokes as JSON text in this hidden
+    # box, {"strokes": [[[x, y], ...], ...]}, and its session's page is made here
+    strokes_api = gr.Textbox(visible=False, label="strokes (JSON, for API clients)")
+    return Controls(state, serial, canvas, category, free, mirror, upload, method, budget, fit, cancel, status,
+                    view3d, gallery, downloads, strokes_api)
 
-        canvas.hello(on_hello, [state, category, free], [state], show_progress="hidden", queue=False)
 
-        def on_strokes(st, cat, fr, text):
-            try:
-                strokes = H.parse_strokes(H.strokes_from_text(text), pre.canvas_px)
-                st = store.adopt(st if st is not None else H.UIState(presets=pre))
-                with st.lock:
-                    H.update_strokes(db, st, strokes, cat, fr, pre)
-            except (SketchfitError, ValueError) as e:
-                gr.Warning(str(e))
-                return st, gr.HTML()
-            return st, gr.HTML(hint_data=H.hints(db, st, cat, presets=pre))
+def _downloads(page: Page) -> tuple[gr.DownloadButton, ...]:
+    """The four download buttons' updates for the page's downloads."""
+    f = page.state.files
+    return tuple(gr.DownloadButton(value=f[k], interactive=True) for k in ("bvh", "glb", "sketch", "result"))
 
-        strokes_api.submit(on_strokes, [state, category, free, strokes_api], [state, canvas], api_name="on_strokes",
-                           show_progress="hidden")
 
-        def on_mode(st, cat, fr, n):
-            # a new category or mode: a clean canvas and its torsos
-            if st is not None:
-                with st.lock:
-                    st.reset(cat or "any", fr, pre)
-            return st, n + 1, gr.HTML(hint_data=H.hints(db, None, cat, presets=pre),
-                                      sketch_doc=f'{{"serial": {n + 1}, "strokes": []}}')
+def wire_sketch(c: Controls, db: PoseDatabase, store: PageStore, pre: UIPresets) -> None:
+    """The page's hello, the API clients' strokes, a new category or mode, mirroring and loading."""
 
-        category.change(on_mode, [state, category, free, serial], [state, serial, canvas], show_progress="hidden")
-        free.change(on_mode, [state, category, free, serial], [state, serial, canvas], show_progress="hidden")
+    def on_hello(st, cat, fr, evt: gr.EventData):
+        # the page made its id: its store entry becomes this session's page (the same object)
+        data = getattr(evt, "_data", None) or {}
+        try:
+            page = store.bind(data.get("page"))
+        except SketchfitError:
+            return st
+        with page.lock:
+            if page.session is None and (page.state.category, page.state.free) != (cat, fr):
+                page.new_canvas(cat, fr, pre)
+        return page
 
-        def on_mirror(st, n):
-            try:
-                return n + 1, gr.HTML(sketch_doc=H.mirror_payload(st, n + 1))
-            except SketchfitError as e:
-                gr.Warning(str(e))
-                return n, gr.HTML()
+    c.canvas.hello(on_hello, [c.state, c.category, c.free], [c.state], show_progress="hidden", queue=False)
 
-        mirror.click(on_mirror, [state, serial], [serial, canvas], show_progress="hidden")
+    def on_strokes(st, cat, fr, text):
+        try:
+            strokes = H.parse_strokes(H.strokes_from_text(text), pre.canvas_px)
+            st = store.adopt(st if st is not None else Page(pre))
+            with st.lock:
+                H.update_strokes(db, st, strokes, cat, fr, pre)
+        except (SketchfitError, ValueError) as e:
+            gr.Warning(str(e))
+            return st, gr.HTML()
+        return st, gr.HTML(hint_data=H.hints(db, st.state, cat, presets=pre))
 
-        def on_upload(data, n):
-            try:
-                return n + 1, gr.HTML(sketch_doc=H.load_payload(data, n + 1, pre.canvas_px)), ""
-            except SketchfitError as e:
-                return n, gr.HTML(), f"**Could not load the sketch:** {e}"
+    c.strokes_api.submit(on_strokes, [c.state, c.category, c.free, c.strokes_api], [c.state, c.canvas],
+                         api_name="on_strokes", show_progress="hidden")
 
-        upload.upload(on_upload, [upload, serial], [serial, canvas, status])
+    def on_mode(st, cat, fr, n):
+        # a new category or mode: a clean canvas and its torsos
+        if st is not None:
+            with st.lock:
+                st.new_canvas(cat or "any", fr, pre)
+        return st, n + 1, gr.HTML(hint_data=H.hints(db, None, cat, presets=pre),
+                                  sketch_doc=f'{{"serial": {n + 1}, "strokes": []}}')
 
-        def downloads(st):
-            f = st.files
-            return (gr.DownloadButton(value=f["bvh"], interactive=True), gr.DownloadButton(value=f["glb"], interactive=True),
-                    gr.DownloadButton(value=f["sketch"], interactive=True),
-                    gr.DownloadButton(value=f["result"], interactive=True))
+    for mode in (c.category, c.free):
+        mode.change(on_mode, [c.state, c.category, c.free, c.serial], [c.state, c.serial, c.canvas],
+                    show_progress="hidden")
 
-        # The 3D view, the alternatives and the downloads get values only, never a "no change"
-        # (gr.skip): Gradio builds a new component for every prop update of a session, and the file
-        # components built so stay alive, one Model3D and one Gallery per fit (a soak of 50 pages grew
-        # 2.6 MiB a minute). So the fit streams its state, status and canvas alone; the view is sent
-        # before it (the rest pose at a page's first fit: the viewer starts up, seconds in software
-        # WebGL, while the fit runs) and the results after it.
+    def on_mirror(st, n):
+        try:
+            return n + 1, gr.HTML(sketch_doc=H.mirror_payload(st.state if st is not None else None, n + 1))
+        except SketchfitError as e:
+            gr.Warning(str(e))
+            return n, gr.HTML()
 
-        def on_fit_view(st):
-            return st.files["view"] if st is not None and st.files else rest_view()
+    c.mirror.click(on_mirror, [c.state, c.serial], [c.serial, c.canvas], show_progress="hidden")
 
-        def on_fit(st, m, b):
-            if st is None or not st.strokes:
-                yield st, "**draw at least one stroke first**", gr.HTML()
-                return
-            n = 0
-            for u in L.fit_stream(db, st, m, float(b), procs=procs):
-                n += 1
-                if not u.done:
-                    if u.best is None:
-                        yield st, f"fitting ({m}, {float(b):.1f} s budget)... {u.elapsed_s:.1f} s", gr.HTML()
-                        continue
-                    doc = {"serial": f"{id(st)}-{n}", "running": True, "score": round(u.best.score, 4),
-                           "lines": H.part_lines(u.best.joints_canvas)}
-                    yield (st, f"fitting ({m})... {u.elapsed_s:.1f} s of {float(b):.1f}: score {u.best.score:.3f}",
-                           gr.HTML(fit_data=json.dumps(doc)))
-                elif u.error:
-                    yield st, f"**{u.error}**", gr.HTML()
-                else:
-                    r = u.result
-                    how = "cancelled: the best pose so far" if r.stopped else m
-                    msg = (f"**{how}**: score {r.score:.3f} (top-1 retrieval {r.start_score:.3f}), "
-                           f"{r.refinement_ms:.0f} ms of {float(b):.1f} s; drag a joint to adjust, click one to lock it")
-                    if u.kept is not None:
-                        msg = (f"**kept the earlier fit** (score {r.score:.3f}): this one reached {u.kept:.3f} "
-                               f"within {float(b):.1f} s; a longer budget searches further")
-                    doc = {"serial": f"{id(st)}-{n}", "running": False, **L.fit_doc(st)}
-                    yield st, msg, gr.HTML(fit_data=json.dumps(doc))
+    def on_upload(data, n):
+        try:
+            return n + 1, gr.HTML(sketch_doc=H.load_payload(data, n + 1, pre.canvas_px)), ""
+        except SketchfitError as e:
+            return n, gr.HTML(), f"**Could not load the sketch:** {e}"
 
-        def on_fit_shown(st):
-            if st is None or not st.files:  # nothing fitted yet: the rest pose, no alternatives, no downloads
-                return (rest_view(), [], *(gr.DownloadButton(value=None, interactive=False),) * 4)
-            return (st.files["view"], H.thumbnails(st), *downloads(st))
+    c.upload.upload(on_upload, [c.upload, c.serial], [c.serial, c.canvas, c.status])
 
-        fit.click(on_fit_view, [state], [view3d], show_progress="hidden").then(
-            on_fit, [state, method, budget], [state, status, canvas], concurrency_limit=2, concurrency_id="fit",
-            show_progress="hidden").then(
-            on_fit_shown, [state], [view3d, gallery, dl_bvh, dl_glb, dl_sketch, dl_result], show_progress="hidden")
-        def on_cancel(st):
-            L.cancel(st)  # the fit keeps its best pose so far and ends with it
 
-        cancel.click(on_cancel, [state], None, queue=False, show_progress="hidden")
+def _fit_message(m: str, b: float, u: L.FitUpdate) -> str:
+    """The status line of a fit's update ``u`` (method ``m``, budget ``b`` seconds)."""
+    if not u.done:
+        if u.best is None:
+            return f"fitting ({m}, {b:.1f} s budget)... {u.elapsed_s:.1f} s"
+        return f"fitting ({m})... {u.elapsed_s:.1f} s of {b:.1f}: score {u.best.score:.3f}"
+    if u.error:
+        return f"**{u.error}**"
+    r = u.result
+    if u.kept is not None:
+        return (f"**kept the earlier fit** (score {r.score:.3f}): this one reached {u.kept:.3f} "
+                f"within {b:.1f} s; a longer budget searches further")
+    how = "cancelled: the best pose so far" if r.stopped else m
+    return (f"**{how}**: score {r.score:.3f} (top-1 retrieval {r.start_score:.3f}), "
+            f"{r.refinement_ms:.0f} ms of {b:.1f} s; drag a joint to adjust, click one to lock it")
 
-        def on_posed(st):
-            # after a drag (or its undo): the 3D view and the downloads follow the pose
-            try:
-                L.refresh_downloads(st)
-            except SketchfitError:
-                return (gr.skip(),) * 6  # rare (a drag before any fit): the skips' components are few
-            return (f"moved: score {st.result.score:.3f}", st.files["view"], *downloads(st))
 
-        canvas.posed(on_posed, [state], [status, view3d, dl_bvh, dl_glb, dl_sketch, dl_result],
-                     trigger_mode="always_last", show_progress="hidden", concurrency_id="posed")
+def _fit_canvas(page: Page, n: int, u: L.FitUpdate) -> gr.HTML:
+    """The canvas' update for a fit's ``n``-th update ``u``: the best pose so far, the result
+    shown, or nothing new."""
+    if not u.done and u.best is not None:
+        doc = {"serial": f"{id(page)}-{n}", "running": True, "score": round(u.best.score, 4),
+               "lines": H.part_lines(u.best.joints_canvas)}
+        return gr.HTML(fit_data=json.dumps(doc))
+    if u.done and not u.error:
+        return gr.HTML(fit_data=json.dumps({"serial": f"{id(page)}-{n}", "running": False,
+                                            **L.fit_doc(page.state)}))
+    return gr.HTML()
 
-        def on_pick(st, evt: gr.SelectData):
-            try:
-                st = H.choose_alternative(st, int(evt.index))
-            except SketchfitError as e:
-                return (st, f"**{e}**", gr.HTML(), None, *(gr.DownloadButton(),) * 4)
-            r = st.result
-            doc = {"serial": f"{id(st)}-pick-{len(st.undo_poses)}-{evt.index}", "running": False, **L.fit_doc(st)}
-            return (st, f"alternative {evt.index}: score {r.score:.3f}", gr.HTML(fit_data=json.dumps(doc)),
-                    st.files["view"], *downloads(st))
 
-        gallery.select(on_pick, [state], [state, status, canvas, view3d, dl_bvh, dl_glb, dl_sketch, dl_result])
-    demo.queue(default_concurrency_limit=4)
-    return demo
+def wire_fit(c: Controls, db: PoseDatabase, procs) -> None:
+    """The Fit button's chain (the 3D view, the streamed fit, then its results) and Cancel.
+
+    The 3D view, the alternatives and the downloads get values only, never a "no change"
+    (gr.skip): Gradio builds a new component for every prop update of a session, and the file
+    components built so stay alive, one Model3D and one Gallery per fit (a soak of 50 pages grew
+    2.6 MiB a minute). So the fit streams its page, status and canvas alone; the view is sent
+    before it (the rest pose at a page's first fit: the viewer starts up, seconds in software
+    WebGL, while the fit runs) and the results after it.
+    """
+
+    def on_fit_view(st):
+        return st.state.files["view"] if st is not None and st.state.files else rest_view()
+
+    def on_fit(st, m, b):
+        if st is None or not st.state.strokes:
+            yield st, "**draw at least one stroke first**", gr.HTML()
+            return
+        for n, u in enumerate(L.fit_stream(db, st, m, float(b), procs=procs), 1):
+            yield st, _fit_message(m, float(b), u), _fit_canvas(st, n, u)
+
+    def on_fit_shown(st):
+        if st is None or not st.state.files:  # nothing fitted yet: the rest pose, no alternatives, no downloads
+            return (rest_view(), [], *(gr.DownloadButton(value=None, interactive=False),) * 4)
+        return (st.state.files["view"], H.thumbnails(st.state), *_downloads(st))
+
+    c.fit.click(on_fit_view, [c.state], [c.view3d], show_progress="hidden").then(
+        on_fit, [c.state, c.method, c.budget], [c.state, c.status, c.canvas], concurrency_limit=2,
+        concurrency_id="fit", show_progress="hidden").then(
+        on_fit_shown, [c.state], [c.view3d, c.gallery, *c.downloads], show_progress="hidden")
+
+    def on_cancel(st):
+        L.cancel(st)  # the fit keeps its best pose so far and ends with it
+
+    c.cancel.click(on_cancel, [c.state], None, queue=False, show_progress="hidden")
+
+
+def wire_pose(c: Controls) -> None:
+    """After a drag or its undo (the canvas' ``posed`` event) and a pick of a depth alternative:
+    the status, the 3D view and the downloads follow the pose shown."""
+
+    def on_posed(st):
+        try:
+            L.refresh_downloads(st)
+        except SketchfitError:
+            return (gr.skip(),) * 6  # rare (a drag before any fit): the skips' components are few
+        return (f"moved: score {st.state.result.score:.3f}", st.state.files["view"], *_downloads(st))
+
+    c.canvas.posed(on_posed, [c.state], [c.status, c.view3d, *c.downloads], trigger_mode="always_last",
+                   show_progress="hidden", concurrency_id="posed")
+
+    def on_pick(st, evt: gr.SelectData):
+        try:
+            st = H.choose_alternative(st, int(evt.index))
+        except SketchfitError as e:
+            return (st, f"**{e}**", gr.HTML(), None, *(gr.DownloadButton(),) * 4)
+        s = st.state
+        doc = {"serial": f"{id(st)}-pick-{len(s.undo_poses)}-{evt.index}", "running": False, **L.fit_doc(s)}
+        return (st, f"alternative {evt.index}: score {s.result.score:.3f}", gr.HTML(fit_data=json.dumps(doc)),
+                s.files["view"], *_downloads(st))
+
+    c.gallery.select(on_pick, [c.state], [c.state, c.status, c.canvas, c.view3d, *c.downloads])

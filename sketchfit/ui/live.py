@@ -5,15 +5,17 @@ The page's script calls :func:`stroke`, :func:`drag`, :func:`lock`, :func:`undo_
 :func:`redo_pose` as ``gr.HTML`` server functions: one HTTP round trip each, no event
 queue (a stroke's hints come back in one round trip instead of the queue's several). Those
 calls carry no Gradio session, so every page sends the id it made for itself; a
-:class:`~sketchfit.ui.pages.PageStore` keeps each page's :class:`~sketchfit.ui.handlers.UIState` by that id
+:class:`~sketchfit.ui.pages.PageStore` keeps each :class:`~sketchfit.ui.pages.Page` by that id
 (the page's ``gr.State`` holds the same object, so the queued events, fitting and
-downloads, see the same state). Every call locks its page's state, so one user's calls
-never interleave; different users' calls run side by side.
+downloads, see the same page). Every call locks its page, so one user's calls never
+interleave; different users' calls run side by side. Each call is an adapter: it checks the
+payload, computes what the event needs (the hints, a drag's pose) and applies the event to
+the page's frozen state (:mod:`sketchfit.ui.state`).
 
 :func:`fit_stream` runs the one :class:`~sketchfit.fitting.fitter.Fitter` in a thread with a
 :class:`~sketchfit.refine.watch.FitWatch` and yields the best pose so far as it improves;
-:func:`cancel` stops it, keeping that pose. A fit is accepted only if the strokes did not
-change while it ran.
+:func:`cancel` stops it, keeping that pose. Whether the finished fit becomes the page's is
+:func:`~sketchfit.ui.state.fit_verdict`'s rule (:meth:`~sketchfit.ui.pages.Page.accept_fit`).
 
 A drag moves one joint of the fitted pose to the pointer (:func:`~sketchfit.refine.drag.drag_joint`:
 inverse kinematics through the same kinematics); locked joints stay put in drags and are
@@ -47,7 +49,8 @@ from ..refine.drag import drag_joint, held_rows, moves_figure
 from ..refine.pipeline import Hold
 from ..refine.watch import FitWatch, Progress
 from . import handlers as H
-from .pages import PageStore
+from .pages import Page, PageStore
+from .state import PageState, PoseDragged, RedoPose, ToggleLock, UndoPose, apply
 
 class Foreground:
     """The page calls running now (strokes, drags): fits pause while there are any.
@@ -116,14 +119,14 @@ def _payload(payload) -> dict:
     return payload
 
 
-def fit_doc(st: H.UIState) -> dict | None:
+def fit_doc(state: PageState) -> dict | None:
     """The shown pose for the page: its seven lines, its joints and the locked ones."""
-    r = st.result
+    r = state.result
     if r is None:
         return None
     j = np.asarray(r.pose.joints_canvas)
-    return {"lines": H.part_lines(j), "joints": np.round(j, 2).tolist(), "locked": sorted(st.locked),
-            "score": round(float(r.score), 4), "undo": len(st.undo_poses), "redo": len(st.redo_poses)}
+    return {"lines": H.part_lines(j), "joints": np.round(j, 2).tolist(), "locked": sorted(state.locked),
+            "score": round(float(r.score), 4), "undo": len(state.undo_poses), "redo": len(state.redo_poses)}
 
 
 @answered
@@ -135,20 +138,21 @@ def stroke(db: PoseDatabase, store: PageStore, payload) -> dict:
     t0 = time.perf_counter()
     p = _payload(payload)
     serial = p.get("serial")
-    st = store.get(p.get("page"))
-    with FOREGROUND.call(), st.lock:
-        pre = st.presets
+    page = store.get(p.get("page"))
+    with FOREGROUND.call(), page.lock:
+        st = page.state
         try:
-            strokes = H.parse_strokes(p.get("strokes"), pre.canvas_px)
-            H.update_strokes(db, st, strokes, st.category, st.free, pre)
+            strokes = H.parse_strokes(p.get("strokes"), st.presets.canvas_px)
+            H.update_strokes(db, page, strokes, st.category, st.free, st.presets)
         except SketchfitError as e:
             return {"serial": serial, "error": str(e)}
-        doc = H.hint_doc(db, st, st.category, presets=pre)
+        st = page.state
+        doc = H.hint_doc(db, st, st.category, presets=st.presets)
         doc["fit_pose"] = fit_doc(st)
         return {"serial": serial, "hints": doc, "ms": round(1e3 * (time.perf_counter() - t0), 1)}
 
 
-def _objective(db: PoseDatabase, st: H.UIState):
+def _objective(db: PoseDatabase, st: Page):
     """The fitted pose's objective (its canvas frame), built once per fit, and the placement of
     the pose shown (derived from it: :func:`placement_of`)."""
     if st.objective is None:
@@ -171,6 +175,45 @@ def placement_of(objective, result: FitResult) -> torch.Tensor:
     return torch.tensor([math.log(max(s, 1e-6)), dx, dy], dtype=torch.float64)
 
 
+def _drag_target(p: dict) -> tuple[int, torch.Tensor]:
+    """A drag payload's joint and point.
+
+    Raises:
+        SketchfitError: no joint or point, no such joint, not a finite point.
+    """
+    try:
+        joint = int(p.get("joint"))
+        target = torch.tensor([float(p.get("x")), float(p.get("y"))], dtype=torch.float64)
+    except (TypeError, ValueError):
+        raise SketchfitError("a drag needs a joint and a point") from None
+    if not 0 <= joint < sk.NUM_JOINTS or not torch.isfinite(target).all():
+        raise SketchfitError("no such joint, or not a point")
+    return joint, target
+
+
+def _dragged_pose(db: PoseDatabase, page: Page, joint: int, target: torch.Tensor) -> FitResult:
+    """The pose shown with ``joint`` moved to ``target`` (inverse kinematics; a joint that moves
+    the whole figure moves its placement), the locked joints staying put.
+
+    Raises:
+        SketchfitError: the joint cannot move (locked, or hanging from locked joints only).
+    """
+    st = page.state
+    obj, placement = _objective(db, page)
+    pose = torch.from_numpy(np.asarray(st.result.pose.euler_xzy_rad, dtype=np.float64))
+    if moves_figure(joint):
+        if st.locked:
+            raise SketchfitError("unlock the joints first to move the whole figure")
+        at = obj.pixels(pose[None], placement)[0, joint]
+        placement = placement.clone()
+        placement[1:] += target - at
+    else:
+        pose = drag_joint(lambda x: obj.pixels(x, placement), pose, joint, target, st.locked)
+    with torch.no_grad():
+        score = float(obj(pose[None], placement)[0])
+    return dataclasses.replace(st.result, pose=pose_record(obj, pose, placement), score=score)
+
+
 @answered
 def drag(db: PoseDatabase, store: PageStore, payload) -> dict:
     """One step of dragging a joint of the shown pose: ``{"page", "joint", "x", "y", "phase":
@@ -178,40 +221,25 @@ def drag(db: PoseDatabase, store: PageStore, payload) -> dict:
     ``start`` makes the pose before the drag one undo step; a joint that moves the whole
     figure (pelvis, chest, hips) moves its placement."""
     p = _payload(payload)
-    st = store.get(p.get("page"))
-    with FOREGROUND.call(), st.lock:
+    page = store.get(p.get("page"))
+    with FOREGROUND.call(), page.lock:
+        st = page.state
         if st.result is None or st.result.pose.euler_xzy_rad is None:
             return {"error": "fit a pose first"}
-        try:
-            joint = int(p.get("joint"))
-            target = torch.tensor([float(p.get("x")), float(p.get("y"))], dtype=torch.float64)
-        except (TypeError, ValueError):
-            return {"error": "a drag needs a joint and a point"}
-        if not 0 <= joint < sk.NUM_JOINTS or not torch.isfinite(target).all():
-            return {"error": "no such joint, or not a point"}
+        joint, target = _drag_target(p)
         size = float(st.presets.canvas_px)
         if bool(((target < -size) | (target > 2.0 * size)).any()):  # where strokes may be drawn, no further
             return {"error": f"a joint may be dragged at most one canvas ({size:g} px) outside the canvas",
                     "fit": fit_doc(st)}
-        obj, placement = _objective(db, st)
-        if p.get("phase") == "start":
-            H.push_undo(st, st.result)
-        pose = torch.from_numpy(np.asarray(st.result.pose.euler_xzy_rad, dtype=np.float64))
+        first = p.get("phase") == "start"
         try:
-            if moves_figure(joint):
-                if st.locked:
-                    raise SketchfitError("unlock the joints first to move the whole figure")
-                at = obj.pixels(pose[None], placement)[0, joint]
-                placement = placement.clone()
-                placement[1:] += target - at
-            else:
-                pose = drag_joint(lambda x: obj.pixels(x, placement), pose, joint, target, st.locked)
-        except SketchfitError as e:
-            return {"error": str(e), "fit": fit_doc(st)}
-        with torch.no_grad():
-            score = float(obj(pose[None], placement)[0])
-        st.result = dataclasses.replace(st.result, pose=pose_record(obj, pose, placement), score=score)
-        return {"fit": fit_doc(st)}
+            moved = _dragged_pose(db, page, joint, target)
+        except SketchfitError as e:  # a first step still makes its undo step (the pose before, unmoved)
+            if first:
+                page.state = apply(st, PoseDragged(st.result, first=True))
+            return {"error": str(e), "fit": fit_doc(page.state)}
+        page.state = apply(st, PoseDragged(moved, first=first))
+        return {"fit": fit_doc(page.state)}
 
 
 @answered
@@ -219,32 +247,27 @@ def lock(store: PageStore, payload) -> dict:
     """Lock or unlock a joint: ``{"page", "joint"}`` -> ``{"fit": {...}}``; locked joints
     stay put in drags and are held in later fits."""
     p = _payload(payload)
-    st = store.get(p.get("page"))
-    with st.lock:
-        if st.result is None:
-            return {"error": "fit a pose first"}
+    page = store.get(p.get("page"))
+    with page.lock:
         try:
             joint = int(p.get("joint"))
         except (TypeError, ValueError):
-            return {"error": "no such joint"}
-        if not 0 <= joint < sk.NUM_JOINTS:
-            return {"error": "no such joint"}
-        st.locked ^= {joint}
-        return {"fit": fit_doc(st)}
+            joint = -1  # no such joint (ToggleLock says "fit a pose first" before that)
+        page.state = apply(page.state, ToggleLock(joint))
+        return {"fit": fit_doc(page.state)}
 
 
 @answered
 def undo_pose(store: PageStore, payload, redo: bool = False) -> dict:
-    """Undo (or redo) the last drag: ``{"page"}`` -> ``{"fit": {...}}``."""
+    """Undo (or redo) the last drag or pick: ``{"page"}`` -> ``{"fit": {...}}``."""
     p = _payload(payload)
-    st = store.get(p.get("page"))
-    with st.lock:
-        src, dst = (st.redo_poses, st.undo_poses) if redo else (st.undo_poses, st.redo_poses)
-        if st.result is None or not src:
-            return {"error": "nothing to " + ("redo" if redo else "undo"), "fit": fit_doc(st)}
-        dst.append(st.result)
-        st.result = src.pop()
-        return {"fit": fit_doc(st)}
+    page = store.get(p.get("page"))
+    with page.lock:
+        try:
+            page.state = apply(page.state, RedoPose() if redo else UndoPose())
+        except SketchfitError as e:
+            return {"error": str(e), "fit": fit_doc(page.state)}
+        return {"fit": fit_doc(page.state)}
 
 
 def redo_pose(store: PageStore, payload) -> dict:
@@ -272,30 +295,26 @@ class FitUpdate:
     kept: float | None = None
 
 
-def fit_stream(db: PoseDatabase, st: H.UIState, method: str | None = None, budget_s: float | None = 1.0,
+def fit_stream(db: PoseDatabase, page: Page, method: str | None = None, budget_s: float | None = 1.0,
                every_s: float = 0.12, out_dir: str | None = None, procs=None) -> Iterator[FitUpdate]:
     """Fit the page's sketch, yielding the best pose so far at least every ``every_s`` seconds
-    and the result at the end (see the module docstring). The result becomes the page's
-    (with its downloads) only if the strokes are still those it was fitted to.
+    and the result at the end (see the module docstring). The result becomes the page's, with
+    its downloads, as :meth:`~sketchfit.ui.pages.Page.accept_fit` decides.
 
     Args:
         procs: :class:`~sketchfit.ui.fitproc.FitProcesses` to fit in (a process of its own, at
             a low priority: the app's way), or None: a thread of this process.
+
+    Raises:
+        SketchfitError: no stroke is drawn (before anything is yielded).
     """
     t0 = time.perf_counter()
-    with st.lock:
-        sketch = H.current_sketch(st)
-        pre = st.presets
-        settings = pre.fit_settings(method or pre.method, budget_s)
-        version = st.version
-        hold = None
-        if st.locked and st.result is not None and st.result.pose.euler_xzy_rad is not None:
-            _, placement = _objective(db, st)
-            hold = Hold(torch.from_numpy(np.asarray(st.result.pose.euler_xzy_rad, dtype=np.float64)),
-                        held_rows(st.locked), placement)
-        locked = set(st.locked)
-        watch = FitWatch(on_best=None, every_s=every_s * 0.8, pause=FOREGROUND.wait_idle)
-        st.watch = watch
+    with page.lock:
+        started = page.state
+        sketch = started.sketch()
+        settings = started.presets.fit_settings(method or started.presets.method, budget_s)
+        hold = _hold(db, page)
+        watch = page.watch = FitWatch(on_best=None, every_s=every_s * 0.8, pause=FOREGROUND.wait_idle)
     news: queue.Queue = queue.Queue()
     watch.on_best = news.put
     out: dict = {}
@@ -314,77 +333,89 @@ def fit_stream(db: PoseDatabase, st: H.UIState, method: str | None = None, budge
 
     worker = threading.Thread(target=run, name="sketchfit-fit", daemon=True)
     worker.start()
-    best = _retrieved(db, st)  # the best hint, on the canvas at once: the fit starts from there
-    if best is not None:
+    best = _retrieved(db, started)  # the best hint, on the canvas at once: the fit starts from there
+    for best in _progress(news, worker, best, every_s):
         yield FitUpdate(False, time.perf_counter() - t0, best)
+    worker.join()
+    yield _finished(page, started, watch, out, out_dir, FitUpdate(True, time.perf_counter() - t0, best))
+
+
+def _hold(db: PoseDatabase, page: Page) -> Hold | None:
+    """The page's locked joints held where the pose shown has them, or None (none locked)."""
+    st = page.state
+    if not st.locked or st.result is None or st.result.pose.euler_xzy_rad is None:
+        return None
+    _, placement = _objective(db, page)
+    return Hold(torch.from_numpy(np.asarray(st.result.pose.euler_xzy_rad, dtype=np.float64)),
+                held_rows(st.locked), placement)
+
+
+def _progress(news: queue.Queue, worker: threading.Thread, best: Progress | None,
+              every_s: float) -> Iterator[Progress | None]:
+    """The best pose so far (``best`` first, if any), at least every ``every_s`` seconds until
+    the fit's thread ends."""
+    if best is not None:
+        yield best
     while True:
         try:
             item = news.get(timeout=every_s)
         except queue.Empty:
             item = best
         if item is None and not worker.is_alive():
-            break
+            return
         if item is not None:
             best = item
-        yield FitUpdate(False, time.perf_counter() - t0, best)
-    worker.join()
-    if "error" in out:
-        yield FitUpdate(True, time.perf_counter() - t0, best, error=str(out["error"]))
-        return
-    r = out["result"]
-    with st.lock:
-        if st.watch is watch:
-            st.watch = None
-        if st.version != version:
-            yield FitUpdate(True, time.perf_counter() - t0, best, error="the strokes changed while fitting: fit again")
-            return
-        prev = st.fit
-        if (prev is not None and st.result is prev and not locked and hold is None and prev.method == r.method
-                and _fitness(prev) > _fitness(r)):  # Fit again never gives a worse pose of the same strokes
-            yield FitUpdate(True, time.perf_counter() - t0, best, result=prev, kept=float(r.score))
-            return
-        st.fit = st.result = r
-        st.objective = None
-        st.undo_poses, st.redo_poses = [], []
-        st.locked = locked
-        st.files = H.write_downloads(sketch, r, H.downloads_folder(st, out_dir))
-    yield FitUpdate(True, time.perf_counter() - t0, best, result=r)
+        yield best
 
 
-def _fitness(r: FitResult) -> float:
-    """What the fit maximised (the score less the weighted 2D evidence: its history's last), or the score."""
-    return float(r.history[-1]) if r.history else float(r.score)
+def _finished(page: Page, started: PageState, watch: FitWatch, out: dict, out_dir: str | None,
+              done: FitUpdate) -> FitUpdate:
+    """The last update of a fit begun on ``started`` (``out``: its result or error), the
+    result offered to the page."""
+    with page.lock:
+        if page.watch is watch:
+            page.watch = None
+        if "error" in out:
+            return dataclasses.replace(done, error=str(out["error"]))
+        r = out["result"]
+        verdict = page.accept_fit(r, started, out_dir)
+        if verdict == "stale":
+            return dataclasses.replace(done, error="the strokes changed while fitting: fit again")
+        if verdict == "kept":
+            return dataclasses.replace(done, result=page.state.fit, kept=float(r.score))
+        return dataclasses.replace(done, result=r)
 
 
-def _retrieved(db: PoseDatabase, st: H.UIState) -> Progress | None:
+def _retrieved(db: PoseDatabase, state: PageState) -> Progress | None:
     """The page's top retrieved pose as a :class:`Progress` (what the fit starts from)."""
     from ..database.poses import entry_poses
     from ..retrieval import placed_joints
 
-    with st.lock:
-        top = st.tops[-1][:1] if st.tops and st.tops[-1] else []
+    top = list(state.tops[-1][:1]) if state.tops and state.tops[-1] else []
     if not top:
         return None
     return Progress(entry_poses(db, [top[0].entry])[0], None, math.nan, 0.0, 0,
                     placed_joints(db, top)[0].numpy(), float(top[0].score))
 
 
-def cancel(st: H.UIState | None) -> bool:
+def cancel(page: Page | None) -> bool:
     """Stop the page's running fit (it keeps its best pose so far); False if none runs."""
-    if st is None:
+    if page is None:
         return False
-    with st.lock:
-        w = st.watch
+    with page.lock:
+        w = page.watch
     if w is None:
         return False
     w.stop()
     return True
 
 
-def refresh_downloads(st: H.UIState, out_dir: str | None = None) -> H.UIState:
-    """Rewrite the downloads for the shown pose (after drags)."""
-    with st.lock:
-        if st.result is None:
-            raise SketchfitError("fit a pose first")
-        st.files = H.write_downloads(H.current_sketch(st), st.result, H.downloads_folder(st, out_dir))
-    return st
+def refresh_downloads(page: Page, out_dir: str | None = None) -> Page:
+    """Rewrite the downloads for the shown pose (after drags).
+
+    Raises:
+        SketchfitError: no pose is shown.
+    """
+    with page.lock:
+        page.write_downloads(out_dir)
+    return page

@@ -3,6 +3,7 @@ through :mod:`sketchfit.ui.live` directly (the browser tests drive the same call
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 
@@ -75,9 +76,9 @@ def test_the_fit_streams_its_best_pose_and_ends_with_the_fitters_result(db):
     assert all(u.best.joints_canvas.shape == (16, 2) for u in progress)
     fit = [u.best.fitness for u in progress]
     assert fit == sorted(fit)  # the best so far never gets worse
-    ref = Fitter(db, st.presets.fit_settings("pso+grad", None)).fit(H.current_sketch(st), "sketchfit-ui")
+    ref = Fitter(db, st.state.presets.fit_settings("pso+grad", None)).fit(st.state.sketch(), "sketchfit-ui")
     assert np.array_equal(ref.pose.euler_xzy_rad, ups[-1].result.pose.euler_xzy_rad)  # watching changes nothing
-    assert st.result is ups[-1].result and set(st.files) >= {"bvh", "glb", "view", "result", "sketch"}
+    assert st.state.result is ups[-1].result and set(st.state.files) >= {"bvh", "glb", "view", "result", "sketch"}
 
 
 def test_cancel_stops_the_fit_and_keeps_its_best_pose(db):
@@ -100,7 +101,7 @@ def test_cancel_stops_the_fit_and_keeps_its_best_pose(db):
     assert time.perf_counter() - t_cancel[0] < 1.0  # it stopped, long before its 30 s budget
     r = last.result
     assert r is not None and r.stopped and r.to_json()["stopped"] is True, last.error
-    assert r.score >= r.start_score - 1e-9 and st.result is r and "bvh" in st.files
+    assert r.score >= r.start_score - 1e-9 and st.state.result is r and "bvh" in st.state.files
     assert not L.cancel(st)  # nothing runs now
 
 
@@ -112,13 +113,13 @@ def test_a_fit_of_strokes_that_changed_meanwhile_is_not_kept(db):
     next(stream)
     L.stroke(db, store, {"page": PAGE, "serial": 2, "strokes": _strokes(db, 33)[:5]})  # undo twice meanwhile
     *_, last = stream
-    assert last.done and "changed" in last.error and st.result is None
+    assert last.done and "changed" in last.error and st.state.result is None
 
 
 def test_dragging_the_wrist_moves_only_its_arm(db):
     store = L.PageStore()
     st = _fitted(db, store)
-    before = np.asarray(st.result.pose.joints_canvas)
+    before = np.asarray(st.state.result.pose.joints_canvas)
     w = sk.JOINT_INDEX["wrist_l"]
     target = before[w] + [25.0, -18.0]
     L.drag(db, store, {"page": PAGE, "joint": w, "x": before[w][0] + 5, "y": before[w][1], "phase": "start"})
@@ -128,7 +129,7 @@ def test_dragging_the_wrist_moves_only_its_arm(db):
     moved = {w, sk.JOINT_INDEX["elbow_l"]}
     still = [j for j in range(16) if j not in moved]
     assert np.abs(after[still] - before[still]).max() < 0.01  # (rounded to 0.01 px for the page)
-    assert not sk.limit_violations(st.result.pose.joint_rotations).any()
+    assert not sk.limit_violations(st.state.result.pose.joint_rotations).any()
     assert r["fit"]["undo"] == 1
     back = L.undo_pose(store, {"page": PAGE})
     assert np.allclose(back["fit"]["joints"], before, atol=0.01)
@@ -142,28 +143,28 @@ def test_locked_joints_stay_in_drags_and_fits(db):
     st = _fitted(db, store, e=44)
     e_l, w_l = sk.JOINT_INDEX["elbow_l"], sk.JOINT_INDEX["wrist_l"]
     assert L.lock(store, {"page": PAGE, "joint": e_l})["fit"]["locked"] == [e_l]
-    before = np.asarray(st.result.pose.joints_canvas)
+    before = np.asarray(st.state.result.pose.joints_canvas)
     L.drag(db, store, {"page": PAGE, "joint": w_l, "x": before[w_l][0] + 15, "y": before[w_l][1] + 10, "phase": "start"})
-    after = np.asarray(st.result.pose.joints_canvas)
+    after = np.asarray(st.state.result.pose.joints_canvas)
     assert np.abs(after[e_l] - before[e_l]).max() < 1e-9 and np.abs(after[w_l] - before[w_l]).max() > 1.0
     r = L.drag(db, store, {"page": PAGE, "joint": e_l, "x": 10.0, "y": 10.0, "phase": "move"})
     assert "locked" in r["error"]  # the elbow hangs from nothing free: it cannot move
     assert "unlock" in L.drag(db, store, {"page": PAGE, "joint": 0, "x": 5.0, "y": 5.0, "phase": "move"})["error"]
     # lock the wrist too and fit again: both stay where they are on the canvas
     L.lock(store, {"page": PAGE, "joint": w_l})
-    held = np.asarray(st.result.pose.joints_canvas)
+    held = np.asarray(st.state.result.pose.joints_canvas)
     *_, last = L.fit_stream(db, st, "pso+grad", 0.5)
-    assert last.result is not None and st.locked == {e_l, w_l}
-    now = np.asarray(st.result.pose.joints_canvas)
+    assert last.result is not None and st.state.locked == {e_l, w_l}
+    now = np.asarray(st.state.result.pose.joints_canvas)
     assert np.abs(now[[e_l, w_l]] - held[[e_l, w_l]]).max() < 1e-6
     L.lock(store, {"page": PAGE, "joint": e_l})  # unlocking: a click again
-    assert st.locked == {w_l}
+    assert st.state.locked == {w_l}
 
 
 def test_dragging_the_pelvis_moves_the_whole_figure(db):
     store = L.PageStore()
     st = _fitted(db, store, e=51)
-    before = np.asarray(st.result.pose.joints_canvas)
+    before = np.asarray(st.state.result.pose.joints_canvas)
     r = L.drag(db, store, {"page": PAGE, "joint": 0, "x": before[0][0] + 30, "y": before[0][1] - 12, "phase": "start"})
     assert np.allclose(np.asarray(r["fit"]["joints"]) - before, [30.0, -12.0], atol=0.01)
     for bad in ({"joint": 99, "x": 1, "y": 1}, {"joint": 3, "x": "nan", "y": 1}, {"joint": None}):
@@ -284,10 +285,11 @@ def test_fitting_the_same_strokes_again_never_shows_a_worse_pose(db):
     *_, first = L.fit_stream(db, st, "pso+grad", None)
     assert first.result is not None and first.kept is None
     assert first.result.history[-1] > first.result.history[0]  # the fit improved on its start
-    st.presets = full.replace(refine=RefineConfig(pso=PSO(particles=2, iterations=1), polish=Polish(steps=1)))
+    one_step = RefineConfig(pso=PSO(particles=2, iterations=1), polish=Polish(steps=1))
+    st.state = dataclasses.replace(st.state, presets=full.replace(refine=one_step))
     *_, again = L.fit_stream(db, st, "pso+grad", None)
     assert again.kept is not None and again.kept <= first.result.score + 1e-9
-    assert again.result is first.result and st.fit is first.result  # the better fit stays, with its downloads
-    st.presets = full
+    assert again.result is first.result and st.state.fit is first.result  # the better fit stays, with its downloads
+    st.state = dataclasses.replace(st.state, presets=full)
     *_, third = L.fit_stream(db, st, "pso+grad", None)  # the same counts as the first: the same pose, replaced
     assert third.kept is None and np.array_equal(third.result.pose.euler_xzy_rad, first.result.pose.euler_xzy_rad)

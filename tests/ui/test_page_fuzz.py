@@ -96,11 +96,11 @@ for i in range(int(sys.argv[3])):
             model[pid] = [s for s in model[pid] if len(s) >= 2]
         st = store.get(pid)
         want = model.get(pid, [])
-        if len(st.strokes) != len(want) or any(not np.array_equal(a, b) for a, b in zip(st.strokes, want)):
+        if len(st.state.strokes) != len(want) or any(not np.array_equal(a, b) for a, b in zip(st.state.strokes, want)):
             mismatches.append(i)
     if i % 40 == 0:  # now and then a fit, so that drags have a pose to move
         st = store.get(PAGES[int(rng.integers(len(PAGES)))])
-        if st.strokes:
+        if st.state.strokes:
             list(L.fit_stream(db, st, "pso+grad", None))
 def peak_rss_mb():
     for line in open("/proc/self/status"):

@@ -12,6 +12,8 @@ from conftest import densify, figure
 
 from sketchfit.ui import handlers as H
 from sketchfit.ui import live as L
+from sketchfit.ui.pages import Page
+from sketchfit.ui.state import MAX_UNDO_STEPS
 
 PAGE = "page-aaaaaaaa"
 
@@ -47,7 +49,7 @@ def test_a_page_that_said_hello_keeps_its_state_however_many_pages_come_after(db
     for k in range(70):  # other pages, more than max_pages and far more than max_warm
         L.stroke(db, store, {"page": f"other-{k:08d}", "serial": 1, "strokes": _strokes(db, 40)[:1]})
     assert len(store) <= 4 + 1 and store.warm <= 2  # the unbound ids forgotten, the rankings let go
-    assert store.get(PAGE) is st and len(st.strokes) == 5  # the same object the page's gr.State holds
+    assert store.get(PAGE) is st and len(st.state.strokes) == 5  # the same object the page's gr.State holds
     assert st.session._ranker is None  # its ranking was let go meanwhile ...
     again = L.stroke(db, store, {"page": PAGE, "serial": 2, "strokes": _strokes(db, 25)[:5]})
     assert _shadows(again) == _shadows(first)  # ... and rebuilt from its strokes: the same hints
@@ -60,29 +62,30 @@ def test_a_page_that_said_hello_keeps_its_state_however_many_pages_come_after(db
 
 def test_api_sessions_states_are_bounded_with_the_pages(db):
     store = L.PageStore(max_warm=3)
-    states = [store.adopt(H.UIState()) for _ in range(12)]
+    states = [store.adopt(Page()) for _ in range(12)]
     for st in states:
         with st.lock:
             H.update_strokes(db, st, H.parse_strokes(_strokes(db, 30)[:3]))
         store.adopt(st)
     assert store.warm <= 3 and sum(st.session._ranker is not None for st in states) <= 3
     assert len(store) == 0  # not addressable by a page id
-    assert [c.entry for c in states[0].session.top()] == [c.entry for c in states[0].tops[-1]]
+    assert [c.entry for c in states[0].session.top()] == [c.entry for c in states[0].state.tops[-1]]
 
 
 def test_a_stroke_the_session_refuses_leaves_page_and_server_as_they_were(db):
     store = L.PageStore()
     st = _fitted(db, store)
-    fit, version = st.result, st.version
+    fit, version = st.state.result, st.state.version
     strokes = _strokes(db, 25)
     far = {"points": [[-3000.0, -3000.0], [-2900.0, -2800.0]]}  # two canvases off: the mouse in a wide window
     r = L.stroke(db, store, {"page": PAGE, "serial": 2, "strokes": [far] + strokes[1:]})
     assert "outside" in r["error"] and "hints" not in r and r["serial"] == 2
-    assert len(st.strokes) == 7 and st.result is fit and st.version == version  # the page reverts to these
+    s = st.state
+    assert len(s.strokes) == 7 and s.result is fit and s.version == version  # the page reverts to these
     zero = {"points": [[300.0, 300.0], [300.0, 300.0]]}  # refused by the session itself, after it started
     r = L.stroke(db, store, {"page": PAGE, "serial": 3, "strokes": [zero] + strokes[1:]})
-    assert "no length" in r["error"] and len(st.strokes) == 7 and st.result is fit
-    assert [c.entry for c in st.session.top()] == [c.entry for c in st.tops[-1]]
+    assert "no length" in r["error"] and st.state is s  # the very state it had: no transition applied
+    assert [c.entry for c in st.session.top()] == [c.entry for c in st.state.tops[-1]]
     assert len(L.drag(db, store, {"page": PAGE, "joint": 6, "x": 400, "y": 300, "phase": "start"})["fit"]["joints"]) == 16
 
 
@@ -127,17 +130,17 @@ def test_hostile_payloads_get_an_answer_never_an_exception(db):
             r = call(payload)
             assert isinstance(r, dict) and ("error" in r or "hints" in r or "fit" in r), (payload, r)
     # {"page": PAGE} alone is "no strokes" (cleared): drag what is left, if anything, and draw again
-    assert st.result is None or np.isfinite(np.asarray(st.result.pose.joints_canvas)).all()
+    assert st.state.result is None or np.isfinite(np.asarray(st.state.result.pose.joints_canvas)).all()
     assert "hints" in L.stroke(db, store, {"page": PAGE, "serial": 9, "strokes": _strokes(db, 25)})
-    assert len(st.strokes) == 7 and store.get(PAGE) is st
+    assert len(st.state.strokes) == 7 and store.get(PAGE) is st
 
 
 def test_a_drag_far_off_the_canvas_is_refused_and_the_next_drag_works(db):
     store = L.PageStore()
     st = _fitted(db, store)
-    before = np.asarray(st.result.pose.joints_canvas).copy()
+    before = np.asarray(st.state.result.pose.joints_canvas).copy()
     r = L.drag(db, store, {"page": PAGE, "joint": 0, "x": 1e308, "y": 1e308, "phase": "start"})
-    assert "outside" in r["error"] and np.array_equal(np.asarray(st.result.pose.joints_canvas), before)
+    assert "outside" in r["error"] and np.array_equal(np.asarray(st.state.result.pose.joints_canvas), before)
     ok = L.drag(db, store, {"page": PAGE, "joint": 0, "x": 380.0, "y": 400.0, "phase": "start"})
     assert math.dist(ok["fit"]["joints"][0], (380.0, 400.0)) < 0.5
 
@@ -145,6 +148,6 @@ def test_a_drag_far_off_the_canvas_is_refused_and_the_next_drag_works(db):
 def test_the_undo_history_is_capped(db):
     store = L.PageStore()
     _fitted(db, store)
-    for k in range(H.MAX_UNDO_STEPS + 30):
+    for k in range(MAX_UNDO_STEPS + 30):
         r = L.drag(db, store, {"page": PAGE, "joint": 0, "x": 350.0 + k % 7, "y": 400.0, "phase": "start"})
-    assert r["fit"]["undo"] == H.MAX_UNDO_STEPS
+    assert r["fit"]["undo"] == MAX_UNDO_STEPS

@@ -30,6 +30,8 @@ from sketchfit.mocap.load import load_motion
 from sketchfit.refine import PSO, Polish, RefineConfig
 from sketchfit.retrieval import RetrievalSession
 from sketchfit.ui import handlers as H
+from sketchfit.ui import live as L
+from sketchfit.ui.pages import PageStore
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 @pytest.fixture(scope="module")
@@ -46,16 +48,16 @@ def test_update_strokes_follows_the_page(db):
     ref = RetrievalSession(db, index="exact")
     for s in strokes[:3]:
         ref_top = ref.add_stroke(s)
-    assert [c.entry for c in st.tops[-1]] == [c.entry for c in ref_top]
+    assert [c.entry for c in st.state.tops[-1]] == [c.entry for c in ref_top]
     st = H.update_strokes(db, st, strokes[:2])  # undo
-    assert st.session.num_strokes == 2 and len(st.tops) == 2
+    assert st.session.num_strokes == 2 and len(st.state.tops) == 2
     changed = strokes[:1] + [strokes[1] + 5.0]  # the second stroke redrawn
     st = H.update_strokes(db, st, changed)
     fresh = H.update_strokes(db, None, changed)
     assert torch.allclose(st.session.scores(), fresh.session.scores())
     session = st.session
     again = H.update_strokes(db, st, changed, category=db.categories[0])  # another category: a new session
-    assert again is st and again.category == db.categories[0] and again.session is not session
+    assert again is st and again.state.category == db.categories[0] and again.session is not session
     with pytest.raises(SketchfitError):
         H.parse_strokes([{"points": [[0, 0], [1, 1]]}] * 8)
 
@@ -64,7 +66,7 @@ def test_hints_widen_with_the_match_and_show_torsos_first(db):
     first = json.loads(H.hints(db, None, "any"))
     assert first["poses"] == [] and len(first["torsos"]) == 12 and "trunk" in first["message"]
     st = H.update_strokes(db, None, [densify(s) for s in figure(db, 7)][:4])
-    h = json.loads(H.hints(db, st))
+    h = json.loads(H.hints(db, st.state))
     assert len(h["poses"]) == 20
     w = [p["w"] for p in h["poses"]]
     assert w == sorted(w, reverse=True) and w[0] == 1.0
@@ -77,24 +79,28 @@ def test_hints_widen_with_the_match_and_show_torsos_first(db):
 
 def test_fit_writes_downloads_that_re_import(db, tmp_path):
     # the counts decide, not a budget: the depth alternatives are there however busy the machine is
-    small = H.default_presets().replace(refine=RefineConfig(pso=PSO(particles=8, iterations=6), polish=Polish(steps=12)))
+    counts = RefineConfig(pso=PSO(particles=8, iterations=6), polish=Polish(steps=12))
+    small = H.default_presets().replace(refine=counts, alternatives=3)
     st = H.update_strokes(db, None, [densify(s) for s in figure(db, 25)], presets=small)
-    st = H.fit_pose(db, st, "pso+grad", None, alternatives=3, out_dir=str(tmp_path))
-    assert st.result.history[-1] >= st.result.history[0]  # the fitness (score and 2D evidence) never drops
-    back = load_motion(st.files["bvh"])
+    *_, last = L.fit_stream(db, st, "pso+grad", None, out_dir=str(tmp_path))
+    s = st.state
+    assert last.result is s.result is s.fit
+    assert s.result.history[-1] >= s.result.history[0]  # the fitness (score and 2D evidence) never drops
+    back = load_motion(s.files["bvh"])
     names = back.skeleton.joint_names
     pos = back.joint_positions()[0][[names.index(n) for n in sk.JOINT_NAMES]]
-    assert np.allclose(pos, st.result.pose.joints_camera, atol=1e-5)
-    sketch = json.loads(Path(st.files["sketch"]).read_text())
+    assert np.allclose(pos, s.result.pose.joints_camera, atol=1e-5)
+    sketch = json.loads(Path(s.files["sketch"]).read_text())
     assert [s["part"] for s in sketch["strokes"]] == list(sk.PART_NAMES)
-    assert FitResult.from_json(json.loads(Path(st.files["result"]).read_text())).score == st.result.score
-    n = len(st.fit.alternatives)
-    assert len(H.thumbnails(st)) == n + 1 and n >= 1  # the fitted pose, then its alternatives
-    st = H.choose_alternative(st, n, out_dir=str(tmp_path / "alt"))
-    assert st.result.chosen_alternative == n and st.result.score == st.fit.alternatives[-1].score
-    assert np.array_equal(st.result.pose.joints_camera, st.fit.alternatives[-1].pose.joints_camera)
-    st = H.choose_alternative(st, 0, out_dir=str(tmp_path / "back"))  # back to the fit
-    assert st.result is st.fit
+    assert FitResult.from_json(json.loads(Path(s.files["result"]).read_text())).score == s.result.score
+    n = len(s.fit.alternatives)
+    assert len(H.thumbnails(s)) == n + 1 and n >= 1  # the fitted pose, then its alternatives
+    s = H.choose_alternative(st, n, out_dir=str(tmp_path / "alt")).state
+    assert s.result.chosen_alternative == n and s.result.score == s.fit.alternatives[-1].score
+    assert np.array_equal(s.result.pose.joints_camera, s.fit.alternatives[-1].pose.joints_camera)
+    assert FitResult.from_json(json.loads(Path(s.files["result"]).read_text())).chosen_alternative == n
+    s = H.choose_alternative(st, 0, out_dir=str(tmp_path / "back")).state  # back to the fit
+    assert s.result is s.fit and len(s.undo_poses) == 2  # each pick is an undo step
     with pytest.raises(SketchfitError):
         H.choose_alternative(st, 99)
 
@@ -102,16 +108,25 @@ def test_fit_writes_downloads_that_re_import(db, tmp_path):
 @pytest.mark.parametrize("free", [False, True])
 def test_the_ui_and_sketchfit_fit_give_the_same_result(db, tmp_path, free):
     """The page's fit and the command line's, for the same sketch, method and seed: one Fitter,
-    the same candidates and the same pose (the iteration counts decide: no time budget)."""
-    strokes = [densify(s) for s in figure(db, 31)]
+    the same candidates and the same pose (the iteration counts decide: no time budget). The
+    page's path: its strokes through the page's stroke call, the mode through the page, the fit
+    through :func:`~sketchfit.ui.live.fit_stream` (what the Fit button's ``on_fit`` streams)."""
     presets = H.default_presets().replace(refine=RefineConfig(pso=PSO(particles=6, iterations=4),
-                                                              polish=Polish(steps=5)), seed=3)
-    st = H.update_strokes(db, None, strokes, "any", free, presets)
-    st = H.fit_pose(db, st, "pso+grad", None, alternatives=2, out_dir=str(tmp_path / "ui"))
+                                                              polish=Polish(steps=5)), seed=3, alternatives=2)
+    store = PageStore(presets)
+    page = store.bind("page-uiandcli")
+    with page.lock:
+        page.new_canvas("any", free, presets)  # what a change of mode does (on_mode)
+    payload = {"page": "page-uiandcli", "serial": 1, "strokes": [{"points": densify(s).tolist()}
+                                                                 for s in figure(db, 31)]}
+    assert "hints" in L.stroke(db, store, payload)
+    *_, last = L.fit_stream(db, page, "pso+grad", None, out_dir=str(tmp_path / "ui"))
+    assert last.done and last.result is not None, last.error
     db_file = tmp_path / "db.npz"
     save_database(db, db_file)
     sketch = tmp_path / "sketch.json"
-    sketch.write_bytes(Path(st.files["sketch"]).read_bytes())  # the sketch the page saves
+    sketch.write_bytes(Path(page.state.files["sketch"]).read_bytes())  # the sketch the page saves
+    assert json.loads(sketch.read_text()).get("order", "fixed") == ("free" if free else "fixed")
     (tmp_path / "fit.yaml").write_text(
         "method: pso+grad\nseed: 3\nalternatives: 2\n"
         "refine: {pso: {particles: 6, iterations: 4}, polish: {steps: 5}}\n")
@@ -119,7 +134,8 @@ def test_the_ui_and_sketchfit_fit_give_the_same_result(db, tmp_path, free):
                    "--out", str(tmp_path / "cli"), "--quiet"])
     assert rc == 0
     cli = FitResult.from_json(json.loads((tmp_path / "cli" / "sketch.result.json").read_text()))
-    ui = st.result
+    ui = page.state.result
+    assert ui is last.result
     assert [c.entry for c in cli.candidates] == [c.entry for c in ui.candidates] and len(ui.candidates) == 20
     assert np.array_equal(cli.pose.euler_xzy_rad, ui.pose.euler_xzy_rad)
     assert np.array_equal(cli.pose.joints_canvas, ui.pose.joints_canvas)
@@ -138,9 +154,9 @@ def test_loading_and_mirroring_sketches(db):
     strokes = [densify(s) for s in figure(db, 3)]
     st = H.update_strokes(db, None, strokes[:4])
     with pytest.raises(SketchfitError, match="free hand"):
-        H.mirror_payload(st, 1)  # arm_l without arm_r has no fixed-order mirror
+        H.mirror_payload(st.state, 1)  # arm_l without arm_r has no fixed-order mirror
     st = H.update_strokes(db, None, strokes)
-    m = json.loads(H.mirror_payload(st, 2))
+    m = json.loads(H.mirror_payload(st.state, 2))
     assert [s["part"] for s in m["strokes"]] == list(sk.PART_NAMES)
     assert np.allclose(np.asarray(m["strokes"][3]["points"])[:, 0], 720 - strokes[4][:, 0], atol=0.01)
 
@@ -456,15 +472,15 @@ def test_free_hand_strokes_get_their_parts(db):
     st = None
     for n in range(1, 8):
         st = H.update_strokes(db, st, [strokes[k] for k in order[:n]], free=True)
-    h = json.loads(H.hints(db, st))
+    h = json.loads(H.hints(db, st.state))
     assert sorted(h["parts"]) == list(range(7)) and len(h["poses"]) == 20
     mirror = {k: sk.PART_MIRROR[k] for k in range(7)}
     right = sum(got in (k, mirror[k]) for k, got in zip(order, h["parts"]))
     assert right >= 6  # clean strokes: their own part or its mirror twin
     assert "All 7 strokes" in h["message"]
     st = H.update_strokes(db, st, [strokes[k] for k in order[:3]], free=True)  # back to three strokes
-    assert "3 strokes:" in json.loads(H.hints(db, st))["message"]
-    m = json.loads(H.mirror_payload(st, 3))  # free hand mirrors any subset
+    assert "3 strokes:" in json.loads(H.hints(db, st.state))["message"]
+    m = json.loads(H.mirror_payload(st.state, 3))  # free hand mirrors any subset
     assert len(m["strokes"]) == 3
 
 
