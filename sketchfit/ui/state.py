@@ -43,7 +43,7 @@ from .presets import UIPresets, default_presets
 #: pose undo steps (drags, picks of an alternative) a page keeps; the oldest go beyond
 MAX_UNDO_STEPS = 100
 
-#: the download kinds of a pose shown (:func:`~sketchfit.ui.handlers.write_downloads`)
+#: the download kinds of a pose shown (:func:`~sketchfit.ui.pages.write_downloads`)
 DOWNLOAD_KINDS = ("bvh", "glb", "view", "result", "sketch")
 
 
