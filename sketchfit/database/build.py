@@ -5,7 +5,8 @@ a small frozen record: :func:`read_poses` (retarget every clip, keep representat
 frames (:mod:`sketchfit.database.selection`), optionally add every pose's mirror image,
 remove the root translation and heading, label categories) -> :class:`PoseSet`;
 :func:`describe_entries` (render every pose from the configured views and describe the 7
-part images and the whole body, :mod:`sketchfit.descriptor.describe`; sort the entries)
+part images and the whole body with the build's :class:`~sketchfit.descriptor.descriptor.Descriptor`;
+sort the entries)
 -> :class:`EntrySet`; :func:`build_lsh` (one index per part, when enabled).
 
 Glossary: Q poses, P (pose, view) entries, D descriptor length.
@@ -28,8 +29,8 @@ import torch
 
 from ..core import skeleton as sk
 from ..core.pose import remove_heading
-from ..descriptor.arp import normalize
-from ..descriptor.describe import NUM_IMAGES, pose_descriptors, stick_pixels
+from ..descriptor.describe import NUM_IMAGES, stick_pixels
+from ..descriptor.descriptor import DEFAULT_DESCRIPTOR, Descriptor, descriptor_for
 from ..errors import ConfigError, SketchfitError
 from ..mocap.deepmimic import default_clip_paths
 from ..mocap.jointmap import load_joint_map
@@ -257,18 +258,18 @@ def block_trunks(jb: torch.Tensor, views, frame: ImageFrame) -> np.ndarray:
     return (px[:, :, trunk[1:]] - px[:, :, trunk[:-1]]).norm(dim=-1).sum(-1).reshape(-1).float().numpy()
 
 
-def block_descriptors(jb: torch.Tensor, views, arp, frame: ImageFrame) -> np.ndarray:
+def block_descriptors(jb: torch.Tensor, views, descriptor: Descriptor, frame: ImageFrame) -> np.ndarray:
     """``(b V, 8, D)`` float16 normalised descriptors of a block's entries (pose-major)."""
     if isinstance(views, ViewSet):
-        d = pose_descriptors(jb, views, arp, frame)  # (b, V, 8, D)
+        d = descriptor.describe_poses(jb, views, frame)  # (b, V, 8, D)
     else:
-        d = torch.stack([pose_descriptors(jb[i:i + 1], v, arp, frame)[0] for i, v in enumerate(views)])
-    return normalize(d).reshape(-1, d.shape[-2], d.shape[-1]).half().numpy()
+        d = torch.stack([descriptor.describe_poses(jb[i:i + 1], v, frame)[0] for i, v in enumerate(views)])
+    return d.reshape(-1, d.shape[-2], d.shape[-1]).half().numpy()
 
 
 def describe_entries(joints: torch.Tensor, cfg: DatabaseConfig, frame: ImageFrame,
                      progress: Progress | None = None, batch: int = 512, *, map_tasks: TaskMap | None = None,
-                     scratch: str | Path | None = None) -> EntrySet:
+                     scratch: str | Path | None = None, descriptor: Descriptor | None = None) -> EntrySet:
     """Stage 2: every pose ``(Q, 16, 3)`` seen from the configured views and described (7 parts
     and the whole body); entries sorted by projected trunk length (a sketch's scale bins are
     then contiguous runs of entries), descriptors part-major (each part's rows contiguous).
@@ -281,8 +282,11 @@ def describe_entries(joints: torch.Tensor, cfg: DatabaseConfig, frame: ImageFram
         scratch: a folder for descriptors of :data:`SPILL_BYTES` or more: a memory-mapped
             file there, unlinked at once (the space is freed with the database), so that a
             million entries (8.6 GB) need not fit in memory; None keeps them in memory.
+        descriptor: what describes the entries (default the ARP of ``cfg.descriptor``);
+            its length is the D of the descriptors.
     """
     map_tasks = map_tasks or local_map()
+    descriptor = descriptor or Descriptor(cfg.descriptor)
     q = joints.shape[0]
     views = _views(joints, cfg)
     nv = len(views.yaw_deg) if isinstance(views, ViewSet) else cfg.views.k
@@ -295,7 +299,7 @@ def describe_entries(joints: torch.Tensor, cfg: DatabaseConfig, frame: ImageFram
     order = torch.argsort(trunk_px, stable=True)
     row_of = torch.empty_like(order)
     row_of[order] = torch.arange(order.numel())
-    p, dim = q * nv, cfg.descriptor.size
+    p, dim = q * nv, descriptor.length
     if scratch is None or NUM_IMAGES * p * dim * 2 < SPILL_BYTES:
         part_major = np.empty((NUM_IMAGES, p, dim), dtype=np.float16)
     else:
@@ -305,7 +309,7 @@ def describe_entries(joints: torch.Tensor, cfg: DatabaseConfig, frame: ImageFram
             part_major = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float16, shape=(NUM_IMAGES, p, dim))
         finally:
             os.unlink(tmp)  # the mapping keeps the space until the database goes
-    args = [(joints[a:b], _block_views(views, a, b), cfg.descriptor, frame) for a, b in blocks]
+    args = [(joints[a:b], _block_views(views, a, b), descriptor, frame) for a, b in blocks]
     for i, d in map_tasks(block_descriptors, args, "describing poses", progress):
         rows = row_of[blocks[i][0] * nv:blocks[i][1] * nv].numpy()
         for k in range(NUM_IMAGES):
@@ -323,7 +327,7 @@ def describe_entries(joints: torch.Tensor, cfg: DatabaseConfig, frame: ImageFram
 
 def build_database(cfg: DatabaseConfig = DatabaseConfig(), progress: Progress | None = None,
                    batch: int = 512, *, map_tasks: TaskMap | None = None,
-                   scratch: str | Path | None = None) -> PoseDatabase:
+                   scratch: str | Path | None = None, descriptor: str = DEFAULT_DESCRIPTOR) -> PoseDatabase:
     """Build a database from the config's sources, stage by stage: :func:`read_poses`,
     :func:`describe_entries`, then (when enabled) :func:`build_lsh` and
     :func:`~sketchfit.database.compact.build_first_stage`.
@@ -335,17 +339,25 @@ def build_database(cfg: DatabaseConfig = DatabaseConfig(), progress: Progress | 
             threads here; :func:`sketchfit.database.dask_build.dask_map`: a Dask cluster).
             Results are merged in a fixed order: the same arrays either way.
         scratch: a folder for descriptors too large for memory (see :func:`describe_entries`).
+        descriptor: the registered descriptor (:func:`~sketchfit.descriptor.descriptor.register_descriptor`)
+            that describes the entries, over ``cfg.descriptor``; a variant's name is recorded in
+            ``info["descriptor"]`` (:attr:`~sketchfit.database.table.PoseDatabase.descriptor`).
     """
     t0 = time.perf_counter()
+    desc = descriptor_for(descriptor, cfg.descriptor)
     frame = ImageFrame()
     poses = read_poses(cfg, progress, map_tasks)
-    entries = describe_entries(poses.joints, cfg, frame, progress, batch, map_tasks=map_tasks, scratch=scratch)
+    entries = describe_entries(poses.joints, cfg, frame, progress, batch, map_tasks=map_tasks, scratch=scratch,
+                               descriptor=desc)
+    info = {"source_files": [str(f) for f in poses.files]}
+    if descriptor != DEFAULT_DESCRIPTOR:  # the default's files stay as they were
+        info["descriptor"] = descriptor
     db = PoseDatabase(
         rotations_aa=poses.rotations_aa, joints=poses.joints, pose_clip=poses.clip, pose_frame=poses.frame,
         pose_mirrored=poses.mirrored, pose_category=poses.category, clip_names=poses.clip_names,
         categories=poses.categories, entry_pose=entries.pose, entry_yaw=entries.yaw, entry_pitch=entries.pitch,
         entry_trunk_px=entries.trunk_px, descriptors=entries.descriptors, config=cfg,
-        info={"source_files": [str(f) for f in poses.files]}, frame=frame,
+        info=info, frame=frame,
     )
     if cfg.lsh.enabled:
         db = dataclasses.replace(db, lsh=build_lsh(db.descriptors, cfg.lsh, progress))

@@ -217,9 +217,25 @@ def load_database(path: str | Path) -> PoseDatabase:
             raise DatabaseError(f"{path}: its first stage is invalid: {e}") from None
     release = _releaser([arrays["descriptors"]] + [a for n, a in arrays.items() if n.endswith(".packed")])
     release()  # the checks above read the LSH tables: they need not stay resident
-    return PoseDatabase(**t, clip_names=tuple(meta["clip_names"]), categories=tuple(meta["categories"]),
-                        config=cfg, info=dict(meta.get("info", {}), path=str(path)), lsh=lsh, frame=frame,
-                        first_stage=first_stage, release_pages=release)
+    db = PoseDatabase(**t, clip_names=tuple(meta["clip_names"]), categories=tuple(meta["categories"]),
+                      config=cfg, info=dict(meta.get("info", {}), path=str(path)), lsh=lsh, frame=frame,
+                      first_stage=first_stage, release_pages=release)
+    _check_descriptor(db, path)
+    return db
+
+
+def _check_descriptor(db: PoseDatabase, path: Path) -> None:
+    """The database's descriptor is registered here and its rows have its length."""
+    name = db.info.get("descriptor")
+    if name is not None and not isinstance(name, str):
+        raise DatabaseError(f"{path}: malformed metadata: info.descriptor must be a name, got {name!r:.80}")
+    try:
+        d = db.descriptor
+    except ValueError as e:
+        raise DatabaseError(f"{path}: built with another descriptor: {e}") from None
+    if d.length != db.descriptors.shape[-1]:
+        raise DatabaseError(f"{path}: descriptors of length {db.descriptors.shape[-1]}, but its descriptor "
+                            f"{d.name!r} gives {d.length}")
 
 
 def _releaser(arrays: list[np.ndarray]):

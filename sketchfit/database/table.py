@@ -13,6 +13,7 @@ import torch
 from ..core import skeleton as sk
 from ..descriptor.arp import ARPConfig
 from ..descriptor.describe import stick_pixels
+from ..descriptor.descriptor import DEFAULT_DESCRIPTOR, Descriptor, descriptor_for
 from ..errors import SketchfitError
 from ..render.frames import ImageFrame
 from ..render.views import ViewSet
@@ -44,7 +45,8 @@ class PoseDatabase:
             ``(8, P, D)``: ``descriptors[:, k]`` is contiguous.
         config: the build config.
         frame: the image frame the entries were rendered and described in (stored in the file).
-        info: what the build recorded (source files, build time, the file read).
+        info: what the build recorded (source files, build time, the file read; the
+            descriptor's name, for a variant: see :attr:`descriptor`).
         lsh: one :class:`~sketchfit.database.lsh.RangeLSHIndex` per part (index k over
             part k's descriptors), or None.
         first_stage: the compact part descriptors a large database ranks with first
@@ -87,7 +89,21 @@ class PoseDatabase:
 
     @property
     def arp(self) -> ARPConfig:
+        """The ARP settings of the build (``config.descriptor``)."""
         return self.config.descriptor
+
+    @property
+    def descriptor(self) -> Descriptor:
+        """What the entries were described with, and what strokes and poses compared with them
+        must be described with: the registered descriptor of the name ``info["descriptor"]``
+        (a variant's build records it; default :class:`~sketchfit.descriptor.descriptor.Descriptor`)
+        over :attr:`arp`. Its :attr:`~sketchfit.descriptor.descriptor.Descriptor.length` is the
+        D of :attr:`descriptors`.
+
+        Raises:
+            ValueError: the name is not registered in this process.
+        """
+        return descriptor_for(self.info.get("descriptor", DEFAULT_DESCRIPTOR), self.arp)
 
     def entry_pixels(self, entries) -> torch.Tensor:
         """Entries' 2D joints in :attr:`frame`'s pixels, ``(E, 16, 2)`` float64 (one projection per view).

@@ -52,6 +52,25 @@ def _whole_last(per_part: torch.Tensor) -> torch.Tensor:
     return torch.cat([per_part, per_part.sum(-2, keepdim=True)], dim=-2)
 
 
+def stick_descriptors(seg: torch.Tensor, frame: ImageFrame, describe_segments) -> torch.Tensor:
+    """The 8 raw descriptors of stick figures' segments by a raster-free segment descriptor.
+
+    Args:
+        seg: ``(B, 15, 2, 2)`` the stick segments (:func:`~sketchfit.render.sticks.stick_segments`),
+            pixels of ``frame``.
+        describe_segments: ``(seg (b, S, 2, 2), centre, radius, parts, num_parts) -> (b, 7, D)``,
+            such as :func:`~sketchfit.descriptor.softbin.arp_from_segments` with its config bound.
+
+    Returns:
+        ``(B, 8, D)``: the 7 parts, then the whole body (their sum), not normalised.
+    """
+    parts = segment_parts()
+    # chunks keep the per-sample weight tensors in cache on big database batches
+    per_part = torch.cat([describe_segments(c, frame.centre_px, frame.radius_px, parts, sk.NUM_PARTS)
+                          for c in torch.split(seg, _CHUNK)])
+    return _whole_last(per_part)
+
+
 def descriptors_from_pixels(joints_px: torch.Tensor, cfg: ARPConfig = ARPConfig(),
                             frame: ImageFrame = ImageFrame(), method: str = "segments",
                             soft_size: int = 96) -> torch.Tensor:
@@ -67,10 +86,7 @@ def descriptors_from_pixels(joints_px: torch.Tensor, cfg: ARPConfig = ARPConfig(
     seg = stick_segments(joints_px)
     parts = segment_parts()
     if method == "segments":
-        # chunks keep the per-sample weight tensors in cache on big database batches
-        per_part = torch.cat([arp_from_segments(c, cfg, frame.centre_px, frame.radius_px, parts, sk.NUM_PARTS)
-                              for c in torch.split(seg, _CHUNK)])
-        return _whole_last(per_part)
+        return stick_descriptors(seg, frame, lambda s, c, r, p, k: arp_from_segments(s, cfg, c, r, p, k))
     if method == "soft":
         small = frame.scaled(soft_size)
         f = soft_size / frame.size_px

@@ -84,7 +84,7 @@ def objective_for(db: PoseDatabase, strokes, candidate: Candidate, weights=None,
     parts, sketch_canvas = stroke_parts(strokes)
     w, h = canvas or sketch_canvas or (DEFAULT_CANVAS_PX, DEFAULT_CANVAS_PX)
     frame = CanvasFrame(w, h, tuple(candidate.centre), candidate.scale, image=db.frame)
-    return SketchObjective(parts, frame, tuple(weights) if weights is not None else EQUAL_WEIGHTS, db.arp)
+    return SketchObjective(parts, frame, tuple(weights) if weights is not None else EQUAL_WEIGHTS, db.descriptor)
 
 
 def objective_in_frame(db: PoseDatabase, strokes, frame: FitFrame, weights=None) -> SketchObjective:
@@ -100,7 +100,7 @@ def objective_in_frame(db: PoseDatabase, strokes, frame: FitFrame, weights=None)
     w, h = frame.canvas_px
     canvas = CanvasFrame(w, h, frame.centre_px, frame.scale, image=db.frame)
     return SketchObjective(stroke_parts(strokes)[0], canvas,
-                           tuple(weights) if weights is not None else EQUAL_WEIGHTS, db.arp)
+                           tuple(weights) if weights is not None else EQUAL_WEIGHTS, db.descriptor)
 
 
 def refine_candidates(db: PoseDatabase, strokes, candidates: list[Candidate], method="pso+grad",
@@ -250,7 +250,7 @@ class Fitter:
 
     def objective(self, retrieval: Retrieval) -> SketchObjective:
         """The objective of a retrieved sketch, in its best final candidate's frame."""
-        return SketchObjective.from_retrieval(retrieval, self.db.frame, self.db.arp)
+        return SketchObjective.from_retrieval(retrieval, self.db.frame, self.db.descriptor)
 
     def free_hand(self, sketch: Sketch) -> list[Retrieval] | None:
         """A whole free-hand sketch (seven strokes in any order) labelled by how its strokes join

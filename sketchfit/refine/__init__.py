@@ -11,9 +11,9 @@ from .polish import Polish, warm_up
 from .prior import PosePrior, pose_prior
 from .pso import PSO
 from .registry import METHODS, STAGES, register_method, register_stage
-from .stage import Seeds, Stage, StageResult
+from .stage import ChamferObjective, Objective, Seeds, Stage, StageResult, takes_placement
 from .watch import FitWatch, Progress, Stopped
 
-__all__ = ["METHODS", "PSO", "Alternative", "FitWatch", "Fitness", "Hold", "Polish", "PosePrior", "Progress", "RefineConfig", "RefineResult", "Seeds", "SketchObjective",
+__all__ = ["METHODS", "PSO", "Alternative", "ChamferObjective", "Objective", "FitWatch", "Fitness", "Hold", "Polish", "PosePrior", "Progress", "RefineConfig", "RefineResult", "Seeds", "SketchObjective",
            "STAGES", "Stage", "StageResult", "Stopped", "depth_alternatives", "free_mask", "pose_prior", "refine",
-           "register_method", "register_stage", "warm_up"]
+           "register_method", "register_stage", "takes_placement", "warm_up"]

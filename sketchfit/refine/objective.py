@@ -9,8 +9,12 @@ fit. It is batched (B poses in one tensor pass: FK -> projection -> raster-free 
 
 It is built from what the sketch gives, nothing else: the strokes, a
 :class:`~sketchfit.render.frames.CanvasFrame` (where the figure sits on the canvas, and at
-which scale), the part weights and the ARP settings. It is immutable and pure: scoring
-counts nothing (the stages count their evaluations).
+which scale), the part weights and the descriptor (the database's:
+:class:`~sketchfit.descriptor.descriptor.Descriptor`, which describes the strokes and the
+rendered poses alike). It is immutable and pure: scoring counts nothing (the stages count
+their evaluations). It and :class:`Fitness` declare
+:class:`~sketchfit.refine.stage.ChamferObjective`: the call convention a stage relies on
+(:class:`~sketchfit.refine.stage.Objective`).
 
 A pose here is ``(16, 3)`` intrinsic XZY Euler angles in radians (the joint-limit
 parametrisation of :mod:`sketchfit.core.skeleton`); row 0 is the root orientation in the
@@ -22,7 +26,6 @@ Glossary: B poses, J = 16 joints, K drawn parts, D descriptor length.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
@@ -33,12 +36,13 @@ import torch
 from ..core import skeleton as sk
 from ..core.kinematics import forward_kinematics_euler
 from ..core.pose import pose_limits
-from ..descriptor.arp import ARPConfig, normalize
-from ..descriptor.softbin import arp_from_polylines, arp_from_segments
+from ..descriptor.arp import ARPConfig
+from ..descriptor.descriptor import Descriptor, as_descriptor
 from ..errors import SketchfitError
 from ..render.frames import CanvasFrame, ImageFrame
 from ..render.polylines import chamfer, corners, resample
 from ..render.sticks import segment_parts, stick_segments
+from .stage import ChamferObjective
 
 if TYPE_CHECKING:
     from ..retrieval.record import Retrieval
@@ -53,7 +57,7 @@ EQUAL_WEIGHTS = tuple([1.0 / sk.NUM_PARTS] * sk.NUM_PARTS)
 
 
 @dataclass(frozen=True, eq=False)
-class SketchObjective:
+class SketchObjective(ChamferObjective):
     """The partial-matching score of poses against a sketch (see the module docstring).
 
     Args:
@@ -61,17 +65,23 @@ class SketchObjective:
         frame: where the sketch's figure sits on its canvas: the pelvis at ``centre_px``,
             the ARP radius ``frame.radius_px``, ``frame.px_per_m`` pixels per metre.
         weights: the 7 part weights (only the drawn parts' count; renormalised).
-        arp: the ARP settings (the database's).
+        descriptor: what describes strokes and poses: the database's
+            (:attr:`~sketchfit.database.table.PoseDatabase.descriptor`); ARP settings: the
+            default descriptor over them.
 
     Attributes:
         parts: the drawn parts, ascending; w: ``(K,)`` their normalised weights.
         queries: ``(K, D)`` the strokes' descriptors.
+        descriptor: the descriptor given, with a fixed number of ink samples per segment
+            (:meth:`~sketchfit.descriptor.descriptor.Descriptor.sampled_for`).
     """
 
     strokes: dict[int, torch.Tensor]
     frame: CanvasFrame
     weights: tuple[float, ...] = EQUAL_WEIGHTS
-    arp: ARPConfig = field(default_factory=ARPConfig)
+    descriptor: Descriptor = field(default_factory=Descriptor)
+
+    takes_placement = True
 
     def __post_init__(self) -> None:
         if not self.strokes:
@@ -85,27 +95,30 @@ class SketchObjective:
         # so that a pose's score does not depend on the other poses of its batch
         image = self.frame.image
         longest = max(math.dist((0.0, 0.0, 0.0), o) for o in sk.REST_OFFSETS_M) * image.px_per_m / image.radius_px
-        k = int(min(256, max(1, math.ceil(longest / (self.arp.sample_spacing * self.arp.sigma_px(1.0))))))
-        arp = dataclasses.replace(self.arp, samples_per_segment=k)
+        desc = as_descriptor(self.descriptor).sampled_for(longest)
         queries = torch.stack([
-            normalize(arp_from_polylines([strokes[p]], arp, self.frame.centre_px, self.frame.radius_px,
-                                         canvas_px=self.frame.size_px))
+            desc.describe_polylines([strokes[p]], self.frame.centre_px, self.frame.radius_px, self.frame.size_px)
             for p in parts])  # (K, D)
         samples = {p: resample(v, CHAMFER_SAMPLES) for p, v in strokes.items()}
         bends = {p: corners(v) for p, v in strokes.items()}
-        for name, value in (("strokes", strokes), ("parts", parts), ("w", w / w.sum()), ("arp", arp),
+        for name, value in (("strokes", strokes), ("parts", parts), ("w", w / w.sum()), ("descriptor", desc),
                             ("queries", queries), ("samples", samples), ("corners", bends),
                             ("_chains", chain_table(parts, samples, bends))):
             object.__setattr__(self, name, value)
 
+    @property
+    def arp(self) -> ARPConfig:
+        """The ARP settings the descriptor describes with (its fixed sampling included)."""
+        return self.descriptor.arp
+
     @classmethod
-    def from_retrieval(cls, retrieval: Retrieval, image: ImageFrame, arp: ARPConfig,
+    def from_retrieval(cls, retrieval: Retrieval, image: ImageFrame, descriptor: Descriptor | ARPConfig,
                        weights: tuple[float, ...] | None = None) -> SketchObjective:
         """The objective of a retrieved sketch (:class:`~sketchfit.retrieval.record.Retrieval`):
         its strokes, in the frame of its best final candidate on the database's image frame
-        ``image``, with the database's ARP settings ``arp`` (default weights: equal)."""
+        ``image``, with the database's ``descriptor`` (default weights: equal)."""
         return cls(dict(retrieval.strokes), retrieval.frame(image),
-                   tuple(weights) if weights is not None else EQUAL_WEIGHTS, arp)
+                   tuple(weights) if weights is not None else EQUAL_WEIGHTS, descriptor)
 
     def joints(self, x: torch.Tensor) -> torch.Tensor:
         """Poses ``(B, 16, 3)`` -> camera-frame joints ``(B, 16, 3)`` metres, pelvis at 0."""
@@ -138,9 +151,8 @@ class SketchObjective:
     def part_scores_at(self, px: torch.Tensor) -> torch.Tensor:
         """:meth:`part_scores` of canvas joints ``(B, 16, 2)`` (:meth:`pixels`)."""
         seg = stick_segments(px)
-        d = arp_from_segments(seg, self.arp, self.frame.centre_px, self.frame.radius_px, segment_parts(),
-                              sk.NUM_PARTS)
-        d = normalize(d[:, list(self.parts)])  # (B, K, D)
+        d = self.descriptor.describe_segments(seg, self.frame.centre_px, self.frame.radius_px, segment_parts(),
+                                              sk.NUM_PARTS)[:, list(self.parts)]  # (B, K, D)
         return (d * self.queries.to(d)).sum(-1)
 
     def __call__(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:
@@ -197,7 +209,7 @@ class SketchObjective:
 
 
 @dataclass(frozen=True, eq=False)
-class Fitness:
+class Fitness(ChamferObjective):
     """What refinement maximises: the objective's score less ``evidence_weight`` times its 2D
     evidence distance (:meth:`SketchObjective.evidence`: the projected joints against where
     the strokes put them, in R). The ARP score alone barely pulls limbs onto the strokes;
@@ -214,6 +226,8 @@ class Fitness:
     prior: PosePrior | None = None
     prior_weight: float = 0.0
 
+    takes_placement = True
+
     def __call__(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:
         obj = self.objective
         px = obj.pixels(x, placement)  # one forward kinematics for both terms
@@ -225,6 +239,7 @@ class Fitness:
         return f
 
     def chamfer(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:
+        """The objective's :meth:`SketchObjective.chamfer`, ``(B,)``."""
         return self.objective.chamfer(x, placement)
 
 

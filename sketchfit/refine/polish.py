@@ -23,7 +23,7 @@ from ..core import skeleton as sk
 from ..core.pose import clamp_pose, pose_limits
 from ..errors import SketchfitError
 from .registry import register_stage
-from .stage import Seeds, StageResult, check_count, check_nonneg
+from .stage import Objective, Seeds, StageResult, check_count, check_nonneg, takes_placement
 
 
 @functools.cache
@@ -50,16 +50,6 @@ def masked_step(opt: torch.optim.Optimizer, x: torch.Tensor, loss: torch.Tensor,
     opt.step()
 
 
-def _takes_placement(objective) -> bool:
-    """Whether ``objective`` scores poses at a placement (``objective(x, placement)``)."""
-    import inspect
-
-    try:
-        return "placement" in inspect.signature(objective).parameters
-    except (TypeError, ValueError):
-        return False
-
-
 @register_stage
 @dataclass(frozen=True)
 class Polish:
@@ -70,10 +60,12 @@ class Polish:
         prior_weight: weight of the squared angle distance (radians^2, mean over the
             free angles, the root's excluded) to the nearest retrieved pose.
         chamfer_weight: weight of the 2D chamfer distance between strokes and projected
-            parts (in units of the ARP radius; needs an objective with ``chamfer``); 0 turns it off.
+            parts (in units of the ARP radius; needs a
+            :class:`~sketchfit.refine.stage.ChamferObjective`); 0 turns it off.
         placement: also fit the sketch's own scale and shift of the figure (people draw
             bone lengths 10-15 % off, and the trunk that sets the retrieved scale is no
-            exception), where the objective takes a placement; False keeps the retrieved one.
+            exception), where the objective takes a placement (its declared
+            :attr:`~sketchfit.refine.stage.Objective.takes_placement`); False keeps the retrieved one.
         scale_prior: weight of ``(log scale / 0.1)^2``: how far the scale may stray.
         hypotheses: poses polished together in one batch: the start pose and the next
             retrieved poses (the seeds) that differ from it; the best by the objective less
@@ -127,12 +119,15 @@ class Polish:
         if not isinstance(self.placement, bool):
             raise ValueError(f"polish.placement must be true or false, got {self.placement!r}")
 
-    def __call__(self, objective, seeds: Seeds, free: torch.Tensor | None, generator: torch.Generator | None = None,
-                 budget_s: float | None = None) -> StageResult:
+    def __call__(self, objective: Objective, seeds: Seeds, free: torch.Tensor | None,
+                 generator: torch.Generator | None = None, budget_s: float | None = None) -> StageResult:
         """Adam from ``seeds.start``, the prior towards ``seeds.poses``; the best pose seen
         (no randomness: ``generator`` is unused)."""
         if self.steps < 1:
             raise ValueError(f"gradient polish needs polish.steps >= 1, got {self.steps}")
+        if self.chamfer_weight > 0 and not callable(getattr(objective, "chamfer", None)):
+            raise ValueError("polish.chamfer_weight needs an objective with a chamfer distance "
+                             "(a ChamferObjective: sketchfit.refine.stage)")
         t0 = time.perf_counter()
         start, prior_poses = seeds.start, seeds.poses
         lo, hi = pose_limits(start.dtype, start.device)
@@ -142,7 +137,7 @@ class Polish:
         fixed = clamp_pose(torch.stack(starts).detach().clone())  # (M, 16, 3): the hypotheses
         m = fixed.shape[0]
         x = fixed.clone().requires_grad_(True)
-        placed = self.placement and _takes_placement(objective)
+        placed = self.placement and takes_placement(objective)
         pl0 = (seeds.placement.detach().clone().to(start) if seeds.placement is not None
                else torch.zeros(3, dtype=start.dtype, device=start.device))
         if placed and self.bone_lengths > 0 and pl0.shape[-1] == 3:  # and the drawing's bone lengths

@@ -23,7 +23,7 @@ from ..core import skeleton as sk
 from ..core.pose import clamp_pose, pose_limits
 from ..errors import SketchfitError
 from .registry import register_stage
-from .stage import Seeds, StageResult, check_count, check_nonneg
+from .stage import Objective, Seeds, StageResult, check_count, check_nonneg
 
 
 def finite_scores(objective, x: torch.Tensor) -> tuple[torch.Tensor, int]:
@@ -79,7 +79,7 @@ class PSO:
             raise ValueError(f"pso.neighbours must be a whole number >= 1, got {self.neighbours!r}")
 
     @torch.no_grad()
-    def __call__(self, objective, seeds: Seeds, free: torch.Tensor | None, generator: torch.Generator,
+    def __call__(self, objective: Objective, seeds: Seeds, free: torch.Tensor | None, generator: torch.Generator,
                  budget_s: float | None = None) -> StageResult:
         """Run the swarm (no gradients); maximises ``objective``. Particle i starts at ``seeds.swarm[i]``
         (the start pose first), the particles beyond the seeds at jittered seeds; angles not

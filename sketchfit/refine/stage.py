@@ -5,8 +5,10 @@ frozen dataclass of its settings with one call::
 
     stage(objective, seeds, free, generator, budget_s) -> StageResult
 
-* ``objective``: a callable ``(B, 16, 3) -> (B,)`` scoring poses (higher is better; e.g.
-  :class:`~sketchfit.refine.objective.SketchObjective`);
+* ``objective``: an :class:`Objective`: ``objective(x)`` or, where it
+  :func:`takes_placement`, ``objective(x, placement)`` scores poses ``(B, 16, 3)`` as ``(B,)``
+  (higher is better; e.g. :class:`~sketchfit.refine.objective.Fitness`); a plain callable
+  ``(B, 16, 3) -> (B,)`` is an objective that takes no placement;
 * ``seeds``: :class:`Seeds`: the pose to start from and the retrieved poses (the data);
 * ``free``: ``(16, 3)`` bool, the angles the stage may change (the others stay bit identical);
 * ``generator``: a ``torch.Generator`` on the seeds' device, the stage's only randomness;
@@ -21,7 +23,7 @@ Glossary: S seed poses, J = 16 joints.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Protocol
+from typing import Protocol, runtime_checkable
 
 import torch
 
@@ -90,12 +92,59 @@ class StageResult:
     runners_up: tuple[tuple[torch.Tensor, float, torch.Tensor | None], ...] = ()
 
 
+@runtime_checkable
+class Objective(Protocol):
+    """What a stage may call on the objective it is given: the call convention.
+
+    ``objective(x)`` scores poses ``x`` ``(B, 16, 3)`` (intrinsic XZY Euler angles, radians,
+    row 0 the root: :mod:`sketchfit.refine.objective`) as ``(B,)``, higher is better; it may
+    be called with or without gradients, in any dtype the seeds have, and a score may be NaN
+    (stages count those and never return them).
+
+    Where ``takes_placement`` is True, ``objective(x, placement)`` scores the poses with the
+    sketch's own placement ``placement``: ``(3,)`` or ``(B, 3)`` ``(log scale, dx, dy)`` of the
+    figure about the frame's centre, or ``(3 + 16,)`` / ``(B, 3 + 16)`` with the drawing's own
+    bone lengths as well (:meth:`~sketchfit.refine.objective.SketchObjective.pixels`);
+    ``placement=None`` is no placement. A stage fits a placement only for such an objective
+    (:func:`takes_placement`), and when :class:`Seeds` bring a placement, scores with it.
+
+    An object that lacks ``takes_placement`` (a plain function, a lambda) takes no placement.
+    :class:`~sketchfit.refine.objective.SketchObjective` and
+    :class:`~sketchfit.refine.objective.Fitness` declare this protocol; an objective that
+    also measures the 2D distance to the strokes is a :class:`ChamferObjective`.
+    """
+
+    #: whether ``__call__`` takes a placement (see the class docstring)
+    takes_placement: bool = False
+
+    def __call__(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:
+        """Scores ``(B,)`` of poses ``x`` ``(B, 16, 3)`` (at ``placement``, where it takes one)."""
+        ...
+
+
+@runtime_checkable
+class ChamferObjective(Objective, Protocol):
+    """An :class:`Objective` with the 2D chamfer distance between the strokes and the poses'
+    projected parts, what :class:`~sketchfit.refine.polish.Polish`'s ``chamfer_weight`` adds
+    to its loss."""
+
+    def chamfer(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:
+        """``(B,)`` the mean chamfer distance of poses ``(B, 16, 3)``, in units of the ARP radius."""
+        ...
+
+
+def takes_placement(objective) -> bool:
+    """Whether ``objective`` scores poses at a placement, ``objective(x, placement)``: its declared
+    :attr:`Objective.takes_placement` (False for a callable that declares nothing)."""
+    return getattr(objective, "takes_placement", False) is True
+
+
 class Stage(Protocol):
     """A refinement stage (see the module docstring)."""
 
     name: str
 
-    def __call__(self, objective: Callable[[torch.Tensor], torch.Tensor], seeds: Seeds, free: torch.Tensor | None,
+    def __call__(self, objective: Objective, seeds: Seeds, free: torch.Tensor | None,
                  generator: torch.Generator, budget_s: float | None) -> StageResult: ...
 
 

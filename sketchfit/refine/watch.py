@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from .stage import Objective, takes_placement
+
 
 class Stopped(Exception):
     """Raised inside a watched fitness once a stop was asked for (caught by ``refine``)."""
@@ -125,12 +127,18 @@ class FitWatch:
 
 
 @dataclass(frozen=True, eq=False)
-class Watched:
+class Watched(Objective):
     """A fitness that tells a :class:`FitWatch` what it scored (see the module docstring);
-    it scores exactly as the fitness it wraps, and forwards the other methods to it."""
+    it scores exactly as the fitness it wraps (an :class:`~sketchfit.refine.stage.Objective`
+    that takes a placement), and forwards the other methods to it."""
 
-    fitness: object
+    fitness: Objective
     watch: FitWatch
+
+    @property
+    def takes_placement(self) -> bool:
+        """The wrapped fitness's (:func:`~sketchfit.refine.stage.takes_placement`)."""
+        return takes_placement(self.fitness)
 
     def __call__(self, x: torch.Tensor, placement: torch.Tensor | None = None) -> torch.Tensor:
         if self.watch.pause is not None:

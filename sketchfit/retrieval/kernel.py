@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import torch
 
-from ..descriptor.arp import ARPConfig, normalize
-from ..descriptor.softbin import arp_from_polylines
+from ..descriptor.arp import ARPConfig
+from ..descriptor.descriptor import Descriptor, as_descriptor
 from .scale import SCALE_GRID_STEP, ScaleGrid
 
 _BLOCK_ROWS = 2048  # database rows widened to float32 at a time (full scan)
@@ -44,15 +44,17 @@ class StrokeQuery:
     qq: torch.Tensor
 
     @classmethod
-    def describe(cls, points: torch.Tensor, arp: ARPConfig, centre: tuple[float, float], radii: torch.Tensor,
-                 canvas_px: float) -> StrokeQuery:
-        """The query of a stroke ``(N, 2)`` (canvas pixels) at ``centre`` and grid ``radii`` ``(G + 1,)``.
+    def describe(cls, points: torch.Tensor, descriptor: Descriptor | ARPConfig, centre: tuple[float, float],
+                 radii: torch.Tensor, canvas_px: float) -> StrokeQuery:
+        """The query of a stroke ``(N, 2)`` (canvas pixels) at ``centre`` and grid ``radii`` ``(G + 1,)``,
+        described by the database's ``descriptor``
+        (:attr:`~sketchfit.database.table.PoseDatabase.descriptor`; ARP settings: the default one over them).
 
         Raises:
             ValueError: points far outside the canvas.
         """
         # float32 points: twice as fast as float64, and far finer than the float16 database
-        q = normalize(arp_from_polylines([points.float()], arp, centre, radii, canvas_px=canvas_px)).float()
+        q = as_descriptor(descriptor).describe_polylines([points.float()], centre, radii, canvas_px).float()
         n2 = (q * q).sum(1)
         return cls(q, torch.stack([n2[:-1], n2[1:], (q[:-1] * q[1:]).sum(1)], dim=1))
 

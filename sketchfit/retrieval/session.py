@@ -113,7 +113,7 @@ def _next_state(db: PoseDatabase, canvas_px: float, old: _State, strokes: tuple[
     # since the last change is described anew and the scores start afresh
     queries = tuple(
         old.queries[i] if same and i < len(old.strokes) and old.oriented[i] is o
-        else StrokeQuery.describe(o, db.arp, frame[0], grid.radii, canvas_px)
+        else StrokeQuery.describe(o, db.descriptor, frame[0], grid.radii, canvas_px)
         for i, o in enumerate(oriented))
     appended = (same and len(strokes) == len(old.strokes) + 1
                 and all(a is b for a, b in zip(old.oriented, oriented)))

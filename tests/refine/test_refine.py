@@ -378,7 +378,7 @@ def bad_arm_sketch(db, e: int = 300) -> dict[int, torch.Tensor]:
 def entry_objective(db, strokes: dict, scale: float = 1.0, offset=(0.0, 0.0)) -> SketchObjective:
     """The objective in the frame draw_entry put entry e in (no retrieval)."""
     return SketchObjective(strokes, CanvasFrame(centre_px=(360.0 + offset[0], 360.0 + offset[1]), scale=scale,
-                                                image=db.frame), arp=db.arp)
+                                                image=db.frame), descriptor=db.descriptor)
 
 
 def test_free_mask_freezes_the_joints_of_parts_that_match(db):
