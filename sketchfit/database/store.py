@@ -150,6 +150,26 @@ def load_database(path: str | Path) -> PoseDatabase:
         arrays = _read_arrays(path)
     except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as e:
         raise DatabaseError(f"{path}: not a readable sketchfit database (truncated or corrupt: {e})") from None
+    meta = _checked_meta(path, arrays)
+    try:
+        cfg = from_dict(DatabaseConfig, meta["config"])
+    except ConfigError as e:
+        raise DatabaseError(f"{path}: stored build config is invalid: {e}") from None
+    frame = _stored_frame(meta.get("frame", {}), path)
+    t = {k: torch.from_numpy(arrays[k]) for k in _TENSORS}
+    t["descriptors"] = t["descriptors"].permute(1, 0, 2)  # stored part-major (8, P, D)
+    p, dim = _check_tables(path, t, meta)
+    lsh, first_stage = _stored_indexes(path, arrays, p, dim)
+    release = _releaser([arrays["descriptors"]] + [a for n, a in arrays.items() if n.endswith(".packed")])
+    release()  # the checks above read the LSH tables: they need not stay resident
+    return PoseDatabase(**t, clip_names=tuple(meta["clip_names"]), categories=tuple(meta["categories"]),
+                        config=cfg, info=dict(meta.get("info", {}), path=str(path)), lsh=lsh, frame=frame,
+                        first_stage=first_stage, release_pages=release)
+
+
+def _checked_meta(path: Path, arrays: dict) -> dict:
+    """A database file's metadata, once its format, version, checksum (``arrays`` loses its
+    ``checksum``), arrays and metadata keys are checked."""
     if "meta" not in arrays or "checksum" not in arrays:
         raise DatabaseError(f"{path}: not a sketchfit database (no meta or checksum)")
     try:
@@ -177,13 +197,12 @@ def load_database(path: str | Path) -> PoseDatabase:
         if not isinstance(meta[key], kind) or (kind is list and not all(isinstance(v, str) for v in meta[key])):
             raise DatabaseError(f"{path}: malformed metadata: {key!r} must be "
                                 f"{'a list of names' if kind is list else 'an object'}, got {meta[key]!r:.80}")
-    try:
-        cfg = from_dict(DatabaseConfig, meta["config"])
-    except ConfigError as e:
-        raise DatabaseError(f"{path}: stored build config is invalid: {e}") from None
-    frame = _stored_frame(meta.get("frame", {}), path)
-    t = {k: torch.from_numpy(arrays[k]) for k in _TENSORS}
-    t["descriptors"] = t["descriptors"].permute(1, 0, 2)  # stored part-major (8, P, D)
+    return meta
+
+
+def _check_tables(path: Path, t: dict, meta: dict) -> tuple[int, int]:
+    """The tables' shapes agree, their indexes stay inside what they index and the entries are
+    sorted: ``(entries P, descriptor length D)``."""
     shapes = {k: tuple(v.shape) for k, v in t.items()}
     p = shapes["entry_pose"][0]
     if (shapes["descriptors"][0] != p or any(shapes[k] != (p,) for k in ("entry_yaw", "entry_pitch", "entry_trunk_px"))
@@ -198,13 +217,18 @@ def load_database(path: str | Path) -> PoseDatabase:
             raise DatabaseError(f"{path}: malformed metadata: {key} indexes past its {table} ({size})")
     if p > 1 and bool((t["entry_trunk_px"][1:] < t["entry_trunk_px"][:-1]).any()):
         raise DatabaseError(f"{path}: entries are not sorted by entry_trunk_px")
+    return p, shapes["descriptors"][2]
+
+
+def _stored_indexes(path: Path, arrays: dict, p: int, dim: int) -> tuple[tuple | None, FirstStage | None]:
+    """The file's per-part LSH index and first stage, each None when the file has none."""
     lsh = None
     if any(n.startswith("lsh") for n in arrays):
         try:
             lsh = tuple(RangeLSHIndex.from_arrays({n.split(".", 1)[1]: a for n, a in arrays.items()
                                                    if n.startswith(f"lsh{k}.")})
                         for k in range(sk.NUM_PARTS))
-            if any(len(x) != p or x.dim != shapes["descriptors"][2] for x in lsh):
+            if any(len(x) != p or x.dim != dim for x in lsh):
                 raise ValueError("its size does not match the database")
         except ValueError as e:
             raise DatabaseError(f"{path}: its LSH index is invalid: {e}") from None
@@ -212,14 +236,10 @@ def load_database(path: str | Path) -> PoseDatabase:
     if any(n.startswith("first_stage.") for n in arrays):
         try:
             first_stage = FirstStage.from_arrays({n.split(".", 1)[1]: a for n, a in arrays.items()
-                                                  if n.startswith("first_stage.")}, p, shapes["descriptors"][2])
+                                                  if n.startswith("first_stage.")}, p, dim)
         except ValueError as e:
             raise DatabaseError(f"{path}: its first stage is invalid: {e}") from None
-    release = _releaser([arrays["descriptors"]] + [a for n, a in arrays.items() if n.endswith(".packed")])
-    release()  # the checks above read the LSH tables: they need not stay resident
-    return PoseDatabase(**t, clip_names=tuple(meta["clip_names"]), categories=tuple(meta["categories"]),
-                        config=cfg, info=dict(meta.get("info", {}), path=str(path)), lsh=lsh, frame=frame,
-                        first_stage=first_stage, release_pages=release)
+    return lsh, first_stage
 
 
 def _releaser(arrays: list[np.ndarray]):

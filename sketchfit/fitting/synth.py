@@ -239,32 +239,9 @@ def synthesize(
             that cannot be written; MotionFormatError / JointMapError (both
             SketchfitErrors): a motion file that cannot be read or mapped, naming it.
     """
-    count = _whole("count", count, 1)
-    seed = _whole("seed", seed, 0)
-    canvas_px = _whole("canvas_px", canvas_px, 16)
-    if canvas_px > MAX_CANVAS_PX:
-        raise SketchfitError(f"canvas_px must be at most {MAX_CANVAS_PX}, got {canvas_px}")
-    if not isinstance(noise, NoiseConfig):
-        raise SketchfitError(f"noise must be a NoiseConfig, got {type(noise).__name__}")
-    if not isinstance(views, (ViewSampling, ViewSet)):
-        raise SketchfitError(f"views must be a ViewSampling or a ViewSet, got {type(views).__name__}")
-    h_lo, h_hi = _check_range("body_height_frac", body_height_frac, 0.0, 1.0, open_low=True)
-    try:
-        margin_frac = float(margin_frac)
-    except (TypeError, ValueError):
-        raise SketchfitError(f"margin_frac must be a number, got {margin_frac!r}") from None
-    if not (math.isfinite(margin_frac) and 0.0 <= margin_frac < 0.25):
-        raise SketchfitError(f"margin_frac must lie in [0, 0.25), got {margin_frac}")
-    if isinstance(motion_files, (str, Path, CanonicalMotion)):
-        motion_files = [motion_files]
-    files = _expand_folders(motion_files)
-    if not files:
-        raise SketchfitError("no motion files given: synthetic sketches need at least one clip")
-    if isinstance(joint_map, (str, Path)):
-        joint_map = load_joint_map(joint_map)
-
-    clips = _load_clips(files, joint_map, asf, unit_m, fps)
-
+    count, seed, canvas_px = _whole("count", count, 1), _whole("seed", seed, 0), _whole("canvas_px", canvas_px, 16)
+    heights, margin_frac = _check_synth_args(canvas_px, noise, views, body_height_frac, margin_frac)
+    files, clips = _synth_clips(motion_files, joint_map, asf, unit_m, fps)
     out = Path(out_dir)
     truth_dir = out / "truth"
     try:
@@ -273,54 +250,96 @@ def synthesize(
         raise SketchfitError(f"{truth_dir}: cannot create the output folder: {e.strerror or e}") from None
 
     pick = np.random.default_rng([seed, 0])  # clips, frames, views, sizes, places
-    body_m = sk.body_height_m()
-    size = float(canvas_px)
-    margin = margin_frac * size
-    avail = size - 2.0 * margin
     written: list[Path] = []
     for i in range(count):
         c = int(pick.integers(len(clips)))
         clip = clips[c]
         frame = int(pick.integers(clip.num_frames))
-        if isinstance(views, ViewSet):
-            v = int(pick.integers(len(views)))
-            yaw, pitch = float(views.yaw_deg[v]), float(views.pitch_deg[v])
-        else:
-            yaw = float(pick.uniform(*views.yaw_deg))
-            pitch = float(pick.uniform(*views.pitch_deg))
-        height_px = float(pick.uniform(h_lo, h_hi)) * size
-        u_place, v_place = pick.uniform(0.0, 1.0, size=2)
-
-        world = clip.joint_positions(np.array([frame]))
-        posed = remove_heading(torch.from_numpy(world))[0].numpy()
-        cam = camera_joints(posed, yaw, pitch)
-        lo, hi = cam[:, :2].min(axis=0), cam[:, :2].max(axis=0)
-        extent = np.maximum(hi - lo, 1e-9)
-        px_per_m = min(height_px / body_m, float(avail / extent[0]), float(avail / extent[1]))
-        height_px = px_per_m * body_m
-        # pelvis x in [margin - s*min_x, size - margin - s*max_x]; y flips (canvas y down)
-        x0, x1 = margin - px_per_m * lo[0], size - margin - px_per_m * hi[0]
-        y0, y1 = margin + px_per_m * hi[1], size - margin + px_per_m * lo[1]
-        pelvis = (x0 + float(u_place) * max(x1 - x0, 0.0), y0 + float(v_place) * max(y1 - y0, 0.0))
-        canvas = CanvasFrame.at_px_per_m(canvas_px, canvas_px, pelvis, px_per_m).project(torch.from_numpy(cam)).numpy()
-
-        draw = np.random.default_rng([seed, 1, i])
-        strokes = []
-        drawn_strokes, drawn_joints = draw_sketch(canvas, draw, noise)
-        for (part, _), pts in zip(sk.PARTS, drawn_strokes):
-            if len(pts) < 2:  # a part seen exactly end-on: a dot
-                pts = np.concatenate([pts, pts[-1:]])
-            strokes.append(Stroke(part, pts))
-        sketch = Sketch(canvas_px, canvas_px, tuple(strokes))
-
+        yaw, pitch = _pick_view(pick, views)
+        height_px = float(pick.uniform(*heights)) * canvas_px
+        place = pick.uniform(0.0, 1.0, size=2)
+        cam, canvas, height_px = _placed_joints(clip, frame, yaw, pitch, height_px, place, canvas_px, margin_frac)
+        sketch, drawn_joints = _drawn_sketch(canvas, np.random.default_rng([seed, 1, i]), noise, canvas_px)
         stem = sketch_stem(clip.name, frame, i)
         source = str(files[c]) if isinstance(files[c], Path) else str(clip.source_path or clip.name)
         truth = Truth(clip.name, frame, yaw, pitch, height_px, cam, canvas, source, drawn_joints).to_json()
-        sketch_path = out / f"{stem}.json"
         try:
             write_json(truth_dir / f"{stem}.json", truth)
         except OSError as e:
             raise SketchfitError(f"{truth_dir / (stem + '.json')}: cannot write: {e.strerror or e}") from None
-        save_sketch(sketch, sketch_path)
-        written.append(sketch_path)
+        save_sketch(sketch, out / f"{stem}.json")
+        written.append(out / f"{stem}.json")
     return written
+
+
+def _synth_clips(motion_files, joint_map, asf, unit_m, fps) -> tuple[list, list]:
+    """:func:`synthesize`'s motion files (folders expanded) and their clips on the canonical skeleton."""
+    if isinstance(motion_files, (str, Path, CanonicalMotion)):
+        motion_files = [motion_files]
+    files = _expand_folders(motion_files)
+    if not files:
+        raise SketchfitError("no motion files given: synthetic sketches need at least one clip")
+    if isinstance(joint_map, (str, Path)):
+        joint_map = load_joint_map(joint_map)
+    return files, _load_clips(files, joint_map, asf, unit_m, fps)
+
+
+def _check_synth_args(canvas_px: int, noise, views, body_height_frac, margin_frac) -> tuple[tuple[float, float], float]:
+    """:func:`synthesize`'s arguments checked: ``(body height range, margin share)``."""
+    if canvas_px > MAX_CANVAS_PX:
+        raise SketchfitError(f"canvas_px must be at most {MAX_CANVAS_PX}, got {canvas_px}")
+    if not isinstance(noise, NoiseConfig):
+        raise SketchfitError(f"noise must be a NoiseConfig, got {type(noise).__name__}")
+    if not isinstance(views, (ViewSampling, ViewSet)):
+        raise SketchfitError(f"views must be a ViewSampling or a ViewSet, got {type(views).__name__}")
+    heights = _check_range("body_height_frac", body_height_frac, 0.0, 1.0, open_low=True)
+    try:
+        margin_frac = float(margin_frac)
+    except (TypeError, ValueError):
+        raise SketchfitError(f"margin_frac must be a number, got {margin_frac!r}") from None
+    if not (math.isfinite(margin_frac) and 0.0 <= margin_frac < 0.25):
+        raise SketchfitError(f"margin_frac must lie in [0, 0.25), got {margin_frac}")
+    return heights, margin_frac
+
+
+def _pick_view(pick: np.random.Generator, views) -> tuple[float, float]:
+    """A view ``(yaw, pitch)`` degrees: one of a fixed set, or drawn from the ranges."""
+    if isinstance(views, ViewSet):
+        v = int(pick.integers(len(views)))
+        return float(views.yaw_deg[v]), float(views.pitch_deg[v])
+    yaw = float(pick.uniform(*views.yaw_deg))
+    return yaw, float(pick.uniform(*views.pitch_deg))
+
+
+def _placed_joints(clip, frame: int, yaw: float, pitch: float, height_px: float, place, canvas_px: int,
+                   margin_frac: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """A clip's frame seen from ``(yaw, pitch)``, at ``height_px`` (less if the figure would not
+    fit inside the margins) and at the place ``place`` (two shares of the room left):
+    ``(camera joints (16, 3) m, canvas joints (16, 2) px, the body height px)``."""
+    body_m, size = sk.body_height_m(), float(canvas_px)
+    margin = margin_frac * size
+    avail = size - 2.0 * margin
+    world = clip.joint_positions(np.array([frame]))
+    posed = remove_heading(torch.from_numpy(world))[0].numpy()
+    cam = camera_joints(posed, yaw, pitch)
+    lo, hi = cam[:, :2].min(axis=0), cam[:, :2].max(axis=0)
+    extent = np.maximum(hi - lo, 1e-9)
+    px_per_m = min(height_px / body_m, float(avail / extent[0]), float(avail / extent[1]))
+    # pelvis x in [margin - s*min_x, size - margin - s*max_x]; y flips (canvas y down)
+    x0, x1 = margin - px_per_m * lo[0], size - margin - px_per_m * hi[0]
+    y0, y1 = margin + px_per_m * hi[1], size - margin + px_per_m * lo[1]
+    pelvis = (x0 + float(place[0]) * max(x1 - x0, 0.0), y0 + float(place[1]) * max(y1 - y0, 0.0))
+    canvas = CanvasFrame.at_px_per_m(canvas_px, canvas_px, pelvis, px_per_m).project(torch.from_numpy(cam)).numpy()
+    return cam, canvas, px_per_m * body_m
+
+
+def _drawn_sketch(canvas: np.ndarray, draw: np.random.Generator, noise, canvas_px: int) -> tuple[Sketch, np.ndarray]:
+    """The strokes drawn through canvas joints ``(16, 2)`` with the hand's ``noise``: the
+    sketch and the joints the strokes went through."""
+    drawn_strokes, drawn_joints = draw_sketch(canvas, draw, noise)
+    strokes = []
+    for (part, _), pts in zip(sk.PARTS, drawn_strokes):
+        if len(pts) < 2:  # a part seen exactly end-on: a dot
+            pts = np.concatenate([pts, pts[-1:]])
+        strokes.append(Stroke(part, pts))
+    return Sketch(canvas_px, canvas_px, tuple(strokes)), drawn_joints

@@ -106,6 +106,32 @@ def tune_lsh(vectors: torch.Tensor, target_recall: float = 0.9, k_nn: int = 20,
     """
     vectors = check_vectors(vectors)
     p, d = vectors.shape
+    ks, probes, Us, k_nn, max_tables, sample = _checked_grid(p, target_recall, k_nn, max_tables, sample, noise, ks,
+                                                             probes, Us)
+    gen = torch.Generator().manual_seed(int(seed) & MASK64)
+    if queries is None:
+        queries = noisy_queries(vectors, check_count(n_queries, "n_queries"), noise, gen)[0]
+    q = check_vectors(queries, "queries", d).to(vectors)
+    if q.shape[0] == 0:
+        raise ValueError("no tuning queries")
+    truth = ExactIndex(vectors).search(q, k_nn)[1]  # (B, k_nn)
+    samp = torch.randperm(p, generator=gen)[:sample].to(vectors.device)
+    best, tried = _grid_search(vectors, q, truth, samp, ks, probes, Us, max_tables, target_recall, seed)
+    if best is None:
+        raise ValueError(f"no probes count in {probes} fits k in {ks} (probes <= 2k)")
+    k, n_t, U, b = best[1]
+    index = LSHIndex(vectors, k, n_t, U, seed, b)
+    found_idx = index.search(q, k_nn)[1]
+    cands = [c.numel() for c in index.candidates(q)]
+    rec = recall(found_idx, truth)
+    mean_c = float(np.mean(cands))
+    return LSHTuning(k=k, L=n_t, U=U, probes=b, seed=int(seed), recall=rec, mean_candidates=mean_c,
+                     candidate_fraction=mean_c / p, met_target=rec >= target_recall,
+                     estimated_recall=best[2], estimated_candidates=best[0][2], configs_tried=tried)
+
+
+def _checked_grid(p: int, target_recall: float, k_nn, max_tables, sample, noise: float, ks, probes, Us):
+    """:func:`tune_lsh`'s grid and counts checked: ``(ks, probes, Us, k_nn, max_tables, sample)``."""
     if p == 0:
         raise ValueError("cannot tune on an empty set of vectors (P = 0)")
     if not 0 < target_recall <= 1:
@@ -123,74 +149,71 @@ def tune_lsh(vectors: torch.Tensor, target_recall: float = 0.9, k_nn: int = 20,
         check_params(1, 1, u, 0)
     if probes[0] < 0:
         raise ValueError(f"probes must be >= 0, got {probes}")
-    gen = torch.Generator().manual_seed(int(seed) & MASK64)
-    if queries is None:
-        queries = noisy_queries(vectors, check_count(n_queries, "n_queries"), noise, gen)[0]
-    q = check_vectors(queries, "queries", d).to(vectors)
-    if q.shape[0] == 0:
-        raise ValueError("no tuning queries")
-    truth = ExactIndex(vectors).search(q, k_nn)[1]  # (B, k_nn)
-    valid = truth >= 0
-    samp = torch.randperm(p, generator=gen)[:sample].to(vectors.device)
+    return ks, probes, Us, k_nn, max_tables, sample
 
+
+def _grid_search(vectors, q, truth, samp, ks, probes, Us, max_tables: int, target_recall: float, seed):
+    """Every (U, k, probes) of the grid, L grown to the target (see :func:`tune_lsh`): the best
+    ``((not met, -recall if not met, candidates, L k), (k, L, U, probes), estimated recall)``
+    or None, and how many configurations were tried."""
+    p, d = vectors.shape
     k_max, dev, dt = ks[-1], vectors.device, vectors.dtype
     check_params(k_max, max_tables, 1.0, 0)
     g, r, a = draw_functions(d, k_max, max_tables, seed)
     g, a = g.to(dev, dt), a.to(dev)
     shape = (max_tables, k_max)
     proj_mat = g.reshape(max_tables * k_max, d).T.contiguous()
-
-    best, tried = None, 0  # (not met, -recall if not met, candidates, L k), params
-    n_q = q.shape[0]
+    n_q, k_nn = truth.shape
+    valid = truth >= 0
     proj = torch.cat([q, vectors[truth.clamp_min(0).reshape(-1)], vectors[samp]]) @ proj_mat
     n_n = n_q * k_nn
+    best, tried = None, 0
     for U in Us:
         off = (U * r).to(dev, dt).reshape(-1)  # as LSHIndex
         codes, frac = project_codes(proj, off, U, shape)  # (N, Lmax, kmax)
         codes = torch.remainder(codes, PRIME)
-        fq = frac[:n_q]
         h = torch.zeros(proj.shape[0], max_tables, 2, dtype=torch.long, device=dev)
         for j in range(k_max):  # the hash of the first k functions, k = 1, 2, ...: as hash_pairs
             h = torch.remainder(h + codes[:, :, j, None] * a[:, j], PRIME)
             k = j + 1
             if k not in ks:
                 continue
-            ak = a[:, :k]
-            hq, keys = h[:n_q], bucket_keys(h)
+            keys = bucket_keys(h)
             kn = keys[n_q:n_q + n_n].reshape(n_q, k_nn, max_tables)
             samp_keys, samp_order = torch.sort(keys[n_q + n_n:].T.contiguous(), dim=1, stable=True)  # (Lmax, S)
             for b in probes:
                 if b > 2 * k:
                     continue
                 tried += 1
-                kq = _probe_keys(hq, fq[..., :k], ak, b)  # (B, Lmax, E)
-                hit = (kn[..., None] == kq[:, None]).any(-1)  # (B, k_nn, Lmax)
-                found = torch.cummax(hit.to(torch.uint8), dim=-1).values.bool() & valid[..., None]
-                rec = (found.sum(1) / valid.sum(1, keepdim=True).clamp_min(1)).mean(0)  # (Lmax,)
-                ok = (rec >= target_recall).nonzero()
-                n_t = int(ok[0]) + 1 if ok.numel() else max_tables
-                met = bool(ok.numel())
-                best_met = best is not None and not best[0][0]
-                if best_met and not met:
-                    continue
-                lo, cnt = _ranges(samp_keys[:n_t], kq[:, :n_t])
-                # a query's candidates are at least those of its largest table (probed buckets are disjoint)
-                scale = p / samp_keys.shape[1]
-                bound = float(cnt.sum(-1).max(0).values.float().mean()) * scale
-                if best_met and bound > best[0][2]:
-                    continue
-                est = _pairs(samp_order[:n_t], lo, cnt)[0].numel() / n_q * scale
-                rank = (not met, 0.0 if met else -float(rec[-1]), est, n_t * k)
-                if best is None or rank < best[0]:
-                    best = (rank, (k, n_t, U, b), float(rec[n_t - 1]))
-    if best is None:
-        raise ValueError(f"no probes count in {probes} fits k in {ks} (probes <= 2k)")
-    k, n_t, U, b = best[1]
-    index = LSHIndex(vectors, k, n_t, U, seed, b)
-    found_idx = index.search(q, k_nn)[1]
-    cands = [c.numel() for c in index.candidates(q)]
-    rec = recall(found_idx, truth)
-    mean_c = float(np.mean(cands))
-    return LSHTuning(k=k, L=n_t, U=U, probes=b, seed=int(seed), recall=rec, mean_candidates=mean_c,
-                     candidate_fraction=mean_c / p, met_target=rec >= target_recall,
-                     estimated_recall=best[2], estimated_candidates=best[0][2], configs_tried=tried)
+                kq = _probe_keys(h[:n_q], frac[:n_q, ..., :k], a[:, :k], b)  # (B, Lmax, E)
+                found = _ranked(kn, kq, valid, samp_keys, samp_order, p, target_recall, k, best)
+                if found is not None:
+                    best = (found[0], (k, found[1], U, b), found[2])
+    return best, tried
+
+
+def _ranked(kn, kq, valid, samp_keys, samp_order, p: int, target_recall: float, k: int, best):
+    """One (U, k, probes): the recall after each table count, the cheapest L reaching the
+    target, and its estimated candidates: ``(rank, L, estimated recall)`` when it ranks above
+    ``best``, else None (skipped early where a bound shows it cannot)."""
+    n_q, max_tables = kq.shape[0], kq.shape[1]
+    hit = (kn[..., None] == kq[:, None]).any(-1)  # (B, k_nn, Lmax)
+    found = torch.cummax(hit.to(torch.uint8), dim=-1).values.bool() & valid[..., None]
+    rec = (found.sum(1) / valid.sum(1, keepdim=True).clamp_min(1)).mean(0)  # (Lmax,)
+    ok = (rec >= target_recall).nonzero()
+    n_t = int(ok[0]) + 1 if ok.numel() else max_tables
+    met = bool(ok.numel())
+    best_met = best is not None and not best[0][0]
+    if best_met and not met:
+        return None
+    lo, cnt = _ranges(samp_keys[:n_t], kq[:, :n_t])
+    # a query's candidates are at least those of its largest table (probed buckets are disjoint)
+    scale = p / samp_keys.shape[1]
+    bound = float(cnt.sum(-1).max(0).values.float().mean()) * scale
+    if best_met and bound > best[0][2]:
+        return None
+    est = _pairs(samp_order[:n_t], lo, cnt)[0].numel() / n_q * scale
+    rank = (not met, 0.0 if met else -float(rec[-1]), est, n_t * k)
+    if best is None or rank < best[0]:
+        return rank, n_t, float(rec[n_t - 1])
+    return None
