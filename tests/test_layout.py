@@ -8,6 +8,7 @@ from its own folder and from folders before it, never from one after it; ``_priv
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -95,12 +96,158 @@ def test_every_folder_and_top_level_module_has_a_layer():
     assert found == set(LAYERS), f"unplaced: {found - set(LAYERS)}; gone: {set(LAYERS) - found}"
 
 
+#: the letters the package glossary must define (the shapes of the pipeline's main tensors)
+GLOSSARY_LETTERS = ("B", "T", "J", "K", "S", "n", "N", "V", "G", "H", "W", "M", "A", "D", "P", "Q", "C", "L", "k")
+_LETTER = re.compile(r"[A-Za-z]")
+
+
+def glossary(doc: str) -> dict[str, list[str]]:
+    """The glossary table of a docstring (the ``====`` table after the line starting "Glossary"):
+    each letter of a row's first cell (``B``, ``H x W``, ``L, k``), and each ``X = ...`` the
+    meanings define (``D = M A``), with the rows that define it. A letter with two rows has two meanings."""
+    lines = doc.splitlines()
+    start = next((i for i, line in enumerate(lines) if line.startswith("Glossary")), None)
+    if start is None:
+        return {}
+    rules = [i for i in range(start, len(lines)) if re.fullmatch(r"=+ +=+", lines[i].strip())]
+    if len(rules) < 2:
+        return {}
+    out: dict[str, list[str]] = {}
+    for row in lines[rules[0] + 1:rules[1]]:
+        m = re.fullmatch(r"``([^`]+)``\s+(.+)", row.strip())
+        assert m, f"a glossary row that is not ``letters`` meaning: {row!r}"
+        cell, meaning = m.groups()
+        for letter in re.split(r"\s*(?:,|\bx\b)\s*", cell.strip()):
+            out.setdefault(letter, []).append(row.strip())
+        for letter in re.findall(r"``([A-Za-z]) = [^`]+``", meaning):
+            out.setdefault(letter, []).append(row.strip())
+    return out
+
+
+def glossary_problems(doc: str, letters=GLOSSARY_LETTERS) -> list[str]:
+    """What breaks the glossary rule in the package docstring ``doc``: a letter without a row
+    of the table (prose such as "GLB" or "3D" defines nothing), or one with two meanings."""
+    table = glossary(doc)
+    bad = [f"{x!r}: not in the glossary table" for x in letters if x not in table]
+    bad += [f"{x!r}: {len(rows)} meanings: {rows}" for x, rows in table.items() if len(rows) > 1]
+    bad += [f"{x!r}: not one letter" for x in table if not _LETTER.fullmatch(x)]
+    return bad
+
+
 def test_the_package_docstring_gives_the_layers_and_the_glossary():
     doc = sketchfit.__doc__ or ""
     for layer in LAYERS:
         assert f"``{layer}" in doc, layer
-    for letter in ("B ", "J ", "K ", "S ", "V ", "G ", "M x A", "D ", "P ", "Q ", "C "):
-        assert f"``{letter.strip()}``" in doc or letter in doc, letter
+    assert not glossary_problems(doc), "\n".join(glossary_problems(doc))
+
+
+_TABLE = """Glossary of the letters, one meaning each:
+
+==========  ======================
+``B``       batch
+``H x W``   image height and width
+``M x A``   ARP bins; ``D = M A``
+==========  ======================
+"""
+
+
+@pytest.mark.parametrize("doc,problem", [
+    # the letters only in prose (the old check passed on "GLB ", "3D ", "ARP "): not defined
+    (_TABLE.replace("``B``       batch", "``T``       frames") + "\nthe GLB mannequin, 3D poses, the ARP descriptor\n",
+     "'B': not in the glossary table"),
+    (_TABLE.replace("; ``D = M A``", "") + "\nD = M A, in prose\n", "'D': not in the glossary table"),
+    (_TABLE.replace("``B``       batch", "``B``       batch\n``B``       bones"), "'B': 2 meanings"),
+    (_TABLE.replace("``B``       batch", "``H``       heads"), "'H': 2 meanings"),
+    ("B batch, D descriptor length (no table)\n", "'B': not in the glossary table"),
+], ids=["prose-only", "inline-definition-gone", "two-rows", "in-a-shape-row-too", "no-table"])
+def test_the_glossary_check_fails_on_a_broken_glossary(doc, problem):
+    assert any(p.startswith(problem) for p in glossary_problems(doc, ("B", "H", "W", "M", "A", "D"))), \
+        glossary_problems(doc, ("B", "H", "W", "M", "A", "D"))
+    assert glossary_problems(_TABLE, ("B", "H", "W", "M", "A", "D")) == []  # the intact table passes
+
+
+#: ``(B, 16, 3)`` in a docstring: a shape where it holds an upper-case letter or a number
+#: (``(x, y)``, ``(a, b, c)`` are values, not shapes)
+_SHAPE = re.compile(r"``\(([^()`]*)\)``")
+
+
+def shape_letters(source: str) -> list[tuple[int, str, str]]:
+    """``(line, letter, where)`` of each letter in the shapes of ``source``'s docstrings and in
+    their local ``Glossary:`` lines (``Glossary: E entries, J = 16 joints.``)."""
+    out = []
+    for node in ast.walk(ast.parse(source)):
+        if not isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        doc = ast.get_docstring(node, clean=False)
+        if not doc:
+            continue
+        line = node.body[0].lineno
+        for m in _SHAPE.finditer(doc):
+            cells = [c.strip() for c in m.group(1).split(",") if c.strip()]
+            if all(re.fullmatch(r"[A-Za-z]|\d+", c) for c in cells) and any(re.fullmatch(r"[A-Z]|\d+", c) for c in cells):
+                out += [(line, c, m.group(0)) for c in cells if _LETTER.fullmatch(c)]
+        for m in re.finditer(r"^\s*Glossary: (.+?)(?:\n\s*\n|\Z)", doc, re.M | re.S):
+            depth, item, items = 0, "", []
+            for ch in " ".join(m.group(1).split()).rstrip("."):
+                depth += (ch == "(") - (ch == ")")
+                if ch == "," and depth == 0:
+                    items.append(item.strip())
+                    item = ""
+                else:
+                    item += ch
+            items.append(item.strip())
+            out += [(line, i.split()[0], f"Glossary: {i}") for i in items if _LETTER.fullmatch(i.split()[0])]
+    return out
+
+
+def foreign_letters(source: str, table: dict[str, list[str]]) -> list[str]:
+    return [f"docstring at line {line}: {letter!r} in {where} is not in the package glossary"
+            for line, letter, where in shape_letters(source) if letter not in table]
+
+
+#: modules whose docstrings use letters the package glossary lacks (package code, reported,
+#: not fixed here): strict, so that the mark goes when the module is fixed
+_FOREIGN = {
+    "database/build.py": "b in (b, V, 16, 2)",
+    "database/compact.py": "d components",
+    "database/poses.py": "E entries (the glossary's P)",
+    "database/selection.py": "F window frames",
+    "database/table.py": "E entries (the glossary's P)",
+    "fitting/decompose.py": "E entries (the glossary's P)",
+    "lab/lsh.py": "E buckets probed",
+    "refine/drag.py": "F free angles",
+    "refine/polish.py": "F free angles",
+    "refine/prior.py": "F features",
+    "retrieval/rerank.py": "m bones of a part",
+}
+
+
+def _glossary_case(p: Path):
+    rel = str(p.relative_to(PACKAGE))
+    if rel in _FOREIGN:
+        return pytest.param(p, marks=pytest.mark.xfail(strict=True, reason=f"uses {_FOREIGN[rel]}, not in the glossary"))
+    return p
+
+
+@pytest.mark.parametrize("path", [_glossary_case(p) for p in package_files()], ids=lambda p: str(p.relative_to(PACKAGE)))
+def test_docstring_shapes_use_the_glossary_letters(path):
+    bad = foreign_letters(path.read_text(encoding="utf-8"), glossary(sketchfit.__doc__ or ""))
+    assert not bad, "\n".join(bad)
+
+
+def test_the_shape_check_sees_a_letter_the_glossary_lacks():
+    table = glossary(sketchfit.__doc__ or "")
+    src = '''"""Module.
+
+Glossary: P entries, Z zones (per entry), J = 16 joints.
+"""
+
+def f(x):
+    """Poses ``(B, 16, 3)`` -> ``(B, Z)``; a point ``(x, y)``, values ``(a, b, c)``."""
+'''
+    bad = foreign_letters(src, table)
+    assert len(bad) == 2 and all("'Z'" in b for b in bad), bad  # the shape and the local glossary
+    assert foreign_letters(src.replace("Z", "K"), table) == []
 
 
 @pytest.mark.parametrize("path", package_files(), ids=lambda p: str(p.relative_to(PACKAGE)))
