@@ -84,19 +84,27 @@ def test_cancel_stops_the_fit_and_keeps_its_best_pose(db):
     store = L.PageStore(H.default_presets().replace(refine=RefineConfig(pso=PSO(particles=30, iterations=10_000))))
     L.stroke(db, store, {"page": PAGE, "serial": 1, "strokes": _strokes(db, 70, (10.0, 0.0))})
     st = store.get(PAGE)
-    seen, t_cancel = [], []
+    seen, t_cancel, cancelled, ended = [], [], [], threading.Event()
 
-    def cancel_after_first():
-        while not seen:
+    def cancel_after_first():  # no asserts here: a failure in a thread would not fail the test
+        while not seen and not ended.is_set():
             time.sleep(0.01)
-        t_cancel.append(time.perf_counter())
-        assert L.cancel(st)
+        if seen:
+            t_cancel.append(time.perf_counter())
+            cancelled.append(L.cancel(st))
 
-    threading.Thread(target=cancel_after_first, daemon=True).start()
-    for u in L.fit_stream(db, st, "pso", 30.0, every_s=0.05):
-        if u.best is not None:
-            seen.append(u)
-        last = u
+    th = threading.Thread(target=cancel_after_first, daemon=True)
+    th.start()
+    try:
+        for u in L.fit_stream(db, st, "pso", 30.0, every_s=0.05):
+            if u.best is not None:
+                seen.append(u)
+            last = u
+    finally:
+        ended.set()
+        th.join(5.0)
+    assert not th.is_alive()
+    assert seen and cancelled == [True], (len(seen), cancelled)  # a best pose came, and cancel() found the fit running
     assert time.perf_counter() - t_cancel[0] < 1.0  # it stopped, long before its 30 s budget
     r = last.result
     assert r is not None and r.stopped and r.to_json()["stopped"] is True, last.error
