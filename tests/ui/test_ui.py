@@ -444,9 +444,13 @@ def test_a_saved_sketch_loads_back_and_a_malformed_one_shows_an_error(browser, a
     assert "All 7 strokes" in page.inner_text(".sf-next")
     bad = tmp_path / "bad.json"
     bad.write_text('{"canvas": {"width": 720, "height": 720}, "strokes": [{"part": "tail", "points": [[1, 2]]}]}')
+    with pytest.raises(SketchfitError) as err:  # the message the page must show: the loader's own
+        H.load_payload(bad.read_bytes(), 1)
+    assert "unknown part 'tail'" in str(err.value)  # (the fault planted is the one it reports)
     page.locator("input[type=file]").first.set_input_files(str(bad))
     page.wait_for_function("document.querySelector('#sf-status').innerText.includes('Could not load')", timeout=20000)
-    assert "tail" in page.inner_text("#sf-status") or "part" in page.inner_text("#sf-status")
+    status = " ".join(page.inner_text("#sf-status").split())
+    assert f"Could not load the sketch: {err.value}" in status, status
     ctx.close()
 
 
