@@ -35,14 +35,37 @@ _POLISH_KEYS = {"grad_steps": "steps", "lr": "lr", "prior_weight": "prior_weight
 
 def make_config(**kw) -> RefineConfig:
     """A RefineConfig from flat keywords: the swarm's, the polish's (``grad_steps`` its steps) and the
-    rest; the paper's refinement (no 2D evidence term, one pose polished, no placement of its own)
-    unless given."""
+    rest; everything not given is the shipped default (``RefineConfig()``: the 2D evidence term,
+    four hypotheses polished, the figure's own placement). The tests give small counts
+    (particles, iterations, steps) to stay quick; the method's terms stay the shipped ones."""
     pso = {k: kw.pop(k) for k in list(kw) if k in _PSO_KEYS}
     polish = {_POLISH_KEYS[k]: kw.pop(k) for k in list(kw) if k in _POLISH_KEYS}
-    kw.setdefault("evidence_weight", 0.0)
-    polish.setdefault("hypotheses", 1)
-    polish.setdefault("placement", False)
+    polish |= {k: kw.pop(k) for k in ("hypotheses", "placement", "plausibility", "scale_prior", "bone_lengths")
+               if k in kw}
     return RefineConfig(pso=PSO(**pso), polish=Polish(**polish), **kw)
+
+
+def paper_config(**kw) -> RefineConfig:
+    """The paper's refinement (no 2D evidence term, one pose polished, no placement of its own),
+    for the tests where the paper's method is the point."""
+    return make_config(**{"evidence_weight": 0.0, "hypotheses": 1, "placement": False, **kw})
+
+
+def check_fitness_never_drops(db, strokes, cands, cfg: RefineConfig, r, tol: float = 1e-12):
+    """What refine() maximises (:class:`Fitness`: the score less the weighted 2D evidence; the
+    score alone with the paper's settings) never drops: the history starts at the start pose's
+    fitness, never falls, and ends at the returned pose's (at its placement). The ARP score
+    itself may fall where the evidence term pulls the limbs onto the strokes. ``tol``: float64
+    rounding of the same sums in another batch."""
+    assert cfg.prior_weight == 0.0  # (the learned prior would be a third term)
+    fitness = Fitness(objective_for(db, strokes, cands[0]), cfg.evidence_weight, cfg.direction_share)
+    with torch.no_grad():
+        start = float(fitness(candidate_pose(db, cands[0])[None])[0])
+        end = float(fitness(r.pose[None], r.placement)[0])
+    h = torch.tensor(r.history, dtype=torch.float64)
+    assert r.history[0] == pytest.approx(start, abs=tol) and bool((h[1:] >= h[:-1]).all())
+    assert end == pytest.approx(r.history[-1], abs=tol) and end >= start - tol
+    return start, end
 
 
 def run_pso(objective, seeds: torch.Tensor, config: RefineConfig = RefineConfig(), free=None, budget=None):
@@ -176,7 +199,7 @@ def test_pso_converges_on_a_toy_objective():
     assert float(dist(r.pose, target)) < 0.1 * float(start.min())
     assert r.score > float(toy(target)(seeds).max())
     assert r.score == pytest.approx(float(toy(target)(r.pose[None])[0]), abs=1e-12)
-    h = torch.tensor(r.history)
+    h = torch.tensor(r.history, dtype=torch.float64)
     assert len(r.history) == cfg.pso.iterations + 1 and bool((h[1:] >= h[:-1]).all())
     assert r.history[-1] == r.score and r.history[-1] > r.history[0]
     assert r.evaluations == cfg.pso.particles * (cfg.pso.iterations + 1) and r.nan_evaluations == 0
@@ -294,9 +317,7 @@ def test_refined_poses_respect_the_joint_limits(db, case, method, limits):
     r = fit(db, strokes, cands, method, cfg)
     assert r.method == method
     assert within(r.pose) and torch.isfinite(r.pose).all()
-    assert r.score >= r.start_score
-    h = torch.tensor(r.history)
-    assert bool((h[1:] >= h[:-1]).all())
+    check_fitness_never_drops(db, strokes, cands, cfg, r)
     obj = objective_for(db, strokes, cands[0])
     with torch.no_grad():
         assert r.score == pytest.approx(float(obj(r.pose[None], r.placement)[0]), abs=1e-12)
@@ -318,9 +339,12 @@ def test_same_seed_same_pose_other_seed_other_pose(db, case, method):
     a = fit(db, strokes, cands, method, config)
     b = fit(db, strokes, cands, method, config)
     c = fit(db, strokes, cands, method, dataclasses.replace(config, seed=4))
-    assert a.score > a.start_score  # the search moved away from the seed pose
+    start, end = check_fitness_never_drops(db, strokes, cands, config, a)
+    assert end > start  # the search moved away from the seed pose
     assert torch.equal(a.pose, b.pose) and a.score == b.score and a.history == b.history
-    assert not torch.equal(a.pose, c.pose)
+    assert a.history != c.history  # another seed, another swarm
+    if method == "pso":  # (after the swarm, the shipped polish's hypotheses may end at the same retrieved pose)
+        assert not torch.equal(a.pose, c.pose)
 
 
 # ----------------------------------------------------------------------------- freezing
@@ -426,7 +450,8 @@ def test_refine_holds_the_frozen_joints_of_the_seed(db):
     assert free.any() and (RANGED & ~free).any()  # some joints free, some frozen
     r = fit(db, strokes, cands, "pso+grad", cfg)
     assert torch.equal(r.pose[~free], seed[~free])
-    assert (r.pose[free] != seed[free]).any() and r.score > r.start_score  # the free ones did move
+    start, end = check_fitness_never_drops(db, strokes, cands, cfg, r)
+    assert (r.pose[free] != seed[free]).any() and end > start  # the free ones did move
     movable = RANGED.any(-1)
     assert set(r.frozen) == {sk.JOINT_NAMES[j] for j in range(16) if movable[j] and not free[j].any()}
 
@@ -434,17 +459,23 @@ def test_refine_holds_the_frozen_joints_of_the_seed(db):
 # ----------------------------------------------------------------------------- gradient polish
 
 
-def test_polish_never_scores_below_its_start(db, case):
+def polish_case(db, case):
     strokes, cands = case
     obj = objective_for(db, strokes, cands[0])
     seeds = torch.stack([candidate_pose(db, c) for c in cands[:3]])
     g = torch.Generator().manual_seed(7)
     perturbed = clamp_pose(seeds[0] + 0.4 * torch.randn(16, 3, generator=g, dtype=torch.float64))
     random_pose = clamp_pose(LO + (HI - LO) * torch.rand(16, 3, generator=g, dtype=torch.float64))
-    settings = [make_config(grad_steps=8),
+    return obj, seeds, (seeds[0], seeds[2], perturbed, random_pose)
+
+
+def test_the_papers_polish_never_scores_below_its_start(db, case):
+    """The paper's polish (one pose, no placement): its best is never below the start."""
+    obj, seeds, starts = polish_case(db, case)
+    settings = [paper_config(grad_steps=8),
                 # overshoots, and other terms dominate the loss: the last step is not the best
-                make_config(grad_steps=8, lr=0.5, prior_weight=5.0, chamfer_weight=1.0)]
-    for start in (seeds[0], seeds[2], perturbed, random_pose):
+                paper_config(grad_steps=8, lr=0.5, prior_weight=5.0, chamfer_weight=1.0)]
+    for start in starts:
         with torch.no_grad():
             f0 = float(obj(start[None])[0])
         for cfg in settings:
@@ -453,18 +484,45 @@ def test_polish_never_scores_below_its_start(db, case):
             assert within(r.pose)
             with torch.no_grad():
                 assert r.score == float(obj(r.pose[None], r.placement)[0])
-            h = torch.tensor(r.history)
+            h = torch.tensor(r.history, dtype=torch.float64)
             assert h[0] == f0 and bool((h[1:] >= h[:-1]).all()) and len(r.history) <= cfg.polish.steps + 1
 
 
-def test_refine_grad_scores_at_least_its_start(db, case):
+def test_the_shipped_polish_keeps_the_best_of_its_hypotheses(db, case):
+    """The shipped polish (four hypotheses: the start and the next seeds that differ from it, the
+    sketch's own placement): its history is the best of the hypotheses, from the best of their
+    starts, never falling; the pose it returns and its runners-up are scored at their own
+    placements, and the best of them is where the history ends (the plausibility choice may
+    return another hypothesis than the best scored)."""
+    obj, seeds, starts = polish_case(db, case)
+    settings = [make_config(grad_steps=8), make_config(grad_steps=8, lr=0.5, prior_weight=5.0, chamfer_weight=1.0)]
+    for start in starts:
+        hyp = clamp_pose(torch.stack([start] + [p for p in seeds if not torch.equal(p, start)][:3]))
+        with torch.no_grad():
+            f0 = float(obj(hyp).max())
+        for cfg in settings:
+            assert cfg.polish.hypotheses == 4 and cfg.polish.placement  # the shipped polish
+            r = run_polish(obj, start, cfg, prior_poses=seeds)
+            assert within(r.pose) and r.placement is not None and len(r.runners_up) == hyp.shape[0] - 1
+            h = torch.tensor(r.history, dtype=torch.float64)
+            assert r.history[0] == pytest.approx(f0, abs=1e-12) and bool((h[1:] >= h[:-1]).all())
+            assert len(r.history) <= cfg.polish.steps + 1
+            with torch.no_grad():
+                assert r.score == pytest.approx(float(obj(r.pose[None], r.placement)[0]), abs=1e-12)
+                for p, sc, pl in r.runners_up:
+                    assert within(p) and sc == pytest.approx(float(obj(p[None], pl)[0]), abs=1e-12)
+            assert max([r.score] + [sc for _, sc, _ in r.runners_up]) == pytest.approx(r.history[-1], abs=1e-12)
+
+
+def test_refine_grad_never_lowers_the_fitness(db, case):
     strokes, cands = case
     improved = []
     for cfg in (make_config(grad_steps=4, freeze_threshold=None),
                 make_config(grad_steps=4, lr=0.5, prior_weight=5.0, freeze_threshold=None)):
         r = fit(db, strokes, cands, "grad", cfg)
-        assert r.score >= r.start_score and math.isfinite(r.score)
-        improved.append(r.score > r.start_score)
+        assert math.isfinite(r.score)
+        start, end = check_fitness_never_drops(db, strokes, cands, cfg, r)
+        improved.append(end > start)
     assert improved[0]  # it does improve
 
 
@@ -687,8 +745,10 @@ def test_one_stroke_is_enough(db):
     trunk = {0: draw_entry(db, 300, 1.0, (5.0, 5.0))[0]}
     cands = retrieve(db, trunk, k=5)
     for method in ("pso", "grad", "pso+grad"):
-        r = fit(db, trunk, cands, method, make_config(particles=6, iterations=4, grad_steps=6))
-        assert math.isfinite(r.score) and r.score >= r.start_score and within(r.pose)
+        cfg = make_config(particles=6, iterations=4, grad_steps=6)
+        r = fit(db, trunk, cands, method, cfg)
+        assert math.isfinite(r.score) and within(r.pose)
+        check_fitness_never_drops(db, trunk, cands, cfg, r)
         assert math.isfinite(r.part_scores[0]) and all(math.isnan(s) for s in r.part_scores[1:])
         assert {"elbow_l", "elbow_r", "knee_l", "knee_r", "hip_l", "shoulder_r"} <= set(r.frozen)
 
@@ -781,15 +841,15 @@ def test_polish_finds_the_drawing_own_bone_lengths(db):
                                                                                             plain.placement)[0])
 
 
-def test_with_the_evidence_term_the_fitness_never_drops_and_the_fit_follows_the_strokes(db):
-    """The default refinement maximises the score less the weighted 2D evidence: its history
+def test_the_shipped_refinement_follows_the_strokes_closer_than_the_papers(db):
+    """The shipped refinement maximises the score less the weighted 2D evidence: its history
     never drops, and on a sketch whose left arm is drawn turned, the fit's joints follow the
-    strokes better than with the ARP score alone."""
+    strokes better than the paper's refinement (the ARP score alone) does."""
     strokes = bad_arm_sketch(db)
     cands = [candidate_for(db, e) for e in (300, 1200, 2500)]
-    paper = fit(db, strokes, cands, "pso+grad", make_config(particles=8, iterations=8, grad_steps=30))
-    drawn = fit(db, strokes, cands, "pso+grad", make_config(particles=8, iterations=8, grad_steps=30,
-                                                           evidence_weight=20.0))
+    paper = fit(db, strokes, cands, "pso+grad", paper_config(particles=8, iterations=8, grad_steps=30))
+    drawn = fit(db, strokes, cands, "pso+grad", make_config(particles=8, iterations=8, grad_steps=30))
+    assert drawn.placement is not None and paper.placement is None  # (the two settings do differ)
     h = torch.tensor(drawn.history)
     assert bool((h[1:] >= h[:-1]).all())
     obj = objective_for(db, strokes, cands[0])
