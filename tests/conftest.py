@@ -48,7 +48,37 @@ SMALL = DatabaseConfig(selection=SelectionConfig(threshold_m2=0.006), views=View
 
 @pytest.fixture(scope="session")
 def small_db():
+    """The session's one database (:data:`SMALL`), built once and shared by every module that
+    needs no special one (tests take it as ``db`` or ``small_db``; nothing may change it)."""
     return build_database(SMALL)
+
+
+#: :data:`SMALL` with an LSH index (the LSH sessions' tests)
+SMALL_LSH = DatabaseConfig(selection=SMALL.selection, views=SMALL.views, lsh=LSHConfig(enabled=True, k=8, L=16, U=2.0))
+
+
+@pytest.fixture(scope="session")
+def lsh_db():
+    """:data:`SMALL_LSH`, built once for the session."""
+    return build_database(SMALL_LSH)
+
+
+@pytest.fixture(scope="session")
+def db(small_db):
+    """:func:`small_db`, under the name the modules' tests use; torch's one-time warm-up done
+    (as the app does at its start), so that no timed call pays it."""
+    from sketchfit.refine import warm_up
+
+    warm_up()
+    return small_db
+
+
+@pytest.fixture(scope="session")
+def db_file(small_db, tmp_path_factory) -> str:
+    """:func:`small_db` saved once, for the command line, spawned fitting processes and the app."""
+    from sketchfit.database.store import save_database
+
+    return str(save_database(small_db, tmp_path_factory.mktemp("db") / "small.npz"))
 
 
 def run_measured(tmp_path, text: str, *args: str, timeout: float = 600) -> dict:

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 
 import numpy as np
 import pytest
 import torch
-from conftest import SMALL, draw_entry
+from conftest import draw_entry
 
 from sketchfit.cli import main
 from sketchfit.config import load_config
@@ -30,11 +29,6 @@ from sketchfit.database.store import load_database, save_database
 from sketchfit.database.table import DatabaseError
 from sketchfit.errors import ConfigError, SketchfitError
 from sketchfit.retrieval import RetrievalSession, fit_part_weights
-
-
-@pytest.fixture(scope="module")
-def db(small_db):
-    return small_db
 
 
 # ----------------------------------------------------------------------------- selection
@@ -269,9 +263,8 @@ def test_source_folder_skips_text_files_that_are_not_clips(tmp_path):
         _source_files(SourceConfig(path=str(tmp_path / "missing")))
 
 
-def test_lsh_session_finds_what_the_exact_session_finds(tmp_path):
-    cfg = dataclasses.replace(SMALL, lsh=LSHConfig(enabled=True, k=8, L=16, U=2.0))
-    db = load_database(save_database(build_database(cfg), tmp_path / "lsh.npz"))  # the index survives a round trip
+def test_lsh_session_finds_what_the_exact_session_finds(lsh_db, tmp_path):
+    db = load_database(save_database(lsh_db, tmp_path / "lsh.npz"))  # the index survives a round trip
     assert db.lsh is not None and len(db.lsh) == 7 and all(len(x) == db.num_entries for x in db.lsh)
     g = torch.Generator().manual_seed(5)
     hits, scored = 0, []

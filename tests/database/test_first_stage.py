@@ -21,6 +21,8 @@ from tests.conftest import SMALL, draw_entry
 
 @pytest.fixture(scope="module")
 def db():
+    """Its own database, not the session's: the session's has neither the LSH index nor the
+    compact first stage these tests are about."""
     cfg = dataclasses.replace(SMALL, lsh=LSHConfig(enabled=True, k=8), first_stage=FirstStageConfig(enabled=True, dims=48))
     return build_database(cfg)
 

@@ -19,22 +19,13 @@ import numpy as np
 import pytest
 
 from sketchfit.cli import main
-from sketchfit.database.build import build_database
-from sketchfit.database.config import DatabaseConfig, LSHConfig, ViewConfig
-from sketchfit.database.selection import SelectionConfig
-from sketchfit.database.store import array_checksum, load_database, save_database
+from sketchfit.database.store import array_checksum, load_database
 from sketchfit.database.table import DatabaseError
 from sketchfit.fitting.synth import synthesize
 from sketchfit.mocap.deepmimic import default_clip_paths
 
 ROOT = Path(__file__).resolve().parents[2]
-SMALL = DatabaseConfig(selection=SelectionConfig(threshold_m2=0.004), views=ViewConfig(yaws=8, pitches=(0.0, 20.0)),
-                       lsh=LSHConfig(enabled=False))
-
-
-@pytest.fixture(scope="module")
-def db_file(tmp_path_factory):
-    return str(save_database(build_database(SMALL), tmp_path_factory.mktemp("db") / "small.npz"))
+# db_file: the session's database file (conftest); what these runs check does not depend on its entries
 
 
 @pytest.fixture(scope="module")

@@ -18,18 +18,12 @@ import numpy as np
 import pytest
 
 from sketchfit.cli import main
-from sketchfit.database.store import save_database
 from sketchfit.fitting.synth import synthesize
 from sketchfit.mocap.deepmimic import default_clip_paths
 
 pytest.importorskip("distributed", reason="the dask extra (pip install -e '.[dask]') runs these")
 
 COUNTS = ["--method", "pso+grad", "--particles", "6", "--iterations", "4", "--quiet"]  # no budget: deterministic
-
-
-@pytest.fixture(scope="module")
-def db_file(small_db, tmp_path_factory):
-    return str(save_database(small_db, tmp_path_factory.mktemp("db") / "small.npz"))
 
 
 @pytest.fixture(scope="module")

@@ -16,11 +16,6 @@ from sketchfit.mocap.retarget import bone_direction_errors_deg
 from sketchfit.render.frames import CanvasFrame
 
 
-@pytest.fixture(scope="module")
-def db(small_db):
-    return small_db
-
-
 def candidate(db, e: int, scale: float, centre) -> Candidate:
     p = int(db.entry_pose[e])
     return Candidate(e, p, db.clip_names[int(db.pose_clip[p])], int(db.pose_frame[p]), bool(db.pose_mirrored[p]),

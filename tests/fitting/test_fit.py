@@ -31,6 +31,8 @@ from sketchfit.mocap.retarget import retarget
 
 ROOT = Path(__file__).resolve().parents[2]
 SHARED = ROOT.parent / "shared" / "data"
+#: its own database, not the session's: the end-to-end fit's claims (refinement beats the top
+#: retrieval in 3D) are about a denser database with pitched views, as the synthetic sketches have
 SMALL = DatabaseConfig(selection=SelectionConfig(threshold_m2=0.004), views=ViewConfig(yaws=8, pitches=(0.0, 20.0)),
                        lsh=LSHConfig(enabled=False))
 

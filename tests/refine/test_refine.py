@@ -100,11 +100,6 @@ def one_thread():
     torch.set_num_threads(n)
 
 
-@pytest.fixture(scope="module")
-def db(small_db):
-    return small_db
-
-
 _RETRIEVED: dict = {}
 
 

@@ -12,7 +12,6 @@ from pathlib import Path
 import pytest
 
 from sketchfit.cli import main
-from sketchfit.database.store import save_database
 from sketchfit.fitting.fitter import FitSettings
 from sketchfit.fitting.synth import synthesize
 from sketchfit.mocap.deepmimic import default_clip_paths
@@ -21,11 +20,6 @@ from sketchfit.refine.registry import load_plugins, method_name, method_stages
 
 ROOT = Path(__file__).resolve().parents[2]
 TOY = str(Path(__file__).resolve().parents[1] / "plugins" / "toy_stage.py")
-
-
-@pytest.fixture(scope="module")
-def db_file(small_db, tmp_path_factory):
-    return str(save_database(small_db, tmp_path_factory.mktemp("db") / "small.npz"))
 
 
 @pytest.fixture(scope="module")

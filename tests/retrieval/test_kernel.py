@@ -12,11 +12,6 @@ from sketchfit.retrieval import SCALE_RANGE, RetrievalSession, ScaleGrid
 from sketchfit.retrieval.kernel import StrokeQuery, reference_scores, scan, score_rows
 
 
-@pytest.fixture(scope="module")
-def db(small_db):
-    return small_db
-
-
 def test_the_grid_runs_are_the_rows_of_each_bin(db):
     for scale in (0.5, 1.0, 2.0):
         grid = ScaleGrid.build(scale * float(db.entry_trunk_px.median()), db.entry_trunk_px, db.frame.radius_px)

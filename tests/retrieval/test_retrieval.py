@@ -2,16 +2,12 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 import torch
-from conftest import SMALL, draw_entry, score_tol
+from conftest import draw_entry, score_tol
 
 from sketchfit.core import skeleton as sk
-from sketchfit.database.build import build_database
-from sketchfit.database.config import LSHConfig
 from sketchfit.database.store import array_checksum, load_database, save_database
 from sketchfit.database.table import DatabaseError
 from sketchfit.descriptor.arp import normalize
@@ -19,11 +15,6 @@ from sketchfit.descriptor.softbin import arp_from_polylines
 from sketchfit.errors import SketchfitError
 from sketchfit.render.polylines import resample
 from sketchfit.retrieval import RetrievalSession
-
-
-@pytest.fixture(scope="module")
-def db(small_db):
-    return small_db
 
 
 def test_rows_are_sorted_by_trunk_length_and_stored_part_major(db, tmp_path):
@@ -210,9 +201,8 @@ def test_free_order_infers_the_parts_of_clean_drawings(db):
     assert right / total >= 0.9
 
 
-def test_lsh_session_uses_the_buckets_and_scores_exactly(db):
-    cfg = dataclasses.replace(SMALL, lsh=LSHConfig(enabled=True, k=8, L=16, U=2.0))
-    ldb = build_database(cfg)
+def test_lsh_session_uses_the_buckets_and_scores_exactly(lsh_db):
+    ldb = lsh_db
     strokes = draw_entry(ldb, 5, 1.0, (0.0, 0.0))
     s = RetrievalSession(ldb, index="lsh", order="free")
     exact = RetrievalSession(ldb, index="exact", order="free")

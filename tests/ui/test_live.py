@@ -22,14 +22,6 @@ from sketchfit.ui import live as L
 PAGE, OTHER = "page-aaaaaaaa", "page-bbbbbbbb"
 
 
-@pytest.fixture(scope="module")
-def db(small_db):
-    from sketchfit.refine import warm_up
-
-    warm_up()  # as the app does at its start: torch's one-time import is not a fit's to pay
-    return small_db
-
-
 def _strokes(db, e: int, offset=(0.0, 0.0)) -> list[list[list[float]]]:
     return [{"points": densify(s + np.asarray(offset)).tolist()} for s in figure(db, e)]
 
@@ -214,15 +206,12 @@ def test_fits_wait_while_a_page_call_runs():
 
 
 @pytest.mark.slow
-def test_a_fit_in_its_own_process_streams_stops_and_matches_the_thread(db, tmp_path):
+def test_a_fit_in_its_own_process_streams_stops_and_matches_the_thread(db, db_file):
     """The app's way: a spawned fitting process (its own interpreter, the database from its
     file, a lower priority). The same sketch and settings give the same pose as in a thread."""
-    from sketchfit.database import save_database
     from sketchfit.ui.fitproc import FitProcesses
 
-    path = tmp_path / "db.npz"
-    save_database(db, path)
-    procs = FitProcesses(str(path), size=1)
+    procs = FitProcesses(db_file, size=1)
     try:
         store = L.PageStore(H.default_presets().replace(refine=RefineConfig(pso=PSO(particles=8, iterations=12),
                                                                             polish=Polish(steps=20))))
@@ -247,17 +236,14 @@ def test_a_fit_in_its_own_process_streams_stops_and_matches_the_thread(db, tmp_p
 
 
 @pytest.mark.slow
-def test_a_fitting_process_that_dies_mid_fit_says_so_and_the_next_fit_works(db, tmp_path):
+def test_a_fitting_process_that_dies_mid_fit_says_so_and_the_next_fit_works(db, db_file):
     """Before: "the fit failed: " and nothing more (an EOFError from the broken pipe)."""
     import os
     import signal
 
-    from sketchfit.database import save_database
     from sketchfit.ui.fitproc import FitProcesses
 
-    path = tmp_path / "db.npz"
-    save_database(db, path)
-    procs = FitProcesses(str(path), size=1)
+    procs = FitProcesses(db_file, size=1)
     try:
         procs.start()
         store = L.PageStore(H.default_presets().replace(refine=RefineConfig(pso=PSO(iterations=100_000))))

@@ -16,14 +16,6 @@ from sketchfit.ui import live as L
 PAGE = "page-aaaaaaaa"
 
 
-@pytest.fixture(scope="module")
-def db(small_db):
-    from sketchfit.refine import warm_up
-
-    warm_up()
-    return small_db
-
-
 def _strokes(db, e: int) -> list[dict]:
     return [{"points": densify(s).tolist()} for s in figure(db, e)]
 

@@ -32,11 +32,6 @@ from sketchfit.retrieval import RetrievalSession
 from sketchfit.ui import handlers as H
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-@pytest.fixture(scope="module")
-def db(small_db):
-    return small_db
-
-
 # ----------------------------------------------------------------------------- handlers
 
 
