@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from conftest import SHARED_CLIPS, shared_path
 from PIL import Image
 
@@ -60,6 +61,7 @@ def test_inspect_writes_a_sheet_for_each_format(tmp_path):
         assert Image.open(out).size == (4 * 220, 2 * 220 + 50)
 
 
+@pytest.mark.slow
 def test_missing_file_is_one_line_and_exit_2(tmp_path):
     res = subprocess.run([sys.executable, "-m", "sketchfit.cli", "inspect", str(tmp_path / "nope.bvh")],
                          capture_output=True, text=True)

@@ -167,6 +167,7 @@ def test_first_stage_settings_are_checked():
         DatabaseConfig(first_stage=FirstStageConfig(enabled=True, dims=10_000))
 
 
+@pytest.mark.slow
 def test_per_part_lsh_functions_are_built_and_stored(tmp_path):
     """lsh.part_k gives each part's index its own k (the trunk's descriptors crowd together)."""
     part_k = (10, 9, 9, 8, 8, 7, 7)

@@ -160,6 +160,7 @@ def test_720_canvas_and_480_image_agree(real_pixels):
         assert CFG.window_px(360.0) == 25 and CFG.sigma_px(360.0) == 12.0
 
 
+@pytest.mark.slow
 def test_raster_free_path_agrees_with_the_raster_path(real_pixels, hard_descriptors):
     hard = hard_descriptors
     seg = descriptors_from_pixels(real_pixels, CFG, FRAME, "segments")
@@ -171,6 +172,7 @@ def test_raster_free_path_agrees_with_the_raster_path(real_pixels, hard_descript
     assert dist2(poly, seg[0, WHOLE]) > 0.999
 
 
+@pytest.mark.slow
 def test_soft_raster_agrees_with_the_hard_raster(real_pixels, hard_descriptors):
     hard = hard_descriptors
     soft = descriptors_from_pixels(real_pixels, CFG, FRAME, "soft")

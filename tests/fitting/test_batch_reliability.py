@@ -104,6 +104,7 @@ def test_resume_refits_what_was_fitted_with_other_settings_and_names_the_differe
     assert "0 already done" in io_.out and "database:" in io_.err
 
 
+@pytest.mark.slow
 def test_a_file_name_that_is_not_utf8_is_fitted_and_summarised_on_every_run(db_file, sketches, tmp_path):
     """Before: the summary could not be written (every rerun failed)."""
     folder = tmp_path / "in"
@@ -286,6 +287,7 @@ Frame Time: 0.033333
 """
 
 
+@pytest.mark.slow
 def test_build_db_names_the_clip_it_cannot_map_and_says_how_to_map_it(tmp_path):
     """Before: it did not say which file, and suggested --map / --asf, which build-db lacks."""
     clips = tmp_path / "clips"

@@ -178,6 +178,7 @@ def test_lsh_pads_with_few_candidates():
     assert torch.equal(i[:, 0], torch.arange(5))
 
 
+@pytest.mark.slow
 def test_lsh_recall_on_clustered_data(clustered_db):
     v, tuning, queries = clustered_db
     assert tuning.met_target and tuning.recall >= 0.92
@@ -193,6 +194,7 @@ def test_lsh_recall_on_clustered_data(clustered_db):
     assert np.mean([c.numel() for c in paper.candidates(queries[:20])]) > 0.5 * len(v)
 
 
+@pytest.mark.slow
 def test_tuned_recall_is_what_the_index_measures(clustered_db):
     # the tuner's hash functions are the named index's: the recall it saw is the one measured
     _, tuning, _ = clustered_db

@@ -33,6 +33,7 @@ def result(out: Path, sketch: Path) -> dict:
     return json.loads((out / f"{sketch.stem}.result.json").read_text())
 
 
+@pytest.mark.slow
 def test_a_stage_registered_outside_the_package_runs_through_the_cli_and_a_config(db_file, sketch, tmp_path):
     common = ["--database", db_file, "--particles", "6", "--iterations", "4", "--quiet"]
     assert main(["fit", str(sketch[0]), "--out", str(tmp_path / "pso"), "--method", "pso", *common]) == 0

@@ -265,6 +265,7 @@ def test_a_fitting_process_that_dies_mid_fit_says_so_and_the_next_fit_works(db, 
         procs.close()
 
 
+@pytest.mark.slow
 def test_fitting_the_same_strokes_again_never_shows_a_worse_pose(db):
     """Before: the same sketch fitted four times at 1 s on a busy machine scored 0.556, 0.928,
     0.818, 0.955. A fit that ends worse than the one shown (here: cut to one step) keeps it."""
