@@ -27,7 +27,7 @@ from sketchfit.core import skeleton as sk
 from sketchfit.retrieval import RetrievalSession
 from sketchfit.ui import handlers as H
 
-db = build_database(SMALL)
+db = build_database(SMALL)  # its own build, not the session's: this script runs in a fresh interpreter (run_measured)
 from sketchfit.refine import warm_up
 warm_up()  # torch's one-time import (1 s) is the process's, not a call's
 W = 720

@@ -20,7 +20,7 @@ from sketchfit.database import build_database
 from sketchfit.refine import PSO, Polish, RefineConfig, warm_up
 from sketchfit.ui import handlers as H, live as L
 
-db = build_database(SMALL)
+db = build_database(SMALL)  # its own build, not the session's: this script runs in a fresh interpreter (run_measured)
 warm_up()
 rng = np.random.default_rng(int(sys.argv[2]))
 presets = H.default_presets().replace(refine=RefineConfig(pso=PSO(particles=6, iterations=3), polish=Polish(steps=4)))
@@ -130,7 +130,7 @@ from conftest import SMALL, figure
 from sketchfit.database import build_database
 from sketchfit.ui.app import launch
 
-db = build_database(SMALL)
+db = build_database(SMALL)  # its own build, not the session's: this script runs in a fresh interpreter (run_measured)
 s = socket.socket(); s.bind(("127.0.0.1", 0)); port = s.getsockname()[1]; s.close()
 demo = launch(db, "127.0.0.1", port, block=False)
 base = f"http://127.0.0.1:{port}"
