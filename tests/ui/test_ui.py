@@ -412,6 +412,7 @@ def test_a_fit_streams_and_cancels_then_a_dragged_wrist_follows_the_pointer(db, 
     ctx.close()
 
 
+@pytest.mark.slow
 def test_two_users_do_not_see_each_others_strokes(db, browser, app_url):
     (ca, a), (cb, b) = _open(browser, app_url), _open(browser, app_url)
     fa, fb = figure(db, 10), figure(db, 300, 1.0, (40.0, 0.0))
@@ -512,6 +513,7 @@ def test_the_app_works_through_gradio_api_routes(db, api_url, tmp_path):
     assert json.loads(Path(again_file).read_text())["pose"] == result["pose"]
 
 
+@pytest.mark.slow
 def test_fits_leave_no_components_behind(db, api_url):
     """Issue 23's soak: every fit used to leave one ``Model3D`` and one ``Gallery`` alive (the
     ``gr.skip()`` prop updates of the streaming fit built a new component per session each time;
