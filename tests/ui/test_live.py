@@ -23,14 +23,6 @@ from sketchfit.ui import live as L
 PAGE, OTHER = "page-aaaaaaaa", "page-bbbbbbbb"
 
 
-@pytest.fixture(scope="module")
-def db(small_db):
-    from sketchfit.refine import warm_up
-
-    warm_up()  # as the app does at its start: torch's one-time import is not a fit's to pay
-    return small_db
-
-
 def _strokes(db, e: int, offset=(0.0, 0.0)) -> list[list[list[float]]]:
     return [{"points": densify(s + np.asarray(offset)).tolist()} for s in figure(db, e)]
 
@@ -85,19 +77,27 @@ def test_cancel_stops_the_fit_and_keeps_its_best_pose(db):
     store = L.PageStore(H.default_presets().replace(refine=RefineConfig(pso=PSO(particles=30, iterations=10_000))))
     L.stroke(db, store, {"page": PAGE, "serial": 1, "strokes": _strokes(db, 70, (10.0, 0.0))})
     st = store.get(PAGE)
-    seen, t_cancel = [], []
+    seen, t_cancel, cancelled, ended = [], [], [], threading.Event()
 
-    def cancel_after_first():
-        while not seen:
+    def cancel_after_first():  # no asserts here: a failure in a thread would not fail the test
+        while not seen and not ended.is_set():
             time.sleep(0.01)
-        t_cancel.append(time.perf_counter())
-        assert L.cancel(st)
+        if seen:
+            t_cancel.append(time.perf_counter())
+            cancelled.append(L.cancel(st))
 
-    threading.Thread(target=cancel_after_first, daemon=True).start()
-    for u in L.fit_stream(db, st, "pso", 30.0, every_s=0.05):
-        if u.best is not None:
-            seen.append(u)
-        last = u
+    th = threading.Thread(target=cancel_after_first, daemon=True)
+    th.start()
+    try:
+        for u in L.fit_stream(db, st, "pso", 30.0, every_s=0.05):
+            if u.best is not None:
+                seen.append(u)
+            last = u
+    finally:
+        ended.set()
+        th.join(5.0)
+    assert not th.is_alive()
+    assert seen and cancelled == [True], (len(seen), cancelled)  # a best pose came, and cancel() found the fit running
     assert time.perf_counter() - t_cancel[0] < 1.0  # it stopped, long before its 30 s budget
     r = last.result
     assert r is not None and r.stopped and r.to_json()["stopped"] is True, last.error
@@ -207,15 +207,12 @@ def test_fits_wait_while_a_page_call_runs():
 
 
 @pytest.mark.slow
-def test_a_fit_in_its_own_process_streams_stops_and_matches_the_thread(db, tmp_path):
+def test_a_fit_in_its_own_process_streams_stops_and_matches_the_thread(db, db_file):
     """The app's way: a spawned fitting process (its own interpreter, the database from its
     file, a lower priority). The same sketch and settings give the same pose as in a thread."""
-    from sketchfit.database import save_database
     from sketchfit.ui.fitproc import FitProcesses
 
-    path = tmp_path / "db.npz"
-    save_database(db, path)
-    procs = FitProcesses(str(path), size=1)
+    procs = FitProcesses(db_file, size=1)
     try:
         store = L.PageStore(H.default_presets().replace(refine=RefineConfig(pso=PSO(particles=8, iterations=12),
                                                                             polish=Polish(steps=20))))
@@ -240,17 +237,14 @@ def test_a_fit_in_its_own_process_streams_stops_and_matches_the_thread(db, tmp_p
 
 
 @pytest.mark.slow
-def test_a_fitting_process_that_dies_mid_fit_says_so_and_the_next_fit_works(db, tmp_path):
+def test_a_fitting_process_that_dies_mid_fit_says_so_and_the_next_fit_works(db, db_file):
     """Before: "the fit failed: " and nothing more (an EOFError from the broken pipe)."""
     import os
     import signal
 
-    from sketchfit.database import save_database
     from sketchfit.ui.fitproc import FitProcesses
 
-    path = tmp_path / "db.npz"
-    save_database(db, path)
-    procs = FitProcesses(str(path), size=1)
+    procs = FitProcesses(db_file, size=1)
     try:
         procs.start()
         store = L.PageStore(H.default_presets().replace(refine=RefineConfig(pso=PSO(iterations=100_000))))
@@ -272,6 +266,7 @@ def test_a_fitting_process_that_dies_mid_fit_says_so_and_the_next_fit_works(db, 
         procs.close()
 
 
+@pytest.mark.slow
 def test_fitting_the_same_strokes_again_never_shows_a_worse_pose(db):
     """Before: the same sketch fitted four times at 1 s on a busy machine scored 0.556, 0.928,
     0.818, 0.955. A fit that ends worse than the one shown (here: cut to one step) keeps it."""
