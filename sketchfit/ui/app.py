@@ -19,6 +19,7 @@ import tempfile
 from pathlib import Path
 
 from ..database.table import PoseDatabase
+from ..plugins import load_plugins
 from ..progress import progress_bar
 from .layout import build_app
 from .presets import UIPresets, default_presets, load_presets
@@ -132,6 +133,9 @@ def main(argv: list[str] | None = None) -> None:
                     help="a file of user:password lines: the page asks to log in (for an address others can reach)")
     ap.add_argument("--presets", default=None,
                     help="the page's presets, a YAML like sketchfit/ui/presets.yaml (canvas size, methods, budget)")
+    ap.add_argument("--plugin", action="append", metavar="MODULE",
+                    help="import a module or a .py file first (it may register refinement stages that the "
+                         "presets' methods name); repeatable")
     args = ap.parse_args(argv)
     from ..database.store import default_database, default_database_path, load_database
     from ..threads import use_measured_threads
@@ -140,7 +144,11 @@ def main(argv: list[str] | None = None) -> None:
     from ..errors import SketchfitError
 
     try:  # what is wrong with the presets or the database: one line, exit 2 (DESIGN.md's CLI rule)
+        plugins = tuple(str(Path(m).resolve()) if m.endswith(".py") else m for m in args.plugin or ())
+        load_plugins(plugins)  # before the presets: their methods may name the stages registered
         presets = load_presets(args.presets) if args.presets else default_presets()
+        if plugins:
+            presets = presets.replace(plugins=presets.plugins + plugins)  # the fitting processes import them
         auth = read_auth(args.auth_file) if args.auth_file else None
         db = load_database(args.database) if args.database else None
     except (SketchfitError, OSError, ValueError) as e:

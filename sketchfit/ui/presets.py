@@ -7,12 +7,15 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import os
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
-from ..config import load_config
+from ..config import from_dict, read_document
+from ..errors import ConfigError
 from ..fitting.fitter import FitSettings
+from ..plugins import load_plugins
 from ..refine.pipeline import RefineConfig
 from ..refine.registry import METHODS, method_stages
 from ..render.frames import DEFAULT_CANVAS_PX
@@ -37,6 +40,8 @@ class UIPresets:
         alternatives: depth alternatives offered after a fit (the fitted pose counts).
         seed: the refinement's seed.
         refine: the refinement settings (the budget ends the search first).
+        plugins: modules or ``.py`` files imported first (:func:`~sketchfit.plugins.load_plugins`;
+            in the fitting processes too): stages of one's own that ``methods`` may name.
     """
 
     canvas_px: int = DEFAULT_CANVAS_PX
@@ -50,8 +55,12 @@ class UIPresets:
     alternatives: int = 4
     seed: int = 0
     refine: RefineConfig = field(default_factory=RefineConfig)
+    plugins: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        if not isinstance(self.plugins, tuple) or not all(isinstance(m, str) for m in self.plugins):
+            raise ValueError(f"plugins must be a list of module names or .py files, got {self.plugins!r}")
+        load_plugins(self.plugins)  # the stages they register are read below
         if not 64 <= self.canvas_px <= 4096:
             raise ValueError(f"canvas_px must lie in 64 .. 4096, got {self.canvas_px}")
         if not self.methods:
@@ -82,7 +91,7 @@ class UIPresets:
         """The fitting settings of one fit from the page (``budget_s`` None: the counts decide)."""
         return FitSettings(method=method, seed=self.seed, top_k=self.top_k, time_budget_s=budget_s,
                            alternatives=self.alternatives if alternatives is None else alternatives,
-                           refine=self.refine)
+                           refine=self.refine, plugins=self.plugins)
 
     def replace(self, **changes) -> UIPresets:
         return dataclasses.replace(self, **changes)
@@ -96,5 +105,14 @@ def default_presets() -> UIPresets:
 
 
 def load_presets(path: str | Path) -> UIPresets:
-    """Read presets strictly (an unknown key is an error naming it)."""
-    return load_config(path, UIPresets)
+    """Read presets strictly (an unknown key is an error naming it); ``.py`` plugin files are
+    relative to the presets file."""
+    doc = read_document(path)
+    if isinstance(doc.get("plugins"), list):
+        base = Path(path).resolve().parent
+        doc["plugins"] = [os.path.normpath(base / m) if isinstance(m, str) and m.endswith(".py") and not Path(m).is_absolute()
+                          else m for m in doc["plugins"]]
+    try:
+        return from_dict(UIPresets, doc)
+    except ConfigError as e:
+        raise ConfigError(f"{path}: {e}") from None

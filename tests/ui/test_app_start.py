@@ -46,6 +46,21 @@ def test_bad_presets_are_one_line_and_exit_2(tmp_path, capsys, monkeypatch, text
     assert e.value.code == 2 and says in err and len(err.strip().splitlines()) == 1, err
 
 
+def test_a_plugin_that_does_not_import_and_a_method_it_would_register_are_one_line_and_exit_2(
+        tmp_path, capsys, monkeypatch):
+    _never_serve(monkeypatch)
+    with pytest.raises(SystemExit) as e:
+        main(["--plugin", str(tmp_path / "missing.py")])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "missing.py" in err and len(err.strip().splitlines()) == 1, err
+    f = tmp_path / "presets.yaml"
+    f.write_text("methods: [grad, pso+nosuchstage]\nmethod: grad\n")
+    with pytest.raises(SystemExit) as e:
+        main(["--presets", str(f)])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "nosuchstage" in err and len(err.strip().splitlines()) == 1, err
+
+
 def test_a_database_that_does_not_load_is_one_line_and_exit_2(tmp_path, capsys, monkeypatch):
     _never_serve(monkeypatch)
     bad = tmp_path / "db.npz"

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -288,3 +289,34 @@ def test_fitting_the_same_strokes_again_never_shows_a_worse_pose(db):
     st.state = dataclasses.replace(st.state, presets=full)
     *_, third = L.fit_stream(db, st, "pso+grad", None)  # the same counts as the first: the same pose, replaced
     assert third.kept is None and np.array_equal(third.result.pose.euler_xzy_rad, first.result.pose.euler_xzy_rad)
+
+
+@pytest.mark.slow
+def test_presets_name_a_plugin_stage_and_the_fitting_process_runs_it(db, db_file, tmp_path):
+    """Issue 24, item 2: a stage registered outside the package is offered by the page's presets
+    (``plugins:``, a file relative to the presets) and runs in the app's fitting process, which
+    imports the plugin itself (it is spawned: nothing of the server's imports carries over)."""
+    import os
+
+    from sketchfit.ui.fitproc import FitProcesses
+    from sketchfit.ui.presets import load_presets
+
+    toy = Path(__file__).resolve().parents[1] / "plugins" / "toy_stage.py"
+    presets = tmp_path / "lab" / "presets.yaml"
+    presets.parent.mkdir()
+    presets.write_text(f"plugins: [{os.path.relpath(toy, presets.parent)}]\nmethods: [pso+hillclimb, grad]\n"
+                       "method: pso+hillclimb\nrefine: {pso: {particles: 6, iterations: 3}}\n")
+    pre = load_presets(presets)
+    assert pre.plugins == (str(toy),) and pre.fit_settings(pre.method, None).plugins == (str(toy),)
+    procs = FitProcesses(db_file, size=1)
+    try:
+        store = L.PageStore(pre)
+        L.stroke(db, store, {"page": PAGE, "serial": 1, "strokes": _strokes(db, 18, (4.0, 9.0))})
+        *_, swarm = L.fit_stream(db, store.get(PAGE), "pso", None, procs=procs)
+        *_, last = L.fit_stream(db, store.get(PAGE), "pso+hillclimb", None, procs=procs)
+        assert last.result is not None, last.error
+        r = last.result
+        # the toy stage ran there with its defaults: its start and 5 rounds of 8 moves after the swarm
+        assert r.method == "pso+hillclimb" and r.evaluations == swarm.result.evaluations + 1 + 5 * 8
+    finally:
+        procs.close()
