@@ -19,22 +19,13 @@ import numpy as np
 import pytest
 
 from sketchfit.cli import main
-from sketchfit.database.build import build_database
-from sketchfit.database.config import DatabaseConfig, LSHConfig, ViewConfig
-from sketchfit.database.selection import SelectionConfig
-from sketchfit.database.store import array_checksum, load_database, save_database
+from sketchfit.database.store import array_checksum, load_database
 from sketchfit.database.table import DatabaseError
 from sketchfit.fitting.synth import synthesize
 from sketchfit.mocap.deepmimic import default_clip_paths
 
 ROOT = Path(__file__).resolve().parents[2]
-SMALL = DatabaseConfig(selection=SelectionConfig(threshold_m2=0.004), views=ViewConfig(yaws=8, pitches=(0.0, 20.0)),
-                       lsh=LSHConfig(enabled=False))
-
-
-@pytest.fixture(scope="module")
-def db_file(tmp_path_factory):
-    return str(save_database(build_database(SMALL), tmp_path_factory.mktemp("db") / "small.npz"))
+# db_file: the session's database file (conftest); what these runs check does not depend on its entries
 
 
 @pytest.fixture(scope="module")
@@ -113,6 +104,7 @@ def test_resume_refits_what_was_fitted_with_other_settings_and_names_the_differe
     assert "0 already done" in io_.out and "database:" in io_.err
 
 
+@pytest.mark.slow
 def test_a_file_name_that_is_not_utf8_is_fitted_and_summarised_on_every_run(db_file, sketches, tmp_path):
     """Before: the summary could not be written (every rerun failed)."""
     folder = tmp_path / "in"
@@ -295,6 +287,7 @@ Frame Time: 0.033333
 """
 
 
+@pytest.mark.slow
 def test_build_db_names_the_clip_it_cannot_map_and_says_how_to_map_it(tmp_path):
     """Before: it did not say which file, and suggested --map / --asf, which build-db lacks."""
     clips = tmp_path / "clips"

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,14 +22,6 @@ from sketchfit.ui import handlers as H
 from sketchfit.ui import live as L
 
 PAGE, OTHER = "page-aaaaaaaa", "page-bbbbbbbb"
-
-
-@pytest.fixture(scope="module")
-def db(small_db):
-    from sketchfit.refine import warm_up
-
-    warm_up()  # as the app does at its start: torch's one-time import is not a fit's to pay
-    return small_db
 
 
 def _strokes(db, e: int, offset=(0.0, 0.0)) -> list[list[list[float]]]:
@@ -85,19 +78,27 @@ def test_cancel_stops_the_fit_and_keeps_its_best_pose(db):
     store = L.PageStore(H.default_presets().replace(refine=RefineConfig(pso=PSO(particles=30, iterations=10_000))))
     L.stroke(db, store, {"page": PAGE, "serial": 1, "strokes": _strokes(db, 70, (10.0, 0.0))})
     st = store.get(PAGE)
-    seen, t_cancel = [], []
+    seen, t_cancel, cancelled, ended = [], [], [], threading.Event()
 
-    def cancel_after_first():
-        while not seen:
+    def cancel_after_first():  # no asserts here: a failure in a thread would not fail the test
+        while not seen and not ended.is_set():
             time.sleep(0.01)
-        t_cancel.append(time.perf_counter())
-        assert L.cancel(st)
+        if seen:
+            t_cancel.append(time.perf_counter())
+            cancelled.append(L.cancel(st))
 
-    threading.Thread(target=cancel_after_first, daemon=True).start()
-    for u in L.fit_stream(db, st, "pso", 30.0, every_s=0.05):
-        if u.best is not None:
-            seen.append(u)
-        last = u
+    th = threading.Thread(target=cancel_after_first, daemon=True)
+    th.start()
+    try:
+        for u in L.fit_stream(db, st, "pso", 30.0, every_s=0.05):
+            if u.best is not None:
+                seen.append(u)
+            last = u
+    finally:
+        ended.set()
+        th.join(5.0)
+    assert not th.is_alive()
+    assert seen and cancelled == [True], (len(seen), cancelled)  # a best pose came, and cancel() found the fit running
     assert time.perf_counter() - t_cancel[0] < 1.0  # it stopped, long before its 30 s budget
     r = last.result
     assert r is not None and r.stopped and r.to_json()["stopped"] is True, last.error
@@ -207,15 +208,12 @@ def test_fits_wait_while_a_page_call_runs():
 
 
 @pytest.mark.slow
-def test_a_fit_in_its_own_process_streams_stops_and_matches_the_thread(db, tmp_path):
+def test_a_fit_in_its_own_process_streams_stops_and_matches_the_thread(db, db_file):
     """The app's way: a spawned fitting process (its own interpreter, the database from its
     file, a lower priority). The same sketch and settings give the same pose as in a thread."""
-    from sketchfit.database import save_database
     from sketchfit.ui.fitproc import FitProcesses
 
-    path = tmp_path / "db.npz"
-    save_database(db, path)
-    procs = FitProcesses(str(path), size=1)
+    procs = FitProcesses(db_file, size=1)
     try:
         store = L.PageStore(H.default_presets().replace(refine=RefineConfig(pso=PSO(particles=8, iterations=12),
                                                                             polish=Polish(steps=20))))
@@ -240,17 +238,14 @@ def test_a_fit_in_its_own_process_streams_stops_and_matches_the_thread(db, tmp_p
 
 
 @pytest.mark.slow
-def test_a_fitting_process_that_dies_mid_fit_says_so_and_the_next_fit_works(db, tmp_path):
+def test_a_fitting_process_that_dies_mid_fit_says_so_and_the_next_fit_works(db, db_file):
     """Before: "the fit failed: " and nothing more (an EOFError from the broken pipe)."""
     import os
     import signal
 
-    from sketchfit.database import save_database
     from sketchfit.ui.fitproc import FitProcesses
 
-    path = tmp_path / "db.npz"
-    save_database(db, path)
-    procs = FitProcesses(str(path), size=1)
+    procs = FitProcesses(db_file, size=1)
     try:
         procs.start()
         store = L.PageStore(H.default_presets().replace(refine=RefineConfig(pso=PSO(iterations=100_000))))
@@ -272,6 +267,7 @@ def test_a_fitting_process_that_dies_mid_fit_says_so_and_the_next_fit_works(db, 
         procs.close()
 
 
+@pytest.mark.slow
 def test_fitting_the_same_strokes_again_never_shows_a_worse_pose(db):
     """Before: the same sketch fitted four times at 1 s on a busy machine scored 0.556, 0.928,
     0.818, 0.955. A fit that ends worse than the one shown (here: cut to one step) keeps it."""
@@ -293,3 +289,34 @@ def test_fitting_the_same_strokes_again_never_shows_a_worse_pose(db):
     st.state = dataclasses.replace(st.state, presets=full)
     *_, third = L.fit_stream(db, st, "pso+grad", None)  # the same counts as the first: the same pose, replaced
     assert third.kept is None and np.array_equal(third.result.pose.euler_xzy_rad, first.result.pose.euler_xzy_rad)
+
+
+@pytest.mark.slow
+def test_presets_name_a_plugin_stage_and_the_fitting_process_runs_it(db, db_file, tmp_path):
+    """Issue 24, item 2: a stage registered outside the package is offered by the page's presets
+    (``plugins:``, a file relative to the presets) and runs in the app's fitting process, which
+    imports the plugin itself (it is spawned: nothing of the server's imports carries over)."""
+    import os
+
+    from sketchfit.ui.fitproc import FitProcesses
+    from sketchfit.ui.presets import load_presets
+
+    toy = Path(__file__).resolve().parents[1] / "plugins" / "toy_stage.py"
+    presets = tmp_path / "lab" / "presets.yaml"
+    presets.parent.mkdir()
+    presets.write_text(f"plugins: [{os.path.relpath(toy, presets.parent)}]\nmethods: [pso+hillclimb, grad]\n"
+                       "method: pso+hillclimb\nrefine: {pso: {particles: 6, iterations: 3}}\n")
+    pre = load_presets(presets)
+    assert pre.plugins == (str(toy),) and pre.fit_settings(pre.method, None).plugins == (str(toy),)
+    procs = FitProcesses(db_file, size=1)
+    try:
+        store = L.PageStore(pre)
+        L.stroke(db, store, {"page": PAGE, "serial": 1, "strokes": _strokes(db, 18, (4.0, 9.0))})
+        *_, swarm = L.fit_stream(db, store.get(PAGE), "pso", None, procs=procs)
+        *_, last = L.fit_stream(db, store.get(PAGE), "pso+hillclimb", None, procs=procs)
+        assert last.result is not None, last.error
+        r = last.result
+        # the toy stage ran there with its defaults: its start and 5 rounds of 8 moves after the swarm
+        assert r.method == "pso+hillclimb" and r.evaluations == swarm.result.evaluations + 1 + 5 * 8
+    finally:
+        procs.close()

@@ -34,11 +34,6 @@ from sketchfit.ui import live as L
 from sketchfit.ui.pages import PageStore
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-@pytest.fixture(scope="module")
-def db(small_db):
-    return small_db
-
-
 # ----------------------------------------------------------------------------- handlers
 
 
@@ -433,6 +428,7 @@ def test_a_fit_streams_and_cancels_then_a_dragged_wrist_follows_the_pointer(db, 
     ctx.close()
 
 
+@pytest.mark.slow
 def test_two_users_do_not_see_each_others_strokes(db, browser, app_url):
     (ca, a), (cb, b) = _open(browser, app_url), _open(browser, app_url)
     fa, fb = figure(db, 10), figure(db, 300, 1.0, (40.0, 0.0))
@@ -460,9 +456,13 @@ def test_a_saved_sketch_loads_back_and_a_malformed_one_shows_an_error(browser, a
     assert "All 7 strokes" in page.inner_text(".sf-next")
     bad = tmp_path / "bad.json"
     bad.write_text('{"canvas": {"width": 720, "height": 720}, "strokes": [{"part": "tail", "points": [[1, 2]]}]}')
+    with pytest.raises(SketchfitError) as err:  # the message the page must show: the loader's own
+        H.load_payload(bad.read_bytes(), 1)
+    assert "unknown part 'tail'" in str(err.value)  # (the fault planted is the one it reports)
     page.locator("input[type=file]").first.set_input_files(str(bad))
-    page.wait_for_function("document.querySelector('#sf-status').innerText.includes('Could not load')", timeout=60000)
-    assert "tail" in page.inner_text("#sf-status") or "part" in page.inner_text("#sf-status")
+    _wait_status(page, "Could not load", 60)
+    status = " ".join(page.inner_text("#sf-status").split())
+    assert f"Could not load the sketch: {err.value}" in status, status
     ctx.close()
 
 
@@ -529,6 +529,7 @@ def test_the_app_works_through_gradio_api_routes(db, api_url, tmp_path):
     assert json.loads(Path(again_file).read_text())["pose"] == result["pose"]
 
 
+@pytest.mark.slow
 def test_fits_leave_no_components_behind(db, api_url):
     """Issue 23's soak: every fit used to leave one ``Model3D`` and one ``Gallery`` alive (the
     ``gr.skip()`` prop updates of the streaming fit built a new component per session each time;
