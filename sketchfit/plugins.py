@@ -1,6 +1,7 @@
 """Plugins: modules written outside the package that extend one of its tables when imported
 (a refinement stage, :func:`sketchfit.refine.registry.register_stage`; a mocap reader,
-:func:`sketchfit.mocap.load.register_reader`). ``--plugin MODULE`` on the command line and
+:func:`sketchfit.mocap.load.register_reader`; a descriptor variant,
+:func:`sketchfit.descriptor.register_descriptor`). ``--plugin MODULE`` on the command line and
 ``plugins:`` in a fitting or database build config name them; :func:`load_plugins` imports
 them, in every worker process too.
 

@@ -344,6 +344,7 @@ def build_database(cfg: DatabaseConfig = DatabaseConfig(), progress: Progress | 
             ``info["descriptor"]`` (:attr:`~sketchfit.database.table.PoseDatabase.descriptor`).
     """
     t0 = time.perf_counter()
+    load_plugins(cfg.plugins)  # they may register the descriptor too
     desc = descriptor_for(descriptor, cfg.descriptor)
     frame = ImageFrame()
     poses = read_poses(cfg, progress, map_tasks)
