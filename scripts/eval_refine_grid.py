@@ -1,20 +1,31 @@
-"""The paper's Figures 10/11 on our data: PSO refinement score and runtime per swarm size.
+"""The paper's Figures 10/11 on our data: the product's PSO stage, score and runtime per swarm size.
 
-N random entries of the default database are drawn as hand-like sketches
-(``sketchfit.fitting.noise``, random place and size on the 720 px canvas, as in
-``eval_retrieval.py``) and retrieved stroke by stroke (fixed order, exact scan). PSO
-(:func:`sketchfit.refine.pipeline.refine`, method ``pso``) is then run for every particle count P
-and iteration count I of a grid, seeded, as in the paper, with the candidates kept after
-each stroke: the final top-20 first, then the top lists after strokes 6, 5, ..., 1
-(duplicates dropped; particle i starts at seed i, so a swarm of P particles starts from
-the first P distinct candidates). Score: the objective, the weighted mean dist2 of the
-drawn parts (1 = perfect); the start score is the top-1 retrieval's. Runtime: the wall
-time of the ``refine`` call (seed poses, objective, PSO). The same sketch uses the same
-random seed in every cell, so a run with fewer iterations is a prefix of a longer one.
+This isolates the refinement's particle swarm stage (the figures' point: how score and time
+grow with particles and iterations); everything before it is the product's. N random
+entries of the default database are drawn as hand-like sketches (``sketchfit.fitting.noise``,
+random place and size on the 720 px canvas, as in ``eval_retrieval.py``) and retrieved by
+the product's retrieval (``Fitter(db, FitSettings()).retrieve``: the exact session, stroke
+by stroke in the fixed order, then the geometric re-ranking of the final candidates). PSO
+is then run for every particle count P and iteration count I of a grid through the
+product's refinement (``Fitter.refine`` with ``FitSettings(method="pso")`` and the
+library's refinement settings, only the swarm's counts changed), seeded as the product
+seeds it (``Retrieval.seeds``: the re-ranked final top-20 first, then the top lists after
+strokes 6, 5, ..., 1, duplicates dropped; particle i starts at seed i, so a swarm of P
+particles starts from the first P distinct candidates), against the product's objective
+(``Fitter.objective``: in the frame of the re-ranked top-1). The product's default method
+is ``pso+grad`` (20 particles x 30 iterations, then the gradient polish): the polish is not
+run here.
 
-A PNG (Pillow only) plots the mean best score against the iteration, one line per
+Score: the objective, the weighted mean dist2 of the drawn parts (1 = perfect); the start
+score is the re-ranked top-1's. The swarm maximises the fitness (the score less
+``evidence_weight`` times the 2D evidence distance, ``RefineConfig``), so the plot shows the
+fitness. Runtime: the wall time of the objective's setup and the ``refine`` call (seed
+poses, PSO). The same sketch uses the same random seed in every cell, so a run with fewer
+iterations is a prefix of a longer one.
+
+A PNG (Pillow only) plots the mean best fitness against the iteration, one line per
 particle count: the curve is the best-so-far history of the longest run, the markers
-the grid cells' mean final scores.
+the grid cells' final fitness.
 
     python scripts/eval_refine_grid.py [--sketches 30] [--particles 10,20,50,100]
         [--iterations 10,20,30,50] [--seed 0] [--png /tmp/sketchfit_refine_grid.png] [--seeds union|final]
@@ -23,19 +34,21 @@ the grid cells' mean final scores.
 from __future__ import annotations
 
 import argparse
-import os
-import time
+import dataclasses
 
 import numpy as np
-import torch
+from common import Stopwatch, line_plot, load_average, markdown_table, set_threads
 
 from sketchfit.core import skeleton as sk
 from sketchfit.database.store import default_database
-from sketchfit.fitting.fitter import refine_candidates
+from sketchfit.fitting.fitter import FitSettings, Fitter
 from sketchfit.fitting.noise import NoiseConfig, draw_strokes
-from sketchfit.refine import PSO, RefineConfig
-from sketchfit.render.frames import CanvasFrame
-from sketchfit.retrieval import RetrievalSession, seed_candidates
+from sketchfit.formats import Sketch, Stroke
+from sketchfit.refine import PSO
+from sketchfit.render.frames import DEFAULT_CANVAS_PX, CanvasFrame
+
+STAGE_NOTE = ("stage isolated: the PSO stage of the product's refinement (no gradient polish), seeded and scored "
+              "as the product does after its retrieval (exact session, re-ranked final candidates)")
 
 
 def place(db, px: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -43,135 +56,28 @@ def place(db, px: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return CanvasFrame(scale=rng.uniform(0.8, 1.5), image=db.frame).place(px) + rng.uniform(-60, 60, size=2)
 
 
-def retrieve(db, strokes: list[np.ndarray], top_k: int = 20, seeds: str = "union"):
-    """Fixed-order exact retrieval of 7 strokes -> ``({part name: stroke}, seed candidates)``.
-
-    The candidates (``seeds="union"``) are the final top list, then the lists after strokes
-    6, 5, ..., 1, without duplicate entries (the paper seeds PSO with the candidates kept
-    after each stroke); ``seeds="final"``: the final top list only.
-    """
-    s = RetrievalSession(db, index="exact", top_k=top_k)
-    lists = [s.add_stroke(st, part) for part, st in zip(sk.PART_NAMES, strokes)]
-    return dict(zip(sk.PART_NAMES, strokes)), seed_candidates(lists if seeds == "union" else lists[-1:])
+def sketch_of(strokes: list[np.ndarray]) -> Sketch:
+    """Seven strokes in the fixed part order -> a fixed-order sketch on the default canvas."""
+    return Sketch(DEFAULT_CANVAS_PX, DEFAULT_CANVAS_PX,
+                  tuple(Stroke(part, np.asarray(st, dtype=np.float64)) for part, st in zip(sk.PART_NAMES, strokes)))
 
 
-def database_sketch(db, entry: int, rng: np.random.Generator, noise: NoiseConfig | None = None,
-                    seeds: str = "union"):
-    """Entry ``entry`` drawn by hand on the canvas -> ``({part: stroke}, candidates)``."""
+def database_sketch(db, entry: int, rng: np.random.Generator, noise: NoiseConfig | None = None) -> Sketch:
+    """Entry ``entry`` drawn by hand at a random place and size on the canvas."""
     px = place(db, db.entry_pixels(entry)[0].numpy(), rng)
-    return retrieve(db, draw_strokes(px, rng, noise or NoiseConfig()), seeds=seeds)
+    return sketch_of(draw_strokes(px, rng, noise or NoiseConfig()))
 
 
-def set_threads(n: int) -> str:
-    """Set torch's thread count (0: leave the default); returns a line for the report."""
-    if n > 0:
-        torch.set_num_threads(n)
-    return f"torch threads: {torch.get_num_threads()}, load average at start: {load_average()}"
+def pso_fitter(db, particles: int, iterations: int, seed: int) -> Fitter:
+    """The product's fitter running only its PSO stage, with ``particles`` x ``iterations``."""
+    refine = FitSettings().refine
+    return Fitter(db, FitSettings(method="pso", seed=seed, refine=dataclasses.replace(
+        refine, pso=dataclasses.replace(refine.pso, particles=particles, iterations=iterations))))
 
 
-def load_average() -> str:
-    """The 1-minute load average (other processes on the machine skew the timings)."""
-    try:
-        with open("/proc/loadavg") as f:
-            return f.read().split()[0]
-    except OSError:
-        return "?"
-
-
-# ----------------------------------------------------------------------------- plot (Pillow only)
-
-COLOURS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75)]
-
-
-def _font(size: int):
-    from PIL import ImageFont
-
-    try:
-        return ImageFont.load_default(size=size)
-    except TypeError:  # Pillow < 10.1: bitmap font only
-        return ImageFont.load_default()
-
-
-def _nice_step(span: float, ticks: int = 6) -> float:
-    raw = span / max(ticks, 1)
-    mag = 10 ** np.floor(np.log10(raw))
-    for m in (1, 2, 2.5, 5, 10):
-        if raw <= m * mag:
-            return float(m * mag)
-    return float(10 * mag)
-
-
-def plot(path: str, curves: dict[int, np.ndarray], cells: dict[int, dict[int, float]], start: float,
-         title: str) -> None:
-    """Score vs iterations: ``curves[P]`` mean best score after 0..I iterations, ``cells[P][I]`` markers."""
-    from PIL import Image, ImageDraw
-
-    w, h = 960, 620
-    left, right, top, bottom = 100, 30, 60, 80
-    img = Image.new("RGB", (w, h), "white")
-    d = ImageDraw.Draw(img)
-    f_small, f_big = _font(16), _font(20)
-    x_max = max(len(c) - 1 for c in curves.values())
-    ys = np.concatenate([c for c in curves.values()] + [np.array([start])])
-    y_lo, y_hi = float(ys.min()), float(ys.max())
-    pad = 0.06 * max(y_hi - y_lo, 1e-3)
-    y_lo, y_hi = y_lo - pad, y_hi + pad
-    step = _nice_step(y_hi - y_lo)
-    y_lo, y_hi = np.floor(y_lo / step) * step, np.ceil(y_hi / step) * step
-
-    def sx(v: float) -> float:
-        return left + (w - left - right) * v / max(x_max, 1)
-
-    def sy(v: float) -> float:
-        return h - bottom - (h - top - bottom) * (v - y_lo) / (y_hi - y_lo)
-
-    # grid, ticks and labels
-    y = y_lo
-    while y <= y_hi + 1e-9:
-        d.line([(left, sy(y)), (w - right, sy(y))], fill=(225, 225, 225))
-        d.line([(left - 6, sy(y)), (left, sy(y))], fill="black")
-        d.text((left - 10, sy(y)), f"{y:.3f}", fill="black", font=f_small, anchor="rm")
-        y += step
-    xstep = _nice_step(x_max, 5) if x_max >= 5 else 1
-    x = 0.0
-    while x <= x_max + 1e-9:
-        d.line([(sx(x), top), (sx(x), h - bottom)], fill=(235, 235, 235))
-        d.line([(sx(x), h - bottom), (sx(x), h - bottom + 6)], fill="black")
-        d.text((sx(x), h - bottom + 10), f"{x:g}", fill="black", font=f_small, anchor="mt")
-        x += xstep
-    d.rectangle([left, top, w - right, h - bottom], outline="black")
-    d.text(((left + w - right) / 2, h - 30), "PSO iterations", fill="black", font=f_big, anchor="mm")
-    d.text((w / 2, 25), title, fill="black", font=f_big, anchor="mm")
-    lab = Image.new("RGB", (300, 30), "white")
-    ImageDraw.Draw(lab).text((150, 15), "mean score (dist2)", fill="black", font=f_big, anchor="mm")
-    lab = lab.rotate(90, expand=True)
-    img.paste(lab, (12, int((top + h - bottom) / 2 - lab.height / 2)))
-
-    # start score, curves, markers
-    for xx in range(left, w - right, 14):
-        d.line([(xx, sy(start)), (min(xx + 7, w - right), sy(start))], fill=(120, 120, 120), width=2)
-    for k, (p, curve) in enumerate(sorted(curves.items())):
-        col = COLOURS[k % len(COLOURS)]
-        d.line([(sx(i), sy(v)) for i, v in enumerate(curve)], fill=col, width=3)
-        for it, v in cells.get(p, {}).items():
-            d.ellipse([sx(it) - 5, sy(v) - 5, sx(it) + 5, sy(v) + 5], fill=col, outline="black")
-
-    # legend (lower right, where curves are lowest late on)
-    items = [(f"{p} particles", COLOURS[k % len(COLOURS)], False) for k, p in enumerate(sorted(curves))]
-    items.append(("start (top-1 retrieval)", (120, 120, 120), True))
-    lw, lh = 250, 26 * len(items) + 12
-    x0, y0 = w - right - lw - 12, h - bottom - lh - 12
-    d.rectangle([x0, y0, x0 + lw, y0 + lh], fill="white", outline="black")
-    for i, (text, col, dashed) in enumerate(items):
-        yy = y0 + 19 + 26 * i
-        if dashed:
-            d.line([(x0 + 10, yy), (x0 + 20, yy)], fill=col, width=2)
-            d.line([(x0 + 30, yy), (x0 + 40, yy)], fill=col, width=2)
-        else:
-            d.line([(x0 + 10, yy), (x0 + 40, yy)], fill=col, width=3)
-        d.text((x0 + 52, yy), text, fill="black", font=f_small, anchor="lm")
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    img.save(path)
+def final_only(retrieval):
+    """The retrieval with its final candidates as the only seeds (no earlier top lists)."""
+    return dataclasses.replace(retrieval, lists=(), parts=())
 
 
 # ----------------------------------------------------------------------------- main
@@ -185,7 +91,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--png", default="/tmp/sketchfit_refine_grid.png")
     ap.add_argument("--seeds", choices=("union", "final"), default="union",
-                    help="PSO seeds: the top lists after every stroke (the paper), or the final top-20 only")
+                    help="PSO seeds: the product's (the final candidates, then the top lists after every stroke, "
+                         "as the paper), or the final top-20 only")
     ap.add_argument("--threads", type=int, default=1,
                     help="torch threads (0: torch's default). 1 by default: the swarm's small tensor ops gain "
                          "little from a second thread and slow down many-fold when another process holds a core")
@@ -194,61 +101,67 @@ def main() -> None:
     ps = [int(v) for v in args.particles.split(",")]
     its = [int(v) for v in args.iterations.split(",")]
     db = default_database()
+    product = Fitter(db, FitSettings(method="pso"))  # its retrieval: the product's (settings of retrieval only)
     rng = np.random.default_rng(args.seed)
     entries = rng.choice(db.num_entries, size=args.sketches, replace=False)
     score = {(p, i): [] for p in ps for i in its}
+    fit = {(p, i): [] for p in ps for i in its}
     secs = {(p, i): [] for p in ps for i in its}
     curves = {p: [] for p in ps}
-    starts, retrieval_scores, n_seeds = [], [], []
+    starts, start_fit, n_seeds, reranked = [], [], [], 0
     for n, e in enumerate(entries):
-        strokes, cands = database_sketch(db, int(e), rng, seeds=args.seeds)
-        retrieval_scores.append(cands[0].score)
-        n_seeds.append(len(cands))
+        retrieval = product.retrieve(database_sketch(db, int(e), rng))
+        reranked += retrieval.top.entry != retrieval.lists[-1][0].entry
+        if args.seeds == "final":
+            retrieval = final_only(retrieval)
+        n_seeds.append(len(retrieval.seeds))
         if n == 0:  # warm-up (first-call allocations), not timed
-            refine_candidates(db, strokes, cands, "pso", RefineConfig(pso=PSO(particles=max(ps), iterations=2)))
+            warm = pso_fitter(db, max(ps), 2, 0)
+            warm.refine(warm.objective(retrieval), retrieval)
         for p in ps:
             for i in its:
-                t0 = time.perf_counter()
-                r, _ = refine_candidates(db, strokes, cands, "pso",
-                                         RefineConfig(pso=PSO(particles=p, iterations=i), seed=args.seed + n))
-                secs[(p, i)].append(time.perf_counter() - t0)
+                cell = pso_fitter(db, p, i, args.seed + n)
+                with Stopwatch() as sw:
+                    r = cell.refine(cell.objective(retrieval), retrieval)
+                secs[(p, i)].append(sw.seconds)
                 score[(p, i)].append(r.score)
+                h = np.array(r.history)  # the start's fitness, then the swarm's best after 0..I iterations
+                fit[(p, i)].append(float(max(h.max(), h[0])))
                 if i == max(its):
-                    # history: start score, then the swarm's best after 0..I iterations
-                    curves[p].append(np.maximum.accumulate(np.array(r.history)[1:].clip(min=r.start_score)))
+                    curves[p].append(np.maximum.accumulate(np.maximum(h[1:], h[0])))
         starts.append(r.start_score)
-    start = float(np.mean(starts))
-    print(f"{args.sketches} sketches of database entries (default database, {db.num_entries} entries), "
-          f"fixed order, exact retrieval; seeds: {args.seeds}, {np.mean(n_seeds):.1f} distinct seed candidates "
-          f"on average; {threads}\n")
-    print(f"start score (top-1 retrieval, objective): {start:.4f}; retrieval's D of the top-1: "
-          f"{np.mean(retrieval_scores):.4f}\n")
-    head = "| particles \\ iterations | " + " | ".join(str(i) for i in its) + " |"
-    rule = "|---|" + "---:|" * len(its)
-    print("Mean final score (start " + f"{start:.4f})\n")
-    print(head)
-    print(rule)
-    for p in ps:
-        print(f"| {p} | " + " | ".join(f"{np.mean(score[(p, i)]):.4f}" for i in its) + " |")
+        start_fit.append(float(r.history[0]))
+    start, f0 = float(np.mean(starts)), float(np.mean(start_fit))
+    cfg = product.refine_config
+    print(f"{args.sketches} sketches of database entries (default database, {db.num_entries} entries); the product's "
+          f"retrieval (Fitter.retrieve: fixed order, exact, re-ranked; the re-ranking changed the top-1 of "
+          f"{reranked} of them); seeds: {args.seeds}, {np.mean(n_seeds):.1f} distinct seed candidates on average; "
+          f"the product's refinement settings (evidence weight {cfg.evidence_weight:g}, freeze threshold "
+          f"{cfg.freeze_threshold}), method pso; {threads}\n")
+    print(f"{STAGE_NOTE}\n")
+    print(f"start score (re-ranked top-1, objective): {start:.4f}; its fitness: {f0:.4f}\n")
+    head = ["particles \\ iterations"] + [str(i) for i in its]
+
+    def grid(cell) -> str:
+        return markdown_table(head, [[p] + [cell(p, i) for i in its] for p in ps])
+
+    print(f"Mean final score (start {start:.4f})\n")
+    print(grid(lambda p, i: f"{np.mean(score[(p, i)]):.4f}"))
     print("\nShare of sketches whose score improved over the start\n")
-    print(head)
-    print(rule)
-    for p in ps:
-        print(f"| {p} | " + " | ".join(f"{100 * np.mean(np.array(score[(p, i)]) > np.array(starts) + 1e-9):.0f}%"
-                                       for i in its) + " |")
+    print(grid(lambda p, i: f"{100 * np.mean(np.array(score[(p, i)]) > np.array(starts) + 1e-9):.0f}%"))
+    print(f"\nMean final fitness, what the swarm maximises (start {f0:.4f})\n")
+    print(grid(lambda p, i: f"{np.mean(fit[(p, i)]):.4f}"))
     print("\nMean runtime per sketch (s)\n")
-    print(head)
-    print(rule)
-    for p in ps:
-        print(f"| {p} | " + " | ".join(f"{np.mean(secs[(p, i)]):.3f}" for i in its) + " |")
+    print(grid(lambda p, i: f"{np.mean(secs[(p, i)]):.3f}"))
     if (50, 30) in secs:
         t = np.mean(secs[(50, 30)])
         print(f"\n50 x 30: {t:.3f} s per sketch (target <= 1 s; the paper: 7-8 minutes)"
               f"{'' if t <= 1 else '  ** over target **'}")
-    mean_curves = {p: np.mean(np.stack(c), 0) for p, c in curves.items()}
-    cells = {p: {i: float(np.mean(score[(p, i)])) for i in its} for p in ps}
-    plot(args.png, mean_curves, cells, start,
-         f"PSO refinement, {args.sketches} sketches of database entries: mean score vs iterations")
+    mean_curves = {f"{p} particles": list(enumerate(np.mean(np.stack(c), 0))) for p, c in curves.items()}
+    cells = {f"{p} particles": [(i, float(np.mean(fit[(p, i)]))) for i in its] for p in ps}
+    line_plot(args.png, mean_curves, markers=cells, reference=("start (re-ranked top-1)", f0),
+              title=f"product's PSO stage, {args.sketches} sketches of database entries: mean fitness vs iterations",
+              x_label="PSO iterations", y_label="mean best fitness")
     print(f"\nplot: {args.png} (load average at the end: {load_average()})")
 
 
