@@ -14,13 +14,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 import torch
+from common import SHARED, Stopwatch, load_average
 
 from sketchfit.database import default_database
 from sketchfit.fitting.evaluate import load_truth
@@ -31,7 +30,6 @@ from sketchfit.ui import handlers as H
 from sketchfit.ui.live import fit_stream
 from sketchfit.ui.presets import default_presets
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
 
 def main() -> None:
@@ -57,19 +55,19 @@ def main() -> None:
             fitter = Fitter(db, presets.fit_settings(presets.method, budget))
             lib, ui = [], []
             for i, sketch in enumerate(sketches):
-                t0 = time.perf_counter()
-                fitter.fit(sketch)
-                lib.append((time.perf_counter() - t0) / budget)
+                with Stopwatch() as sw:
+                    fitter.fit(sketch)
+                lib.append(sw.seconds / budget)
                 state = H.update_strokes(db, None, [np.asarray(s.points) for s in sketch.strokes], "any", False, presets)
-                t0 = time.perf_counter()
-                for _ in fit_stream(db, state, presets.method, budget, out_dir=str(Path(d) / f"ui{i}")):
-                    pass
-                ui.append((time.perf_counter() - t0) / budget)
+                with Stopwatch() as sw:
+                    for _ in fit_stream(db, state, presets.method, budget, out_dir=str(Path(d) / f"ui{i}")):
+                        pass
+                ui.append(sw.seconds / budget)
             for name, r in (("library (Fitter.fit)", lib), ("UI page (fit_stream)", ui)):
                 r = np.array(r)
                 rows.append((name, budget, np.median(r), np.percentile(r, 95), r.max()))
     print(f"{args.sketches} held-out sketches, default database, {presets.method}, {presets.alternatives} depth "
-          f"alternatives, one torch thread; load average at the end {os.getloadavg()[0]:.2f}\n")
+          f"alternatives, one torch thread; load average at the end {load_average()}\n")
     print("| path | budget s | wall / budget, median | p95 | max |\n|---|---:|---:|---:|---:|")
     for name, b, med, p95, mx in rows:
         print(f"| {name} | {b:g} | {med:.3f} | {p95:.3f} | {mx:.3f} |")

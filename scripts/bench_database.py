@@ -12,7 +12,9 @@ backend and, when the database has an LSH index, the LSH backend (its recall@20 
 the exact session after every stroke). Beside it, the reference a user would pick:
 ``faiss.IndexFlatIP`` over the drawn part's normalised vectors (float32), one query
 (the stroke's descriptor at the median radius) per stroke: the part-scan half of a
-stroke, without the per-entry scales. ``--db`` skips the build.
+stroke, without the per-entry scales. ``--db`` skips the build. This isolates the
+retrieval session's search per backend (the product's ``Fitter`` runs the exact session,
+then re-ranks and refines: ``bench_fit_time.py`` times the whole fit).
 """
 
 from __future__ import annotations
@@ -22,10 +24,10 @@ import json
 import statistics
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
+from common import Stopwatch, timed
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -87,9 +89,7 @@ def main() -> None:
         db = load_database(path)
     else:
         cfg = load_database_config(args.config)
-        t0 = time.perf_counter()
-        db = build_database(cfg)
-        build_s = time.perf_counter() - t0
+        db, build_s = timed(build_database, cfg)
         path = save_database(db, args.out)
     size_mb = Path(path).stat().st_size / 1e6
     res = subprocess.run([sys.executable, "-c", _LOADER, str(path)], capture_output=True, text=True, check=True)
@@ -112,14 +112,15 @@ def main() -> None:
         for name, index, prune in backends:
             s = RetrievalSession(db, index=index, prune=prune)
             for part, stroke in zip(sk.PART_NAMES, strokes):
-                t = time.perf_counter()
-                top = s.add_stroke(stroke, part)
-                ms[name].append((time.perf_counter() - t) * 1e3)
+                with Stopwatch() as sw:
+                    top = s.add_stroke(stroke, part)
+                ms[name].append(sw.seconds * 1e3)
                 tops[name].append({c.entry for c in top})
                 scored[name].append(s.rows_scored)
                 if name == backends[0][0]:
                     q = s.queries[-1].desc  # (G + 1, D)
                     queries.append((s.strokes[-1].part, q[q.shape[0] // 2].numpy()))
+    print("Stage isolated: the database (build, load) and the retrieval session's search per backend\n")
     print("| entries | build s | file MB | load s (fresh process) | RSS MB after load | RSS MB after a brute-force "
           "and an LSH sketch |")
     print("|---:|---:|---:|---:|---:|---:|")
@@ -153,9 +154,7 @@ def main() -> None:
             qs = [q for part, q in queries if part == k]
             index.search(qs[0][None], 20)  # warm-up
             for q in qs:
-                t = time.perf_counter()
-                index.search(q[None], 20)
-                fms.append((time.perf_counter() - t) * 1e3)
+                fms.append(timed(index.search, q[None], 20)[1] * 1e3)
             del index
         print(f"\nfaiss IndexFlatIP, one part, one radius (the part-scan half of a brute-force stroke): "
               f"median {statistics.median(fms):.1f} ms, p95 {np.percentile(fms, 95):.1f} ms")

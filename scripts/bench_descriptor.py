@@ -27,11 +27,11 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import time
 from collections.abc import Callable
 
 import numpy as np
 import torch
+from common import Stopwatch, timed
 
 from sketchfit.core import skeleton as sk
 from sketchfit.core.kinematics import forward_kinematics
@@ -56,9 +56,7 @@ def times_s(fn: Callable[[], object], repeats: int, warmup: int = 1) -> list[flo
         fn()
     out = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
+        out.append(timed(fn)[1])
     return out
 
 
@@ -183,7 +181,7 @@ def main() -> None:
     ap.add_argument("--step-repeats", type=int, default=30)
     args = ap.parse_args()
     dtype = getattr(torch, args.dtype)
-    t0 = time.perf_counter()
+    total = Stopwatch()
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, dtype {args.dtype}")
 
     cfg, frame = ARPConfig(), ImageFrame()
@@ -200,7 +198,7 @@ def main() -> None:
     if aa.shape[0] < 2 * b:
         raise SystemExit(f"clip {dance.name} has {aa.shape[0]} frames, fewer than 2 x --step-batch = {2 * b}")
     bench_step(aa[:b], aa[-b:], args, cfg, frame)
-    print(f"\ntotal {time.perf_counter() - t0:.0f} s")
+    print(f"\ntotal {total.elapsed:.0f} s")
 
 
 if __name__ == "__main__":

@@ -14,13 +14,11 @@ one run, e.g. with ``git stash`` between two calls).
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import tempfile
-import time
-from pathlib import Path
 
 import torch
+from common import SHARED, SPLITS, Stopwatch, load_average, shared_files
 
 from sketchfit.database import default_database
 from sketchfit.fitting.fitter import Fitter
@@ -29,8 +27,6 @@ from sketchfit.fitting.synth import synthesize
 from sketchfit.formats import load_sketch
 from sketchfit.refine import PSO, Polish
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-FILES = ("cmu_bvh/131_02.bvh", "cmu_asf_amc/pirouette.amc", "asf_amc_endorphin/walking.amc")
 
 
 def timed(cls, clock: dict[str, float]):
@@ -38,11 +34,11 @@ def timed(cls, clock: dict[str, float]):
     original = cls.__call__
 
     def call(self, *a, **k):
-        t0 = time.perf_counter()
+        sw = Stopwatch()
         try:
             return original(self, *a, **k)
         finally:
-            clock[cls.name] = clock.get(cls.name, 0.0) + time.perf_counter() - t0
+            clock[cls.name] = clock.get(cls.name, 0.0) + sw.elapsed
 
     cls.__call__ = call
     return original
@@ -55,7 +51,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1, help="torch threads (the library's choice for fits: 1)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    files = [SHARED / f for f in FILES if (SHARED / f).is_file()]
+    files = shared_files(SPLITS["report"]["studios"])
     if not files:
         raise SystemExit(f"no clips under {SHARED}: this benchmark needs ../shared/data")
     fitter = Fitter(default_database())
@@ -63,19 +59,18 @@ def main() -> None:
         sketches = [load_sketch(p) for p in synthesize(files, tmp, count=args.sketches, seed=args.seed,
                                                         noise=NoiseConfig())]
     fitter.fit(sketches[0])  # the first fit pays one-time costs
-    load0 = os.getloadavg()[0]
+    load0 = load_average()
     clock: dict[str, float] = {}
     originals = {cls: timed(cls, clock) for cls in (PSO, Polish)}
     rows = []
     try:
         for s in sketches:
             clock.clear()
-            t0 = time.perf_counter()
-            fitter.retrieve(s)
-            t_retrieve = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            fitter.fit(s)
-            rows.append((time.perf_counter() - t0, t_retrieve, clock.get("pso", 0.0), clock.get("grad", 0.0)))
+            with Stopwatch() as retrieval:
+                fitter.retrieve(s)
+            with Stopwatch() as fit:
+                fitter.fit(s)
+            rows.append((fit.seconds, retrieval.seconds, clock.get("pso", 0.0), clock.get("grad", 0.0)))
     finally:
         for cls, original in originals.items():
             cls.__call__ = original
@@ -86,7 +81,7 @@ def main() -> None:
     print(f"{len(rows)} sketches, {args.threads} thread(s): fit median {statistics.median(cols[0]):.3f} s, mean "
           f"{statistics.fmean(cols[0]):.3f} s (retrieval {statistics.fmean(cols[1]):.3f}, pso "
           f"{statistics.fmean(cols[2]):.3f}, polish {statistics.fmean(cols[3]):.3f}); load average "
-          f"{load0:.2f} before, {os.getloadavg()[0]:.2f} after")
+          f"{load0} before, {load_average()} after")
 
 
 if __name__ == "__main__":

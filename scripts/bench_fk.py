@@ -6,9 +6,9 @@
 from __future__ import annotations
 
 import argparse
-import time
 
 import torch
+from common import Stopwatch
 
 from sketchfit.core.kinematics import forward_kinematics, forward_kinematics_euler
 
@@ -18,12 +18,12 @@ def bench(fn, x: torch.Tensor, repeats: int, backward: bool = False) -> float:
         y = fn(x)
         if backward:
             y.sum().backward()
-    t0 = time.perf_counter()
-    for _ in range(repeats):
-        y = fn(x)
-        if backward:
-            y.sum().backward()
-    return (time.perf_counter() - t0) / repeats
+    with Stopwatch() as sw:
+        for _ in range(repeats):
+            y = fn(x)
+            if backward:
+                y.sum().backward()
+    return sw.seconds / repeats
 
 
 def main() -> None:

@@ -22,11 +22,11 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import time
 from collections.abc import Callable
 
 import numpy as np
 import torch
+from common import timed
 
 from sketchfit.descriptor.arp import normalize
 from sketchfit.lab.exact import ExactIndex, recall
@@ -50,9 +50,7 @@ def time_single(fn: Callable[[torch.Tensor], object], queries: torch.Tensor, rep
     times = []
     for i in range(repeats):
         q = queries[i:i + 1]
-        t = time.perf_counter()
-        fn(q)
-        times.append(time.perf_counter() - t)
+        times.append(timed(fn, q)[1])
     return statistics.median(times)
 
 
@@ -60,9 +58,7 @@ def time_batch(fn: Callable[[torch.Tensor], object], queries: torch.Tensor) -> f
     """Seconds per query of one call on all queries (best of 2)."""
     best = float("inf")
     for _ in range(2):
-        t = time.perf_counter()
-        fn(queries)
-        best = min(best, time.perf_counter() - t)
+        best = min(best, timed(fn, queries)[1])
     return best / queries.shape[0]
 
 
@@ -86,12 +82,8 @@ def main() -> None:
     exact = ExactIndex(v)
     truth = exact.search(queries, K)[1]
 
-    t = time.perf_counter()
-    tuning = tune_lsh(v, target_recall=args.recall, k_nn=K, noise=args.noise)
-    tune_s = time.perf_counter() - t
-    t = time.perf_counter()
-    lsh = LSHIndex(v, **tuning.index_kwargs())
-    build_s = time.perf_counter() - t
+    tuning, tune_s = timed(tune_lsh, v, target_recall=args.recall, k_nn=K, noise=args.noise)
+    lsh, build_s = timed(LSHIndex, v, **tuning.index_kwargs())
     paper = LSHIndex(v, k=2, L=6, U=4.0)
 
     rows = []

@@ -1,20 +1,25 @@
 """Our PSO (:class:`sketchfit.refine.pso.PSO`) side by side with pyswarms' ``LocalBestPSO``.
 
-Both maximise the same objective (``sketchfit.fitting.fitter.objective_for(db, strokes,
-candidates[0])``: the weighted mean dist2 of the drawn parts, a batched torch callable
-on ``(B, 16, 3)`` float64 poses) on the same sketches (random database entries drawn by
-hand, retrieved stroke by stroke, seeded with the candidates kept after each stroke, as
-in ``eval_refine_grid.py``), with the same swarm: P particles started at the same
+This isolates the PSO implementation: the product's PSO stage against pyswarms on the very
+function the product's swarm maximises, after the product's retrieval. Both maximise the
+product's fitness (``Fitness(Fitter.objective(retrieval), evidence_weight, direction_share)``
+with the library's refinement settings: the weighted mean dist2 of the drawn parts less the
+weighted 2D evidence distance; a batched torch callable on ``(B, 16, 3)`` float64 poses) on the
+same sketches (random database entries drawn by hand, ``common.database_sketch``, retrieved by
+``Fitter.retrieve``: the exact session in the fixed order, then the geometric re-ranking),
+seeded with the product's seeds (``Retrieval.seeds``: the re-ranked final candidates, then the
+top lists after the earlier strokes), with the same swarm: P particles started at the same
 positions (our initialisation: seeds, then jittered seeds, replicated from the same
 random seed), zero initial velocity, the same w, c1, c2, the same per-angle velocity
 clamp (a share of each angle's range) and the same joint limits as box bounds
-(clamped: ``bh_strategy="nearest"``), over the same angles (``free_mask(obj, seeds[0],
-None)``: every angle with a range that moves a drawn part; the 48-odd angles with
-lo == hi are left out of pyswarms' search space and filled in from the particle's
-start). pyswarms minimises, so its cost is ``-score``, evaluated once per iteration on
-the whole swarm (numpy in, one batched torch call, numpy out). Same evaluation budget:
-ours runs I iterations after scoring the start swarm, P (I + 1) evaluations; pyswarms
-evaluates at the top of each iteration, so it runs I + 1 iterations.
+(clamped: ``bh_strategy="nearest"``), over the same angles (``free_mask(objective, seeds[0],
+freeze_threshold)``, as the product: every angle with a range that moves a drawn part not
+already matched at the freezing threshold; the other angles are left out of pyswarms'
+search space and filled in from the particle's start; a sketch with no free angle, which the
+swarm would not move, is skipped). pyswarms minimises, so its cost is ``-fitness``, evaluated
+once per iteration on the whole swarm (numpy in, one batched torch call, numpy out). Same
+evaluation budget: ours runs I iterations after scoring the start swarm, P (I + 1)
+evaluations; pyswarms evaluates at the top of each iteration, so it runs I + 1 iterations.
 
 Differences that remain: pyswarms' "ring" is a neighbourhood in position space (each
 iteration a KD-tree finds every particle's k nearest particles, itself included; k = 2
@@ -25,7 +30,7 @@ it (its "zero" strategy tests the already clamped position and never fires).
 Ours also runs with ``topology="nearest"`` (pyswarms' neighbourhoods: each particle's k
 nearest particles in angle space, itself included) to separate the topology from the rest.
 
-Reported: mean final score, how often each beats ours, wall time of the optimiser call,
+Reported: mean final fitness, how often each beats ours, wall time of the optimiser call,
 the part of it spent in the objective, and (``--profile``) where pyswarms' own time goes.
 
     /work/venv/bin/pip install pyswarms   # benchmark only, not a project dependency
@@ -40,18 +45,20 @@ import dataclasses
 import logging
 import math
 import pstats
-import time
 
 import numpy as np
 import torch
-from eval_refine_grid import database_sketch, load_average, set_threads
+from common import Stopwatch, database_sketch, load_average, markdown_table, set_threads
 
 from sketchfit.core import skeleton as sk
 from sketchfit.core.pose import clamp_pose, pose_limits
 from sketchfit.database.poses import entry_poses
 from sketchfit.database.store import default_database
-from sketchfit.fitting.fitter import objective_for
-from sketchfit.refine import PSO, Seeds, free_mask
+from sketchfit.fitting.fitter import FitSettings, Fitter
+from sketchfit.refine import PSO, Fitness, Seeds, free_mask
+
+STAGE_NOTE = ("stage isolated: the PSO implementation (ours, the product's stage, against pyswarms) on the "
+              "product's fitness, seeds and free angles after the product's retrieval (exact session, re-ranked)")
 
 
 class Timed:
@@ -61,10 +68,9 @@ class Timed:
         self.fn, self.seconds, self.calls, self.evaluations = fn, 0.0, 0, 0
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
-        t0 = time.perf_counter()
-        with torch.no_grad():
+        with torch.no_grad(), Stopwatch() as sw:
             out = self.fn(x)
-        self.seconds += time.perf_counter() - t0
+        self.seconds += sw.seconds
         self.calls += 1
         self.evaluations += x.shape[0]
         return out
@@ -86,8 +92,8 @@ def initial_swarm(seeds: torch.Tensor, cfg: PSO, free: torch.Tensor, seed: int) 
 
 
 def run_pyswarms(obj: Timed, start: torch.Tensor, free: torch.Tensor, cfg: PSO, k: int, seed: int):
-    """pyswarms LocalBestPSO from ``start`` ``(P, 16, 3)`` over the ``free`` angles -> (score, pose, seconds,
-    best score after each iteration)."""
+    """pyswarms LocalBestPSO from ``start`` ``(P, 16, 3)`` over the ``free`` angles -> (fitness, pose, seconds,
+    best fitness after each iteration)."""
     from pyswarms.single import LocalBestPSO
 
     lo, hi = pose_limits(start.dtype)
@@ -102,14 +108,14 @@ def run_pyswarms(obj: Timed, start: torch.Tensor, free: torch.Tensor, cfg: PSO, 
         return (-torch.where(torch.isfinite(f), f, torch.full_like(f, -math.inf))).numpy()
 
     np.random.seed(seed)
-    t0 = time.perf_counter()
+    sw = Stopwatch()
     opt = LocalBestPSO(n_particles=cfg.particles, dimensions=int(free.sum()),
                        options={"c1": cfg.c1, "c2": cfg.c2, "w": cfg.inertia, "k": k, "p": 2},
                        bounds=(lo_f, hi_f), bh_strategy="nearest", velocity_clamp=(-vmax, vmax),
                        vh_strategy="unmodified", init_pos=start[:, free].numpy().copy())
     opt.swarm.velocity = np.zeros_like(opt.swarm.velocity)  # ours starts at rest
     best_cost, best_pos = opt.optimize(cost, iters=cfg.iterations + 1, verbose=False)
-    dt = time.perf_counter() - t0
+    dt = sw.elapsed
     pose = template[0].clone()
     pose[free] = torch.from_numpy(best_pos)
     history = np.maximum.accumulate(-np.asarray(opt.cost_history, dtype=np.float64))
@@ -128,8 +134,8 @@ def profile_pyswarms(obj: Timed, start, free, cfg, k: int, seed: int) -> None:
         return sum(v[3] for (file, _, fn), v in stats.items() if fn == name and where in file.replace("\\", "/"))
 
     total = cum("optimize", "single/local_best.py")
-    steps = [("cost(): our objective + numpy <-> torch", "cost", "bench_pyswarms.py"),
-             ("  of which the objective itself", "__call__", "sketchfit/refine/objective.py"),
+    steps = [("cost(): our fitness + numpy <-> torch", "cost", "bench_pyswarms.py"),
+             ("  of which the fitness itself", "__call__", "sketchfit/refine/objective.py"),
              ("compute_gbest (KD-tree neighbours)", "compute_gbest", "topology/ring.py"),
              ("compute_velocity", "compute_velocity", "topology/ring.py"),
              ("compute_position (bounds)", "compute_position", "topology/ring.py"),
@@ -153,7 +159,7 @@ def time_to_score(rows, curves, start_best, score, shares=(0.5, 0.9)) -> None:
     plus ``share`` of the way to the worst final score of all optimisers on that sketch (a
     score every optimiser reaches); the iteration it first gets there times its mean seconds
     per iteration."""
-    print("\nTime to a given score (per sketch: the start's best + share x the way to the lowest final score of "
+    print("\nTime to a given fitness (per sketch: the start's best + share x the way to the lowest final fitness of "
           "all optimisers; median seconds over sketches, the iteration reached times the mean seconds per iteration)\n")
     print("| optimiser | " + " | ".join(f"to {100 * s:.0f} % (s)" for s in shares) + " | ours faster by (at 90 %) |")
     print("|---|" + "---:|" * len(shares) + "---:|")
@@ -192,51 +198,59 @@ def main() -> None:
     logging.getLogger("pyswarms").setLevel(logging.WARNING)
     ks = [int(v) for v in args.k.split(",")]
     db = default_database()
+    product = Fitter(db, FitSettings(method="pso"))  # its retrieval, objective and refinement settings
+    rc = product.refine_config
     rng = np.random.default_rng(args.seed)
     rows = ["ours"] + [f"ours, nearest k={k}" for k in ks] + [f"pyswarms k={k}" for k in ks]
     score = {r: [] for r in rows}
     wall = {r: [] for r in rows}
     obj_s = {r: [] for r in rows}
     evals = {r: [] for r in rows}
-    curves = {r: [] for r in rows}  # per sketch: (best score after each iteration, seconds per iteration)
-    start_best, top1 = [], []
+    curves = {r: [] for r in rows}  # per sketch: (best fitness after each iteration, seconds per iteration)
+    start_best, top1, skipped, free_angles = [], [], 0, []
     profile_args = None
     for n, e in enumerate(rng.choice(db.num_entries, size=args.sketches, replace=False)):
-        strokes, cands = database_sketch(db, int(e), rng)
-        base = objective_for(db, strokes, cands[0])
-        seeds = entry_poses(db, [c.entry for c in cands])
-        free = free_mask(base, seeds[0], None)
-        cfg, seed = PSO(particles=args.particles, iterations=args.iterations), args.seed + n
+        retrieval = product.retrieve(database_sketch(db, int(e), rng))
+        objective = product.objective(retrieval)
+        base = Fitness(objective, rc.evidence_weight, rc.direction_share)
+        seeds = entry_poses(db, [c.entry for c in retrieval.seeds])
+        free = free_mask(objective, seeds[0], rc.freeze_threshold)
+        if not bool(free.any()):  # every drawn part matched already: the product's swarm has nothing to move
+            skipped += 1
+            continue
+        free_angles.append(int(free.sum()))
+        cfg = dataclasses.replace(rc.pso, particles=args.particles, iterations=args.iterations)
+        seed = args.seed + n
         start = initial_swarm(seeds, cfg, free, seed)
         with torch.no_grad():
             s0 = base(start)
             top1.append(float(s0[0]))
             start_best.append(float(s0.max()))
-        if n == 0:  # warm-up of both, not timed
+        if profile_args is None:  # warm-up of both, not timed
             run_pso(Timed(base), seeds, PSO(particles=args.particles, iterations=2), free, 0)
             run_pyswarms(Timed(base), start, free, PSO(particles=args.particles, iterations=2), ks[0], 0)
             profile_args = (base, start, free, cfg)
         obj = Timed(base)
-        t0 = time.perf_counter()
-        r = run_pso(obj, seeds, cfg, free, seed)
-        wall["ours"].append(time.perf_counter() - t0)
+        with Stopwatch() as sw:
+            r = run_pso(obj, seeds, cfg, free, seed)
+        wall["ours"].append(sw.seconds)
         curves["ours"].append((r.history, wall["ours"][-1] / len(r.history)))
         score["ours"].append(r.score)
         obj_s["ours"].append(obj.seconds)
         evals["ours"].append(obj.evaluations)
         for k in ks:  # our swarm with pyswarms' neighbourhoods (the k nearest in angle space)
             obj = Timed(base)
-            t0 = time.perf_counter()
-            r = run_pso(obj, seeds, dataclasses.replace(cfg, topology="nearest", neighbours=k), free, seed)
+            with Stopwatch() as sw:
+                r = run_pso(obj, seeds, dataclasses.replace(cfg, topology="nearest", neighbours=k), free, seed)
             label = f"ours, nearest k={k}"
-            wall[label].append(time.perf_counter() - t0)
+            wall[label].append(sw.seconds)
             curves[label].append((r.history, wall[label][-1] / len(r.history)))
             score[label].append(r.score)
             obj_s[label].append(obj.seconds)
             evals[label].append(obj.evaluations)
         for k in ks:
             obj = Timed(base)
-            s, pose, dt, hist = run_pyswarms(obj, start, free, cfg, k, args.seed + n)
+            s, pose, dt, hist = run_pyswarms(obj, start, free, cfg, k, seed)
             with torch.no_grad():
                 check = float(base(pose[None])[0])
             if abs(check - s) > 1e-9:
@@ -248,19 +262,23 @@ def main() -> None:
             obj_s[label].append(obj.seconds)
             evals[label].append(obj.evaluations)
     ours = np.array(score["ours"])
-    print(f"{args.sketches} sketches of database entries, {args.particles} particles x {args.iterations} iterations, "
-          f"{int(free.sum())} free angles (last sketch); {threads}, at the end: {load_average()}\n")
-    print(f"start: top-1 retrieval {np.mean(top1):.4f}, best particle of the start swarm {np.mean(start_best):.4f}\n")
-    print("| optimiser | mean final score | better / same / worse than ours | mean wall (s) | in objective (s) | "
-          "outside objective (s) | evaluations | ours faster by |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    print(f"{len(ours)} sketches of database entries ({skipped} more skipped: no free angle), the product's retrieval "
+          f"(re-ranked), seeds and fitness (evidence weight {rc.evidence_weight:g}, freeze threshold "
+          f"{rc.freeze_threshold}); {args.particles} particles x {args.iterations} iterations, "
+          f"{np.mean(free_angles):.1f} free angles on average; {threads}, at the end: {load_average()}\n")
+    print(f"{STAGE_NOTE}\n")
+    print(f"start fitness: re-ranked top-1 {np.mean(top1):.4f}, best particle of the start swarm "
+          f"{np.mean(start_best):.4f}\n")
+    table = []
     for row in rows:
         s, w, o = np.array(score[row]), np.array(wall[row]), np.array(obj_s[row])
         cmp = "-" if row == "ours" else \
             f"{int((s > ours + 1e-9).sum())} / {int((abs(s - ours) <= 1e-9).sum())} / {int((s < ours - 1e-9).sum())}"
         speed = "-" if row == "ours" else f"{w.mean() / np.mean(wall['ours']):.2f}x"
-        print(f"| {row} | {s.mean():.4f} | {cmp} | {w.mean():.3f} | {o.mean():.3f} | {(w - o).mean():.3f} | "
-              f"{np.mean(evals[row]):.0f} | {speed} |")
+        table.append([row, f"{s.mean():.4f}", cmp, f"{w.mean():.3f}", f"{o.mean():.3f}", f"{(w - o).mean():.3f}",
+                      f"{np.mean(evals[row]):.0f}", speed])
+    print(markdown_table(["optimiser", "mean final fitness", "better / same / worse than ours", "mean wall (s)",
+                          "in fitness (s)", "outside fitness (s)", "evaluations", "ours faster by"], table))
     time_to_score(rows, curves, start_best, score)
     if args.profile and profile_args is not None:
         base, start, free, cfg = profile_args

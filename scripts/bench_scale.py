@@ -20,6 +20,7 @@ Every measurement runs in its own fresh process, one torch thread each, one afte
   own scale) against the exact session's first stroke.
 
 Resident memory is the process's VmRSS (/proc/self/status), after its imports and in all.
+This isolates the retrieval session's search at scale (no re-ranking, no refinement).
 """
 
 from __future__ import annotations
@@ -31,10 +32,10 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
+from common import Stopwatch
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -57,9 +58,9 @@ def raw_scan_ms(repeats: int = 20) -> float:
     torch.mv(x, q, out=out)
     ts = []
     for _ in range(repeats):
-        t = time.perf_counter()
-        torch.mv(x, q, out=out)
-        ts.append((time.perf_counter() - t) * 1e3)
+        with Stopwatch() as sw:
+            torch.mv(x, q, out=out)
+        ts.append(sw.seconds * 1e3)
     return statistics.median(ts)
 
 
@@ -94,9 +95,9 @@ def role_session(args) -> dict:
     from sketchfit.retrieval import RetrievalSession
 
     base = rss_mb()
-    t0 = time.perf_counter()
-    db = load_database(args.db)
-    load_s = time.perf_counter() - t0
+    with Stopwatch() as sw:
+        db = load_database(args.db)
+    load_s = sw.seconds
     after_load = rss_mb()
     if args.keep_pages:  # the pages read stay resident (to see what letting them go costs)
         import dataclasses
@@ -107,9 +108,9 @@ def role_session(args) -> dict:
     for strokes in sketches:
         s = RetrievalSession(db, index=args.role, prune=args.role == "lsh", survivors=args.survivors)
         for part, st in zip(sk.PART_NAMES, strokes):
-            t = time.perf_counter()
-            top = s.add_stroke(st, part)
-            ms.append((time.perf_counter() - t) * 1e3)
+            with Stopwatch() as sw:
+                top = s.add_stroke(st, part)
+            ms.append(sw.seconds * 1e3)
             tops.append([c.entry for c in top])
             scored.append(s.rows_scored)
             if part == "trunk":
@@ -141,25 +142,25 @@ def role_faiss(args) -> dict:
         index.search(queries[:1], k)
         ts, found = [], []
         for q in queries:
-            t = time.perf_counter()
-            _, ids = index.search(q[None], k)
-            ts.append((time.perf_counter() - t) * 1e3)
+            with Stopwatch() as sw:
+                _, ids = index.search(q[None], k)
+            ts.append(sw.seconds * 1e3)
             found.append(ids[0])
         return label, params, build_s, ts, found
 
     faiss.omp_set_num_threads(1)
-    t = time.perf_counter()
-    flat = faiss.IndexFlatIP(d)
-    flat.add(x)
-    row = timed(flat, "IndexFlatIP", time.perf_counter() - t)
+    with Stopwatch() as sw:
+        flat = faiss.IndexFlatIP(d)
+        flat.add(x)
+    row = timed(flat, "IndexFlatIP", sw.seconds)
     truth = [set(f.tolist()) for f in row[4]]
     rows = [row]
     faiss.omp_set_num_threads(2)  # builds on both cores, queries on one
-    t = time.perf_counter()
-    hnsw = faiss.IndexHNSWFlat(d, 32, faiss.METRIC_INNER_PRODUCT)
-    hnsw.hnsw.efConstruction = 64
-    hnsw.add(x)
-    build = time.perf_counter() - t
+    with Stopwatch() as sw:
+        hnsw = faiss.IndexHNSWFlat(d, 32, faiss.METRIC_INNER_PRODUCT)
+        hnsw.hnsw.efConstruction = 64
+        hnsw.add(x)
+    build = sw.seconds
     faiss.omp_set_num_threads(1)
     for ef in (16, 32, 64, 128, 256, 512):
         hnsw.hnsw.efSearch = ef
@@ -168,12 +169,12 @@ def role_faiss(args) -> dict:
     nlist = 1 << int(round(np.log2(np.sqrt(n))))  # 256 at 100k, 1024 at 1M
     for m in (54, 108):
         faiss.omp_set_num_threads(2)
-        t = time.perf_counter()
-        quantizer = faiss.IndexFlatIP(d)
-        ivf = faiss.IndexIVFPQ(quantizer, d, nlist, m, 8, faiss.METRIC_INNER_PRODUCT)
-        ivf.train(x[np.linspace(0, n - 1, min(n, 64 * nlist)).astype(np.int64)])
-        ivf.add(x)
-        build = time.perf_counter() - t
+        with Stopwatch() as sw:
+            quantizer = faiss.IndexFlatIP(d)
+            ivf = faiss.IndexIVFPQ(quantizer, d, nlist, m, 8, faiss.METRIC_INNER_PRODUCT)
+            ivf.train(x[np.linspace(0, n - 1, min(n, 64 * nlist)).astype(np.int64)])
+            ivf.add(x)
+        build = sw.seconds
         faiss.omp_set_num_threads(1)
         for nprobe in (8, 32, 128):
             ivf.nprobe = nprobe
@@ -255,7 +256,7 @@ def main() -> None:
     rec = recall(lsh["tops"], exact["tops"])
     n = lsh["entries"]
     print(f"database {args.db}: {n:,} entries, {size_gb:.2f} GB; {args.queries} sketches x 7 strokes; "
-          f"load average before: {load_avg[0]:.2f}\n")
+          f"load average before: {load_avg[0]:.2f}; stage isolated: the retrieval session's search\n")
     print("raw float32 scan of 100,000 x 540 (X @ q, median of 20; before, between and after): "
           + ", ".join(f"{s:.1f}" for s in scan) + f" ms -> yardstick {ref_scan:.1f} ms\n")
     print("| per stroke | median ms | p95 ms | max ms | median / scan | max / scan | recall@20 vs exact "

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import time
 
 import numpy as np
+from common import Stopwatch
 
 from sketchfit.database.store import default_database, load_database
 from sketchfit.fitting.noise import NoiseConfig, draw_strokes
@@ -37,10 +37,10 @@ def main() -> None:
         strokes = draw_strokes(px, rng, NoiseConfig())
         state = None
         for k in range(1, 8):
-            t = time.perf_counter()
-            state = H.update_strokes(db, state, strokes[:k])
-            H.hints(db, state.state)
-            ms = 1e3 * (time.perf_counter() - t)
+            with Stopwatch() as sw:
+                state = H.update_strokes(db, state, strokes[:k])
+                H.hints(db, state.state)
+            ms = 1e3 * sw.seconds
             if first:
                 first = False  # the first call warms caches up: not a stroke a user waits for twice
                 continue

@@ -2,6 +2,8 @@
 tables and the Pillow line plot. Not part of the package; the scripts run as
 ``python scripts/x.py``, so ``scripts/`` is on ``sys.path`` and ``from common import ...`` works.
 
+* hand-drawn sketches of database entries at a random place and size (:func:`place`,
+  :func:`database_sketch`; :func:`sketch_of` makes seven strokes a ``Sketch`` for the ``Fitter``);
 * timing: :class:`Stopwatch` (``with Stopwatch() as sw: ...; sw.seconds``, wall seconds by
   ``time.perf_counter``), :func:`load_average` (print it beside timings: other processes
   on this small machine skew them) and :func:`set_threads`;
@@ -79,6 +81,36 @@ def set_threads(n: int) -> str:
     if n > 0:
         torch.set_num_threads(n)
     return f"torch threads: {torch.get_num_threads()}, load average at start: {load_average()}"
+
+
+# ----------------------------------------------------------------------------- hand-drawn sketches
+
+
+def place(db, px: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Database joints (its image frame) -> a random size (0.8 to 1.5) and place (+-60 px)
+    on the 720 px canvas."""
+    from sketchfit.render.frames import CanvasFrame
+
+    return CanvasFrame(scale=rng.uniform(0.8, 1.5), image=db.frame).place(px) + rng.uniform(-60, 60, size=2)
+
+
+def sketch_of(strokes: Sequence[np.ndarray]):
+    """Seven strokes in the fixed part order -> a fixed-order ``Sketch`` on the default canvas."""
+    from sketchfit.core import skeleton as sk
+    from sketchfit.formats import Sketch, Stroke
+    from sketchfit.render.frames import DEFAULT_CANVAS_PX
+
+    return Sketch(DEFAULT_CANVAS_PX, DEFAULT_CANVAS_PX,
+                  tuple(Stroke(part, np.asarray(st, dtype=np.float64)) for part, st in zip(sk.PART_NAMES, strokes)))
+
+
+def database_sketch(db, entry: int, rng: np.random.Generator, noise=None):
+    """Entry ``entry`` of ``db`` drawn by hand (``sketchfit.fitting.noise``, default noise) at
+    a random place and size on the canvas: a fixed-order ``Sketch``."""
+    from sketchfit.fitting.noise import NoiseConfig, draw_strokes
+
+    px = place(db, db.entry_pixels(entry)[0].numpy(), rng)
+    return sketch_of(draw_strokes(px, rng, noise or NoiseConfig()))
 
 
 # ----------------------------------------------------------------------------- held-out sets

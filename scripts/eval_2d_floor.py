@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from eval_fidelity import cases
+from common import fidelity_sets
 
 from sketchfit.core.kinematics import forward_kinematics_euler
 from sketchfit.core.pose import clamp_pose
@@ -76,7 +76,7 @@ def main() -> None:
     torch.set_num_threads(1)
     rows = []
     with tempfile.TemporaryDirectory() as d:
-        for name, db, pairs in cases(args, Path(d)):
+        for name, db, pairs in fidelity_sets(args, Path(d)):
             fitter = Fitter(db, FitSettings(method="pso+grad", seed=0))
             for sketch_file, truth_file in pairs:
                 truth = load_truth(truth_file)

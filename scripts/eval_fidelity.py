@@ -1,6 +1,6 @@
 """Fit fidelity on poses the database has never seen: the error decomposition, per method.
 
-Two held-out sets, drawn by ``sketchfit.fitting.synth.synthesize`` with the synthesiser's
+Two held-out sets (``common.fidelity_sets``), drawn by ``sketchfit.fitting.synth.synthesize`` with the synthesiser's
 default hand-drawing noise (random view, size and place):
 
 * other studios: the clips of ``../shared/data`` (CMU BVH, CMU ASF/AMC, endorphin) against
@@ -21,45 +21,22 @@ from __future__ import annotations
 
 import argparse
 import csv
-import dataclasses
 import math
 import statistics
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 import torch
+from common import Stopwatch, fidelity_sets
 
-from sketchfit.database import DatabaseConfig, SourceConfig, build_database, default_database
 from sketchfit.fitting.evaluate import DECOMPOSITION, load_truth, score_pair
 from sketchfit.fitting.fitter import FitSettings, Fitter
-from sketchfit.fitting.synth import synthesize
 from sketchfit.formats import load_sketch
-from sketchfit.mocap import default_clip_paths
 from sketchfit.refine import Polish, RefineConfig
 from sketchfit.retrieval import RerankConfig
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-SHARED_FILES = ("cmu_bvh/131_01.bvh", "cmu_bvh/131_02.bvh", "cmu_asf_amc/lambada.amc", "cmu_asf_amc/pirouette.amc",
-                "asf_amc_endorphin/walking.amc")
 ROWS = ("floor", "best", "top1", "seed", "refined", "drawn")
-
-
-def cases(args, tmp: Path):
-    """``(set name, database, [(sketch file, truth file)])`` of every held-out set."""
-    files = [SHARED / f for f in SHARED_FILES if (SHARED / f).is_file()]
-    if files and args.per_source > 0:
-        out = tmp / "shared"
-        paths = synthesize(files, out, count=args.per_source * len(files), seed=args.seed)
-        yield "other studios", default_database(), [(p, out / "truth" / p.name) for p in paths]
-    clips = {p.stem.replace("humanoid3d_", ""): p for p in default_clip_paths()}
-    for name in [c for c in args.loo.split(",") if c]:
-        others = tuple(SourceConfig(path=str(p)) for n, p in clips.items() if n != name)
-        db = build_database(dataclasses.replace(DatabaseConfig(), sources=others))
-        out = tmp / name
-        paths = synthesize([clips[name]], out, count=args.per_clip, seed=args.seed)
-        yield f"without {name}", db, [(p, out / "truth" / p.name) for p in paths]
 
 
 def main() -> None:
@@ -83,17 +60,16 @@ def main() -> None:
                                                           {"evidence_weight": args.evidence}))
     rows, per_set = [], {}
     with tempfile.TemporaryDirectory() as d:
-        for name, db, pairs in cases(args, Path(d)):
+        for name, db, pairs in fidelity_sets(args, Path(d)):
             for sketch_file, truth_file in pairs:
                 sketch, truth = load_sketch(sketch_file), load_truth(truth_file)
                 for method in methods:
                     fitter = Fitter(db, FitSettings(method=method, seed=0, time_budget_s=args.budget, refine=refine_cfg,
                                                     rerank=None if args.no_rerank else RerankConfig()))
-                    t0 = time.perf_counter()
-                    result = fitter.fit(sketch, str(sketch_file))
-                    seconds = time.perf_counter() - t0
+                    with Stopwatch() as sw:
+                        result = fitter.fit(sketch, str(sketch_file))
                     s = score_pair(result, truth, sketch_file.stem, db=db)
-                    rows.append({"set": name, "method": method, "stem": s.stem, "seconds": seconds,
+                    rows.append({"set": name, "method": method, "stem": s.stem, "seconds": sw.seconds,
                                  "refined_3d_deg": s.err3d_deg, "refined_2d_pct": s.err2d_pct,
                                  **{k: getattr(s, k) for k in DECOMPOSITION}})
             per_set[name] = len(pairs)

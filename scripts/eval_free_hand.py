@@ -28,10 +28,10 @@ import argparse
 import dataclasses
 import statistics
 import tempfile
-from pathlib import Path
 
 import numpy as np
 import torch
+from common import SHARED, SPLITS, shared_files
 
 from sketchfit.core import skeleton as sk
 from sketchfit.database import default_database
@@ -43,9 +43,6 @@ from sketchfit.formats import Sketch, Stroke, load_sketch
 from sketchfit.retrieval import RetrievalSession
 from sketchfit.retrieval.labels import label_strokes
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-SPLITS = {"dev": ("cmu_bvh/131_01.bvh", "cmu_asf_amc/lambada.amc"),
-          "report": ("cmu_bvh/131_02.bvh", "cmu_asf_amc/pirouette.amc", "asf_amc_endorphin/walking.amc")}
 HABITS = {"reverse": 0.5, "overshoot": 0.15}
 
 
@@ -69,10 +66,13 @@ def main() -> None:
     db = default_database()
     fitter = Fitter(db)
     free_fitter = Fitter(db, FitSettings(alternatives=1))  # its first alternative: the mirror twin
-    files = [SHARED / f for f in SPLITS[args.split] if (SHARED / f).is_file()]
+    files = shared_files(SPLITS[args.split]["studios"])
     if not files:
         raise SystemExit(f"no clips under {SHARED}")
     rng = np.random.default_rng(args.seed)
+    print("Stage isolated for the session and joins columns: the part labelling alone (the session's stroke by "
+          "stroke inference, the code before issue 22's item 6, and the joins the product's Fitter labels with); the "
+          "fitter columns: the product's Fitter.fit\n")
     print("| noise | habits | sketches | session right | session right or twin | joins right | joins right or twin "
           "| fitter right or twin | free vs fixed fit, mean deg | within 2 deg | the fit or its mirror twin vs fixed, "
           "mean deg | within 2 deg |")
@@ -90,6 +90,7 @@ def main() -> None:
                 strokes = [sketch.strokes[i] for i in order]
                 want = [sk.PART_NAMES.index(s.part) for s in strokes]
                 pts = [torch.from_numpy(np.array(s.points, dtype=np.float64)) for s in strokes]
+                # the retrieval session's own part inference: the code before issue 22's item 6, as a baseline
                 session = RetrievalSession(db, order="free", index="exact",
                                            canvas_px=float(max(sketch.canvas_width, sketch.canvas_height)))
                 for q in pts:

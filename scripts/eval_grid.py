@@ -1,7 +1,7 @@
 """Fit fidelity over a grid that cannot be tuned to: held-out sources x noise dial x drawing habits,
 on a development split (tune on it) and a report split (only measure it).
 
-Sources (each held out from the database it is fitted against):
+Sources (each held out from the database it is fitted against; ``common.grid_sources``):
 
 * ``studios``: clips of ``../shared/data`` (other actors, skeletons and exporters) against the
   default database. Development: CMU 131_01 and lambada; report: CMU 131_02, pirouette and the
@@ -40,70 +40,22 @@ import math
 import statistics
 import sys
 import tempfile
-import time
 from collections import defaultdict
 from pathlib import Path
 
-import numpy as np
 import torch
-from scipy.spatial.transform import Rotation
+from common import SPLITS, Stopwatch, grid_sources
 
-from sketchfit.core import skeleton as sk
-from sketchfit.core.rotations import euler_to_matrix, rotvec_to_euler
-from sketchfit.database import DatabaseConfig, SourceConfig, build_database, default_database
-from sketchfit.database.selection import mirror_rotations
 from sketchfit.fitting.decompose import bone_angle_2d_deg, decompose, err3d_deg, pa_mpjpe_mm
 from sketchfit.fitting.evaluate import load_truth
 from sketchfit.fitting.fitter import FitSettings, Fitter
 from sketchfit.fitting.noise import NoiseConfig
 from sketchfit.fitting.synth import synthesize
 from sketchfit.formats import load_sketch
-from sketchfit.mocap import default_clip_paths
-from sketchfit.mocap.load import load_motion
-from sketchfit.mocap.retarget import CanonicalMotion, retarget
 from sketchfit.refine import RefineConfig
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-SPLITS = {
-    "dev": {"studios": ("cmu_bvh/131_01.bvh", "cmu_asf_amc/lambada.amc"), "loo": ("walk", "kick")},
-    "report": {"studios": ("cmu_bvh/131_02.bvh", "cmu_asf_amc/pirouette.amc", "asf_amc_endorphin/walking.amc"),
-               "loo": ("dance_a", "cartwheel", "jump")},
-}
 HABITS = {"plain": {}, "habits": {"reverse": 0.5, "overshoot": 0.15}}
-LIMB_JOINTS = ("shoulder_l", "elbow_l", "shoulder_r", "elbow_r", "hip_l", "knee_l", "hip_r", "knee_r")
 METRICS = ("err3d", "pa_mm", "err2d", "bone2d", "floor3d", "best3d", "top1_3d", "drawn2d", "alt3d", "seconds")
-
-
-def unusual(clip: CanonicalMotion, rng: np.random.Generator, turn_deg: float = 35.0) -> CanonicalMotion:
-    """The clip mirrored left to right with every limb joint turned by up to ``turn_deg`` per
-    axis, within its joint limits."""
-    rot = mirror_rotations(clip.local_rotations_aa)
-    lim = sk.limits_tensor().numpy()
-    out = rot.copy()
-    for name in LIMB_JOINTS:
-        j = sk.JOINT_INDEX[name]
-        eul = rotvec_to_euler(rot[:, j])  # (T, 3) by axis
-        eul = eul + np.radians(rng.uniform(-turn_deg, turn_deg, size=eul.shape))
-        eul = np.clip(eul, lim[j, :, 0], lim[j, :, 1])
-        m = euler_to_matrix(torch.from_numpy(eul), sk.EULER_ORDER).numpy()
-        out[:, j] = Rotation.from_matrix(m).as_rotvec()
-    return dataclasses.replace(clip, name=f"{clip.name}_unusual", local_rotations_aa=out)
-
-
-def sources(split: str, wanted: list[str], seed: int):
-    """``(source, database, [clips or files])`` of a split."""
-    studio = [SHARED / f for f in SPLITS[split]["studios"] if (SHARED / f).is_file()]
-    if "studios" in wanted and studio:
-        yield "studios", default_database(), studio
-    if "unusual" in wanted and studio:
-        rng = np.random.default_rng([seed, 7])
-        clips = [unusual(retarget(load_motion(p)), rng) for p in studio]
-        yield "unusual", default_database(), clips
-    if "loo" in wanted:
-        named = {p.stem.replace("humanoid3d_", ""): p for p in default_clip_paths()}
-        for held in SPLITS[split]["loo"]:
-            others = tuple(SourceConfig(path=str(p)) for n, p in named.items() if n != held)
-            yield "loo", build_database(dataclasses.replace(DatabaseConfig(), sources=others)), [named[held]]
 
 
 def score(db, result, truth) -> dict[str, float]:
@@ -209,9 +161,9 @@ def main() -> None:
     settings = FitSettings(alternatives=args.alternatives, refine=refine, time_budget_s=args.budget,
                            **({"method": args.method} if args.method else {}))
     rows = []
-    t_start = time.time()
+    total = Stopwatch()
     with tempfile.TemporaryDirectory() as tmp:
-        for src, db, clips in sources(args.split, args.sources.split(","), seed):
+        for src, db, clips in grid_sources(args.split, args.sources.split(","), seed):
             fitter = Fitter(db, settings)
             for f in noise_levels:
                 for habit in habits:
@@ -220,13 +172,13 @@ def main() -> None:
                     paths = synthesize(clips, out, count=args.per_clip * len(clips), seed=seed, noise=noise)
                     for p in paths:
                         sketch, truth = load_sketch(p), load_truth(out / "truth" / p.name)
-                        t0 = time.perf_counter()
-                        result = fitter.fit(sketch, str(p))
+                        with Stopwatch() as sw:
+                            result = fitter.fit(sketch, str(p))
                         row = {"split": args.split, "source": src, "noise": f, "habit": habit, "stem": p.stem,
-                               "seconds": time.perf_counter() - t0, **score(db, result, truth)}
+                               "seconds": sw.seconds, **score(db, result, truth)}
                         rows.append(row)
                     done = [r for r in rows if r["source"] == src and r["noise"] == f and r["habit"] == habit]
-                    print(f"[{time.time() - t_start:6.0f} s] {src} noise {f:g} {habit}: 3D {mean(done, 'err3d'):.1f}"
+                    print(f"[{total.elapsed:6.0f} s] {src} noise {f:g} {habit}: 3D {mean(done, 'err3d'):.1f}"
                           f" (best of 20 {mean(done, 'best3d'):.1f}), 2D {mean(done, 'err2d'):.2f} % "
                           f"(drawn {mean(done, 'drawn2d'):.2f})", file=sys.stderr, flush=True)
     if args.csv:  # first: the rows are the expensive part

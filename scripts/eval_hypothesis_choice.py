@@ -24,26 +24,23 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
+from common import grid_sources  # the same splits and sources as eval_grid.py
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from eval_grid import sources  # noqa: E402  (the same splits and sources)
-
-from sketchfit.core.kinematics import bone_directions  # noqa: E402
-from sketchfit.database.poses import entry_poses  # noqa: E402
-from sketchfit.fitting.decompose import candidate_errors, err3d_deg  # noqa: E402
-from sketchfit.fitting.evaluate import load_truth  # noqa: E402
-from sketchfit.fitting.fitter import FitSettings, Fitter  # noqa: E402
-from sketchfit.fitting.noise import NoiseConfig  # noqa: E402
-from sketchfit.fitting.synth import synthesize  # noqa: E402
-from sketchfit.formats import load_sketch  # noqa: E402
-from sketchfit.refine import Fitness, Seeds, free_mask, pose_prior, refine  # noqa: E402
-from sketchfit.refine.polish import wrap_angle  # noqa: E402
+from sketchfit.core.kinematics import bone_directions
+from sketchfit.database.poses import entry_poses
+from sketchfit.fitting.decompose import candidate_errors, err3d_deg
+from sketchfit.fitting.evaluate import load_truth
+from sketchfit.fitting.fitter import FitSettings, Fitter
+from sketchfit.fitting.noise import NoiseConfig
+from sketchfit.fitting.synth import synthesize
+from sketchfit.formats import load_sketch
+from sketchfit.refine import Fitness, Seeds, free_mask, pose_prior, refine
+from sketchfit.refine.polish import wrap_angle
 
 def bone_dirs(joints) -> np.ndarray:
     return bone_directions(torch.as_tensor(np.asarray(joints, np.float64))).numpy()
@@ -124,7 +121,7 @@ def main() -> None:
     seed = {"dev": 11, "report": 23}.get(args.split, 11)
     noise = [float(v) for v in args.noise.split(",")]
     recs = []
-    for src, db, clips in sources(args.split, args.sources.split(","), seed):
+    for src, db, clips in grid_sources(args.split, args.sources.split(","), seed):
         fitter, prior = Fitter(db, FitSettings()), pose_prior(db)
         for f in noise:
             with tempfile.TemporaryDirectory() as tmp:
@@ -140,7 +137,8 @@ def main() -> None:
     levels = sorted({r["noise"] for r in recs})
     by = {f: [r for r in recs if r["noise"] == f] for f in levels}
     print(f"\n{args.split} split, {args.sources}, {args.hypotheses} hypotheses; 3D bone-direction error (deg), "
-          f"means over {', '.join(f'{len(by[f])} sketches at {f:g}x' for f in levels)}\n")
+          f"means over {', '.join(f'{len(by[f])} sketches at {f:g}x' for f in levels)}; stage isolated: the "
+          f"polish's choice among its hypotheses, after the product's retrieval (re-ranked) and PSO stage\n")
     print("| | " + " | ".join(f"{f:g}x" for f in levels) + " |\n|---|" + "---:|" * len(levels))
 
     def row(name, fn):

@@ -17,28 +17,31 @@ exact session after each stroke (mean over strokes); the share of part rows LSH 
 free-hand part accuracy (a stroke's inferred part is its own or its mirror twin: a
 mirrored pose seen from behind draws the same image) and its top-1 agreement with the
 fixed-order session's top-1 pose. Prints markdown.
+
+This isolates the retrieval session's per-stroke query (the paper's Table 2 measures it):
+the product's ``Fitter.retrieve`` runs the exact session once per stroke and re-ranks once
+at the end (``scripts/eval_rerank.py`` times that: a few ms).
 """
 
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
+from common import Stopwatch, place
 
 from sketchfit.core import skeleton as sk
 from sketchfit.database.store import default_database, load_database
 from sketchfit.fitting.noise import NoiseConfig, draw_strokes
-from sketchfit.render.frames import CanvasFrame
 from sketchfit.retrieval import RetrievalSession
 
 
 def timed(session: RetrievalSession, strokes, order, named: bool, out: list[float]):
     tops = []
     for k in order:
-        t = time.perf_counter()
-        tops.append(session.add_stroke(strokes[k], sk.PART_NAMES[k] if named else None))
-        out.append((time.perf_counter() - t) * 1e3)
+        with Stopwatch() as sw:
+            tops.append(session.add_stroke(strokes[k], sk.PART_NAMES[k] if named else None))
+        out.append(sw.seconds * 1e3)
     return tops
 
 
@@ -60,7 +63,8 @@ def main() -> None:
     has_lsh = db.lsh is not None
     rng = np.random.default_rng(args.seed)
     cats = db.entry_category().numpy()
-    print(f"database: {db.num_entries:,} entries, {db.num_poses:,} poses, LSH: {'yes' if has_lsh else 'no'}\n")
+    print(f"database: {db.num_entries:,} entries, {db.num_poses:,} poses, LSH: {'yes' if has_lsh else 'no'}; "
+          f"stage isolated: the retrieval session's per-stroke query (no re-ranking, no refinement)\n")
     head = ["category", "sketches", "fixed exact ms (p95)", "fixed exact, pruned ms (p95)", "free exact ms (p95)"]
     if has_lsh:
         head += ["fixed LSH ms (p95)", "free LSH ms (p95)", "LSH recall@20", "LSH scored"]
@@ -76,8 +80,7 @@ def main() -> None:
         else:
             r = {"fb": [], "fe": [], "xe": [], "fl": [], "xl": [], "rec": [], "frac": [], "parts": [], "same": []}
             for e in rng.choice(pool, size=min(args.per_category, pool.size), replace=False):
-                px = CanvasFrame(scale=rng.uniform(0.8, 1.5), image=db.frame).place(db.entry_pixels(int(e))[0].numpy())
-                px = px + rng.uniform(-60, 60, size=2)
+                px = place(db, db.entry_pixels(int(e))[0].numpy(), rng)
                 strokes = draw_strokes(px, rng, NoiseConfig())
                 fixed_order, free_order = list(range(sk.NUM_PARTS)), list(rng.permutation(sk.NUM_PARTS))
                 timed(RetrievalSession(db, index="exact", prune=False), strokes, fixed_order, True, r["fb"])
@@ -91,9 +94,9 @@ def main() -> None:
                 if has_lsh:
                     ls = RetrievalSession(db, index="lsh")
                     for k in fixed_order:
-                        t = time.perf_counter()
-                        top = ls.add_stroke(strokes[k], sk.PART_NAMES[k])
-                        r["fl"].append((time.perf_counter() - t) * 1e3)
+                        with Stopwatch() as sw:
+                            top = ls.add_stroke(strokes[k], sk.PART_NAMES[k])
+                        r["fl"].append(sw.seconds * 1e3)
                         r["rec"].append(len({c.entry for c in top} & {c.entry for c in tops_e[k]}) / len(tops_e[k]))
                         r["frac"].append(ls.rows_scored / db.num_entries)
                     timed(RetrievalSession(db, index="lsh", order="free"), strokes, free_order, False, r["xl"])

@@ -3,7 +3,7 @@
 This isolates the refinement's particle swarm stage (the figures' point: how score and time
 grow with particles and iterations); everything before it is the product's. N random
 entries of the default database are drawn as hand-like sketches (``sketchfit.fitting.noise``,
-random place and size on the 720 px canvas, as in ``eval_retrieval.py``) and retrieved by
+random place and size on the 720 px canvas, ``common.database_sketch``, as in ``eval_retrieval.py``) and retrieved by
 the product's retrieval (``Fitter(db, FitSettings()).retrieve``: the exact session, stroke
 by stroke in the fixed order, then the geometric re-ranking of the final candidates). PSO
 is then run for every particle count P and iteration count I of a grid through the
@@ -37,35 +37,13 @@ import argparse
 import dataclasses
 
 import numpy as np
-from common import Stopwatch, line_plot, load_average, markdown_table, set_threads
+from common import Stopwatch, database_sketch, line_plot, load_average, markdown_table, set_threads
 
-from sketchfit.core import skeleton as sk
 from sketchfit.database.store import default_database
 from sketchfit.fitting.fitter import FitSettings, Fitter
-from sketchfit.fitting.noise import NoiseConfig, draw_strokes
-from sketchfit.formats import Sketch, Stroke
-from sketchfit.refine import PSO
-from sketchfit.render.frames import DEFAULT_CANVAS_PX, CanvasFrame
 
 STAGE_NOTE = ("stage isolated: the PSO stage of the product's refinement (no gradient polish), seeded and scored "
               "as the product does after its retrieval (exact session, re-ranked final candidates)")
-
-
-def place(db, px: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Database joints (its image frame) -> a random place and size on the 720 px canvas."""
-    return CanvasFrame(scale=rng.uniform(0.8, 1.5), image=db.frame).place(px) + rng.uniform(-60, 60, size=2)
-
-
-def sketch_of(strokes: list[np.ndarray]) -> Sketch:
-    """Seven strokes in the fixed part order -> a fixed-order sketch on the default canvas."""
-    return Sketch(DEFAULT_CANVAS_PX, DEFAULT_CANVAS_PX,
-                  tuple(Stroke(part, np.asarray(st, dtype=np.float64)) for part, st in zip(sk.PART_NAMES, strokes)))
-
-
-def database_sketch(db, entry: int, rng: np.random.Generator, noise: NoiseConfig | None = None) -> Sketch:
-    """Entry ``entry`` drawn by hand at a random place and size on the canvas."""
-    px = place(db, db.entry_pixels(entry)[0].numpy(), rng)
-    return sketch_of(draw_strokes(px, rng, noise or NoiseConfig()))
 
 
 def pso_fitter(db, particles: int, iterations: int, seed: int) -> Fitter:

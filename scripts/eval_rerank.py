@@ -1,7 +1,11 @@
 """Geometric re-ranking against the descriptor's ranking, on held-out sketches (no refinement).
 
-For each sketch (the held-out sets of ``eval_fidelity.py``, another seed by default), the
-exact session's best ``--pool`` entries are re-ranked by
+This isolates the re-ranking stage: the product's exact session (``Fitter.session``) gives the
+pool, and the re-ranking is run here with each weight triple given (the product runs one,
+``RerankConfig()``, inside ``Fitter.retrieve``), to compare weights; nothing is refined.
+
+For each sketch (the held-out sets of ``eval_fidelity.py``, ``common.fidelity_sets``, another
+seed by default), the exact session's best ``--pool`` entries are re-ranked by
 ``sketchfit.retrieval.rerank.geometric_costs`` with the weights given; printed: the 3D
 error (degrees) of the descriptor's top-1, of the re-ranked top-1, of the best of the
 descriptor's top 20 and of the re-ranked top 20, the database floor, and the time a
@@ -15,11 +19,10 @@ from __future__ import annotations
 import argparse
 import statistics
 import tempfile
-import time
 from pathlib import Path
 
 import torch
-from eval_fidelity import cases
+from common import Stopwatch, fidelity_sets
 
 from sketchfit.fitting.decompose import decompose
 from sketchfit.fitting.evaluate import load_truth
@@ -47,7 +50,7 @@ def main() -> None:
         out[f"re-ranked best of 20 {c.direction:g},{c.length:g},{c.position:g}"] = []
     ms = []
     with tempfile.TemporaryDirectory() as d:
-        for _, db, pairs in cases(args, Path(d)):
+        for _, db, pairs in fidelity_sets(args, Path(d)):
             fitter = Fitter(db, FitSettings(top_k=args.pool))
             for sketch_file, truth_file in pairs:
                 sketch, truth = load_sketch(sketch_file), load_truth(truth_file)
@@ -66,16 +69,18 @@ def main() -> None:
                 out["descriptor best of 20"].append(best20)
                 out["floor"].append(floor)
                 for c in configs:
-                    t0 = time.perf_counter()
-                    costs = geometric_costs(db, strokes, pool, c)
-                    ms.append(1e3 * (time.perf_counter() - t0))
+                    with Stopwatch() as sw:
+                        costs = geometric_costs(db, strokes, pool, c)
+                    ms.append(1e3 * sw.seconds)
                     order = torch.argsort(costs, stable=True).tolist()
                     t1, b20, _ = err3d([pool[i] for i in order[:20]])
                     key = f"{c.direction:g},{c.length:g},{c.position:g}"
                     out[f"re-ranked top-1 {key}"].append(t1)
                     out[f"re-ranked best of 20 {key}"].append(b20)
     n = len(out["floor"])
-    print(f"{n} held-out sketches, pool {args.pool}; 3D error in degrees, mean (median)\n")
+    print(f"{n} held-out sketches, pool {args.pool}; 3D error in degrees, mean (median); stage isolated: the "
+          f"re-ranking of the product's exact session's pool (no refinement), one row per weight triple; the "
+          f"product's: {RerankConfig()}\n")
     print("| candidate | 3D deg |\n|---|---:|")
     for k, v in out.items():
         print(f"| {k} | {statistics.fmean(v):.1f} ({statistics.median(v):.1f}) |")

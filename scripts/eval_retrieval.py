@@ -9,6 +9,11 @@ twins" also counts a top-1 entry whose stick figure is the source's up to 2 % of
 figure's height (mean 2D joint distance, both in the database's frame): mirrored poses
 half a gait cycle apart, neighbouring frames, which noise can swap.
 
+This isolates the descriptor's retrieval (the paper's Table 1 measures it: the rank of the
+source entry in a bare session's scores, no re-ranking, no refinement); the product re-ranks
+the session's best entries by their geometry (``Fitter.retrieve``), which ranks by fit to the
+strokes rather than by the source's identity.
+
     python scripts/eval_retrieval.py [--queries 1000] [--resolutions 9x10,12x20,18x30,36x40] [--weights fitted]
 """
 
@@ -17,19 +22,18 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import statistics
-import time
 from pathlib import Path
 
 import numpy as np
 import torch
 import yaml
+from common import Stopwatch, place
 
 from sketchfit.core import skeleton as sk
 from sketchfit.database.build import build_database
 from sketchfit.database.config import DatabaseConfig
 from sketchfit.descriptor.arp import ARPConfig
 from sketchfit.fitting.noise import NO_NOISE, NoiseConfig, draw_strokes
-from sketchfit.render.frames import CanvasFrame
 from sketchfit.retrieval import RetrievalSession
 
 KS = (1, 5, 10, 20, 30)
@@ -49,12 +53,12 @@ def run(db, queries: int, weights, seed: int, noise: NoiseConfig) -> dict:
     ranks, twins, stroke_ms = [], [], []
     for e in entries:
         px = db.entry_pixels(int(e))[0].numpy()
-        px = CanvasFrame(scale=rng.uniform(0.8, 1.5), image=db.frame).place(px) + rng.uniform(-60, 60, size=2)
+        px = place(db, px, rng)
         s = RetrievalSession(db, weights=weights)
         for part, stroke in zip(sk.PART_NAMES, draw_strokes(px, rng, noise)):
-            t0 = time.perf_counter()
-            s.add_stroke(stroke, part)
-            stroke_ms.append((time.perf_counter() - t0) * 1e3)
+            with Stopwatch() as sw:
+                s.add_stroke(stroke, part)
+            stroke_ms.append(sw.seconds * 1e3)
         scores = s.scores()
         ranks.append(int((scores > scores[int(e)]).sum()) + 1)
         top1 = int(scores.argmax())
@@ -78,7 +82,8 @@ def main() -> None:
     noise = {"none": NO_NOISE, "light": NoiseConfig(proportion=0.03, jitter=0.004, wobble=0.008),
              "default": NoiseConfig()}[args.noise]
     weight_sets = ("uniform", "fitted") if args.weights == "both" else (args.weights,)
-    print(f"{args.queries} queries per resolution ({args.noise} noise), default clips (mirrored, 24 views)\n")
+    print(f"{args.queries} queries per resolution ({args.noise} noise), default clips (mirrored, 24 views); "
+          "stage isolated: the descriptor's retrieval (bare RetrievalSession, no re-ranking), as the paper's Table 1\n")
     print("| M x N | weights | entries | " + " | ".join(f"R_{k}" for k in KS) + " | MQR | R_1 up to twins | ms / stroke |")
     print("|---|---|---:|" + "---:|" * (len(KS) + 3))
     for res in args.resolutions.split(","):

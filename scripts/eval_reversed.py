@@ -13,10 +13,10 @@ from __future__ import annotations
 import argparse
 import statistics
 import tempfile
-from pathlib import Path
 
 import numpy as np
 import torch
+from common import SPLITS, shared_files
 
 from sketchfit.database import default_database
 from sketchfit.fitting.decompose import bone_directions
@@ -25,8 +25,6 @@ from sketchfit.fitting.noise import NoiseConfig
 from sketchfit.fitting.synth import synthesize
 from sketchfit.formats import Sketch, Stroke, load_sketch
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-FILES = ("cmu_bvh/131_02.bvh", "cmu_asf_amc/pirouette.amc", "asf_amc_endorphin/walking.amc")
 
 
 def main() -> None:
@@ -39,7 +37,7 @@ def main() -> None:
     fitter = Fitter(default_database())
     worst, means, differ = [], [], 0
     with tempfile.TemporaryDirectory() as tmp:
-        files = [SHARED / f for f in FILES if (SHARED / f).is_file()]
+        files = shared_files(SPLITS["report"]["studios"])
         for p in synthesize(files, tmp, count=args.count, seed=args.seed, noise=NoiseConfig().scaled(args.noise)):
             sketch = load_sketch(p)
             back = Sketch(sketch.canvas_width, sketch.canvas_height,

@@ -21,13 +21,13 @@ Pillow only (plus torch for the renderer); a few seconds on a laptop CPU.
 from __future__ import annotations
 
 import argparse
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn.functional as F
+from common import Stopwatch
 from PIL import Image, ImageDraw, ImageFont
 
 from sketchfit.core import skeleton as sk
@@ -215,7 +215,7 @@ def main() -> None:
     ap.add_argument("--cell", type=int, default=160, help="shown size of a parts-grid cell, px (480 / integer)")
     ap.add_argument("--view-cell", type=int, default=240, help="shown size of an optimal-view cell, px")
     args = ap.parse_args()
-    t0 = time.perf_counter()
+    total = Stopwatch()
     args.out.mkdir(parents=True, exist_ok=True)
     frame = ImageFrame()
     poses = pick_poses()
@@ -227,7 +227,7 @@ def main() -> None:
     for name in ("cartwheel", "walk"):
         path, lines = view_strip(poses[name], frame, args.view_cell, 4, 2, args.out / f"optimal_views_{name}.png")
         print(f"| {path} | {poses[name].clip} frame {poses[name].frame}: " + "; ".join(lines) + " |")
-    print(f"\n{time.perf_counter() - t0:.1f} s")
+    print(f"\n{total.elapsed:.1f} s")
 
 
 if __name__ == "__main__":

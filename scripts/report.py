@@ -30,6 +30,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from common import Stopwatch
+
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = ROOT / "scripts"
 
@@ -98,7 +100,7 @@ def main() -> None:
              f"Python {platform.python_version()}; {'quick sizes' if args.quick else 'full sizes'}; "
              f"{time.strftime('%Y-%m-%d %H:%M')}.", "", "| experiment | command | seconds |", "|---|---|---:|"]
     for name in names:
-        t0 = time.perf_counter()
+        sw = Stopwatch()
         if name == "fit":
             text, cmd = run_fit_experiment(out, args.quick), "synth-sketches + fit (4 methods) + score"
         else:
@@ -106,7 +108,7 @@ def main() -> None:
             proc = subprocess.run(argv, env=_env(), capture_output=True, text=True)
             text = proc.stdout if proc.returncode == 0 else f"FAILED ({proc.returncode}):\n\n```\n{proc.stderr[-3000:]}\n```"
             cmd = "python scripts/" + " ".join(exps[name])
-        seconds = time.perf_counter() - t0
+        seconds = sw.elapsed
         (out / f"{name}.md").write_text(f"# {name}\n\n`{cmd}`\n\n{text}\n", encoding="utf-8")
         index.append(f"| [{name}]({name}.md) | `{cmd}` | {seconds:.0f} |")
         print(f"{name}: {seconds:.0f} s", flush=True)

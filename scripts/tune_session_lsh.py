@@ -16,7 +16,8 @@ hash functions of :class:`sketchfit.database.lsh.RangeLSHIndex` (the same draws:
 first k functions of the first L tables). Prints markdown: recall and the share of
 entries in the pool after each stroke, and the setting with the fewest entries let in
 (mean over strokes) whose recall reaches ``--target`` after every stroke, as the
-``lsh:`` block of a build config.
+``lsh:`` block of a build config. This isolates the LSH session's candidate pool (the
+product's ``Fitter`` uses the exact session; LSH serves the large databases and the UI's hints).
 """
 
 from __future__ import annotations
@@ -25,12 +26,12 @@ import argparse
 
 import numpy as np
 import torch
+from common import place
 
 from sketchfit.core import skeleton as sk
 from sketchfit.database.lsh import bucket_keys, draw_functions, hash_pairs, project_codes
 from sketchfit.database.store import default_database, load_database
 from sketchfit.fitting.noise import NoiseConfig, draw_strokes
-from sketchfit.render.frames import CanvasFrame
 from sketchfit.retrieval import RetrievalSession
 
 
@@ -52,7 +53,7 @@ def main() -> None:
 
     runs = []  # per sketch: (query per stroke (G + 1, D), (start, stop, radius) runs, exact top 20 per stroke)
     for e in rng.choice(p, size=args.sketches, replace=False):
-        px = CanvasFrame(scale=rng.uniform(0.8, 1.5), image=db.frame).place(db.entry_pixels(int(e))[0].numpy()) + rng.uniform(-60, 60, 2)
+        px = place(db, db.entry_pixels(int(e))[0].numpy(), rng)
         s = RetrievalSession(db, index="exact")
         tops = [{c.entry for c in s.add_stroke(st, part)} for part, st in zip(sk.PART_NAMES, draw_strokes(px, rng, NoiseConfig()))]
         runs.append(([q.desc.clone() for q in s.queries], list(s.grid.near_runs), tops))
@@ -71,7 +72,7 @@ def main() -> None:
         return bucket_keys(hash_pairs(codes, a[:n_t, :k]))  # (N, n_t)
 
     print(f"database: {p:,} entries; {args.sketches} sketches; recall@20 against the exact session "
-          "and the share of entries let in, after strokes 1..7\n")
+          "and the share of entries let in, after strokes 1..7; stage isolated: the LSH session's candidate pool\n")
     print("| k | U | L | " + " | ".join(f"stroke {i + 1}" for i in range(sk.NUM_PARTS)) + " | mean recall |")
     print("|---:|---:|---:|" + "---|" * sk.NUM_PARTS + "---:|")
     best = None
