@@ -86,6 +86,7 @@ def initial_swarm(seeds: torch.Tensor, cfg: PSO, free: torch.Tensor, seed: int) 
     gen = torch.Generator().manual_seed(int(seed))
     n = cfg.particles
     x = clamp_pose(seeds[torch.arange(n) % seeds.shape[0]].clone())
+    x = torch.where(free, x, clamp_pose(seeds[:1].clone()))  # frozen angles: the start pose's, for everyone
     jitter = torch.randn(n, sk.NUM_JOINTS, 3, generator=gen, dtype=seeds.dtype) * math.radians(cfg.init_spread_deg)
     jitter[: seeds.shape[0]] = 0
     return clamp_pose(x + jitter * free.to(seeds.dtype))
