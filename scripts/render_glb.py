@@ -35,7 +35,7 @@ def bent_pose():
 
 
 def _draw(tris: np.ndarray, colours: np.ndarray, size: int, lo: np.ndarray, scale: float) -> np.ndarray:
-    """Rasterise ``(T, 3, 3)`` triangles (x right, y up, z to the viewer) with ``(T, 3)`` colours."""
+    """Rasterise ``(triangles, 3, 3)`` triangles (x right, y up, z to the viewer) with ``(triangles, 3)`` colours."""
     img = np.full((size, size, 3), 255.0)
     depth = np.full((size, size), -np.inf)
     n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])

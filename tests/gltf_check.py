@@ -74,8 +74,8 @@ def skin_matrices(g, skin: int = 0) -> np.ndarray:
 
 
 def skinned_primitives(g, node_name: str = "mannequin") -> list[dict[str, np.ndarray]]:
-    """The primitives of a skinned mesh node, posed: ``rest`` and ``posed`` ``(V, 3)`` positions,
-    ``joints`` ``(V, 4)`` (node indices), ``weights`` ``(V, 4)`` and ``triangles`` ``(T, 3)``.
+    """The primitives of a skinned mesh node, posed: ``rest`` and ``posed`` ``(vertices, 3)`` positions,
+    ``joints`` ``(vertices, 4)`` (node indices), ``weights`` ``(vertices, 4)`` and ``triangles`` ``(triangles, 3)``.
 
     The spec's linear blend skinning: ``posed = sum_k w_k * (world[joint_k] @ inverse_bind[joint_k]) @ rest``.
     """

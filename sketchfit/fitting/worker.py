@@ -34,7 +34,7 @@ from ..formats.atomic import write_atomic, write_json
 from ..formats.records import FitResult
 from ..formats.sketch import Sketch
 from ..mocap.bvh import write_bvh
-from ..render.mannequin import write_glb
+from ..render.mannequin import alternative_clips, write_glb
 from .fitter import FitSettings, Fitter
 from .overlay import overlay_png
 
@@ -159,5 +159,5 @@ def write_outputs(sketch: Sketch, result: FitResult, out: Path, stem: str) -> No
     """``<stem>.png``, ``.bvh``, ``.glb``, then ``<stem>.result.json`` last (its presence marks the sketch done)."""
     write_atomic(out / f"{stem}.png", overlay_png(sketch, result))
     write_bvh(out / f"{stem}.bvh", result.pose.joint_rotations)
-    write_glb(out / f"{stem}.glb", result.pose.joint_rotations)
+    write_glb(out / f"{stem}.glb", result.pose.joint_rotations, alternatives=alternative_clips(result.alternatives))
     write_json(out / f"{stem}.result.json", result.to_json())

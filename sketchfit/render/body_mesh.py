@@ -14,8 +14,6 @@ elbow's, the upper arm the shoulder's), and across every joint inside or at the 
 one to the other over :data:`BLEND_HALF_WIDTH_M` either side, so a bent joint bends the skin
 instead of breaking it. Each joint's ball is rigid on its joint and fills the inside of the
 bend. At most two joints share a vertex; weights are float32 summing to 1.
-
-Glossary: V vertices, T triangles.
 """
 
 from __future__ import annotations
@@ -63,11 +61,11 @@ class PartMesh:
 
     Attributes:
         part: the stroke part whose colour it has (:data:`sketchfit.core.skeleton.PART_NAMES`).
-        positions: ``(V, 3)`` float32.
-        normals: ``(V, 3)`` float32, unit.
-        triangles: ``(T, 3)`` vertex indices, counter-clockwise from outside.
-        joints: ``(V, 4)`` joint indices of the influences (unused ones 0).
-        weights: ``(V, 4)`` float32 weights, largest first, summing to 1.
+        positions: ``(vertices, 3)`` float32.
+        normals: ``(vertices, 3)`` float32, unit.
+        triangles: ``(triangles, 3)`` vertex indices, counter-clockwise from outside.
+        joints: ``(vertices, 4)`` joint indices of the influences (unused ones 0).
+        weights: ``(vertices, 4)`` float32 weights, largest first, summing to 1.
     """
 
     part: str
@@ -108,8 +106,8 @@ def tube(start: np.ndarray, end: np.ndarray, profile: list[tuple[float, float]])
             length; the radius in between is linear, the ends are half spheres of the end radii.
 
     Returns:
-        positions ``(V, 3)``, unit normals ``(V, 3)``, triangles ``(T, 3)`` (counter-clockwise
-        from outside) and each vertex's distance along the axis from ``start`` ``(V,)``
+        positions ``(vertices, 3)``, unit normals ``(vertices, 3)``, triangles ``(triangles, 3)`` (counter-clockwise
+        from outside) and each vertex's distance along the axis from ``start`` ``(vertices,)``
         (negative and past the length on the round ends).
     """
     start, end = np.asarray(start, dtype=np.float64), np.asarray(end, dtype=np.float64)
@@ -150,12 +148,12 @@ def chain_weights(axis_t: np.ndarray, joints: list[int], breaks: list[tuple[floa
     """Weights along a tube: ``joints[k]`` from break ``k - 1`` to break ``k``, blended at each break.
 
     Args:
-        axis_t: ``(V,)`` distances along the tube's axis.
+        axis_t: ``(vertices,)`` distances along the tube's axis.
         joints: K + 1 joint indices, in order along the axis.
         breaks: K ``(distance, half width)`` of the joints where one bone ends and the next starts.
 
     Returns:
-        ``(V, 16)`` weights summing to 1 (a smoothstep over each break's width).
+        ``(vertices, 16)`` weights summing to 1 (a smoothstep over each break's width).
     """
     def step(t: float, h: float) -> np.ndarray:  # 0 before t - h, 1 after t + h
         x = np.clip((axis_t - t + h) / (2 * h), 0.0, 1.0)
@@ -169,7 +167,7 @@ def chain_weights(axis_t: np.ndarray, joints: list[int], breaks: list[tuple[floa
 
 
 def four_influences(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(V, 16)`` weights as glTF's ``JOINTS_0`` ``(V, 4)`` uint8 and ``WEIGHTS_0`` ``(V, 4)``
+    """``(vertices, 16)`` weights as glTF's ``JOINTS_0`` ``(vertices, 4)`` uint8 and ``WEIGHTS_0`` ``(vertices, 4)``
     float32: the four largest, largest first, summing to 1 in float32 (unused slots: joint 0,
     weight 0)."""
     order = np.argsort(-w, axis=1, kind="stable")[:, :4]
@@ -181,7 +179,7 @@ def four_influences(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _pieces() -> list[tuple[str, tuple[np.ndarray, ...], np.ndarray]]:
-    """Every piece of the body: ``(part, (positions, normals, triangles), (V, 16) weights)``."""
+    """Every piece of the body: ``(part, (positions, normals, triangles), (vertices, 16) weights)``."""
     P, J, R, H = rest_joints_m(), sk.JOINT_INDEX, BONE_RADIUS_M, BLEND_HALF_WIDTH_M
     out = []
 

@@ -13,7 +13,7 @@ coloured as the strokes are (:mod:`sketchfit.render.palette`).
 With ``animation`` the file has a clip ``pose``: every joint's rotation from the rest pose at
 0 s to the pose at 1 s, for viewers that play animations; each of ``alternatives``
 (``{name: rotations}``, e.g. the depth alternatives of a fit, named by the limbs they change:
-:func:`alternative_names`) is one more clip of the same kind, from the rest pose to the
+:func:`alternative_clips`) is one more clip of the same kind, from the rest pose to the
 alternative. Metres, y up, the camera frame of the sketch (x right, z to the viewer). With
 ``floor`` a grid of lines, not skinned, lies under the feet (the app's 3D view; the download
 has none). Written atomically.
@@ -31,6 +31,7 @@ import numpy as np
 
 from ..core import skeleton as sk
 from ..formats.atomic import write_atomic
+from ..formats.records import DepthAlternative
 from .body_mesh import body_parts, rest_joints_m
 from .palette import PART_HEX
 
@@ -209,18 +210,28 @@ def changed_parts(joint_rotations: np.ndarray, other: np.ndarray, tol_rad: float
     return out
 
 
-def alternative_names(joint_rotations: np.ndarray, alternatives: list[np.ndarray]) -> list[str]:
-    """Clip names of alternatives to a pose: the parts each changes (``arm_l+leg_r``; ``same``
-    for none), with ``#2``, ``#3``, ... where two change the same parts."""
+def clip_names(limbs: list[tuple[str, ...] | list[str]]) -> list[str]:
+    """Clip names of alternatives from the limbs each changes: ``arm_l+leg_r`` (``same`` for
+    none), with ``#2``, ``#3``, ... where two change the same limbs."""
     names: list[str] = []
-    for alt in alternatives:
-        base = "+".join(changed_parts(joint_rotations, alt)) or "same"
+    for changed in limbs:
+        base = "+".join(changed) or "same"
         name, k = base, 1
         while name in names:
             k += 1
             name = f"{base}#{k}"
         names.append(name)
     return names
+
+
+def alternative_names(joint_rotations: np.ndarray, alternatives: list[np.ndarray]) -> list[str]:
+    """Clip names of alternatives to a pose: the parts each turns differently (:func:`changed_parts`)."""
+    return clip_names([changed_parts(joint_rotations, alt) for alt in alternatives])
+
+
+def alternative_clips(alternatives: tuple[DepthAlternative, ...]) -> dict[str, np.ndarray]:
+    """A fit's depth alternatives as ``glb_bytes``' ``alternatives``: each named by the limbs it flipped."""
+    return dict(zip(clip_names([a.flipped for a in alternatives]), (a.pose.joint_rotations for a in alternatives)))
 
 
 def joint_positions(joint_rotations: np.ndarray) -> np.ndarray:

@@ -125,7 +125,7 @@ def rest_view() -> str:
     from ..render.mannequin import write_glb
 
     folder = Path(tempfile.mkdtemp(prefix="sketchfit-view-"))
-    return str(write_glb(folder / "rest.glb", np.zeros((sk.NUM_JOINTS, 3)), floor=True))
+    return str(write_glb(folder / "rest.glb", np.zeros((sk.NUM_JOINTS, 3)), floor=True, animation=False))
 
 
 def fit_processes(db: PoseDatabase, size: int):

@@ -43,7 +43,7 @@ from ..formats.sketchfile import dumps_sketch
 from ..mocap.bvh import write_bvh
 from ..refine.objective import SketchObjective
 from ..refine.watch import FitWatch
-from ..render.mannequin import write_glb
+from ..render.mannequin import alternative_clips, write_glb
 from ..retrieval import RetrievalSession
 from .presets import UIPresets, default_presets
 from .state import Downloaded, FitDone, NewCanvas, PageState, Strokes, Verdict, apply, common_prefix, fit_verdict
@@ -57,8 +57,10 @@ def write_downloads(sketch: Sketch, result: FitResult, folder: Path) -> dict[str
     folder.mkdir(parents=True, exist_ok=True)
     return {
         "bvh": str(write_bvh(folder / "pose.bvh", result.pose.joint_rotations)),
-        "glb": str(write_glb(folder / "pose.glb", result.pose.joint_rotations)),
-        "view": str(write_glb(folder / "view.glb", result.pose.joint_rotations, floor=True)),  # the 3D view
+        "glb": str(write_glb(folder / "pose.glb", result.pose.joint_rotations,
+                             alternatives=alternative_clips(result.alternatives))),  # a clip each
+        # the 3D view plays a file's first clip over and over: its file holds the pose still
+        "view": str(write_glb(folder / "view.glb", result.pose.joint_rotations, floor=True, animation=False)),
         "result": str(write_json(folder / "pose.result.json", result.to_json())),
         "sketch": str(write_atomic(folder / "sketch.json", dumps_sketch(sketch))),
     }

@@ -7,6 +7,7 @@ alternative. Read back with ``pygltflib``, skinned here as the glTF spec says
 from __future__ import annotations
 
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -17,7 +18,7 @@ from gltf_check import (accessor_array, node_world_positions, reimported_joints,
 from sketchfit.core import skeleton as sk
 from sketchfit.core.kinematics import forward_kinematics_euler, forward_kinematics_matrices
 from sketchfit.core.pose import clamp_pose, local_rotvecs
-from sketchfit.render.mannequin import alternative_names, changed_parts, glb_bytes, joint_positions, write_glb
+from sketchfit.render.mannequin import alternative_clips, alternative_names, changed_parts, glb_bytes, joint_positions, write_glb
 from sketchfit.render.palette import PART_HEX
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -208,6 +209,10 @@ def test_the_clips_go_from_the_rest_pose_to_the_pose_and_its_alternatives(tmp_pa
             g.nodes[ch.target.node].rotation = q[1].tolist()  # the clip's end, as a viewer would show it
         pos = node_world_positions(g)
         assert np.abs(np.stack([pos[n] for n in sk.JOINT_NAMES]) - joint_positions(target)).max() < 1e-4
+    flips = [SimpleNamespace(flipped=("arm_l", "leg_r"), pose=SimpleNamespace(joint_rotations=b)),
+             SimpleNamespace(flipped=("arm_l", "leg_r"), pose=SimpleNamespace(joint_rotations=other))]
+    clips = alternative_clips(tuple(flips))  # a fit's depth alternatives, named by the limbs they flipped
+    assert list(clips) == ["arm_l+leg_r", "arm_l+leg_r#2"] and clips["arm_l+leg_r#2"] is other
     with pytest.raises(ValueError):
         glb_bytes(a, alternatives={"pose": b})
     with pytest.raises(ValueError):
