@@ -1,5 +1,5 @@
 """From joints to pixels: image and canvas frames, views, hard and soft stick rasters, and the
-solid mannequin of a pose as GLB (:mod:`sketchfit.render.mannequin`)."""
+skinned mannequin of a pose as GLB (:mod:`sketchfit.render.body_mesh`, :mod:`sketchfit.render.mannequin`)."""
 
 from __future__ import annotations
 
