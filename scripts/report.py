@@ -32,6 +32,8 @@ from pathlib import Path
 
 from common import Stopwatch
 
+from sketchfit.refine.registry import METHODS
+
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = ROOT / "scripts"
 
@@ -65,7 +67,7 @@ def run_fit_experiment(out: Path, quick: bool) -> str:
         cli = [sys.executable, "-m", "sketchfit.cli"]
         subprocess.run([*cli, "synth-sketches", *clips, "--out", str(sk), "--count", n, "--seed", "0"], check=True,
                        env=_env(), capture_output=True)
-        for method in ("none", "pso", "grad", "pso+grad"):
+        for method in METHODS:  # every method the registry names (a plugin's too, once imported)
             res = Path(tmp) / method
             subprocess.run([*cli, "fit", str(sk / "*.json"), "--out", str(res), "--method", method, "--quiet"],
                            env=_env(), capture_output=True)
