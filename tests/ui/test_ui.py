@@ -256,7 +256,15 @@ def _strokes(page) -> int:
 
 
 def _wait_hints(page, v: int) -> None:
-    page.wait_for_function(f"{S}.hintsVersion > {v} && !{S}.inflight", timeout=60000)
+    """Wait until the hints after version ``v`` are shown; on a timeout the failure says what
+    the page holds (its strokes, whether a call is in flight, its errors, its status)."""
+    try:
+        page.wait_for_function(f"{S}.hintsVersion > {v} && !{S}.inflight", timeout=60000)
+    except Exception as e:  # playwright's TimeoutError
+        seen = page.evaluate(f"({{strokes: {S}.strokes.length, version: {S}.hintsVersion, inflight: {S}.inflight, "
+                             f"errors: {S}.errors, next: document.querySelector('.sf-next') && "
+                             "document.querySelector('.sf-next').innerText})")
+        raise AssertionError(f"no hints after version {v} within 60 s; the page: {seen}") from e
 
 
 @pytest.mark.slow
