@@ -50,6 +50,13 @@ Glossary of the letters in shapes and docstrings, one meaning each:
 ``Q``       database poses
 ``C``       candidates
 ``L, k``    LSH tables, functions per table
+``R``       buckets probed per LSH table
+``E``       entries picked by index (some of the P)
+``F``       free angles of a pose (those a refinement or a drag may change)
+``X``       features of the pose prior
+``d``       components of the first stage's compact descriptors
+``m``       bones of one part's chain
+``w``       frames of a pose-selection window (DESIGN.md's F)
 ==========  ====================================================================
 
 Conventions carried in names: ``*_px`` pixels, ``*_m`` metres, ``*_deg`` / ``*_rad``

@@ -205,31 +205,7 @@ def foreign_letters(source: str, table: dict[str, list[str]]) -> list[str]:
             for line, letter, where in shape_letters(source) if letter not in table]
 
 
-#: modules whose docstrings use letters the package glossary lacks (package code, reported,
-#: not fixed here): strict, so that the mark goes when the module is fixed
-_FOREIGN = {
-    "database/build.py": "b in (b, V, 16, 2)",
-    "database/compact.py": "d components",
-    "database/poses.py": "E entries (the glossary's P)",
-    "database/selection.py": "F window frames",
-    "database/table.py": "E entries (the glossary's P)",
-    "fitting/decompose.py": "E entries (the glossary's P)",
-    "lab/lsh.py": "E buckets probed",
-    "refine/drag.py": "F free angles",
-    "refine/polish.py": "F free angles",
-    "refine/prior.py": "F features",
-    "retrieval/rerank.py": "m bones of a part",
-}
-
-
-def _glossary_case(p: Path):
-    rel = str(p.relative_to(PACKAGE))
-    if rel in _FOREIGN:
-        return pytest.param(p, marks=pytest.mark.xfail(strict=True, reason=f"uses {_FOREIGN[rel]}, not in the glossary"))
-    return p
-
-
-@pytest.mark.parametrize("path", [_glossary_case(p) for p in package_files()], ids=lambda p: str(p.relative_to(PACKAGE)))
+@pytest.mark.parametrize("path", package_files(), ids=lambda p: str(p.relative_to(PACKAGE)))
 def test_docstring_shapes_use_the_glossary_letters(path):
     bad = foreign_letters(path.read_text(encoding="utf-8"), glossary(sketchfit.__doc__ or ""))
     assert not bad, "\n".join(bad)

@@ -245,7 +245,7 @@ def _block_views(views: ViewSet | list[ViewSet], start: int, stop: int) -> ViewS
 
 
 def _block_pixels(jb: torch.Tensor, views, frame: ImageFrame) -> torch.Tensor:
-    """``(b, V, 16, 2)`` pixels of a block of poses in their views."""
+    """``(B, V, 16, 2)`` pixels of a block of poses in their views."""
     if isinstance(views, ViewSet):
         return stick_pixels(jb, views, frame, heading=False)
     return torch.stack([stick_pixels(jb[i:i + 1], v, frame, heading=False)[0] for i, v in enumerate(views)])

@@ -1,6 +1,6 @@
 """Choosing representative poses: the Kovar–Gleicher–Pighin point-cloud distance.
 
-Motion Graphs (Kovar et al. 2002): two frames are compared through windows of F frames
+Motion Graphs (Kovar et al. 2002): two frames are compared through windows of w frames (DESIGN.md's F)
 around them; the joints of each window form a point cloud, weighted per frame with a
 taper towards the window's ends; the distance is the weighted sum of squared distances
 after the rigid 2D alignment (a rotation about the vertical axis and a translation on
@@ -9,7 +9,7 @@ order and a frame is kept when its distance to the last kept frame exceeds lambd
 
 Also: left/right mirroring of canonical poses, and categories from clip names.
 
-Glossary: T frames, F window frames, J joints (16).
+Glossary: T frames, w window frames, J joints (16).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from ..core import skeleton as sk
 @dataclass(frozen=True)
 class SelectionConfig:
     """Attributes:
-        window: F, frames per window (odd; clipped at a clip's ends).
+        window: w, frames per window (odd; clipped at a clip's ends).
         threshold_m2: lambda, keep a frame when its distance to the last kept one exceeds
             this (weighted mean squared joint distance, m^2); 0 keeps every frame.
         fps: frame rate the window is measured in; clips at other rates are compared
@@ -47,7 +47,7 @@ class SelectionConfig:
 
 
 def window_weights(window: int) -> np.ndarray:
-    """Per-frame weights of a window, tapering linearly to its ends, ``(F,)`` summing to 1."""
+    """Per-frame weights of a window, tapering linearly to its ends, ``(w,)`` summing to 1."""
     half = (window - 1) / 2.0
     w = 1.0 - np.abs(np.arange(window) - half) / (half + 1.0)
     return w / w.sum()

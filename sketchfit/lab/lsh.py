@@ -23,7 +23,7 @@ is often most of the database: LSH speeds up single queries (the interactive cas
 much more than large batches, where brute force is a well-tuned matmul.
 
 Glossary: P database entries, D descriptor length, B queries, L tables, k functions per
-table, E buckets probed per table, C candidates.
+table, R buckets probed per table, C candidates.
 """
 
 from __future__ import annotations
@@ -80,8 +80,8 @@ def _probe_keys(h: torch.Tensor, frac: torch.Tensor, coeffs: torch.Tensor, probe
 
 
 def _ranges(sorted_keys: torch.Tensor, keys: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Where keys ``(B, L, E)`` lie in each table's ``sorted_keys`` ``(L, N)``: start and
-    count, ``(L, B, E)`` each."""
+    """Where keys ``(B, L, R)`` lie in each table's ``sorted_keys`` ``(L, N)``: start and
+    count, ``(L, B, R)`` each."""
     n_q, n_t, b = keys.shape
     looked = keys.permute(1, 0, 2).reshape(n_t, n_q * b).contiguous()
     lo = torch.searchsorted(sorted_keys, looked, side="left")
@@ -93,7 +93,7 @@ def _pairs(order: torch.Tensor, lo: torch.Tensor, cnt: torch.Tensor) -> tuple[to
     """The (query, entry) pairs of :func:`_ranges`' ranges, unique, sorted by query then entry.
 
     Args:
-        order: ``(L, N)`` the entries of the sorted keys; lo, cnt: ``(L, B, E)``.
+        order: ``(L, N)`` the entries of the sorted keys; lo, cnt: ``(L, B, R)``.
 
     Returns:
         query indices and entry indices, ``(n,)`` each.
@@ -322,7 +322,7 @@ def _candidate_blocks(index: LSHIndex, q: torch.Tensor,
         qq = q[outer:outer + 4096]
         codes, frac = index.family.codes(qq)
         keys = _probe_keys(hash_pairs(codes, index.hash_coeffs), frac, index.hash_coeffs, probes)
-        lo, cnt = _ranges(index.sorted_keys, keys)  # (L, B, E)
+        lo, cnt = _ranges(index.sorted_keys, keys)  # (L, B, R)
         per_query = cnt.sum((0, 2)).tolist()
         start, n_q = 0, qq.shape[0]
         while start < n_q:

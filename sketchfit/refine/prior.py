@@ -6,14 +6,14 @@ Gaussians fitted to the joint rotations of mocap poses, scored by its best compo
 negative log-likelihood. Each body joint's local rotation (chest, neck, shoulders, hips)
 enters as the first two columns of its matrix (Zhou et al.'s continuous 6D representation:
 no wrap at +-180 degrees, where the shoulders' Euler ranges end), each hinge (elbows,
-knees) as its angle: F = 40 features. The root (the view) is left out.
+knees) as its angle: X = 40 features. The root (the view) is left out.
 
 :func:`pose_prior` fits it once per database (EM from a seeded k-means++ start: the same
 database gives the same prior), on the database's poses (mirror images included where the build mirrors); it takes
 1-2 s for the default database and is rebuilt with the database because it
 is derived from it, so a database file needs no second artefact to stay in step with.
 
-Glossary: B poses, G components, F features, Q database poses.
+Glossary: B poses, G components, X features, Q database poses.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ _PRIORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def pose_features(x: torch.Tensor) -> torch.Tensor:
-    """Poses ``(B, 16, 3)`` (intrinsic XZY Euler, by axis) -> features ``(B, F)`` (differentiable)."""
+    """Poses ``(B, 16, 3)`` (intrinsic XZY Euler, by axis) -> features ``(B, X)`` (differentiable)."""
     balls = [sk.JOINT_INDEX[n] for n in BALL_JOINTS]
     m = euler_to_matrix(x[:, balls], sk.EULER_ORDER)  # (B, 6, 3, 3)
     six = m[..., :2].transpose(-1, -2).reshape(x.shape[0], -1)  # (B, 36)
@@ -50,7 +50,7 @@ class PosePrior:
     """A Gaussian mixture over :func:`pose_features`.
 
     Attributes:
-        means: ``(G, F)``; chol: ``(G, F, F)`` lower Cholesky factors of the precisions;
+        means: ``(G, X)``; chol: ``(G, X, X)`` lower Cholesky factors of the precisions;
         log_norm: ``(G,)`` each component's log normaliser plus its log weight.
     """
 
@@ -59,8 +59,8 @@ class PosePrior:
     log_norm: torch.Tensor
 
     def log_likelihoods(self, f: torch.Tensor) -> torch.Tensor:
-        """Per component ``log w_g N(f; mu_g, S_g)``, ``(B, G)`` for features ``(B, F)``."""
-        d = f[:, None, :] - self.means.to(f)[None]  # (B, G, F)
+        """Per component ``log w_g N(f; mu_g, S_g)``, ``(B, G)`` for features ``(B, X)``."""
+        d = f[:, None, :] - self.means.to(f)[None]  # (B, G, X)
         z = torch.einsum("bgf,gfh->bgh", d, self.chol.to(f))  # L^T d per component
         return self.log_norm.to(f)[None] - 0.5 * (z * z).sum(-1)
 
@@ -91,7 +91,7 @@ class PosePrior:
         for _ in range(iterations):
             nk = resp.sum(0) + 1e-9  # M step
             means = (resp.T @ f) / nk[:, None]
-            d = f[:, None] - means[None]  # (Q, G, F)
+            d = f[:, None] - means[None]  # (Q, G, X)
             cov = torch.einsum("qg,qgf,qgh->gfh", resp, d, d) / nk[:, None, None] + reg * eye
             weights = nk / q
             prior = cls._from(means, cov, weights)
