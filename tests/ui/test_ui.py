@@ -601,7 +601,13 @@ def test_every_api_route_works_with_plain_http_and_bodies_are_bounded(db, api_ur
     assert "event: complete" in events and "event: error" not in events, events[-300:]
     status, body = post("component_server", b"x" * (MAX_REQUEST_BYTES + 2**20))
     assert status == 413 and "at most" in json.loads(body)["error"]
-    assert post("call/on_strokes", json.dumps({"data": ["any", False, strokes]}).encode())[0] == 200
+    status, body = post("call/on_strokes", json.dumps({"data": ["any", False, strokes]}).encode())
+    assert status == 200
+    # read to its end: an event still running when the next test builds an app would construct its
+    # gr.HTML update inside that app's Blocks (Gradio's block context is one for the process)
+    with urllib.request.urlopen(f"{api_url}gradio_api/call/on_strokes/{json.loads(body)['event_id']}",
+                                timeout=60) as r:
+        assert "event: complete" in r.read().decode()
 
 
 def test_the_page_id_is_128_random_bits_and_a_login_guards_the_direct_calls(db, tmp_path):
