@@ -358,6 +358,19 @@ def test_draw_seven_strokes_fit_and_download_in_a_real_browser(db, browser, app_
     ctx.close()
 
 
+def _view_drawn(page, path: Path, timeout_s: float) -> bool:
+    """Screenshot the 3D view into ``path`` until a figure shows in it (over 1 % dark pixels),
+    at most ``timeout_s`` seconds; whether one did."""
+    end = time.perf_counter() + timeout_s
+    while True:
+        page.locator("#sf-3d").screenshot(path=str(path))
+        if _dark_share(path) > 0.01:
+            return True
+        if time.perf_counter() > end:
+            return False
+        time.sleep(0.5)
+
+
 def _dark_share(path: Path) -> float:
     from PIL import Image
 
@@ -390,9 +403,8 @@ def test_a_fit_streams_and_cancels_then_a_dragged_wrist_follows_the_pointer(db, 
         page.click("#sf-dl-result")
     cancelled = json.loads(Path(dl.value.path()).read_text())
     assert cancelled["stopped"] is True and len(cancelled["pose"]["joints_canvas"]) == 16  # the pose kept
-    time.sleep(2.0)
-    page.locator("#sf-3d").screenshot(path=str(shots / "view3d_cancelled.png"))
-    assert _dark_share(shots / "view3d_cancelled.png") > 0.01  # a figure is drawn in the 3D view
+    # a figure is drawn in the 3D view (software WebGL: seconds on a busy machine)
+    assert _view_drawn(page, shots / "view3d_cancelled.png", 60.0)
 
     # drag the left wrist: it follows the pointer, the pelvis, the head and the other limbs stay
     before = np.asarray(page.evaluate(f"{S}.fit.joints"))
