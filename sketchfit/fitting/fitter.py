@@ -83,7 +83,13 @@ def objective_for(db: PoseDatabase, strokes, candidate: Candidate, weights=None,
     """
     parts, sketch_canvas = stroke_parts(strokes)
     w, h = canvas or sketch_canvas or (DEFAULT_CANVAS_PX, DEFAULT_CANVAS_PX)
-    frame = CanvasFrame(w, h, tuple(candidate.centre), candidate.scale, image=db.frame)
+    return _objective_at(db, parts, (w, h), tuple(candidate.centre), candidate.scale, weights)
+
+
+def _objective_at(db: PoseDatabase, parts, canvas_px, centre_px, scale: float, weights) -> SketchObjective:
+    """The objective of strokes by part with the pelvis at ``centre_px`` and the database's
+    image frame at ``scale`` on a ``canvas_px`` canvas."""
+    frame = CanvasFrame(*canvas_px, centre_px, scale, image=db.frame)
     return SketchObjective(parts, frame, tuple(weights) if weights is not None else EQUAL_WEIGHTS, db.descriptor)
 
 
@@ -97,10 +103,7 @@ def objective_in_frame(db: PoseDatabase, strokes, frame: FitFrame, weights=None)
     """
     if frame is None:
         raise SketchfitError("the fit has no frame (a result file written before frames were kept)")
-    w, h = frame.canvas_px
-    canvas = CanvasFrame(w, h, frame.centre_px, frame.scale, image=db.frame)
-    return SketchObjective(stroke_parts(strokes)[0], canvas,
-                           tuple(weights) if weights is not None else EQUAL_WEIGHTS, db.descriptor)
+    return _objective_at(db, stroke_parts(strokes)[0], frame.canvas_px, frame.centre_px, frame.scale, weights)
 
 
 def refine_candidates(db: PoseDatabase, strokes, candidates: list[Candidate], method="pso+grad",

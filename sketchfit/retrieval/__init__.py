@@ -12,10 +12,11 @@ from .kernel import StrokeQuery
 from .parts import PART_SAMPLES, placed_joints
 from .rerank import RerankConfig, geometric_costs, rerank
 from .scale import SCALE_GRID_STEP, SCALE_RANGE, ScaleGrid
-from .session import RetrievalSession, Stroke, seed_candidates
+from .record import Retrieval, seed_candidates
+from .session import RetrievalSession, Stroke
 from .weights import UNIFORM_WEIGHTS, fit_part_weights
 
-__all__ = ["PART_SAMPLES", "SCALE_GRID_STEP", "SCALE_RANGE", "UNIFORM_WEIGHTS", "RerankConfig", "RetrievalSession",
+__all__ = ["PART_SAMPLES", "SCALE_GRID_STEP", "SCALE_RANGE", "UNIFORM_WEIGHTS", "RerankConfig", "Retrieval", "RetrievalSession",
            "ScaleGrid",
            "Stroke", "StrokeQuery", "fit_part_weights", "geometric_costs", "placed_joints", "rerank",
            "seed_candidates"]

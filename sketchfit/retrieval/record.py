@@ -19,7 +19,6 @@ import torch
 from ..core import skeleton as sk
 from ..formats.records import Candidate
 from ..render.frames import CanvasFrame, ImageFrame
-from .session import seed_candidates
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,7 +59,7 @@ class Retrieval:
     @property
     def seeds(self) -> tuple[Candidate, ...]:
         """The refinement's seeds: the final candidates, then the top lists after the earlier
-        strokes, latest first, each entry once (:func:`~sketchfit.retrieval.session.seed_candidates`)."""
+        strokes, latest first, each entry once (:func:`seed_candidates`)."""
         return tuple(seed_candidates(list(self.lists[:-1]) + [list(self.final)]))
 
     def frame(self, image: ImageFrame) -> CanvasFrame:
@@ -68,3 +67,16 @@ class Retrieval:
         centre, the database's image frame ``image`` at the candidate's scale."""
         w, h = self.canvas_px
         return CanvasFrame(w, h, tuple(self.top.centre), self.top.scale, image=image)
+
+
+def seed_candidates(top_lists) -> list[Candidate]:
+    """The seeds of the paper's PSO from the top lists after each stroke: the final list
+    first, then the lists after the earlier strokes, latest first; each entry once."""
+    seen: set[int] = set()
+    out = []
+    for lst in reversed(list(top_lists)):
+        for c in lst:
+            if c.entry not in seen:
+                seen.add(c.entry)
+                out.append(c)
+    return out

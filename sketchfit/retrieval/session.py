@@ -447,15 +447,3 @@ class RetrievalSession:
         self._ranked()
         return self._ranker.rows_scored
 
-
-def seed_candidates(top_lists) -> list[Candidate]:
-    """The seeds of the paper's PSO from the top lists after each stroke: the final list
-    first, then the lists after the earlier strokes, latest first; each entry once."""
-    seen: set[int] = set()
-    out = []
-    for lst in reversed(list(top_lists)):
-        for c in lst:
-            if c.entry not in seen:
-                seen.add(c.entry)
-                out.append(c)
-    return out

@@ -20,7 +20,7 @@ from sketchfit.formats.records import FitResult, PoseRecord
 from sketchfit.formats.sketch import Sketch, Stroke
 from sketchfit.refine import PSO, Polish, RefineConfig
 from sketchfit.refine.objective import SketchObjective
-from sketchfit.retrieval.session import seed_candidates
+from sketchfit.retrieval.record import seed_candidates
 
 SMALL = RefineConfig(pso=PSO(particles=8, iterations=4), polish=Polish(steps=6))
 
