@@ -39,6 +39,10 @@ class JointMapError(SketchfitError):
     """A joint-name map does not fit a skeleton, or a map file is malformed."""
 
 
+class RigError(SketchfitError):
+    """A character rig (a BVH or glTF skeleton given to pose) cannot be read or posed."""
+
+
 class ConfigError(SketchfitError):
     """A config file or value is invalid (unknown key, wrong type, missing file)."""
 

@@ -27,14 +27,18 @@ def _quat_matrix(q) -> np.ndarray:
 
 
 def node_world_matrices(g) -> dict[str, np.ndarray]:
-    """Every node's ``(4, 4)`` world matrix, composing the nodes' translations and rotations from the scene root."""
+    """Every node's ``(4, 4)`` world matrix, composing the nodes' matrices (or translation, rotation
+    and scale) from the scene root."""
     out = {}
 
     def visit(i: int, m: np.ndarray) -> None:
         n = g.nodes[i]
-        local = np.eye(4)
-        local[:3, :3] = _quat_matrix(n.rotation or [0, 0, 0, 1])
-        local[:3, 3] = n.translation or [0, 0, 0]
+        if n.matrix is not None:
+            local = np.asarray(n.matrix, dtype=np.float64).reshape(4, 4).T  # column-major
+        else:
+            local = np.eye(4)
+            local[:3, :3] = _quat_matrix(n.rotation or [0, 0, 0, 1]) * np.asarray(n.scale or [1, 1, 1])
+            local[:3, 3] = n.translation or [0, 0, 0]
         w = m @ local
         out[n.name] = w
         for c in n.children or []:

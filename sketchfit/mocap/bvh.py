@@ -272,9 +272,12 @@ def _build_motion(nodes: list[_Node], data: np.ndarray, fps: float, path: str,
             raise ValueError(f"unit_m must be positive, got {unit_m}")
         unit_name = "given"
     skel = Skeleton(skel_units.joint_names, skel_units.parents, tuple(map(tuple, offsets * unit_m)))
+    channels = {n.name: tuple(f"{axis}{kind}" for kind, axis in n.channels) for n in nodes}
+    end_sites = tuple(n.name for n in nodes if n.end_site)
     return Motion(name=name, fps=fps, skeleton=skel, local_rotations=rots,
                   local_translations_m=trans * unit_m, source_format="bvh", path=path,
-                  unit_m=unit_m, unit_name=unit_name, info={"rotation_orders": orders})
+                  unit_m=unit_m, unit_name=unit_name,
+                  info={"rotation_orders": orders, "channels": channels, "end_sites": end_sites})
 
 
 # ----------------------------------------------------------------------------- writing

@@ -152,7 +152,7 @@ def load_joint_map(path: str | Path) -> JointMap:
 
 def builtin_maps() -> list[JointMap]:
     """The maps shipped with sketchfit, in the order they are tried."""
-    order = ("deepmimic", "cmu_bvh", "cmu_asf", "endorphin", "mixamo")
+    order = ("deepmimic", "cmu_bvh", "cmu_asf", "endorphin", "mixamo", "sketchfit")
     pkg = resources.files("sketchfit.mocap") / "jointmaps"
     out = []
     for name in order:
