@@ -115,7 +115,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
     over = {}
     if args.sketches:
         over["sketches"] = tuple(args.sketches)
-    for key in ("out", "database", "method", "seed", "jobs", "time_budget_s", "scheduler"):
+    for key in ("out", "database", "method", "seed", "jobs", "time_budget_s", "scheduler", "rig", "rig_map"):
         v = getattr(args, key)
         if v is not None:
             over[key] = v
@@ -127,6 +127,10 @@ def cmd_fit(args: argparse.Namespace) -> int:
     cfg = dataclasses.replace(cfg, **over)
     if not cfg.sketches:
         raise SketchfitError("no sketch files: give them on the command line or as `sketches:` in --config")
+    if cfg.rig is not None:
+        from .rig.character import character_for
+
+        print(character_for(cfg.rig, cfg.rig_map).report())
     bar = None
     if not args.quiet:
         from tqdm import tqdm
@@ -239,6 +243,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-budget-s", dest="time_budget_s", type=float, help="refinement seconds per sketch")
     p.add_argument("--particles", type=int, help="particles of the swarm (refine.pso.particles)")
     p.add_argument("--iterations", type=int, help="iterations of the swarm (refine.pso.iterations)")
+    p.add_argument("--rig", help="your character: a BVH, or a glTF/GLB with a skin; each fit is also written onto it "
+                                 "in its own format (<stem>.rig.bvh or <stem>.rig.glb)")
+    p.add_argument("--rig-map", dest="rig_map", metavar="MAP", help="a YAML joint map for --rig (default: the built-in "
+                   "maps, then the rig's joint names; the report printed says what was mapped)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_fit)
     p = sub.add_parser("synth-sketches", help="synthetic sketch files (+ ground truth) from mocap frames")

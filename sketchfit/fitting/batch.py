@@ -35,7 +35,7 @@ from ..refine.registry import load_plugins
 from .evaluate import RESULT_SUFFIX, load_result
 from .fitter import FitSettings
 from .worker import (WorkerStartError, failure_reason, fit_one, load_db, process_database, start_worker,
-                     write_outputs)
+                     write_character, write_outputs)
 
 
 @dataclass(frozen=True)
@@ -52,6 +52,10 @@ class FitConfig(FitSettings):
         scheduler: a Dask scheduler to fit on instead (``local:N`` for a local cluster of N
             workers, or an address such as ``tcp://host:8786``; :mod:`sketchfit.fitting.dask_fit`),
             or None.
+        rig: the user's character, a BVH or a glTF/GLB with a skin (:mod:`sketchfit.rig`):
+            every fit is also written onto it as ``<stem>.rig.bvh`` or ``<stem>.rig.glb``, and
+            results fitted earlier are written onto it again (the rig may be new).
+        rig_map: a YAML joint map for the rig (default: the built-in maps, then its joint names).
     """
 
     sketches: tuple[str, ...] = ()
@@ -59,6 +63,8 @@ class FitConfig(FitSettings):
     out: str = "fit_out"
     jobs: int = 1
     scheduler: str | None = None
+    rig: str | None = None
+    rig_map: str | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -95,7 +101,8 @@ def load_fit_config(path: str | Path) -> FitConfig:
         raise ConfigError(f"{path}: {e}") from None
 
     return dataclasses.replace(cfg, sketches=tuple(rel(s) for s in cfg.sketches),
-                               database=rel(cfg.database) if cfg.database else None, out=rel(cfg.out))
+                               database=rel(cfg.database) if cfg.database else None, out=rel(cfg.out),
+                               rig=rel(cfg.rig), rig_map=rel(cfg.rig_map))
 
 
 def expand_sketches(patterns) -> list[Path]:
@@ -126,7 +133,7 @@ def _fit_file(path: str, cfg: FitConfig, out: str, db=None) -> tuple[str, str | 
         sketch = load_sketch(p)
         outcome = fit_one(db if db is not None else process_database(cfg.database), sketch, cfg.settings, str(p))
         if outcome.error is None:
-            write_outputs(sketch, outcome.result, Path(out), p.stem)
+            write_outputs(sketch, outcome.result, Path(out), p.stem, cfg.rig, cfg.rig_map)
         return path, outcome.error
     except WorkerStartError:
         raise  # the run's failure, not this sketch's: the parent stops the pool
@@ -243,6 +250,10 @@ def run_fit(cfg: FitConfig, progress: Callable[[int, int], None] | None = None,
     files = expand_sketches(cfg.sketches)
     if not files:
         raise ConfigError("no sketch files given")
+    if cfg.rig is not None:  # a rig that cannot be posed fails the run before any fit
+        from ..rig.character import character_for
+
+        character_for(cfg.rig, cfg.rig_map)
     out = Path(cfg.out)
     check_output_names(files, out)
     made = not out.exists()
@@ -268,6 +279,10 @@ def _run_fit(cfg: FitConfig, files: list[Path], out: Path, progress, on_error, o
                 on_notice(display(f), f"fitted before with other settings ({other}); fitting it again")
     todo = [f for f in files if results[f] is None]
     skipped = len(files) - len(todo)
+    if cfg.rig is not None:  # fitted earlier: the (perhaps new) character takes their poses too
+        for f in files:
+            if results[f] is not None:
+                write_character(results[f], out, f.stem, cfg.rig, cfg.rig_map)
     failed: dict[str, str] = {}
     n_done = 0
     if progress:

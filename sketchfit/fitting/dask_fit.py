@@ -99,7 +99,7 @@ def fit_on_dask(todo: list[Path], cfg, out: Path, record) -> None:
                     continue
                 if status == "ok":
                     try:
-                        write_outputs(sketch, value, out, f.stem)
+                        write_outputs(sketch, value, out, f.stem, cfg.rig, cfg.rig_map)
                     except OSError as e:
                         record(str(f), str(e))
                         continue

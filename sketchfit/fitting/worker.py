@@ -155,9 +155,23 @@ def fit_one(db, sketch: Sketch, settings: FitSettings, name: str, **fit_options)
         return FitOutcome(error=failure_reason(e))
 
 
-def write_outputs(sketch: Sketch, result: FitResult, out: Path, stem: str) -> None:
-    """``<stem>.png``, ``.bvh``, ``.glb``, then ``<stem>.result.json`` last (its presence marks the sketch done)."""
+def write_outputs(sketch: Sketch, result: FitResult, out: Path, stem: str, rig: str | None = None,
+                  rig_map: str | None = None) -> None:
+    """``<stem>.png``, ``.bvh``, ``.glb``, with ``rig`` the pose on the user's character
+    (``<stem>.rig.bvh`` or ``.rig.glb``: :mod:`sketchfit.rig.character`), then
+    ``<stem>.result.json`` last (its presence marks the sketch done)."""
     write_atomic(out / f"{stem}.png", overlay_png(sketch, result))
     write_bvh(out / f"{stem}.bvh", result.pose.joint_rotations)
     write_glb(out / f"{stem}.glb", result.pose.joint_rotations, alternatives=alternative_clips(result.alternatives))
+    if rig is not None:
+        write_character(result, out, stem, rig, rig_map)
     write_json(out / f"{stem}.result.json", result.to_json())
+
+
+def write_character(result: FitResult, out: Path, stem: str, rig: str, rig_map: str | None = None) -> Path:
+    """The fitted pose on the user's character (the rig read once per process), written beside the result."""
+    from ..rig.character import character_file, character_for, write_character_pose
+
+    mapping = character_for(rig, rig_map)
+    write_character_pose(out, stem, mapping, result.pose.joint_rotations)
+    return character_file(out, stem, mapping)

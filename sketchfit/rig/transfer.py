@@ -51,7 +51,7 @@ SPREADS = (1.0, 0.5, 0.0)
 
 def canonical_world(local_rotations_aa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Canonical FK: ``(16, 3)`` positions (pelvis at the origin) and ``(16, 3, 3)`` world rotations."""
-    loc = Rotation.from_rotvec(np.asarray(local_rotations_aa, np.float64).reshape(sk.NUM_JOINTS, 3)).as_matrix()
+    loc = Rotation.from_rotvec(np.array(local_rotations_aa, np.float64).reshape(sk.NUM_JOINTS, 3)).as_matrix()
     off = np.asarray(sk.REST_OFFSETS_M)
     pos = np.zeros((sk.NUM_JOINTS, 3))
     g = np.empty((sk.NUM_JOINTS, 3, 3))
