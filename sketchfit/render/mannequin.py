@@ -35,7 +35,7 @@ from ..formats.records import DepthAlternative
 from .body_mesh import body_parts, rest_joints_m
 from .palette import PART_HEX
 
-_FLOAT, _UBYTE, _USHORT = 5126, 5121, 5123
+_FLOAT, _UBYTE, _USHORT, _UINT = 5126, 5121, 5123, 5125
 _VERTICES, _INDICES = 34962, 34963
 
 #: the stroke part whose bones each joint's rotation turns (none: a leaf); the pelvis turns all
@@ -47,12 +47,12 @@ ROTATES_PART: dict[str, str | None] = {
 }
 
 
-def _linear(hex_colour: str) -> list[float]:
+def linear_rgba(hex_colour: str) -> list[float]:
     c = [int(hex_colour[i:i + 2], 16) / 255.0 for i in (1, 3, 5)]
     return [round(((v + 0.055) / 1.055) ** 2.4 if v > 0.04045 else v / 12.92, 5) for v in c] + [1.0]
 
 
-class _Buffer:
+class GlbBuffer:
     """The accessors, buffer views and binary buffer of a glTF document being written."""
 
     def __init__(self, accessors: list, views: list, blob: bytes = b"") -> None:
@@ -60,7 +60,8 @@ class _Buffer:
 
     def add(self, data: np.ndarray, kind: str, target: int | None = None, bounds: bool = False) -> int:
         """Append ``data`` (rows: elements) as one accessor of its own view; its index."""
-        component = {np.dtype(np.float32): _FLOAT, np.dtype(np.uint8): _UBYTE, np.dtype(np.uint16): _USHORT}[data.dtype]
+        component = {np.dtype(np.float32): _FLOAT, np.dtype(np.uint8): _UBYTE, np.dtype(np.uint16): _USHORT,
+                     np.dtype(np.uint32): _UINT}[data.dtype]
         raw = np.ascontiguousarray(data).tobytes()
         view = {"buffer": 0, "byteOffset": len(self.blob), "byteLength": len(raw)}
         if target is not None:
@@ -86,11 +87,11 @@ class _Body(NamedTuple):
 @functools.cache
 def _body() -> _Body:
     """The skinned body mesh and the rest pose's inverse bind matrices (built once)."""
-    buf = _Buffer([], [])
+    buf = GlbBuffer([], [])
     materials, primitives = [], []
     for k, part in enumerate(body_parts()):
         materials.append({"name": part.part, "pbrMetallicRoughness": {
-            "baseColorFactor": _linear(PART_HEX[k]), "metallicFactor": 0.0, "roughnessFactor": 0.6}})
+            "baseColorFactor": linear_rgba(PART_HEX[k]), "metallicFactor": 0.0, "roughnessFactor": 0.6}})
         attributes = {"POSITION": buf.add(part.positions, "VEC3", _VERTICES, bounds=True),
                       "NORMAL": buf.add(part.normals, "VEC3", _VERTICES),
                       "JOINTS_0": buf.add(part.joints, "VEC4", _VERTICES),
@@ -130,7 +131,7 @@ def _nodes(quats: np.ndarray) -> list[dict]:
     return nodes
 
 
-def _animation(buf: _Buffer, name: str, quats: np.ndarray, times: int) -> dict:
+def _animation(buf: GlbBuffer, name: str, quats: np.ndarray, times: int) -> dict:
     """A clip ``name``: every joint's rotation from the rest pose (0 s) to ``quats`` (1 s);
     ``times`` is the accessor of the two key times."""
     keys = np.zeros((sk.NUM_JOINTS, 2, 4), dtype=np.float32)
@@ -142,7 +143,7 @@ def _animation(buf: _Buffer, name: str, quats: np.ndarray, times: int) -> dict:
     return {"name": name, "samplers": samplers, "channels": channels}
 
 
-def _floor(buf: _Buffer, doc: dict, lowest_m: float) -> dict:
+def floor_node(buf: GlbBuffer, doc: dict, lowest_m: float) -> dict:
     """A 2 m square grid of lines (20 cm squares) at height ``lowest_m``: its mesh added, its node returned."""
     lines = []
     for v in np.linspace(-1.0, 1.0, 11):
@@ -174,7 +175,7 @@ def glb_bytes(joint_rotations: np.ndarray, floor: bool = False, alternatives: di
         raise ValueError("'pose' is the fitted pose's clip: name the alternatives otherwise")
     body = _body()
     doc = json.loads(body.doc)  # a fresh copy of the pose-independent part
-    buf = _Buffer(doc["accessors"], doc["bufferViews"], body.blob)
+    buf = GlbBuffer(doc["accessors"], doc["bufferViews"], body.blob)
     nodes = _nodes(quats)
     doc["skins"] = [{"name": "skeleton", "joints": list(range(sk.NUM_JOINTS)), "skeleton": 0,
                      "inverseBindMatrices": body.inverse_bind}]
@@ -183,16 +184,21 @@ def glb_bytes(joint_rotations: np.ndarray, floor: bool = False, alternatives: di
         doc["animations"] = [_animation(buf, name, q, times) for name, q in {"pose": quats, **alts}.items()]
     scene_nodes = [0, sk.NUM_JOINTS]
     if floor:
-        nodes.append(_floor(buf, doc, float(joint_positions(joint_rotations)[:, 1].min()) - 0.06))
+        nodes.append(floor_node(buf, doc, float(joint_positions(joint_rotations)[:, 1].min()) - 0.06))
         scene_nodes.append(len(nodes) - 1)
     doc.update({"asset": {"version": "2.0", "generator": "sketchfit"}, "scene": 0,
                 "scenes": [{"name": "pose", "nodes": scene_nodes}], "nodes": nodes,
                 "buffers": [{"byteLength": len(buf.blob)}]})
+    return pack_glb(doc, buf.blob)
+
+
+def pack_glb(doc: dict, blob: bytes) -> bytes:
+    """A glTF document and its binary buffer as GLB bytes (the JSON chunk padded with spaces)."""
     js = json.dumps(doc, separators=(",", ":")).encode("utf-8")
     js += b" " * (-len(js) % 4)
-    total = 12 + 8 + len(js) + 8 + len(buf.blob)
+    total = 12 + 8 + len(js) + 8 + len(blob)
     return (struct.pack("<III", 0x46546C67, 2, total) + struct.pack("<II", len(js), 0x4E4F534A) + js
-            + struct.pack("<II", len(buf.blob), 0x004E4942) + bytes(buf.blob))
+            + struct.pack("<II", len(blob), 0x004E4942) + bytes(blob))
 
 
 def changed_parts(joint_rotations: np.ndarray, other: np.ndarray, tol_rad: float = 1e-4) -> list[str]:

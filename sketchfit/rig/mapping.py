@@ -92,6 +92,23 @@ class RigMapping:
         """``(16, 3)`` canonical joint positions on the rig, from its ``(J, 3)`` joint positions."""
         return np.stack([positions[list(ix)].mean(axis=0) for ix in self.joints])
 
+    def summary(self) -> str:
+        """One line: the rig, the map, how many joints are mapped and what the others do."""
+        names = self.rig.joint_names
+        count = {r: [names[j] for j, x in enumerate(self.roles) if x == r and not self.rig.is_end_site(j)]
+                 for r in ("between", "below", "above")}
+        mapped = len({j for ix in self.joints for j in ix})
+        parts = [f"{mapped} joints carry the 16 of the pose"]
+        if count["between"]:
+            parts.append(f"{len(count['between'])} share their chain's bend ({', '.join(count['between'][:4])}"
+                         f"{', ...' if len(count['between']) > 4 else ''})")
+        if count["below"]:
+            parts.append(f"{len(count['below'])} keep their rest rotation")
+        if count["above"]:
+            parts.append(f"{len(count['above'])} above the pelvis stay put")
+        return (f"{self.rig.name} ({self.rig.num_joints} joints, {self.how} {self.map_name!r}): "
+                + "; ".join(parts))
+
     def report(self) -> str:
         """What was mapped onto which rig joints and what the unmapped joints do, as text lines."""
         names = self.rig.joint_names

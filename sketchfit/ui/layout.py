@@ -168,8 +168,9 @@ class Controls:
     status: gr.Markdown
     view3d: gr.Model3D
     gallery: gr.Gallery
-    downloads: tuple[gr.DownloadButton, ...]  # BVH, GLB, sketch JSON, result JSON
+    downloads: tuple[gr.DownloadButton, ...]  # BVH, GLB, sketch JSON, result JSON, the character
     strokes_api: gr.Textbox
+    character: gr.UploadButton
 
 
 def build_app(db: PoseDatabase, presets: UIPresets | None = None, fit_procs: int = 2) -> gr.Blocks:
@@ -193,6 +194,7 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None, fit_procs: int
         wire_sketch(c, db, store, pre)
         wire_fit(c, db, procs)
         wire_pose(c)
+        wire_character(c, store, pre)
     demo.queue(default_concurrency_limit=4)
     return demo
 
@@ -252,18 +254,27 @@ def page_layout(db: PoseDatabase, pre: UIPresets, store: PageStore) -> Controls:
             with gr.Row():
                 downloads = tuple(gr.DownloadButton(label, elem_id=f"sf-dl-{key}", interactive=False)
                                   for label, key in (("BVH", "bvh"), ("GLB", "glb"), ("Sketch JSON", "sketch"),
-                                                     ("Result JSON", "result")))
+                                                     ("Result JSON", "result"), ("Your character", "character")))
+            character = gr.UploadButton("Your character (BVH, GLB)", file_types=[".bvh", ".glb", ".gltf"],
+                                        type="filepath", elem_id="sf-character")
     # an API client (gradio_client) has no page: it gives its strokes as JSON text in this hidden
     # box, {"strokes": [[[x, y], ...], ...]}, and its session's page is made here
     strokes_api = gr.Textbox(visible=False, label="strokes (JSON, for API clients)")
     return Controls(state, serial, canvas, category, free, mirror, upload, method, budget, fit, cancel, status,
-                    view3d, gallery, downloads, strokes_api)
+                    view3d, gallery, downloads, strokes_api, character)
 
 
 def _downloads(page: Page) -> tuple[gr.DownloadButton, ...]:
-    """The four download buttons' updates for the page's downloads."""
+    """The five download buttons' updates for the page's downloads (the character's: with one)."""
     f = page.state.files
-    return tuple(gr.DownloadButton(value=f[k], interactive=True) for k in ("bvh", "glb", "sketch", "result"))
+    mine = f.get("character")
+    return (*(gr.DownloadButton(value=f[k], interactive=True) for k in ("bvh", "glb", "sketch", "result")),
+            gr.DownloadButton(value=mine, interactive=mine is not None,
+                              label=f"Your character ({Path(mine).suffix[1:].upper()})" if mine else "Your character"))
+
+
+def _no_downloads() -> tuple[gr.DownloadButton, ...]:
+    return tuple(gr.DownloadButton(value=None, interactive=False) for _ in range(5))
 
 
 def wire_sketch(c: Controls, db: PoseDatabase, store: PageStore, pre: UIPresets) -> None:
@@ -369,7 +380,9 @@ def wire_fit(c: Controls, db: PoseDatabase, procs) -> None:
     """
 
     def on_fit_view(st):
-        return st.state.files["view"] if st is not None and st.state.files else rest_view()
+        if st is not None and st.state.files:
+            return st.state.files["view"]
+        return (st.character_view() if st is not None else None) or rest_view()
 
     def on_fit(st, m, b):
         if st is None or not st.state.strokes:
@@ -380,7 +393,7 @@ def wire_fit(c: Controls, db: PoseDatabase, procs) -> None:
 
     def on_fit_shown(st):
         if st is None or not st.state.files:  # nothing fitted yet: the rest pose, no alternatives, no downloads
-            return (rest_view(), [], *(gr.DownloadButton(value=None, interactive=False),) * 4)
+            return (rest_view(), [], *_no_downloads())
         return (st.state.files["view"], H.thumbnails(st.state), *_downloads(st))
 
     c.fit.click(on_fit_view, [c.state], [c.view3d], show_progress="hidden").then(
@@ -394,6 +407,33 @@ def wire_fit(c: Controls, db: PoseDatabase, procs) -> None:
     c.cancel.click(on_cancel, [c.state], None, queue=False, show_progress="hidden")
 
 
+def wire_character(c: Controls, store: PageStore, pre: UIPresets) -> None:
+    """"Your character": an uploaded BVH or glTF/GLB rig is posed from then on; the status says
+    what was mapped, the 3D view shows it (posed, or at rest before a fit) and its download is
+    the pose in its own format."""
+
+    def on_character(st, path):
+        st = store.adopt(st if st is not None else Page(pre))
+        try:
+            with st.lock:
+                mapping_report = st.choose_character(path)
+                view = st.state.files["view"] if st.state.result is not None else st.character_view()
+        except SketchfitError as e:
+            with st.lock:
+                view = st.state.files.get("view") if st.state.files else (st.character_view() or rest_view())
+                return (st, f"**Could not use this character:** {e}", view,
+                        *(_downloads(st) if st.state.files else _no_downloads()))
+        from ..rig.character import character_for
+
+        line = character_for(st.state.character).summary()
+        first = mapping_report.splitlines()[0] if mapping_report else ""
+        return (st, f"**Your character:** {line}" if first else "", view,
+                *(_downloads(st) if st.state.files else _no_downloads()))
+
+    c.character.upload(on_character, [c.state, c.character], [c.state, c.status, c.view3d, *c.downloads],
+                       show_progress="hidden")
+
+
 def wire_pose(c: Controls) -> None:
     """After a drag or its undo (the canvas' ``posed`` event) and a pick of a depth alternative:
     the status, the 3D view and the downloads follow the pose shown."""
@@ -402,7 +442,7 @@ def wire_pose(c: Controls) -> None:
         try:
             L.refresh_downloads(st)
         except SketchfitError:
-            return (gr.skip(),) * 6  # rare (a drag before any fit): the skips' components are few
+            return (gr.skip(),) * 7  # rare (a drag before any fit): the skips' components are few
         return (f"moved: score {st.state.result.score:.3f}", st.state.files["view"], *_downloads(st))
 
     c.canvas.posed(on_posed, [c.state], [c.status, c.view3d, *c.downloads], trigger_mode="always_last",
@@ -412,7 +452,7 @@ def wire_pose(c: Controls) -> None:
         try:
             st = H.choose_alternative(st, int(evt.index))
         except SketchfitError as e:
-            return (st, f"**{e}**", gr.HTML(), None, *(gr.DownloadButton(),) * 4)
+            return (st, f"**{e}**", gr.HTML(), None, *(gr.DownloadButton(),) * 5)
         s = st.state
         doc = {"serial": f"{id(st)}-pick-{len(s.undo_poses)}-{evt.index}", "running": False, **L.fit_doc(s)}
         return (st, f"alternative {evt.index}: score {s.result.score:.3f}", gr.HTML(fit_data=json.dumps(doc)),

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core import skeleton as sk
 from ..database.table import PoseDatabase
 from ..errors import SketchfitError
 from ..formats.atomic import write_atomic, write_json
@@ -46,16 +47,19 @@ from ..refine.watch import FitWatch
 from ..render.mannequin import alternative_clips, write_glb
 from ..retrieval import RetrievalSession
 from .presets import UIPresets, default_presets
-from .state import Downloaded, FitDone, NewCanvas, PageState, Strokes, Verdict, apply, common_prefix, fit_verdict
+from .state import (CharacterChosen, Downloaded, FitDone, NewCanvas, PageState, Strokes, Verdict, apply, common_prefix,
+                    fit_verdict)
 
 _PAGE_ID = re.compile(r"^[A-Za-z0-9_-]{8,64}$")
 
 
-def write_downloads(sketch: Sketch, result: FitResult, folder: Path) -> dict[str, str]:
+def write_downloads(sketch: Sketch, result: FitResult, folder: Path, character: str | None = None) -> dict[str, str]:
     """The downloads of ``result`` in ``folder``: BVH, GLB, the 3D view's GLB, the result and
-    sketch JSON, by kind (:data:`~sketchfit.ui.state.DOWNLOAD_KINDS`)."""
+    sketch JSON, by kind (:data:`~sketchfit.ui.state.DOWNLOAD_KINDS`); with a ``character``
+    (a rig file), the pose on it in its own format, and the 3D view shows it instead of the
+    mannequin (a glTF character as itself, a BVH one as a figure of its bones)."""
     folder.mkdir(parents=True, exist_ok=True)
-    return {
+    files = {
         "bvh": str(write_bvh(folder / "pose.bvh", result.pose.joint_rotations)),
         "glb": str(write_glb(folder / "pose.glb", result.pose.joint_rotations,
                              alternatives=alternative_clips(result.alternatives))),  # a clip each
@@ -64,6 +68,24 @@ def write_downloads(sketch: Sketch, result: FitResult, folder: Path) -> dict[str
         "result": str(write_json(folder / "pose.result.json", result.to_json())),
         "sketch": str(write_atomic(folder / "sketch.json", dumps_sketch(sketch))),
     }
+    if character is not None:
+        files.update(character_downloads(character, result.pose.joint_rotations, folder))
+    return files
+
+
+def character_downloads(character: str, joint_rotations: np.ndarray, folder: Path) -> dict[str, str]:
+    """The pose on the page's character: ``character`` (its own format) and ``view`` (what the 3D view shows)."""
+    from ..rig import pose_rig, posed_suffix
+    from ..rig.character import character_for
+    from ..rig.figure import rig_figure_glb
+    from ..rig.output import posed_bytes
+
+    mapping = character_for(character)
+    pose = pose_rig(mapping, joint_rotations)
+    name = f"{mapping.rig.name}.posed{posed_suffix(mapping.rig)}"
+    posed = write_atomic(folder / name, posed_bytes(pose))
+    view = posed if mapping.rig.source_format == "gltf" else write_atomic(folder / "view.glb", rig_figure_glb(pose))
+    return {"character": str(posed), "view": str(view)}
 
 
 def _session(db: PoseDatabase, state: PageState) -> RetrievalSession:
@@ -83,6 +105,7 @@ class Page:
         self.session: RetrievalSession | None = None
         self.watch: FitWatch | None = None
         self.download_dir: str | None = None
+        self.character_dir: str | None = None  # the character's copy (it outlives the downloads)
         self._objective: tuple[FitResult, SketchObjective] | None = None
 
     def __repr__(self) -> str:
@@ -183,8 +206,54 @@ class Page:
             self.release()
             self.download_dir = tempfile.mkdtemp(prefix="sketchfit-")
             folder = Path(self.download_dir)
-        self.state = apply(st, Downloaded(st.result, write_downloads(st.sketch(), st.result, folder)))
+        self.state = apply(st, Downloaded(st.result, write_downloads(st.sketch(), st.result, folder, st.character)))
         return self.state
+
+    def choose_character(self, path: str | None, name: str | None = None) -> str:
+        """Pose the character in the rig file ``path`` from now on (copied into the page's own
+        folder, under ``name``; None: the mannequin only); the downloads of a pose shown are
+        written again. Returns what was mapped (:meth:`~sketchfit.rig.RigMapping.report`).
+
+        Raises:
+            RigError, JointMapError: the file is not a rig that can be posed (the page keeps
+                the character it had).
+        """
+        from ..rig.character import character_for
+
+        if path is None:
+            self.state = apply(self.state, CharacterChosen(None))
+            report = ""
+        else:
+            folder = Path(tempfile.mkdtemp(prefix="sketchfit-character-"))
+            kept = folder / Path(name or path).name
+            shutil.copyfile(path, kept)
+            try:
+                report = character_for(str(kept)).report()
+            except Exception:
+                shutil.rmtree(folder, ignore_errors=True)
+                raise
+            self.state = apply(self.state, CharacterChosen(str(kept)))
+        if self.character_dir is not None and self.character_dir != (str(Path(self.state.character).parent)
+                                                                     if self.state.character else None):
+            shutil.rmtree(self.character_dir, ignore_errors=True)
+        self.character_dir = str(Path(self.state.character).parent) if self.state.character else None
+        if self.state.result is not None:
+            self.write_downloads()
+        return report
+
+    def character_view(self) -> str | None:
+        """A GLB of the page's character at rest (itself, or a figure of a BVH's bones), or None."""
+        if self.state.character is None:
+            return None
+        from ..rig import RigPose
+        from ..rig.character import character_for
+        from ..rig.figure import rig_figure_glb
+
+        mapping = character_for(self.state.character)
+        if mapping.rig.source_format == "gltf":
+            return self.state.character
+        rest = RigPose(mapping, mapping.rig.rest_rotations, np.zeros(len(sk.bones())))
+        return str(write_atomic(Path(self.state.character).with_name("rest_view.glb"), rig_figure_glb(rest)))
 
     def release(self) -> None:
         """Remove the temporary download folder (the page closed or its downloads are replaced)."""
@@ -194,9 +263,12 @@ class Page:
 
 
 def release(page: Page | None) -> None:
-    """:meth:`Page.release` of ``page`` if any (the ``gr.State``'s delete callback)."""
+    """:meth:`Page.release` of ``page`` if any, and its character's copy (the ``gr.State``'s delete callback)."""
     if page is not None:
         page.release()
+        if page.character_dir is not None:
+            shutil.rmtree(page.character_dir, ignore_errors=True)
+            page.character_dir = None
 
 
 class PageStore:

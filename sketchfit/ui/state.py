@@ -17,6 +17,8 @@ of the page are here, each once:
 * :class:`NewCanvas`: another category, mode or presets: a clean canvas.
 * :class:`FitDone`: a fit ended; :func:`fit_verdict` says whether it becomes the page's.
 * :class:`Downloaded`: the downloads of the pose shown were written.
+* :class:`CharacterChosen`: the user's character (a rig file) to pose, or none; it stays over
+  new sketches and canvases, and the pose shown is written onto it from then on.
 * :class:`PoseDragged`, :class:`ToggleLock`, :class:`PickAlternative`, :class:`UndoPose`,
   :class:`RedoPose`: the pose edits after a fit.
 
@@ -43,7 +45,8 @@ from .presets import UIPresets, default_presets
 #: pose undo steps (drags, picks of an alternative) a page keeps; the oldest go beyond
 MAX_UNDO_STEPS = 100
 
-#: the download kinds of a pose shown (:func:`~sketchfit.ui.pages.write_downloads`)
+#: the download kinds of a pose shown (:func:`~sketchfit.ui.pages.write_downloads`); with a
+#: character, also ``character`` (the pose on it, in its own format)
 DOWNLOAD_KINDS = ("bvh", "glb", "view", "result", "sketch")
 
 
@@ -72,6 +75,7 @@ class PageState:
         files: the downloads last written, by kind (:data:`DOWNLOAD_KINDS`): of ``result``, or
             of the pose before a fit or a pose edit until theirs are written (:class:`Downloaded`);
             empty until the sketch's first fit.
+        character: the user's character to pose (a BVH or glTF/GLB rig file the page keeps), or None.
     """
 
     presets: UIPresets = field(default_factory=default_presets)
@@ -88,6 +92,7 @@ class PageState:
     undo_poses: tuple[FitResult, ...] = ()
     redo_poses: tuple[FitResult, ...] = ()
     files: Mapping[str, str] = field(default_factory=_no_files)
+    character: str | None = None
 
     @property
     def next_part(self) -> str | None:
@@ -160,6 +165,13 @@ class Downloaded:
     files: Mapping[str, str]
 
 
+@dataclass(frozen=True)
+class CharacterChosen:
+    """Pose the character in the rig file ``path`` from now on (None: the mannequin only)."""
+
+    path: str | None
+
+
 @dataclass(frozen=True, eq=False)
 class PoseDragged:
     """One step of a drag moved the pose shown to ``result``; ``first``: the drag's first step
@@ -193,7 +205,8 @@ class RedoPose:
     """Forward to the pose the last :class:`UndoPose` left."""
 
 
-Event = Strokes | NewCanvas | FitDone | Downloaded | PoseDragged | ToggleLock | PickAlternative | UndoPose | RedoPose
+Event = (Strokes | NewCanvas | FitDone | Downloaded | CharacterChosen | PoseDragged | ToggleLock | PickAlternative
+         | UndoPose | RedoPose)
 
 
 # ----------------------------------------------------------------------------- strokes
@@ -226,7 +239,14 @@ def _strokes(state: PageState, ev: Strokes) -> PageState:
 
 
 def _new_canvas(state: PageState, ev: NewCanvas) -> PageState:
-    return PageState(presets=ev.presets, category=ev.category or "any", free=ev.free, version=state.version + 1)
+    return PageState(presets=ev.presets, category=ev.category or "any", free=ev.free, version=state.version + 1,
+                     character=state.character)
+
+
+def _character(state: PageState, ev: CharacterChosen) -> PageState:
+    if ev.path == state.character:
+        return state
+    return dataclasses.replace(state, character=ev.path)
 
 
 # ----------------------------------------------------------------------------- accepting a fit
@@ -266,7 +286,7 @@ def _fit_done(state: PageState, ev: FitDone) -> PageState:
 def _downloaded(state: PageState, ev: Downloaded) -> PageState:
     if ev.result is not state.result:  # of a pose no longer shown
         return state
-    missing = [k for k in DOWNLOAD_KINDS if k not in ev.files]
+    missing = [k for k in DOWNLOAD_KINDS + (("character",) if state.character else ()) if k not in ev.files]
     if missing:
         raise ValueError(f"Downloaded: no {', '.join(missing)} file")
     return dataclasses.replace(state, files=MappingProxyType(dict(ev.files)))
@@ -330,7 +350,7 @@ def _undo_pose(state: PageState, ev: UndoPose | RedoPose) -> PageState:
 
 
 _TRANSITIONS: dict[type, Callable] = {
-    Strokes: _strokes, NewCanvas: _new_canvas, FitDone: _fit_done, Downloaded: _downloaded,
+    Strokes: _strokes, NewCanvas: _new_canvas, FitDone: _fit_done, Downloaded: _downloaded, CharacterChosen: _character,
     PoseDragged: _dragged, ToggleLock: _toggle_lock, PickAlternative: _pick, UndoPose: _undo_pose,
     RedoPose: _undo_pose,
 }

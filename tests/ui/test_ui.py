@@ -538,14 +538,15 @@ def test_the_app_works_through_gradio_api_routes(db, api_url, tmp_path):
     out = client.predict(api_name="/on_fit_shown")  # what the Fit button's chain shows after the fit
     glb = out[0]
     assert "score" in status.lower() and Path(glb).stat().st_size > 1000, status
-    result_file = out[-1]["value"] if isinstance(out[-1], dict) else out[-1]  # a DownloadButton update
+    # outputs: the 3D view, the gallery, then the downloads BVH, GLB, sketch, result, the character
+    result_file = out[5]["value"] if isinstance(out[5], dict) else out[5]  # a DownloadButton update
     result = json.loads(Path(result_file).read_text())
     assert len(result["pose"]["joints_canvas"]) == 16
     # a bad payload (NaN) is refused (a warning to the page) and the user's strokes stay as they were
     client.predict("any", False, '{"strokes": [[[1, 2], [NaN, 3]]]}', api_name="/on_strokes")
     client.predict("none", 1.0, api_name="/on_fit")
     again = client.predict(api_name="/on_fit_shown")
-    again_file = again[-1]["value"] if isinstance(again[-1], dict) else again[-1]
+    again_file = again[5]["value"] if isinstance(again[5], dict) else again[5]
     assert json.loads(Path(again_file).read_text())["pose"] == result["pose"]
 
 
@@ -688,4 +689,83 @@ def test_a_stroke_drawn_far_off_the_canvas_is_refused_and_page_and_server_keep_t
     for got, want in zip(sent, drawn):
         assert np.allclose(np.asarray(got["points"]), np.asarray(want), atol=0.01)
     assert _version(page) >= v
+    ctx.close()
+
+
+@pytest.mark.slow
+def test_your_character_a_bvh_rig_is_posed_in_the_3d_view_and_downloads_in_its_own_hierarchy(
+        db, browser, app_url, tmp_path):
+    """Upload a BVH character (Z-up, centimetres, Bandai-style names: mapped by its names), draw,
+    fit and drag: the 3D view shows the character, its download re-imports with bvhio with the
+    rig's own hierarchy, and its bones point where the fit's do, after the fit and after the drag."""
+    from bvh_check import bvhio_positions
+    from rigs import BANDAI, Z_UP, humanoid, write_bvh_rig
+
+    from sketchfit.rig import bone_errors_deg, load_rig, map_rig
+    from sketchfit.rig.transfer import canonical_world
+
+    bvhio = pytest.importorskip("bvhio", reason="the independent BVH reader (test extra)")
+    shots = _shots(tmp_path)
+    rig_file = write_bvh_rig(tmp_path / "hero.bvh", *humanoid(BANDAI, arms_down_deg=30.0), frame=Z_UP, unit_m=0.01)
+    mapping = map_rig(load_rig(rig_file))
+    ctx, page = _open(browser, app_url)
+    page.locator("input[type=file][accept*='.bvh']").set_input_files(str(rig_file))
+    _wait_status(page, "Your character", 60)
+    status = " ".join(page.inner_text("#sf-status").split())
+    assert "hero" in status and "share their chain's bend" in status, status
+    assert _view_drawn(page, shots / "character_rest.png", 60.0)  # the character at rest, before any fit
+    for pts in figure(db, 60):
+        v = _version(page)
+        _draw(page, pts)
+        _wait_hints(page, v)
+    page.click("#sf-fit")
+    _wait_status(page, "ms of", 60)
+    page.wait_for_function("!document.querySelector('#sf-dl-character').hasAttribute('disabled')", timeout=60000)
+    assert "BVH" in page.inner_text("#sf-dl-character")
+    time.sleep(2.0)
+    assert _view_drawn(page, shots / "character_posed.png", 60.0)
+    page.screenshot(path=str(shots / "character_app_after_fit.png"))
+
+    def downloaded(tag: str) -> tuple[Path, dict]:
+        with page.expect_download() as dl:
+            page.click("#sf-dl-character")
+        posed = tmp_path / f"posed_{tag}.bvh"
+        dl.value.save_as(posed)
+        with page.expect_download() as dl:
+            page.click("#sf-dl-result")
+        return posed, json.loads(Path(dl.value.path()).read_text())
+
+    def check(posed: Path, result: dict) -> float:
+        root = bvhio.readAsHierarchy(str(posed))  # the rig's hierarchy, names and parents, in bvhio's reading
+        joints = [j for j, _, _ in root.layout()]
+        names = [j.Name for j in joints]
+        rig_names = [n for n, e in zip(mapping.rig.joint_names, mapping.rig.end_sites) if not e]
+        assert names == rig_names
+        parent = {j.Name: (j.Parent.Name if j.Parent is not None else None) for j in joints}
+        for n, p in zip(mapping.rig.joint_names, mapping.rig.parents):
+            if n in parent:
+                assert parent[n] == (mapping.rig.joint_names[p] if p >= 0 else None)
+        pos, _ = bvhio_positions(posed, np.array([0]))
+        pts = mapping.points(np.stack([pos[n][0] for n in mapping.rig.joint_names]))
+        target, _ = canonical_world(np.asarray(result["pose"]["joint_rotations"]))
+        return float(bone_errors_deg(pts, target).max())
+
+    posed, result = downloaded("fit")
+    assert check(posed, result) < 1.0
+    # a drag: the character and its download follow
+    before = np.asarray(page.evaluate(f"{S}.fit.joints"))
+    w = sk.JOINT_INDEX["wrist_r"]
+    box = _box(page)
+    page.mouse.move(box["x"] + before[w][0], box["y"] + before[w][1])
+    page.mouse.down()
+    page.mouse.move(box["x"] + before[w][0] - 30, box["y"] + before[w][1] - 25, steps=12)
+    page.mouse.up()
+    page.wait_for_function(f"!{S}.drag", timeout=60000)
+    _wait_status(page, "moved", 60)
+    time.sleep(1.5)
+    assert _view_drawn(page, shots / "character_dragged.png", 60.0)
+    posed2, moved = downloaded("drag")
+    assert moved["pose"]["joint_rotations"] != result["pose"]["joint_rotations"]
+    assert check(posed2, moved) < 1.0
+    assert posed2.read_text() != posed.read_text()
     ctx.close()
