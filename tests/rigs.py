@@ -126,8 +126,10 @@ def write_bvh_rig(path: Path, names, parents, pos, *, frame: np.ndarray = np.eye
     rot = " ".join(f"{a}rotation" for a in order)
     n_ch = [6 if parents[j] < 0 else 3 for j in range(len(names))]
     lines = ["HIERARCHY"]
-    _bvh_block(names, parents, off, lambda j: f"{n_ch[j]} {'Xposition Yposition Zposition ' if n_ch[j] == 6 else ''}{rot}",
-               0, 0, lines, kids)
+    def channels(j: int) -> str:
+        return f"{n_ch[j]} {'Xposition Yposition Zposition ' if n_ch[j] == 6 else ''}{rot}"
+
+    _bvh_block(names, parents, off, channels, 0, 0, lines, kids)
     values = []
 
     def walk(j):
@@ -168,8 +170,8 @@ def write_gltf_rig(path: Path, names, parents, pos, *, roll_deg: float = 0.0, ar
     a_inv = np.asarray(armature_rotation).T
     p_arm = pos @ a_inv.T / armature_scale
     r_arm = np.einsum("ij,njk->nik", a_inv, world_r)
-    nodes = [{"name": "Armature", "children": [], "rotation": Rotation.from_matrix(armature_rotation).as_quat().tolist(),
-              "scale": [armature_scale] * 3}]
+    nodes = [{"name": "Armature", "children": [], "scale": [armature_scale] * 3,
+              "rotation": Rotation.from_matrix(armature_rotation).as_quat().tolist()}]
     for j in range(j_n):
         pr = r_arm[parents[j]] if parents[j] >= 0 else np.eye(3)
         pp = p_arm[parents[j]] if parents[j] >= 0 else np.zeros(3)
@@ -253,3 +255,20 @@ def write_gltf_rig(path: Path, names, parents, pos, *, roll_deg: float = 0.0, ar
     out += struct.pack("<II", len(js), 0x4E4F534A) + js + struct.pack("<II", len(blob), 0x004E4942) + blob
     path.write_bytes(out)
     return path
+
+
+def read_back_points(path: Path, mapping) -> np.ndarray:
+    """``(16, 3)`` the canonical joints on the written file's posed rig, by readers that are not ours."""
+    names = mapping.rig.joint_names
+    if path.suffix == ".bvh":
+        from bvh_check import bvhio_positions
+
+        pos, _ = bvhio_positions(path, np.array([0]))
+        joint_pos = np.stack([pos[n][0] for n in names])
+    else:
+        import pygltflib
+        from gltf_check import node_world_matrices
+
+        world = node_world_matrices(pygltflib.GLTF2().load(str(path)))
+        joint_pos = np.stack([world[n.split("#")[0]][:3, 3] for n in names])
+    return mapping.points(joint_pos)

@@ -4,5 +4,5 @@ from .model import Rig, load_rig, rig_from_motion
 from .output import posed_bytes, posed_suffix, write_posed
 from .transfer import RigPose, bone_errors_deg, pose_rig
 
-__all__ = ["Rig", "RigMapping", "RigPose", "bone_errors_deg", "load_rig", "map_rig", "pose_rig", "posed_bytes", "posed_suffix",
-           "rig_from_motion", "write_posed"]
+__all__ = ["Rig", "RigMapping", "RigPose", "bone_errors_deg", "load_rig", "map_rig", "pose_rig", "posed_bytes",
+           "posed_suffix", "rig_from_motion", "write_posed"]

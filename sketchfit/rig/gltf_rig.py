@@ -56,7 +56,8 @@ def _trs(node: pygltflib.Node, where: str) -> tuple[np.ndarray, np.ndarray, floa
         r = Rotation.from_quat(np.asarray(q, dtype=np.float64)).as_matrix()
         s = np.asarray(node.scale if node.scale is not None else [1.0, 1.0, 1.0], dtype=np.float64)
     if not np.all(s > 0) or np.ptp(s) > _SCALE_RTOL * s.max():
-        raise RigError(f"{where}: scale {s.tolist()} is not uniform; sketchfit poses rigs scaled the same on every axis")
+        raise RigError(f"{where}: scale {s.tolist()} is not uniform; sketchfit poses rigs scaled the same on "
+                       "every axis")
     return t, r, float(s.mean())
 
 
@@ -93,7 +94,8 @@ def read_gltf_rig(path: str | Path) -> Rig:
     roots = [j for j in order if parent.get(j) not in joints]
     if len(roots) != 1:
         names = ", ".join(repr(nodes[j].name) for j in roots[:5])
-        raise RigError(f"{p}: the skin's joints form {len(roots)} separate trees ({names}); sketchfit poses one skeleton")
+        raise RigError(f"{p}: the skin's joints form {len(roots)} separate trees ({names}); sketchfit poses one "
+                       "skeleton")
     # parents first: a depth-first walk from the root joint
     kids = {j: [c for c in (nodes[j].children or []) if c in joints] for j in joints}
     walk, stack = [], [roots[0]]

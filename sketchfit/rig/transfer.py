@@ -229,7 +229,8 @@ def _links(mapping: RigMapping, solver: _Solver) -> dict[tuple[int, int], list[i
 
 
 def _ray_point(p: np.ndarray, d: np.ndarray, x: np.ndarray, r: float, near: float) -> np.ndarray:
-    """The point of the ray ``p + t d`` (t >= 0) at distance ``r`` from ``x`` nearest ``t = near`` (else the closest)."""
+    """The point of the ray ``p + t d`` (t >= 0) at distance ``r`` from ``x`` nearest ``t = near``
+    (else the ray's point closest to ``x``)."""
     w = p - x
     b = float(w @ d)
     disc = b * b - float(w @ w) + r * r

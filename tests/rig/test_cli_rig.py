@@ -7,14 +7,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rigs import MIXAMO, UNREAL, humanoid, write_bvh_rig, write_gltf_rig
-from test_transfer import TOL_DEG, _read_back
+from rigs import MIXAMO, UNREAL, humanoid, read_back_points, write_bvh_rig, write_gltf_rig
 
 from sketchfit.cli import main
 from sketchfit.fitting.evaluate import load_result
 from sketchfit.mocap.deepmimic import default_clip_paths
 from sketchfit.rig import bone_errors_deg, load_rig, map_rig
 from sketchfit.rig.transfer import canonical_world
+
+TOL_DEG = 1.0
 
 
 @pytest.mark.slow
@@ -35,14 +36,14 @@ def test_fit_writes_each_pose_onto_the_users_character(db_file, tmp_path: Path, 
     for stem in stems:
         posed = out / f"{stem}.rig.glb"
         target, _ = canonical_world(load_result(out / f"{stem}.result.json").pose.joint_rotations)
-        assert bone_errors_deg(_read_back(posed, mapping), target).max() < TOL_DEG
+        assert bone_errors_deg(read_back_points(posed, mapping), target).max() < TOL_DEG
     # a config naming another rig (a BVH, relative to the config): the fitted sketches are not
     # fitted again, but land on the new character
     (tmp_path / "cfg").mkdir()
     bvh = write_bvh_rig(tmp_path / "cfg" / "ue.bvh", *humanoid(UNREAL, arms_down_deg=40.0))
     cfg = tmp_path / "cfg" / "run.yaml"
-    cfg.write_text(f"sketches: ['{sketches}/*.json']\ndatabase: {db_file}\nmethod: pso\nrefine: {{pso: {{particles: 8, iterations: 4}}}}\n"
-                   f"out: {out}\nrig: ue.bvh\n")
+    cfg.write_text(f"sketches: ['{sketches}/*.json']\ndatabase: {db_file}\nmethod: pso\n"
+                   f"refine: {{pso: {{particles: 8, iterations: 4}}}}\nout: {out}\nrig: ue.bvh\n")
     before = {s: (out / f"{s}.result.json").stat().st_mtime_ns for s in stems}
     assert main(["fit", "--config", str(cfg), "--quiet"]) == 0
     assert "fitted:   0 (2 already done" in capsys.readouterr().out
@@ -50,7 +51,7 @@ def test_fit_writes_each_pose_onto_the_users_character(db_file, tmp_path: Path, 
     for stem in stems:
         assert (out / f"{stem}.result.json").stat().st_mtime_ns == before[stem]
         target, _ = canonical_world(load_result(out / f"{stem}.result.json").pose.joint_rotations)
-        assert bone_errors_deg(_read_back(out / f"{stem}.rig.bvh", ue), target).max() < TOL_DEG
+        assert bone_errors_deg(read_back_points(out / f"{stem}.rig.bvh", ue), target).max() < TOL_DEG
 
 
 def test_a_rig_that_cannot_be_posed_stops_the_run_before_any_fit(tmp_path: Path, capsys) -> None:

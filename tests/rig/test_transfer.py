@@ -12,9 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from bvh_check import bvhio_positions
 from gltf_check import node_world_matrices, skinned_primitives, validate_or_skip
-from rigs import BANDAI, MIXAMO, UNREAL, Z_UP, humanoid, write_bvh_rig, write_gltf_rig
+from rigs import BANDAI, MIXAMO, UNREAL, Z_UP, humanoid, read_back_points, write_bvh_rig, write_gltf_rig
 from scipy.spatial.transform import Rotation
 
 from sketchfit.core import skeleton as sk
@@ -74,20 +73,6 @@ RIGS = ["cmu_bvh", "cmu_asf_as_bvh", "endorphin_as_bvh", "a_pose_rolled_gltf", "
         "z_up_cm_gltf"]
 
 
-def _read_back(path: Path, mapping) -> np.ndarray:
-    """``(16, 3)`` the canonical joints on the written file's posed rig, by readers that are not ours."""
-    names = mapping.rig.joint_names
-    if path.suffix == ".bvh":
-        pos, _ = bvhio_positions(path, np.array([0]))
-        joint_pos = np.stack([pos[n][0] for n in names])
-    else:
-        import pygltflib
-
-        world = node_world_matrices(pygltflib.GLTF2().load(str(path)))
-        joint_pos = np.stack([world[n.split("#")[0]][:3, 3] for n in names])
-    return mapping.points(joint_pos)
-
-
 @pytest.mark.parametrize("kind", RIGS)
 def test_every_mapped_bone_follows_the_fit_on_every_rig(kind: str, poses, tmp_path: Path) -> None:
     rig = load_rig(_make(kind, tmp_path))
@@ -97,10 +82,10 @@ def test_every_mapped_bone_follows_the_fit_on_every_rig(kind: str, poses, tmp_pa
         pose = pose_rig(mapping, aa)
         out = write_posed(tmp_path / f"posed_{k}{'.glb' if rig.source_format == 'gltf' else '.bvh'}", pose)
         target, _ = canonical_world(aa)
-        err = bone_errors_deg(_read_back(out, mapping), target)
+        err = bone_errors_deg(read_back_points(out, mapping), target)
         worst = max(worst, float(err.max()))
-        assert err.max() < TOL_DEG, (kind, k, dict(zip([f"{sk.JOINT_NAMES[p]}-{sk.JOINT_NAMES[c]}" for p, c in sk.bones()],
-                                                        err.round(3))))
+        bones = [f"{sk.JOINT_NAMES[p]}-{sk.JOINT_NAMES[c]}" for p, c in sk.bones()]
+        assert err.max() < TOL_DEG, (kind, k, dict(zip(bones, err.round(3))))
     assert worst < TOL_DEG
 
 
@@ -268,3 +253,15 @@ def test_rigs_that_cannot_be_posed_say_why(tmp_path: Path) -> None:
     anon = write_bvh_rig(tmp_path / "anon.bvh", [f"j{i}" for i in range(len(names))], parents, pos)
     with pytest.raises(JointMapError, match="wrist_l.*YAML joint map"):
         map_rig(load_rig(anon))
+
+
+@pytest.mark.parametrize("name,side,words", [
+    ("LeftArm", "l", ["arm"]), ("mixamorig:RightForeArm", "r", ["fore", "arm"]), ("upperarm_l", "l", ["upperarm"]),
+    ("Hand.R", "r", ["hand"]), ("lhand", "l", ["hand"]), ("RThumb", "r", ["thumb"]),
+    ("UpperLeg_L", "l", ["upper", "leg"]), ("L_Foot", "l", ["foot"]), ("spine_02", None, ["spine"]),
+    ("Hips", None, ["hips"]), ("rfemur", "r", ["femur"]),
+])
+def test_left_and_right_naming_schemes(name: str, side: str | None, words: list[str]) -> None:
+    from sketchfit.rig.mapping import side_of
+
+    assert side_of(name) == (side, words)

@@ -14,8 +14,21 @@ from sketchfit.errors import SketchfitError
 from sketchfit.formats.records import Candidate, DepthAlternative, FitResult, PoseRecord
 from sketchfit.ui.presets import default_presets
 from sketchfit.ui.state import (
-    DOWNLOAD_KINDS, MAX_UNDO_STEPS, Downloaded, FitDone, NewCanvas, PageState, PickAlternative, PoseDragged,
-    RedoPose, Strokes, ToggleLock, UndoPose, apply, fit_verdict,
+    DOWNLOAD_KINDS,
+    MAX_UNDO_STEPS,
+    CharacterChosen,
+    Downloaded,
+    FitDone,
+    NewCanvas,
+    PageState,
+    PickAlternative,
+    PoseDragged,
+    RedoPose,
+    Strokes,
+    ToggleLock,
+    UndoPose,
+    apply,
+    fit_verdict,
 )
 
 
@@ -272,6 +285,20 @@ def test_picking_an_alternative_shows_it_as_one_undo_step():
             apply(st, PickAlternative(bad))
 
 
+def test_a_character_stays_over_sketches_and_canvases_and_its_download_is_then_needed():
+    st = _fitted()
+    mine = apply(st, CharacterChosen("/tmp/hero/hero.glb"))
+    assert mine.character == "/tmp/hero/hero.glb" and mine.result is st.result and mine.version == st.version
+    assert apply(mine, CharacterChosen("/tmp/hero/hero.glb")) is mine  # the same one again: nothing changes
+    with pytest.raises(ValueError, match="character"):  # the pose shown must be written onto it
+        apply(mine, Downloaded(mine.result, _files("fit")))
+    written = apply(mine, Downloaded(mine.result, {**_files("fit"), "character": "/tmp/fit/hero.posed.glb"}))
+    assert written.files["character"].endswith("hero.posed.glb")
+    assert apply(written, _strokes(3)).character == mine.character  # a new sketch: the same character
+    assert apply(written, NewCanvas("any", True, st.presets)).character == mine.character
+    assert apply(written, CharacterChosen(None)).character is None
+
+
 def test_apply_refuses_what_is_not_an_event():
     with pytest.raises(TypeError, match="not a page event"):
         apply(PageState(default_presets()), "stroke")
@@ -282,7 +309,7 @@ def test_no_transition_changes_the_state_it_is_given():
     before = _frozen(st)
     events = [_strokes(7), _strokes(3), NewCanvas("any", True, st.presets), FitDone.started(st, _fit(0.9)),
               Downloaded(st.result, _files("x")), PoseDragged(_fit(0.4), first=True), ToggleLock(2),
-              PickAlternative(1)]
+              PickAlternative(1), CharacterChosen("/tmp/c.bvh")]
     for ev in events:
         apply(st, ev)
     dragged = apply(st, PoseDragged(_fit(0.4), first=True))
