@@ -12,7 +12,9 @@ was mapped and what was not.
 Every rig joint that no canonical joint names is one of:
 
 * ``between``: on the chain between two mapped joints (extra spine links, clavicles, a hip
-  bone, the head below a head-top end): it takes a share of the chain's bend;
+  bone, the head below a head-top end): it turns with the segment it hangs from, takes a
+  share of the bend of the mapped joint before it (:func:`sketchfit.rig.transfer.arc_shares`)
+  and corrects the chain's direction;
 * ``below``: under a mapped joint and not leading to another (fingers, toes, twist bones,
   the head's end): it keeps its rest rotation relative to its parent;
 * ``above``: above the pelvis (an armature root at the floor): it keeps its rest pose.
@@ -116,7 +118,8 @@ class RigMapping:
         for c, ix in zip(sk.JOINT_NAMES, self.joints):
             src = names[ix[0]] if len(ix) == 1 else "mean(" + ", ".join(names[i] for i in ix) + ")"
             lines.append(f"  {c:<11} <- {src}")
-        groups = {"between": "share the bend of their chain", "below": "keep their rest rotation",
+        groups = {"between": "between mapped joints, turn with their chain and share its bend",
+                  "below": "keep their rest rotation",
                   "above": "keep their rest pose (above the pelvis)"}
         for role, what in groups.items():
             js = [names[j] for j, r in enumerate(self.roles) if r == role and not self.rig.is_end_site(j)]

@@ -29,7 +29,7 @@ def test_fit_writes_each_pose_onto_the_users_character(db_file, tmp_path: Path, 
     capsys.readouterr()
     assert main([*args, "--rig", str(glb)]) == 0
     printed = capsys.readouterr().out
-    assert "built-in map 'mixamo'" in printed and "mixamorig:Spine2" in printed and "share the bend" in printed
+    assert "built-in map 'mixamo'" in printed and "mixamorig:Spine2" in printed and "share its bend" in printed
     mapping = map_rig(load_rig(glb))
     stems = sorted(p.name[:-len(".result.json")] for p in out.glob("*.result.json"))
     assert len(stems) == 2

@@ -104,7 +104,7 @@ def test_the_report_says_what_was_mapped_and_what_not(kind: str, how: str, tmp_p
         assert roles["clavicle_l"] == roles["spine_01"] == "between"
         assert roles["upperarm_twist_01_l"] == roles["index_01_l"] == roles["ball_r"] == "below"
         assert roles["root"] == "above"
-        assert "share the bend" in report and "keep their rest rotation" in report and "clavicle_l" in report
+        assert "share its bend" in report and "keep their rest rotation" in report and "clavicle_l" in report
 
 
 def test_a_three_link_spine_shares_the_chests_bend(tmp_path: Path) -> None:
