@@ -106,6 +106,24 @@ def cmd_build_db(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_rig(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .rig import pose_rig
+    from .rig.character import load_character, write_character_pose
+
+    mapping = load_character(args.rig, args.rig_map)
+    print(mapping.report())
+    rest = pose_rig(mapping, np.zeros((16, 3)))
+    print(f"posed as our rest pose (arms down): worst bone {rest.errors_deg.max():.4f} deg")
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        write_character_pose(out, "rest", mapping, np.zeros((16, 3)))
+        print(f"wrote {out}/rest.rig{'.glb' if mapping.rig.source_format == 'gltf' else '.bvh'}")
+    return 0
+
+
 def cmd_fit(args: argparse.Namespace) -> int:
     import dataclasses
 
@@ -220,6 +238,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=int, default=6, help="frames on the contact sheet (default 6)")
     _add_motion_args(p)
     p.set_defaults(func=cmd_inspect)
+    p = sub.add_parser("rig", help="what --rig would map on a character (BVH, glTF/GLB), and our rest pose on it")
+    p.add_argument("rig", help="a BVH, or a glTF/GLB with a skin")
+    p.add_argument("--rig-map", dest="rig_map", metavar="MAP", help="a YAML joint map (default: the built-in maps, "
+                   "then the rig's joint names)")
+    p.add_argument("--out", help="also write the character in our rest pose into this folder (rest.rig.bvh/.glb)")
+    p.set_defaults(func=cmd_rig)
     p = sub.add_parser("build-db", help="build a pose database (default: the embedded one)")
     p.add_argument("--config", help="database build config (YAML/TOML), e.g. configs/db_default.yaml")
     p.add_argument("--out", help="output .npz (default: the default database in the user cache)")

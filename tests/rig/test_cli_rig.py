@@ -66,3 +66,16 @@ def test_a_rig_that_cannot_be_posed_stops_the_run_before_any_fit(tmp_path: Path,
     assert main(["fit", str(sketch), "--rig", str(tmp_path / "none.glb"), "--out", str(tmp_path / "o"), "--quiet"]) == 2
     assert "no such rig file" in capsys.readouterr().err
     np.testing.assert_equal(len(list(tmp_path.glob("o*"))), 0)
+
+
+def test_sketchfit_rig_says_what_it_would_map_before_any_fit(tmp_path: Path, capsys) -> None:
+    glb = write_gltf_rig(tmp_path / "hero.glb", *humanoid(MIXAMO), roll_deg=30.0)
+    assert main(["rig", str(glb), "--out", str(tmp_path / "o")]) == 0
+    printed = capsys.readouterr().out
+    assert "built-in map 'mixamo'" in printed and "mixamorig:LeftForeArm" in printed and "worst bone 0.0000" in printed
+    rest = tmp_path / "o" / "rest.rig.glb"
+    mapping = map_rig(load_rig(glb))
+    target, _ = canonical_world(np.zeros((16, 3)))
+    assert bone_errors_deg(read_back_points(rest, mapping), target).max() < TOL_DEG
+    assert main(["rig", str(tmp_path / "none.bvh")]) == 2
+    assert "no such rig file" in capsys.readouterr().err
