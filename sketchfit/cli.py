@@ -124,6 +124,32 @@ def cmd_rig(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_inspect_db(args: argparse.Namespace) -> int:
+    import time
+
+    from .database.store import load_database, verify_database
+
+    t0 = time.perf_counter()
+    db = load_database(args.database)
+    opened = time.perf_counter() - t0
+    fs = db.first_stage
+    print(f"database: {args.database} ({Path(args.database).stat().st_size / 1e6:.1f} MB, opened in {opened:.2f} s)")
+    print(f"poses:    {db.num_poses} from {len(db.clip_names)} clips; entries {db.num_entries}, "
+          f"descriptors {tuple(db.descriptors.shape[1:])}")
+    print(f"indexes:  LSH {'per part' if db.lsh is not None else 'none'}; first stage "
+          f"{f'{fs.dims} components' if fs is not None else 'none'}")
+    if not args.verify:
+        return 0
+    t0 = time.perf_counter()
+    problems = verify_database(args.database)
+    took = time.perf_counter() - t0
+    for line in problems:
+        print(f"damaged:  {line}", file=sys.stderr)
+    print(f"verified: {'every array and index is sound' if not problems else f'{len(problems)} problem(s)'} "
+          f"({took:.1f} s)")
+    return 1 if problems else 0
+
+
 def cmd_fit(args: argparse.Namespace) -> int:
     import dataclasses
 
@@ -238,6 +264,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=int, default=6, help="frames on the contact sheet (default 6)")
     _add_motion_args(p)
     p.set_defaults(func=cmd_inspect)
+    p = sub.add_parser("inspect-db", help="summary of a database file; --verify checks every byte")
+    p.add_argument("database", help="a database .npz")
+    p.add_argument("--verify", action="store_true", help="check every array's CRC and the large tables' values "
+                   "(opening checks the small arrays and the large ones' edges only)")
+    p.set_defaults(func=cmd_inspect_db)
     p = sub.add_parser("rig", help="what --rig would map on a character (BVH, glTF/GLB), and our rest pose on it")
     p.add_argument("rig", help="a BVH, or a glTF/GLB with a skin")
     p.add_argument("--rig-map", dest="rig_map", metavar="MAP", help="a YAML joint map (default: the built-in maps, "

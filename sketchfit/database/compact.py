@@ -72,9 +72,10 @@ class FirstStage:
                 "rows": (rows if rows.is_contiguous() else rows.contiguous()).numpy()}
 
     @classmethod
-    def from_arrays(cls, arrays: Mapping[str, np.ndarray], size: int, dim: int) -> FirstStage:
+    def from_arrays(cls, arrays: Mapping[str, np.ndarray], size: int, dim: int, deep: bool = True) -> FirstStage:
         """The stage stored by :meth:`to_arrays`, checked against a database of ``size``
-        entries and descriptor length ``dim``.
+        entries and descriptor length ``dim`` (without ``deep``, the rows' values are not
+        read: a file's open leaves them to its CRCs and :func:`~sketchfit.database.store.verify_database`).
 
         Raises:
             ValueError: another format version, missing arrays, wrong shapes or dtypes, no
@@ -97,7 +98,7 @@ class FirstStage:
             if tuple(t[name].shape) != shape or t[name].dtype != dtype:
                 raise ValueError(f"first-stage array {name!r} is {t[name].dtype} {tuple(t[name].shape)}, "
                                  f"expected {dtype} {shape}")
-        for name in ("mean", "basis", "explained", "rows"):  # a checksum vouches for bytes, not for values
+        for name in ("mean", "basis", "explained", "rows")[:4 if deep else 3]:  # a CRC vouches for bytes, not values
             if not bool(torch.isfinite(t[name]).all()):
                 raise ValueError(f"first-stage array {name!r} holds NaN or infinite values")
         gram = t["basis"].double().transpose(1, 2) @ t["basis"].double()

@@ -330,8 +330,9 @@ class RangeLSHIndex:
                 "packed": self.packed.numpy()}
 
     @classmethod
-    def from_arrays(cls, arrays: Mapping[str, np.ndarray]) -> RangeLSHIndex:
-        """Restore an index written by :meth:`to_arrays` (checked: shapes, order, row range)."""
+    def from_arrays(cls, arrays: Mapping[str, np.ndarray], deep: bool = True) -> RangeLSHIndex:
+        """Restore an index written by :meth:`to_arrays` (checked: shapes and dtypes; with
+        ``deep``, also the tables' order and row range: :meth:`check_tables`)."""
         get = array_reader(arrays)
         family = HashFamily.from_arrays(arrays)
         size, packed = int(get("size").reshape(-1)[0]), get("packed")
@@ -339,11 +340,22 @@ class RangeLSHIndex:
             raise ValueError(f"LSH array 'packed' has shape {tuple(packed.shape)}, expected {(family.L, size)}")
         if packed.dtype != torch.int64:
             raise ValueError(f"LSH array 'packed' must be int64, got {packed.dtype}")
+        self = cls.__new__(cls)
+        self.family, self.size, self.packed = family, size, packed
+        if deep:
+            self.check_tables()
+        return self
+
+    def check_tables(self) -> None:
+        """The value checks of the bucket tables (a pass over all of them: a file's are checked
+        by its CRCs on open and by these on demand, :func:`sketchfit.database.store.verify_database`).
+
+        Raises:
+            ValueError: a table not strictly ascending, or a row outside the index.
+        """
+        packed, size = self.packed, self.size
         if size > 1 and bool((packed[:, 1:] <= packed[:, :-1]).any()):
             raise ValueError("LSH array 'packed' is not strictly ascending")
         rows = packed & ((1 << _ROW_BITS) - 1)
         if size and (int(rows.max()) >= size):
             raise ValueError(f"LSH array 'packed' holds rows outside [0, {size})")
-        self = cls.__new__(cls)
-        self.family, self.size, self.packed = family, size, packed
-        return self

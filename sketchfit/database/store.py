@@ -1,7 +1,23 @@
 """Saving and loading databases: one ``.npz`` (no pickle: loading cannot run code), written
-atomically, with a format version and a CRC-32 checksum of every array, both checked on
-load; large arrays are memory-mapped, not read. The default database is built into the
-user's cache on first use.
+atomically, with a format version and a CRC-32 checksum of every array; large arrays are
+memory-mapped, not read. The default database is built into the user's cache on first use.
+
+What is checked when (version 5 files):
+
+* **build**: the file is written with a CRC-32 of every array (member ``integrity``), and,
+  for the arrays of :data:`LAZY_BYTES` or more, of their first and last MiB;
+* **every open** (:func:`load_database`): the zip directory and every member's header and
+  extent, the format and version, the CRC of every array under :data:`LAZY_BYTES` (the
+  metadata, the pose and entry tables, the LSH functions, the first stage's basis), the
+  edge CRCs of the large ones (descriptors, LSH bucket tables, first-stage rows: a file cut
+  short or overwritten at either end), and every shape, dtype and index range. A 1M-entry
+  file opens in well under a second, its 10 GB of rows left on disk;
+* **on demand** (:func:`verify_database`, ``sketchfit inspect-db --verify``): the CRC of
+  every byte of every array, naming each damaged array, and the value checks of the large
+  arrays (LSH tables ascending and in range, first-stage rows finite: on open only when they
+  are under :data:`LAZY_BYTES`).
+
+Version 4 files (one checksum over everything) still read, checked in full on every open.
 """
 
 from __future__ import annotations
@@ -32,9 +48,13 @@ from .table import DatabaseError, PoseDatabase
 FORMAT = "sketchfit-posedb"
 
 
-VERSION = 4  # 2: entries sorted by entry_trunk_px, descriptors part-major; 3: per-part row-range LSH;
-#             4: the image frame stored (a version 3 file reads with the default frame it was built in)
-READABLE_VERSIONS = (3, 4)
+VERSION = 5  # 2: entries sorted by entry_trunk_px, descriptors part-major; 3: per-part row-range LSH;
+#             4: the image frame stored (a version 3 file reads with the default frame it was built in);
+#             5: a CRC per array and of the large arrays' edges (member ``integrity``): fast opens
+READABLE_VERSIONS = (3, 4, 5)
+#: arrays of this many bytes or more are checked at their edges on open, in full on demand
+LAZY_BYTES = 64 << 20
+EDGE_BYTES = 1 << 20
 
 
 _TENSORS = ("rotations_aa", "joints", "pose_clip", "pose_frame", "pose_mirrored", "pose_category",
@@ -47,27 +67,63 @@ def _part_major(descriptors: torch.Tensor) -> torch.Tensor:
     return pm if pm.is_contiguous() else pm.contiguous()
 
 
+def _crc_bytes(a: np.ndarray, crc: int, start: int = 0, stop: int | None = None) -> int:
+    """CRC-32 of bytes ``[start, stop)`` of an array, continuing ``crc``. A memory-mapped array
+    is read from its file in chunks: the pages stay in the page cache, not in this process (a
+    mapping is resident only where a session reads it)."""
+    stop = a.nbytes if stop is None else min(stop, a.nbytes)
+    if isinstance(a, np.memmap) and a.flags.c_contiguous and a.filename:
+        with open(a.filename, "rb") as fh:
+            fh.seek(a.offset + start)
+            left = stop - start
+            while left > 0:
+                chunk = fh.read(min(left, 1 << 24))
+                if not chunk:
+                    raise ValueError("an array is cut short")
+                crc = zlib.crc32(chunk, crc)
+                left -= len(chunk)
+        return crc
+    return zlib.crc32(np.ascontiguousarray(a).reshape(-1).view(np.uint8)[start:stop], crc)  # (zero-size too)
+
+
 def array_checksum(arrays: dict[str, np.ndarray]) -> str:
-    """CRC-32 over every array's name, dtype, shape and bytes (fast: about 1 GB/s, no copies)."""
+    """CRC-32 over every array's name, dtype, shape and bytes (fast: about 1 GB/s, no copies):
+    the one checksum of a version 4 file."""
     crc = 0
     for k in sorted(arrays):
         a = arrays[k]
-        crc = zlib.crc32(f"{k}|{a.dtype}|{a.shape}".encode(), crc)
-        if isinstance(a, np.memmap) and a.flags.c_contiguous and a.filename:
-            # the file's bytes, read in chunks: the pages stay in the page cache, not in this
-            # process (a mapping is resident only where a session reads it)
-            with open(a.filename, "rb") as fh:
-                fh.seek(a.offset)
-                left = a.nbytes
-                while left:
-                    chunk = fh.read(min(left, 1 << 24))
-                    if not chunk:
-                        raise ValueError(f"array {k} is cut short")
-                    crc = zlib.crc32(chunk, crc)
-                    left -= len(chunk)
-        else:
-            crc = zlib.crc32(np.ascontiguousarray(a).reshape(-1).view(np.uint8), crc)  # (a zero-size array too)
+        crc = _crc_bytes(a, zlib.crc32(f"{k}|{a.dtype}|{a.shape}".encode(), crc))
     return f"crc32:{crc:08x}"
+
+
+def _head(name: str, a: np.ndarray) -> int:
+    return zlib.crc32(f"{name}|{a.dtype}|{a.shape}".encode())
+
+
+def array_crc(name: str, a: np.ndarray) -> str:
+    """One array's CRC-32 over its name, dtype, shape and every byte."""
+    return f"{_crc_bytes(a, _head(name, a)):08x}"
+
+
+def edge_crc(name: str, a: np.ndarray) -> str:
+    """One array's CRC-32 over its name, dtype, shape and its first and last :data:`EDGE_BYTES`."""
+    crc = _crc_bytes(a, _head(name, a), 0, EDGE_BYTES)
+    return f"{_crc_bytes(a, crc, max(EDGE_BYTES, a.nbytes - EDGE_BYTES)):08x}"
+
+
+def integrity(arrays: dict[str, np.ndarray]) -> dict:
+    """The ``integrity`` member of a version 5 file: ``{"crc": {name: crc}, "edges": {name: crc}}``
+    (edges: the arrays of :data:`LAZY_BYTES` or more)."""
+    return {"crc": {k: array_crc(k, a) for k, a in sorted(arrays.items())},
+            "edges": {k: edge_crc(k, a) for k, a in sorted(arrays.items()) if a.nbytes >= LAZY_BYTES}}
+
+
+def sign_arrays(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """``arrays`` (a file's, without its ``integrity`` or ``checksum``) with their ``integrity``
+    member, as :func:`save_database` writes it (tests change an array and sign again)."""
+    out = {k: v for k, v in arrays.items() if k not in ("integrity", "checksum")}
+    out["integrity"] = np.frombuffer(json.dumps(integrity(out), sort_keys=True).encode("ascii"), dtype=np.uint8)
+    return out
 
 
 #: what a build or a load records about the run, not the database: not stored, so that a
@@ -94,7 +150,7 @@ def save_database(db: PoseDatabase, path: str | Path) -> Path:
         for name, a in db.first_stage.to_arrays().items():
             arrays[f"first_stage.{name}"] = a
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8)
-    arrays["checksum"] = np.frombuffer(array_checksum(arrays).encode("ascii"), dtype=np.uint8)
+    arrays = sign_arrays(arrays)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_open(path) as fh:
         np.savez(fh, **arrays)
@@ -150,6 +206,7 @@ def load_database(path: str | Path) -> PoseDatabase:
         arrays = _read_arrays(path)
     except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as e:
         raise DatabaseError(f"{path}: not a readable sketchfit database (truncated or corrupt: {e})") from None
+    deep = "integrity" not in arrays  # a version 4 file is read in full anyway
     meta = _checked_meta(path, arrays)
     try:
         cfg = from_dict(DatabaseConfig, meta["config"])
@@ -159,7 +216,7 @@ def load_database(path: str | Path) -> PoseDatabase:
     t = {k: torch.from_numpy(arrays[k]) for k in _TENSORS}
     t["descriptors"] = t["descriptors"].permute(1, 0, 2)  # stored part-major (8, P, D)
     p, dim = _check_tables(path, t, meta)
-    lsh, first_stage = _stored_indexes(path, arrays, p, dim)
+    lsh, first_stage = _stored_indexes(path, arrays, p, dim, deep)
     release = _releaser([arrays["descriptors"]] + [a for n, a in arrays.items() if n.endswith(".packed")])
     release()  # the checks above read the LSH tables: they need not stay resident
     db = PoseDatabase(**t, clip_names=tuple(meta["clip_names"]), categories=tuple(meta["categories"]),
@@ -169,10 +226,81 @@ def load_database(path: str | Path) -> PoseDatabase:
     return db
 
 
+def _integrity(path: Path, arrays: dict) -> dict:
+    """The ``integrity`` member (``arrays`` loses it), checked for shape: it names every array."""
+    try:
+        doc = json.loads(arrays.pop("integrity").tobytes().decode("ascii"))
+        crc, edges = doc["crc"], doc["edges"]
+        if not (isinstance(crc, dict) and isinstance(edges, dict)):
+            raise TypeError
+    except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError):
+        raise DatabaseError(f"{path}: corrupt integrity record; rebuild it") from None
+    if set(crc) != set(arrays):
+        raise DatabaseError(f"{path}: its arrays are not those it was written with "
+                            f"(missing {sorted(set(crc) - set(arrays))}, extra {sorted(set(arrays) - set(crc))})")
+    return doc
+
+
+def _check_on_open(path: Path, arrays: dict) -> None:
+    """What every open checks: the small arrays' CRCs, the large ones' edges (``arrays`` loses
+    ``integrity`` or, in a version 4 file, ``checksum``, checked in full)."""
+    if "integrity" not in arrays:
+        stored = arrays.pop("checksum").tobytes().decode("ascii", errors="replace")
+        if array_checksum(arrays) != stored:
+            raise DatabaseError(f"{path}: checksum mismatch: the file is damaged; rebuild it")
+        return
+    doc = _integrity(path, arrays)
+    bad = [k for k, a in sorted(arrays.items())
+           if (edge_crc(k, a) != doc["edges"].get(k) if a.nbytes >= LAZY_BYTES else array_crc(k, a) != doc["crc"][k])]
+    if bad:
+        raise DatabaseError(f"{path}: checksum mismatch in {', '.join(bad)}: the file is damaged; rebuild it")
+
+
+def verify_database(path: str | Path) -> list[str]:
+    """Every check there is (see the module docstring): the CRC of every byte of every array
+    and the value checks of the large ones. Returns what is wrong, one line each, naming the
+    array (empty: the file is sound).
+
+    Raises:
+        DatabaseError: the file cannot be opened as a database at all.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DatabaseError(f"{path}: no such database file")
+    try:
+        arrays = _read_arrays(path)
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as e:
+        raise DatabaseError(f"{path}: not a readable sketchfit database (truncated or corrupt: {e})") from None
+    if "integrity" not in arrays:
+        if "checksum" not in arrays:
+            raise DatabaseError(f"{path}: not a sketchfit database (no meta or checksum)")
+        stored = arrays.pop("checksum").tobytes().decode("ascii", errors="replace")
+        problems = [] if array_checksum(arrays) == stored else ["checksum mismatch (a version 4 file has one "
+                                                                "checksum over every array: rebuild it to know which)"]
+    else:
+        doc = _integrity(path, arrays)
+        problems = [f"array {k!r}: checksum mismatch ({len(a.reshape(-1))} values, {a.nbytes} bytes): damaged"
+                    for k, a in sorted(arrays.items()) if array_crc(k, a) != doc["crc"][k]]
+    if problems:
+        return problems
+    try:
+        db = load_database(path)
+    except DatabaseError as e:
+        return [str(e)]
+    for k, index in enumerate(db.lsh or ()):
+        try:
+            index.check_tables()
+        except ValueError as e:
+            problems.append(f"LSH index of part {sk.PART_NAMES[k]}: {e}")
+    if db.first_stage is not None and not bool(torch.isfinite(db.first_stage.rows).all()):
+        problems.append("first-stage rows hold NaN or infinite values")
+    return problems
+
+
 def _checked_meta(path: Path, arrays: dict) -> dict:
-    """A database file's metadata, once its format, version, checksum (``arrays`` loses its
-    ``checksum``), arrays and metadata keys are checked."""
-    if "meta" not in arrays or "checksum" not in arrays:
+    """A database file's metadata, once its format, version, checksums (``arrays`` loses its
+    ``integrity`` or ``checksum``), arrays and metadata keys are checked."""
+    if "meta" not in arrays or ("checksum" not in arrays and "integrity" not in arrays):
         raise DatabaseError(f"{path}: not a sketchfit database (no meta or checksum)")
     try:
         meta = json.loads(arrays["meta"].tobytes().decode("utf-8"))
@@ -185,9 +313,7 @@ def _checked_meta(path: Path, arrays: dict) -> dict:
     if meta.get("version") not in READABLE_VERSIONS:
         raise DatabaseError(f"{path}: database version {meta.get('version')} but this sketchfit reads versions "
                             f"{', '.join(map(str, READABLE_VERSIONS))}; rebuild it with `sketchfit build-db`")
-    stored = arrays.pop("checksum").tobytes().decode("ascii", errors="replace")
-    if array_checksum(arrays) != stored:
-        raise DatabaseError(f"{path}: checksum mismatch: the file is damaged; rebuild it")
+    _check_on_open(path, arrays)
     missing = [k for k in _TENSORS if k not in arrays]
     if missing:
         raise DatabaseError(f"{path}: missing arrays {missing}")
@@ -222,13 +348,15 @@ def _check_tables(path: Path, t: dict, meta: dict) -> tuple[int, int]:
     return p, shapes["descriptors"][2]
 
 
-def _stored_indexes(path: Path, arrays: dict, p: int, dim: int) -> tuple[tuple | None, FirstStage | None]:
-    """The file's per-part LSH index and first stage, each None when the file has none."""
+def _stored_indexes(path: Path, arrays: dict, p: int, dim: int, deep: bool) -> tuple[tuple | None, FirstStage | None]:
+    """The file's per-part LSH index and first stage, each None when the file has none; their
+    tables' values are checked when small, or always with ``deep``."""
     lsh = None
     if any(n.startswith("lsh") for n in arrays):
         try:
             lsh = tuple(RangeLSHIndex.from_arrays({n.split(".", 1)[1]: a for n, a in arrays.items()
-                                                   if n.startswith(f"lsh{k}.")})
+                                                   if n.startswith(f"lsh{k}.")},
+                                                  deep=deep or arrays[f"lsh{k}.packed"].nbytes < LAZY_BYTES)
                         for k in range(sk.NUM_PARTS))
             if any(len(x) != p or x.dim != dim for x in lsh):
                 raise ValueError("its size does not match the database")
@@ -238,7 +366,8 @@ def _stored_indexes(path: Path, arrays: dict, p: int, dim: int) -> tuple[tuple |
     if any(n.startswith("first_stage.") for n in arrays):
         try:
             first_stage = FirstStage.from_arrays({n.split(".", 1)[1]: a for n, a in arrays.items()
-                                                  if n.startswith("first_stage.")}, p, dim)
+                                                  if n.startswith("first_stage.")}, p, dim,
+                                                 deep=deep or arrays["first_stage.rows"].nbytes < LAZY_BYTES)
         except ValueError as e:
             raise DatabaseError(f"{path}: its first stage is invalid: {e}") from None
     return lsh, first_stage

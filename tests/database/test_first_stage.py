@@ -113,11 +113,10 @@ def test_the_first_stage_is_saved_loaded_and_checked(db, db_file, tmp_path):
         assert torch.equal(getattr(fs, name), getattr(ref, name)), name
     # a stage whose rows do not match the database is refused, naming the file
     arrays = dict(np.load(db_file))
-    arrays.pop("checksum")
     arrays["first_stage.rows"] = arrays["first_stage.rows"][:, :-1]
-    from sketchfit.database.store import array_checksum
+    from sketchfit.database.store import sign_arrays
 
-    arrays["checksum"] = np.frombuffer(array_checksum(arrays).encode("ascii"), dtype=np.uint8)
+    arrays = sign_arrays(arrays)
     bad = tmp_path / "bad.npz"
     np.savez(bad, **arrays)
     with pytest.raises(DatabaseError, match="first stage is invalid"):
@@ -186,13 +185,12 @@ def _tampered(db_file, path, name: str, change):
     """A copy of the database with first-stage array ``name`` changed and a valid checksum."""
     import io
 
-    from sketchfit.database.store import array_checksum
+    from sketchfit.database.store import sign_arrays
 
     with np.load(db_file, allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files}
     arrays[f"first_stage.{name}"] = change(arrays[f"first_stage.{name}"].copy())
-    arrays.pop("checksum")
-    arrays["checksum"] = np.frombuffer(array_checksum(arrays).encode("ascii"), dtype=np.uint8)
+    arrays = sign_arrays(arrays)
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     path.write_bytes(buf.getvalue())

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from sketchfit.cli import main
-from sketchfit.database.store import array_checksum, load_database
+from sketchfit.database.store import load_database, sign_arrays
 from sketchfit.database.table import DatabaseError
 from sketchfit.fitting.synth import synthesize
 from sketchfit.mocap.deepmimic import default_clip_paths
@@ -138,8 +138,7 @@ def crafted(db_file: str, path: Path, change) -> Path:
     meta = json.loads(arrays["meta"].tobytes().decode())
     meta = change(meta)
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
-    arrays.pop("checksum")
-    arrays["checksum"] = np.frombuffer(array_checksum(arrays).encode("ascii"), dtype=np.uint8)
+    arrays = sign_arrays(arrays)
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     path.write_bytes(buf.getvalue())

@@ -8,7 +8,7 @@ import torch
 from conftest import draw_entry, score_tol
 
 from sketchfit.core import skeleton as sk
-from sketchfit.database.store import array_checksum, load_database, save_database
+from sketchfit.database.store import load_database, save_database, sign_arrays
 from sketchfit.database.table import DatabaseError
 from sketchfit.descriptor.arp import normalize
 from sketchfit.descriptor.softbin import arp_from_polylines
@@ -36,9 +36,8 @@ def test_a_file_with_unsorted_rows_is_refused(db, tmp_path):
     path = save_database(db, tmp_path / "db.npz")
     with np.load(path, allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files}
-    del arrays["checksum"]
     arrays["entry_trunk_px"] = arrays["entry_trunk_px"][::-1].copy()
-    arrays["checksum"] = np.frombuffer(array_checksum(arrays).encode("ascii"), dtype=np.uint8)
+    arrays = sign_arrays(arrays)
     bad = tmp_path / "unsorted.npz"
     np.savez(bad, **arrays)
     with pytest.raises(DatabaseError, match="not sorted"):
