@@ -364,8 +364,30 @@ def build_database(cfg: DatabaseConfig = DatabaseConfig(), progress: Progress | 
         db = dataclasses.replace(db, lsh=build_lsh(db.descriptors, cfg.lsh, progress))
     if cfg.first_stage.enabled:
         db = dataclasses.replace(db, first_stage=build_first_stage(db.descriptors, cfg.first_stage, progress))
+    if cfg.graph.enabled:
+        db = build_graphs(db, progress)
     db.info["build_seconds"] = time.perf_counter() - t0
     return db
+
+
+def build_graphs(db: PoseDatabase, progress: Progress | None = None) -> PoseDatabase:
+    """``db`` with a graph index for each crowded part (:func:`~sketchfit.database.graph.crowded_parts`
+    over its LSH index); the shares measured go to ``info["graph_parts"]`` (``{part name: share}``).
+    The graph is built on one thread: the same database gives the same graph, byte for byte."""
+    from .graph import GraphIndex, crowded_parts
+
+    cfg = db.config.graph
+    crowded = crowded_parts(db.lsh, db.descriptors, cfg.max_share, cfg.sample)
+    graphs: list = [None] * sk.NUM_PARTS
+    for n, k in enumerate(sorted(crowded)):
+        if progress:
+            progress("graph index", n, len(crowded))
+        blob = GraphIndex.build_blob(db.first_stage.rows[:, k, :-1], threads=1)
+        graphs[k] = GraphIndex.of_stage(db.first_stage, k, blob, cfg.k)
+    if progress:
+        progress("graph index", len(crowded), len(crowded))
+    info = dict(db.info, graph_parts={sk.PART_NAMES[k]: round(v, 6) for k, v in sorted(crowded.items())})
+    return dataclasses.replace(db, graph=tuple(graphs) if crowded else None, info=info)
 
 
 def build_lsh(descriptors: torch.Tensor, cfg: LSHConfig, progress: Progress | None = None) -> tuple[RangeLSHIndex, ...]:

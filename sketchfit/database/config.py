@@ -99,6 +99,27 @@ class FirstStageConfig:
 
 
 @dataclass(frozen=True)
+class GraphConfig:
+    """A graph index (HNSW over the first stage: :class:`sketchfit.database.graph.GraphIndex`)
+    as the candidate generator of each crowded part: one whose LSH buckets admit, on average
+    over a sample of ``sample`` entries, more than ``max_share`` of all rows (measured at build
+    time). Needs the LSH index and the first stage. ``k``: candidates per grid radius."""
+
+    enabled: bool = False
+    max_share: float = 0.02
+    sample: int = 256
+    k: int = 512
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.max_share, (int, float)) and 0.0 <= self.max_share <= 1.0):
+            raise ValueError(f"graph.max_share must be a share between 0 and 1, got {self.max_share!r}")
+        for name, low in (("sample", 1), ("k", 1)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise ValueError(f"graph.{name} must be an integer >= {low}, got {v!r}")
+
+
+@dataclass(frozen=True)
 class DatabaseConfig:
     """Everything a database build depends on (stored in the file).
 
@@ -116,6 +137,7 @@ class DatabaseConfig:
     categories: dict[str, str] = field(default_factory=lambda: dict(DEFAULT_CATEGORIES))
     lsh: LSHConfig = LSHConfig()
     first_stage: FirstStageConfig = FirstStageConfig()
+    graph: GraphConfig = GraphConfig()
     plugins: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
@@ -126,6 +148,9 @@ class DatabaseConfig:
                              f"({self.descriptor.size})")
         if not self.sources:
             raise ValueError("a database needs at least one source")
+        if self.graph.enabled and not (self.lsh.enabled and self.first_stage.enabled):
+            raise ValueError("graph.enabled needs lsh.enabled and first_stage.enabled (the graph indexes the first "
+                             "stage of the parts whose LSH buckets are crowded)")
 
 
 def load_database_config(path: str | Path) -> DatabaseConfig:

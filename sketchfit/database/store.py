@@ -149,6 +149,9 @@ def save_database(db: PoseDatabase, path: str | Path) -> Path:
     if db.first_stage is not None:
         for name, a in db.first_stage.to_arrays().items():
             arrays[f"first_stage.{name}"] = a
+    for k, g in enumerate(db.graph or ()):
+        if g is not None:
+            arrays[f"graph{k}.index"] = np.asarray(g.blob, dtype=np.uint8)
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8)
     arrays = sign_arrays(arrays)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -217,11 +220,12 @@ def load_database(path: str | Path) -> PoseDatabase:
     t["descriptors"] = t["descriptors"].permute(1, 0, 2)  # stored part-major (8, P, D)
     p, dim = _check_tables(path, t, meta)
     lsh, first_stage = _stored_indexes(path, arrays, p, dim, deep)
+    graph = _stored_graphs(path, arrays, first_stage, cfg)
     release = _releaser([arrays["descriptors"]] + [a for n, a in arrays.items() if n.endswith(".packed")])
     release()  # the checks above read the LSH tables: they need not stay resident
     db = PoseDatabase(**t, clip_names=tuple(meta["clip_names"]), categories=tuple(meta["categories"]),
                       config=cfg, info=dict(meta.get("info", {}), path=str(path)), lsh=lsh, frame=frame,
-                      first_stage=first_stage, release_pages=release)
+                      first_stage=first_stage, release_pages=release, graph=graph)
     _check_descriptor(db, path)
     return db
 
@@ -371,6 +375,28 @@ def _stored_indexes(path: Path, arrays: dict, p: int, dim: int, deep: bool) -> t
         except ValueError as e:
             raise DatabaseError(f"{path}: its first stage is invalid: {e}") from None
     return lsh, first_stage
+
+
+def _stored_graphs(path: Path, arrays: dict, first_stage: FirstStage | None, cfg: DatabaseConfig) -> tuple | None:
+    """The file's graph indexes (per part, None where a part has none), or None without any;
+    each is read into faiss on its first search."""
+    names = sorted(n for n in arrays if n.startswith("graph"))
+    if not names:
+        return None
+    from .graph import GraphIndex
+
+    if first_stage is None:
+        raise DatabaseError(f"{path}: it has graph indexes but no first stage")
+    graphs: list = [None] * sk.NUM_PARTS
+    for n in names:
+        try:
+            k = int(n[len("graph"):].split(".", 1)[0])
+            if not 0 <= k < sk.NUM_PARTS or n != f"graph{k}.index":
+                raise ValueError
+        except ValueError:
+            raise DatabaseError(f"{path}: unknown array {n!r}") from None
+        graphs[k] = GraphIndex.of_stage(first_stage, k, arrays[n], cfg.graph.k)
+    return tuple(graphs)
 
 
 def _check_descriptor(db: PoseDatabase, path: Path) -> None:

@@ -51,6 +51,8 @@ class PoseDatabase:
             part k's descriptors), or None.
         first_stage: the compact part descriptors a large database ranks with first
             (:class:`~sketchfit.database.compact.FirstStage`), or None.
+        graph: per part, the :class:`~sketchfit.database.graph.GraphIndex` that generates its
+            candidates instead of its LSH index (a crowded part), or None; None: no graphs.
         release_pages: for a database read from a file: drops this process's resident
             copies of the file's memory-mapped descriptor and LSH table pages (the operating
             system's page cache keeps them; a later read maps them again). None: nothing to release.
@@ -78,6 +80,17 @@ class PoseDatabase:
     frame: ImageFrame = ImageFrame()
     first_stage: FirstStage | None = None
     release_pages: Callable[[], None] | None = None
+    graph: tuple | None = None
+
+    @property
+    def candidate_indexes(self) -> tuple | None:
+        """Per part, what generates its candidates in an LSH session: its graph index where it
+        has one, else its LSH index (None without LSH)."""
+        if self.lsh is None:
+            return None
+        if self.graph is None:
+            return self.lsh
+        return tuple(g if g is not None else x for g, x in zip(self.graph, self.lsh))
 
     @property
     def num_poses(self) -> int:

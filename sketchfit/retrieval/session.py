@@ -325,13 +325,14 @@ class RetrievalSession:
         if self.two_stage:
             fs = self.db.first_stage
             compact = [(part, StrokeQuery(fs.query(part, q.desc), q.qq)) for part, q in strokes]
-            first = Ranker(fs.rows, st.grid, compact, self.weights, self._mask, self.db.lsh, self.prune,
+            first = Ranker(fs.rows, st.grid, compact, self.weights, self._mask, self.db.candidate_indexes, self.prune,
                            max(self.survivors, self.top_k), st.table, [q.desc for _, q in strokes])
             exact = Ranker(self.db.descriptors, st.grid, strokes, self.weights, None, None, False, self.top_k, st.exact)
             self._ranker = Rescorer(first, exact, self.db.release_pages)
         else:
             self._ranker = Ranker(self.db.descriptors, st.grid, strokes, self.weights, self._mask,
-                                  self.db.lsh if self.index == "lsh" else None, self.prune, self.top_k, st.table)
+                                  self.db.candidate_indexes if self.index == "lsh" else None, self.prune, self.top_k,
+                                  st.table)
 
     @property
     def two_stage(self) -> bool:
