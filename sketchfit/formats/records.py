@@ -252,8 +252,12 @@ class FitResult:
         seed: the refinement's random seed; evaluations: poses scored.
         frozen_joints: joints held fixed; history: best score after each step.
         alternatives: depth alternatives other than the fitted pose, each the most different from
-            the fit and those before it (:func:`~sketchfit.refine.depth.depth_alternatives`).
-        chosen_alternative: set when the pose is one of the alternatives (the UI's pick).
+            the fit and those before it (:func:`~sketchfit.refine.depth.depth_alternatives`);
+            in the UI's files, the other readings of ``pose``'s drawing, each ``flipped``
+            relative to ``pose`` (after a pick, the pose it replaced among them; after a drag,
+            those found for the dragged pose).
+        chosen_alternative: set when the pose is one of the alternatives (the UI's pick): the
+            pose's slot among the readings (the alternatives with the pose put in at that slot).
         retrieved: the descriptor ranking's top list when ``candidates`` is another order
             (re-ranked); empty when they are the same.
         database: the database file fitted against (``"default"``: the default database).

@@ -24,11 +24,10 @@ from ..formats.jsonio import parse_json
 from ..formats.sketch import MAX_FILE_BYTES, MAX_POINTS_PER_SKETCH, MAX_POINTS_PER_STROKE, Sketch, stroke_budget
 from ..formats.sketchfile import parse_sketch
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
-from ..render.palette import PART_HEX
 from ..retrieval import placed_joints
 from .pages import Page
 from .presets import UIPresets, default_presets
-from .state import PageState, PickAlternative, apply
+from .state import PageState, PickAlternative, apply, readings
 
 MAX_UPLOAD_BYTES = 2 * 2**20
 
@@ -200,8 +199,9 @@ def hint_doc(db: PoseDatabase, state: PageState | None, category: str = "any", f
 
 
 def choose_alternative(page: Page, index: int, out_dir: str | None = None) -> Page:
-    """Show depth alternative ``index`` of the page's fit (0: the fitted pose; i: its i-th
-    alternative; :class:`~sketchfit.ui.state.PickAlternative`) and write its downloads.
+    """Show reading ``index`` of the pose shown (the gallery's slot: 0 the fitted or dragged
+    pose, i its i-th depth alternative; :class:`~sketchfit.ui.state.PickAlternative`) and
+    write its downloads.
 
     Raises:
         SketchfitError: no fit, or no such alternative.
@@ -214,30 +214,24 @@ def choose_alternative(page: Page, index: int, out_dir: str | None = None) -> Pa
     return page
 
 
-def thumbnails(state: PageState | None, size: int = 160) -> list:
-    """PIL images of the fitted pose and its depth alternatives, front and side (their
-    difference is depth)."""
-    from PIL import Image, ImageDraw
+#: the gallery's thumbnails, pixels a side: the size the page shows them at (four in a row under
+#: the 720 px canvas, whose column is at least 890 px wide), so that none is drawn enlarged
+THUMBNAIL_PX = 200
 
-    fit = state.fit if state is not None else None
-    if fit is None:
+
+def thumbnails(state: PageState | None, size: int = THUMBNAIL_PX) -> list:
+    """PIL images of the readings of the pose shown (:func:`~sketchfit.ui.state.readings`: the
+    gallery's slots, the pose shown at its own), each from one oblique view with the limbs
+    that differ from the pose shown highlighted and a caption naming them
+    (:func:`~sketchfit.render.thumbnails.reading_thumbnails`); none before a fit."""
+    from ..render.thumbnails import reading_thumbnails
+
+    shown = state.result if state is not None else None
+    if shown is None:
         return []
-    poses = [(fit.pose, fit.score, ())] + [(a.pose, a.score, a.flipped) for a in fit.alternatives]
-    out = []
-    for pose, score, flipped in poses:
-        j = pose.joints_camera
-        img = Image.new("RGB", (size, size), "white")
-        d = ImageDraw.Draw(img)
-        # front view (x, y) on the left half, side view (z, y) on the right half
-        s = size * 0.45 / max(1e-6, float(np.ptp(j[:, 1])) or 1.0)
-        for half, ax in enumerate((0, 2)):
-            cx = size * (0.25 + 0.5 * half)
-            for k, (_, chain) in enumerate(sk.PARTS):
-                pts = [(cx + s * j[sk.JOINT_INDEX[c], ax], size * 0.5 - s * j[sk.JOINT_INDEX[c], 1]) for c in chain]
-                d.line(pts, fill=PART_HEX[k], width=2)
-        d.text((3, 3), f"{score:.3f} {'+'.join(flipped) or 'fit'}", fill=(0, 0, 0))
-        out.append(img)
-    return out
+    rs = readings(shown)
+    return reading_thumbnails(np.stack([np.asarray(a.pose.joints_camera) for a in rs]), [a.score for a in rs],
+                              [a.flipped for a in rs], shown.chosen_alternative or 0, size)
 
 
 def load_payload(text: bytes | str, serial: int, canvas_px: int | None = None) -> str:

@@ -3,12 +3,13 @@ and wires it (:func:`wire_sketch`, :func:`wire_fit`, :func:`wire_pose`: thin ada
 Gradio's events to :mod:`sketchfit.ui.handlers` and :mod:`sketchfit.ui.live`).
 
 Layout: the stroke canvas (``canvas.js`` inside a ``gr.HTML``: the page keeps the strokes,
-the server sends the hint layer) with undo / redo / clear; beside it the category,
+the server sends the hint layer) with undo / redo / clear, and under it the depth
+alternatives of the pose shown (a row of thumbnails to pick from); beside it the category,
 free-hand mode, mirror, loading a sketch file, the fitting method and budget, "Fit pose",
-the 3D view of the result, its depth alternatives and the downloads (BVH, GLB, sketch
-JSON, result JSON). Every page load has its own state. The canvas size, the methods
-offered and the budget slider come from the presets (:mod:`sketchfit.ui.presets`); the
-strokes' colours from the one palette (:mod:`sketchfit.render.palette`).
+the 3D view of the result and the downloads (BVH, GLB, sketch JSON, result JSON, the
+character). Every page load has its own state. The canvas size, the methods offered and the
+budget slider come from the presets (:mod:`sketchfit.ui.presets`); the strokes' colours
+from the one palette (:mod:`sketchfit.render.palette`).
 """
 
 from __future__ import annotations
@@ -63,6 +64,9 @@ _HTML = """
   </div>
 </div>
 """
+
+#: the depth alternatives' gallery: thumbnails in a row (the presets offer four readings)
+GALLERY_COLUMNS = 4
 
 #: the 3D view's camera: (azimuth, elevation, distance) in Gradio's Model3D terms; the sketch's view
 VIEW_CAMERA = (90.0, 90.0, 3.4)
@@ -193,7 +197,7 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None, fit_procs: int
         c = page_layout(db, pre, store)
         wire_sketch(c, db, store, pre)
         wire_fit(c, db, procs)
-        wire_pose(c)
+        wire_pose(c, db)
         wire_character(c, store, pre)
     demo.queue(default_concurrency_limit=4)
     return demo
@@ -232,6 +236,18 @@ def page_layout(db: PoseDatabase, pre: UIPresets, store: PageStore) -> Controls:
             canvas = gr.HTML(html_template=html, css_template=css, js_on_load=canvas_js(), elem_id="sf-canvas",
                              server_functions=server_functions(db, store),
                              hint_data=H.hints(db, None, "any", presets=pre), sketch_doc="", fit_data="")
+            # the readings of the pose shown (handlers.thumbnails), under the drawing they read: one
+            # row of four thumbnails drawn at the size shown (the column is at least the canvas
+            # wide; scale-down never enlarges one, the columns stay four however few); its title
+            # above it, not floating over the first thumbnail as Gradio's label does
+            gr.Markdown("**Depth alternatives**: the same drawing with limbs towards you or away (the "
+                        "limbs that differ from the pose shown drawn thick). Click one to show it.",
+                        elem_id="sf-alts-title")
+            with gr.Row():
+                gallery = gr.Gallery(label="Depth alternatives (click to pick)", show_label=False,
+                                     columns=GALLERY_COLUMNS, height=H.THUMBNAIL_PX + 40, object_fit="scale-down",
+                                     fit_columns=False, elem_id="sf-alts", allow_preview=False, buttons=[],
+                                     interactive=False, scale=0, min_width=GALLERY_COLUMNS * (H.THUMBNAIL_PX + 8) + 18)
         with gr.Column(scale=2):
             category = gr.Dropdown(["any", *db.categories], value="any", label="Category")
             free = gr.Checkbox(False, label="Free hand (any order, parts inferred)")
@@ -249,8 +265,6 @@ def page_layout(db: PoseDatabase, pre: UIPresets, store: PageStore) -> Controls:
             # empty until the first fit starts (a loaded 3D view redraws all the time: CPU for nothing)
             view3d = gr.Model3D(None, label="Fitted pose (drag to orbit)", elem_id="sf-3d", height=360,
                                 camera_position=VIEW_CAMERA, clear_color=(0.97, 0.97, 0.98, 1.0))
-            gallery = gr.Gallery(label="Depth alternatives (click to pick)", columns=4, rows=1, height=200,
-                                 object_fit="contain", elem_id="sf-alts", allow_preview=False)
             with gr.Row():
                 downloads = tuple(gr.DownloadButton(label, elem_id=f"sf-dl-{key}", interactive=False)
                                   for label, key in (("BVH", "bvh"), ("GLB", "glb"), ("Sketch JSON", "sketch"),
@@ -434,28 +448,35 @@ def wire_character(c: Controls, store: PageStore, pre: UIPresets) -> None:
                        show_progress="hidden")
 
 
-def wire_pose(c: Controls) -> None:
+def wire_pose(c: Controls, db: PoseDatabase) -> None:
     """After a drag or its undo (the canvas' ``posed`` event) and a pick of a depth alternative:
-    the status, the 3D view and the downloads follow the pose shown."""
+    the status, the 3D view, the alternatives and the downloads follow the pose shown (a
+    dragged pose's alternatives found first: :func:`~sketchfit.ui.live.find_alternatives`)."""
 
     def on_posed(st):
         try:
+            if st is None:
+                raise SketchfitError("fit a pose first")
+            L.find_alternatives(db, st)
             L.refresh_downloads(st)
         except SketchfitError:
-            return (gr.skip(),) * 7  # rare (a drag before any fit): the skips' components are few
-        return (f"moved: score {st.state.result.score:.3f}", st.state.files["view"], *_downloads(st))
+            return (gr.skip(),) * 8  # rare (a drag before any fit): the skips' components are few
+        s = st.state
+        return (f"moved: score {s.result.score:.3f}", s.files["view"], H.thumbnails(s), *_downloads(st))
 
-    c.canvas.posed(on_posed, [c.state], [c.status, c.view3d, *c.downloads], trigger_mode="always_last",
+    c.canvas.posed(on_posed, [c.state], [c.status, c.view3d, c.gallery, *c.downloads], trigger_mode="always_last",
                    show_progress="hidden", concurrency_id="posed")
 
     def on_pick(st, evt: gr.SelectData):
         try:
             st = H.choose_alternative(st, int(evt.index))
         except SketchfitError as e:
-            return (st, f"**{e}**", gr.HTML(), None, *(gr.DownloadButton(),) * 5)
+            return (st, f"**{e}**", gr.HTML(), None, H.thumbnails(st.state if st is not None else None),
+                    *(gr.DownloadButton(),) * 5)
         s = st.state
         doc = {"serial": f"{id(st)}-pick-{len(s.undo_poses)}-{evt.index}", "running": False, **L.fit_doc(s)}
-        return (st, f"alternative {evt.index}: score {s.result.score:.3f}", gr.HTML(fit_data=json.dumps(doc)),
-                s.files["view"], *_downloads(st))
+        what = "fitted pose" if s.result is s.fit else f"alternative {evt.index}"
+        return (st, f"{what}: score {s.result.score:.3f}", gr.HTML(fit_data=json.dumps(doc)),
+                s.files["view"], H.thumbnails(s), *_downloads(st))
 
-    c.gallery.select(on_pick, [c.state], [c.state, c.status, c.canvas, c.view3d, *c.downloads])
+    c.gallery.select(on_pick, [c.state], [c.state, c.status, c.canvas, c.view3d, c.gallery, *c.downloads])

@@ -19,7 +19,12 @@ the page's frozen state (:mod:`sketchfit.ui.state`).
 
 A drag moves one joint of the fitted pose to the pointer (:func:`~sketchfit.refine.drag.drag_joint`:
 inverse kinematics through the same kinematics); locked joints stay put in drags and are
-held in later fits. Each drag is one undo step.
+held in later fits. Each drag is one undo step. The drag's steps carry no depth
+alternatives (the fit's were readings of another drawing); when the drag ends,
+:func:`find_alternatives` finds those of the pose it left, the way the fit finds its own
+(:func:`~sketchfit.refine.depth.depth_alternatives`, its flips: the polish's other hypotheses
+were of the fit's drawing). Measured on the default database (one thread, a busy 2-core
+machine): 0.43-0.64 s, against 8-10 ms a drag step: once per drag, not once per step.
 """
 
 from __future__ import annotations
@@ -43,14 +48,15 @@ from ..database.table import PoseDatabase
 from ..errors import SketchfitError
 from ..fitting.fitter import Fitter, objective_in_frame, pose_record
 from ..fitting.worker import failure_reason
-from ..formats.records import FitResult
+from ..formats.records import DepthAlternative, FitResult
 from ..formats.sketchfile import dumps_sketch
+from ..refine.depth import depth_alternatives
 from ..refine.drag import drag_joint, held_rows, moves_figure
 from ..refine.pipeline import Hold
 from ..refine.watch import FitWatch, Progress
 from . import handlers as H
 from .pages import Page, PageStore
-from .state import PageState, PoseDragged, RedoPose, ToggleLock, UndoPose, apply
+from .state import AlternativesFound, PageState, PoseDragged, RedoPose, ToggleLock, UndoPose, apply
 
 class Foreground:
     """The page calls running now (strokes, drags): fits pause while there are any.
@@ -200,7 +206,9 @@ def _dragged_pose(db: PoseDatabase, page: Page, joint: int, target: torch.Tensor
         pose = drag_joint(lambda x: obj.pixels(x, placement), pose, joint, target, st.locked)
     with torch.no_grad():
         score = float(obj(pose[None], placement)[0])
-    return dataclasses.replace(st.result, pose=pose_record(obj, pose, placement), score=score)
+    # another drawing: the readings of the pose before are not this one's (find_alternatives)
+    return dataclasses.replace(st.result, pose=pose_record(obj, pose, placement), score=score, alternatives=(),
+                               chosen_alternative=None)
 
 
 @answered
@@ -407,4 +415,43 @@ def refresh_downloads(page: Page, out_dir: str | None = None) -> Page:
     """
     with page.lock:
         page.write_downloads(out_dir)
+    return page
+
+
+#: the most seconds :func:`find_alternatives` spends on its inverse kinematics (it measured
+#: 0.4-0.8 s: room for a machine several times as busy before flips go unsolved)
+ALTERNATIVES_BUDGET_S = 3.0
+
+
+def needs_alternatives(state: PageState) -> bool:
+    """Whether the pose shown is a dragged pose whose alternatives are not found yet (no
+    alternatives, not the fit, not a pick: a pick has the pose it replaced among its own)."""
+    r = state.result
+    return (r is not None and r is not state.fit and not r.alternatives and r.chosen_alternative is None
+            and r.pose.euler_xzy_rad is not None and state.presets.alternatives > 1)
+
+
+def find_alternatives(db: PoseDatabase, page: Page) -> Page:
+    """Find the depth alternatives of the pose shown when it is a drag's (:func:`needs_alternatives`;
+    see the module docstring): solved outside the page's lock, so the next drag need not wait,
+    and kept if that pose is still the one shown (:class:`~sketchfit.ui.state.AlternativesFound`).
+
+    Raises:
+        SketchfitError: no pose is shown.
+    """
+    with page.lock:
+        st = page.state
+        if st.result is None:
+            raise SketchfitError("fit a pose first")
+        if not needs_alternatives(st):
+            return page
+        shown = st.result
+        obj, placement = _objective(db, page)
+        k = st.presets.alternatives
+    pose = torch.from_numpy(np.asarray(shown.pose.euler_xzy_rad, dtype=np.float64))
+    alts = depth_alternatives(obj, pose, k, placement=placement, budget_s=ALTERNATIVES_BUDGET_S)[1:]
+    found = tuple(DepthAlternative(a.flipped, a.score, pose_record(obj, a.pose, placement if a.placement is None
+                                                                   else a.placement)) for a in alts)
+    with page.lock:
+        page.state = apply(page.state, AlternativesFound(shown, found))
     return page

@@ -21,6 +21,14 @@ of the page are here, each once:
   new sketches and canvases, and the pose shown is written onto it from then on.
 * :class:`PoseDragged`, :class:`ToggleLock`, :class:`PickAlternative`, :class:`UndoPose`,
   :class:`RedoPose`: the pose edits after a fit.
+* :class:`AlternativesFound`: the depth alternatives of a dragged pose were found.
+
+The pose shown carries the other readings of its drawing: its ``alternatives`` (those of
+the fit, or of the last drag's pose, found after the drag), each ``flipped`` relative to
+the pose shown. :func:`readings` lays them out as the gallery shows them, the pose shown at
+its own slot (``chosen_alternative``, 0 for the fit or a dragged pose): a pick shows another
+slot and relabels the others relative to it, so the gallery keeps its order and always says
+which limbs differ from the pose shown.
 
 A transition that cannot apply (no fit to drag, nothing to undo) raises
 :class:`~sketchfit.errors.SketchfitError` with what to do instead.
@@ -38,7 +46,7 @@ import numpy as np
 
 from ..core import skeleton as sk
 from ..errors import SketchfitError
-from ..formats.records import Candidate, FitResult
+from ..formats.records import Candidate, DepthAlternative, FitResult
 from ..formats.sketch import Sketch, Stroke
 from .presets import UIPresets, default_presets
 
@@ -69,7 +77,8 @@ class PageState:
         version: counts the sketches (stroke lists, clean canvases); a fit started on another
             version is not kept.
         fit: the fitted result, or None; result: the pose shown (the fit, a depth alternative of
-            it, or a drag of either).
+            it, or a drag of either), with the other readings of its drawing as its
+            ``alternatives`` (:func:`readings`; none yet for a pose being dragged).
         locked: the locked joints (they stay put in drags and are held in later fits).
         undo_poses, redo_poses: the poses shown before the drags and picks undone or redone.
         files: the downloads last written, by kind (:data:`DOWNLOAD_KINDS`): of ``result``, or
@@ -190,9 +199,19 @@ class ToggleLock:
 
 @dataclass(frozen=True)
 class PickAlternative:
-    """Show depth alternative ``index`` of the fit (0: the fitted pose itself)."""
+    """Show reading ``index`` of the pose shown (:func:`readings`: the gallery's slot; 0 the
+    fit's or the dragged pose's own)."""
 
     index: int
+
+
+@dataclass(frozen=True, eq=False)
+class AlternativesFound:
+    """The depth alternatives of ``result`` (a dragged pose) were found: ``alternatives``, each
+    ``flipped`` relative to it."""
+
+    result: FitResult
+    alternatives: tuple[DepthAlternative, ...]
 
 
 @dataclass(frozen=True)
@@ -206,7 +225,7 @@ class RedoPose:
 
 
 Event = (Strokes | NewCanvas | FitDone | Downloaded | CharacterChosen | PoseDragged | ToggleLock | PickAlternative
-         | UndoPose | RedoPose)
+         | UndoPose | RedoPose | AlternativesFound)
 
 
 # ----------------------------------------------------------------------------- strokes
@@ -322,20 +341,49 @@ def _toggle_lock(state: PageState, ev: ToggleLock) -> PageState:
     return dataclasses.replace(state, locked=state.locked ^ {ev.joint})
 
 
+#: the four limbs in skeleton order (a relabelled alternative lists its limbs so)
+LIMB_NAMES = ("arm_l", "arm_r", "leg_l", "leg_r")
+
+
+def readings(result: FitResult) -> tuple[DepthAlternative, ...]:
+    """The readings of the pose shown's drawing, in the gallery's order: its alternatives with
+    the pose shown itself (``flipped`` empty) at its own slot, ``chosen_alternative`` (0 when
+    None: the fit or a dragged pose); every ``flipped`` relative to the pose shown."""
+    k = result.chosen_alternative or 0
+    alts = list(result.alternatives)
+    return tuple(alts[:k] + [DepthAlternative((), result.score, result.pose)] + alts[k:])
+
+
+def relabel(flipped: tuple[str, ...], by: tuple[str, ...]) -> tuple[str, ...]:
+    """The limbs a reading ``flipped`` relative to one pose differs by from the reading ``by``
+    (relative to the same pose): those that differ from one of them but not both."""
+    return tuple(n for n in LIMB_NAMES if (n in flipped) != (n in by))
+
+
 def _pick(state: PageState, ev: PickAlternative) -> PageState:
-    fit = state.fit
-    if fit is None:
-        raise SketchfitError("fit a pose first")
-    if not 0 <= ev.index <= len(fit.alternatives):
+    shown = _shown(state)
+    rs = readings(shown)
+    if not 0 <= ev.index < len(rs):
         raise SketchfitError(f"no alternative {ev.index}")
-    if ev.index == 0:
-        pick = fit
+    if ev.index == (shown.chosen_alternative or 0):
+        return state  # shown already
+    a = rs[ev.index]
+    fit = state.fit
+    if fit is not None and a.pose is fit.pose:
+        pick = fit  # back to the fit itself
     else:
-        a = fit.alternatives[ev.index - 1]
-        pick = dataclasses.replace(fit, pose=a.pose, score=a.score, chosen_alternative=ev.index)
-    if state.result is None or state.result is pick:
-        return dataclasses.replace(state, result=pick)
-    return _step(state, state.result, pick)  # one undo step, as a drag is
+        others = tuple(DepthAlternative(relabel(b.flipped, a.flipped), b.score, b.pose)
+                       for k, b in enumerate(rs) if k != ev.index)
+        pick = dataclasses.replace(shown, pose=a.pose, score=a.score, alternatives=others,
+                                   chosen_alternative=ev.index or None)
+    return _step(state, shown, pick)  # one undo step, as a drag is
+
+
+def _alternatives_found(state: PageState, ev: AlternativesFound) -> PageState:
+    if ev.result is not state.result:  # of a pose no longer shown
+        return state
+    return dataclasses.replace(state, result=dataclasses.replace(ev.result, alternatives=tuple(ev.alternatives),
+                                                                 chosen_alternative=None))
 
 
 def _undo_pose(state: PageState, ev: UndoPose | RedoPose) -> PageState:
@@ -352,7 +400,7 @@ def _undo_pose(state: PageState, ev: UndoPose | RedoPose) -> PageState:
 _TRANSITIONS: dict[type, Callable] = {
     Strokes: _strokes, NewCanvas: _new_canvas, FitDone: _fit_done, Downloaded: _downloaded, CharacterChosen: _character,
     PoseDragged: _dragged, ToggleLock: _toggle_lock, PickAlternative: _pick, UndoPose: _undo_pose,
-    RedoPose: _undo_pose,
+    RedoPose: _undo_pose, AlternativesFound: _alternatives_found,
 }
 
 

@@ -139,6 +139,41 @@ def test_dragging_the_wrist_moves_only_its_arm(db):
     assert "error" in L.undo_pose(store, {"page": OTHER})  # a page without a fit
 
 
+def test_a_dragged_pose_gets_its_own_depth_alternatives_and_the_gallery_follows(db):
+    """Before: after a drag the gallery still showed the fit's alternatives, readings of the
+    drawing before the drag. Now the drag's steps carry none; when it ends they are found for
+    the dragged pose (the fit's way): each draws the dragged pose's lines, and a pick picks
+    among them."""
+    from sketchfit.ui.state import readings
+
+    store = L.PageStore(H.default_presets())
+    st = _fitted(db, store, e=60, budget=None)  # no budget: the counts decide, whatever the machine's load
+    fit = st.state.fit
+    j = np.asarray(fit.pose.joints_canvas)
+    w = sk.JOINT_INDEX["wrist_r"]
+    for phase, dx in (("start", 4.0), ("move", 30.0)):
+        L.drag(db, store, {"page": PAGE, "joint": w, "x": j[w][0] + dx, "y": j[w][1] - 20.0, "phase": phase})
+    dragged = st.state.result
+    assert dragged.alternatives == () and L.needs_alternatives(st.state)
+    t0 = time.perf_counter()
+    L.find_alternatives(db, st)
+    took = time.perf_counter() - t0
+    shown = st.state.result
+    assert shown.pose is dragged.pose and not L.needs_alternatives(st.state)
+    assert 1 <= len(shown.alternatives) <= st.state.presets.alternatives - 1, took
+    drawn = np.asarray(shown.pose.joints_canvas)
+    for a in shown.alternatives:  # the same drawing, some limb elsewhere in depth
+        assert a.flipped and np.abs(np.asarray(a.pose.joints_canvas) - drawn).max() <= 3.0
+        assert np.abs(np.asarray(a.pose.joints_camera)[:, 2] - np.asarray(shown.pose.joints_camera)[:, 2]).max() > 0.01
+    assert not any(a.pose is b.pose for a in shown.alternatives for b in fit.alternatives)
+    assert len(H.thumbnails(st.state)) == len(readings(shown))
+    pick = H.choose_alternative(st, 1).state.result
+    assert pick.pose is shown.alternatives[0].pose and readings(pick)[0].pose is shown.pose
+    L.find_alternatives(db, st)  # a pick is no drag: nothing to find
+    assert st.state.result is pick
+    print(f"alternatives of a dragged pose: {1e3 * took:.0f} ms")
+
+
 def test_locked_joints_stay_in_drags_and_fits(db):
     store = L.PageStore()
     st = _fitted(db, store, e=44)

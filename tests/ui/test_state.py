@@ -16,6 +16,7 @@ from sketchfit.ui.presets import default_presets
 from sketchfit.ui.state import (
     DOWNLOAD_KINDS,
     MAX_UNDO_STEPS,
+    AlternativesFound,
     CharacterChosen,
     Downloaded,
     FitDone,
@@ -29,6 +30,8 @@ from sketchfit.ui.state import (
     UndoPose,
     apply,
     fit_verdict,
+    readings,
+    relabel,
 )
 
 
@@ -299,6 +302,47 @@ def test_a_character_stays_over_sketches_and_canvases_and_its_download_is_then_n
     assert apply(written, CharacterChosen(None)).character is None
 
 
+def _limbs(st: PageState) -> list[tuple[str, ...]]:
+    """The gallery's captions of a state: each reading's limbs that differ from the pose shown."""
+    return [a.flipped for a in readings(st.result)]
+
+
+def test_the_gallery_keeps_its_order_and_says_what_differs_from_the_pose_shown():
+    """The readings of a fit (the fit, then its alternatives with arm_l and arm_r flipped): a pick
+    shows another slot, the others relabelled relative to it, each pose staying in its slot."""
+    st = _fitted()
+    fit = st.fit
+    slots = [a.pose for a in readings(fit)]
+    assert _limbs(st) == [(), ("arm_l",), ("arm_r",)]
+    two = apply(st, PickAlternative(2))
+    assert [a.pose for a in readings(two.result)] == slots  # the same poses in the same slots
+    assert _limbs(two) == [("arm_r",), ("arm_l", "arm_r"), ()]  # the fit: arm_r back; slot 1: both arms
+    assert [a.score for a in readings(two.result)] == [a.score for a in readings(fit)]
+    one = apply(two, PickAlternative(1))  # from slot 2 to slot 1: what slot 1 showed from the fit
+    assert _limbs(one) == [("arm_l",), (), ("arm_l", "arm_r")] and one.result.chosen_alternative == 1
+    assert one.result.pose is fit.alternatives[0].pose and one.undo_poses == (fit, two.result)
+    back = apply(one, PickAlternative(0))
+    assert back.result is fit and _limbs(back) == _limbs(st)  # the fit itself, its own alternatives
+    assert relabel(("leg_r", "arm_l"), ("arm_l", "leg_l")) == ("leg_l", "leg_r")  # skeleton order
+
+
+def test_a_dragged_pose_offers_its_own_alternatives_once_found():
+    st = _fitted()
+    dragged = dataclasses.replace(_fit(0.6, alternatives=0), pose=_pose(7.0))
+    moved = apply(st, PoseDragged(dragged, first=True))
+    assert [a.pose for a in readings(moved.result)] == [dragged.pose]
+    with pytest.raises(SketchfitError, match="no alternative 1"):  # the fit's are not this drawing's
+        apply(moved, PickAlternative(1))
+    found = (DepthAlternative(("leg_l",), 0.58, _pose(8.0)),)
+    late = apply(moved, AlternativesFound(st.result, found))  # of a pose no longer shown: nothing
+    assert late is moved
+    now = apply(moved, AlternativesFound(dragged, found))
+    assert now.result.pose is dragged.pose and now.result.alternatives == found and now.undo_poses == moved.undo_poses
+    picked = apply(now, PickAlternative(1))
+    assert picked.result.pose is found[0].pose and _limbs(picked) == [("leg_l",), ()]
+    assert apply(picked, PickAlternative(0)).result.pose is dragged.pose  # back to the dragged pose
+
+
 def test_apply_refuses_what_is_not_an_event():
     with pytest.raises(TypeError, match="not a page event"):
         apply(PageState(default_presets()), "stroke")
@@ -309,7 +353,7 @@ def test_no_transition_changes_the_state_it_is_given():
     before = _frozen(st)
     events = [_strokes(7), _strokes(3), NewCanvas("any", True, st.presets), FitDone.started(st, _fit(0.9)),
               Downloaded(st.result, _files("x")), PoseDragged(_fit(0.4), first=True), ToggleLock(2),
-              PickAlternative(1), CharacterChosen("/tmp/c.bvh")]
+              PickAlternative(1), CharacterChosen("/tmp/c.bvh"), AlternativesFound(st.result, ())]
     for ev in events:
         apply(st, ev)
     dragged = apply(st, PoseDragged(_fit(0.4), first=True))

@@ -93,7 +93,12 @@ def test_fit_writes_downloads_that_re_import(db, tmp_path):
     s = H.choose_alternative(st, n, out_dir=str(tmp_path / "alt")).state
     assert s.result.chosen_alternative == n and s.result.score == s.fit.alternatives[-1].score
     assert np.array_equal(s.result.pose.joints_camera, s.fit.alternatives[-1].pose.joints_camera)
-    assert FitResult.from_json(json.loads(Path(s.files["result"]).read_text())).chosen_alternative == n
+    picked = FitResult.from_json(json.loads(Path(s.files["result"]).read_text()))
+    assert picked.chosen_alternative == n and len(H.thumbnails(s)) == n + 1  # the same readings
+    # the file's alternatives are the other readings of the pose it holds: the fit among them,
+    # differing by the limbs the pick flipped
+    assert picked.alternatives[0].flipped == s.fit.alternatives[-1].flipped
+    assert np.array_equal(picked.alternatives[0].pose.joints_camera, s.fit.pose.joints_camera)
     s = H.choose_alternative(st, 0, out_dir=str(tmp_path / "back")).state  # back to the fit
     assert s.result is s.fit and len(s.undo_poses) == 2  # each pick is an undo step
     with pytest.raises(SketchfitError):
@@ -267,6 +272,33 @@ def _wait_hints(page, v: int) -> None:
         raise AssertionError(f"no hints after version {v} within 60 s; the page: {seen}") from e
 
 
+_GALLERY = """() => { const g = document.querySelector('#sf-alts'); const wrap = g.querySelector('.grid-wrap');
+  const w = wrap.getBoundingClientRect(); const title = document.querySelector('#sf-alts-title').getBoundingClientRect();
+  return {title_bottom: title.bottom, top: w.top, bottom: w.bottom, images: Array.from(g.querySelectorAll('img')).map((i) => {
+    const b = i.getBoundingClientRect(); const f = Math.min(1, b.width / i.naturalWidth, b.height / i.naturalHeight);
+    const cell = i.closest('button') || i; const c = cell.getBoundingClientRect();
+    return {src: i.src, natural: [i.naturalWidth, i.naturalHeight], drawn: [f * i.naturalWidth, f * i.naturalHeight],
+            cell_top: c.top, cell_bottom: c.bottom}; })}; }"""
+
+
+def _gallery(page, shots: Path, name: str) -> dict:
+    """The depth alternatives' gallery once its thumbnails have loaded: each thumbnail drawn at
+    its own size (never enlarged, hardly shrunk), whole inside the gallery, under its title;
+    screenshotted into ``shots / name``."""
+    page.wait_for_function("document.querySelectorAll('#sf-alts img').length > 0 && Array.from("
+                           "document.querySelectorAll('#sf-alts img')).every((i) => i.complete && i.naturalWidth)",
+                           timeout=60000)
+    page.locator("#sf-alts").scroll_into_view_if_needed()
+    g = page.evaluate(_GALLERY)
+    for im in g["images"]:
+        assert im["natural"] == [H.THUMBNAIL_PX] * 2, im
+        assert 0.9 * H.THUMBNAIL_PX <= min(im["drawn"]) <= H.THUMBNAIL_PX, im  # not blown up, not cut to a stamp
+        assert g["top"] - 1 <= im["cell_top"] and im["cell_bottom"] <= g["bottom"] + 1, (im, g)  # whole: not cut off
+    assert g["title_bottom"] <= g["top"] + 1, g  # the title does not lie over the thumbnails
+    page.locator("#sf-alts").screenshot(path=str(shots / name))
+    return g
+
+
 @pytest.mark.slow
 def test_draw_seven_strokes_fit_and_download_in_a_real_browser(db, browser, app_url, tmp_path):
     shots = _shots(tmp_path)
@@ -305,6 +337,7 @@ def test_draw_seven_strokes_fit_and_download_in_a_real_browser(db, browser, app_
     time.sleep(2.0)  # let the 3D view render
     page.locator("#sf-3d").screenshot(path=str(shots / "view3d.png"))
     page.screenshot(path=str(shots / "app_after_fit.png"))
+    _gallery(page, shots, "gallery_after_fit.png")
     assert ink_before == page.evaluate(_LAYER, "canvas.sf-ink")[0]  # fitting leaves the strokes alone
     with page.expect_download() as dl:
         page.click("#sf-dl-bvh")
@@ -407,6 +440,8 @@ def test_a_fit_streams_and_cancels_then_a_dragged_wrist_follows_the_pointer(db, 
     assert _view_drawn(page, shots / "view3d_cancelled.png", 60.0)
 
     # drag the left wrist: it follows the pointer, the pelvis, the head and the other limbs stay
+    shown = _gallery(page, shots, "gallery_cancelled.png")
+    page.locator("canvas.sf-ink").scroll_into_view_if_needed()
     before = np.asarray(page.evaluate(f"{S}.fit.joints"))
     w = sk.JOINT_INDEX["wrist_l"]
     target = before[w] + np.array([28.0, -22.0])
@@ -424,6 +459,12 @@ def test_a_fit_streams_and_cancels_then_a_dragged_wrist_follows_the_pointer(db, 
     page.wait_for_function("document.querySelector('#sf-status').innerText.includes('moved')", timeout=60000)
     time.sleep(1.5)
     page.screenshot(path=str(shots / "after_drag.png"))
+    # the gallery follows the drag: the dragged pose (before: the pose before the drag stayed
+    # there) and the depth alternatives found for it
+    moved_gallery = _gallery(page, shots, "gallery_after_drag.png")
+    assert moved_gallery["images"][0]["src"] != shown["images"][0]["src"]
+    page.locator("canvas.sf-ink").scroll_into_view_if_needed()
+    box = _box(page)
     # the downloads follow the drag: the GLB's skeleton nodes at the result's joints
     with page.expect_download() as dl:
         page.click("#sf-dl-result")
@@ -445,6 +486,19 @@ def test_a_fit_streams_and_cancels_then_a_dragged_wrist_follows_the_pointer(db, 
     e = sk.JOINT_INDEX["elbow_l"]
     page.mouse.click(box["x"] + before[e][0], box["y"] + before[e][1])
     page.wait_for_function(f"{S}.fit && {S}.fit.locked.includes({e})", timeout=60000)
+    # redo the drag and pick the dragged pose's first alternative: the gallery keeps its order,
+    # the pick shown in its slot and the dragged pose, in slot 0, drawn as an alternative of it
+    assert len(moved_gallery["images"]) >= 2  # the dragged pose and at least one alternative found
+    page.keyboard.press("Control+Shift+z")
+    page.wait_for_function(f"document.querySelector('#sf-alts img').src == {json.dumps(moved_gallery['images'][0]['src'])}",
+                           timeout=60000)
+    page.locator("#sf-alts button.thumbnail-item").nth(1).click()
+    _wait_status(page, "alternative 1", 60)
+    page.wait_for_function(f"document.querySelector('#sf-alts img').src != {json.dumps(moved_gallery['images'][0]['src'])}",
+                           timeout=60000)
+    picked = _gallery(page, shots, "gallery_after_pick.png")
+    assert len(picked["images"]) == len(moved_gallery["images"])
+    assert all(a["src"] != b["src"] for a, b in zip(picked["images"][:2], moved_gallery["images"][:2]))
     ctx.close()
 
 
