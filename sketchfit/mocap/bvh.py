@@ -12,9 +12,15 @@ Writing (:func:`bvh_text`, :func:`write_bvh`): the canonical skeleton
 (:func:`sketchfit.core.skeleton.canonical_skeleton`) in centimetres, joints by their
 canonical names, every joint with ``Xrotation Zrotation Yrotation`` channels (the
 skeleton's intrinsic XZY Euler order, degrees) and the root with three position channels
-first; the leaf joints (head, wrists, ankles) end in a zero-length End Site. This reader,
-and independent ones, read the file back to the same joint positions; ``sketchfit
-inspect`` maps it with the built-in ``sketchfit`` joint map. Files are written atomically.
+first. The leaf joints (head, wrists, ankles) end in an End Site with a length
+(:data:`END_SITES_M`), so that a 3D tool draws them a bone (Blender's importer warns "zero
+length bone" for a zero End Site and gives it a 1 mm stub): the head's 10 cm on along the
+neck, a hand 8 cm on along the forearm, a foot 12 cm forward (+z, the way the rest pose
+faces) at a right angle to the shin, lying on the floor when the figure stands, where a foot
+along the shin would point into the ground. This reader, and independent ones, read the file
+back to the same joint positions (the End Sites as ``<parent>_end`` joints beside them);
+``sketchfit inspect`` maps it with the built-in ``sketchfit`` joint map. Files are written
+atomically.
 """
 
 from __future__ import annotations
@@ -284,6 +290,14 @@ def _build_motion(nodes: list[_Node], data: np.ndarray, fps: float, path: str,
 
 _ORDER = sk.EULER_ORDER  # "XZY": R = Rx @ Rz @ Ry
 
+#: the End Site written under each leaf joint, metres in its rest frame (the rest pose's bones
+#: are straight up or down: the head's goes on up the neck, a hand on down the forearm; a foot
+#: points forward, +z)
+END_SITES_M: dict[str, tuple[float, float, float]] = {
+    "head": (0.0, 0.10, 0.0), "wrist_l": (0.0, -0.08, 0.0), "wrist_r": (0.0, -0.08, 0.0),
+    "ankle_l": (0.0, 0.0, 0.12), "ankle_r": (0.0, 0.0, 0.12),
+}
+
 
 def bvh_text(local_rotations_aa: np.ndarray, root_translation_m: np.ndarray | None = None, fps: float = 30.0,
              unit_m: float = 0.01) -> str:
@@ -329,7 +343,9 @@ def bvh_text(local_rotations_aa: np.ndarray, root_translation_m: np.ndarray | No
         for c in children[j]:
             emit(c, depth + 1)
         if not children[j]:
-            lines.extend([f"{pad}  End Site", f"{pad}  {{", f"{pad}    OFFSET 0.000000 0.000000 0.000000", f"{pad}  }}"])
+            e = np.asarray(END_SITES_M[sk.JOINT_NAMES[j]]) / unit_m
+            lines.extend([f"{pad}  End Site", f"{pad}  {{", f"{pad}    OFFSET {e[0]:.6f} {e[1]:.6f} {e[2]:.6f}",
+                          f"{pad}  }}"])
         lines.append(f"{pad}}}")
 
     emit(0, 0)

@@ -91,6 +91,42 @@ def test_bvh_line_endings_do_not_matter(clip: str, convert: str, tmp_path: Path)
     assert read_bvh(path).unit_m == read_bvh(copy).unit_m
 
 
+def test_written_end_sites_have_a_length_along_the_limb_and_both_readers_agree(tmp_path: Path) -> None:
+    """Our own files (:func:`~sketchfit.mocap.bvh.write_bvh`): the head, wrists and ankles end in
+    End Sites of a length (before: zero, which Blender takes for a zero-length bone), every
+    joint and End Site where bvhio puts it, and the built-in ``sketchfit`` map still maps it."""
+    pytest.importorskip("bvhio")
+    from sketchfit.core import skeleton as sk
+    from sketchfit.database.build import default_clip_paths
+    from sketchfit.mocap.bvh import END_SITES_M, write_bvh
+    from sketchfit.mocap.jointmap import builtin_map_for
+    from sketchfit.mocap.load import load_motion
+    from sketchfit.mocap.retarget import retarget
+
+    # by hand: the head's and the hands' go on along their bone, the feet's forward (+z)
+    rest = np.asarray(sk.REST_OFFSETS_M)
+    for leaf, bone, length in (("head", "head", 0.10), ("wrist_l", "wrist_l", 0.08), ("wrist_r", "wrist_r", 0.08)):
+        along = rest[sk.JOINT_INDEX[bone]] / np.linalg.norm(rest[sk.JOINT_INDEX[bone]])
+        assert np.allclose(END_SITES_M[leaf], length * along)
+    assert END_SITES_M["ankle_l"] == END_SITES_M["ankle_r"] == (0.0, 0.0, 0.12)
+    m = retarget(load_motion(default_clip_paths()[0]))
+    path = write_bvh(tmp_path / "walk.bvh", m.local_rotations_aa[::10], m.root_translation_m[::10], m.fps)
+    motion = read_bvh(path)
+    assert motion.unit_m == 0.01 and builtin_map_for(motion.skeleton).name == "sketchfit"
+    names = motion.skeleton.joint_names
+    for leaf, end in END_SITES_M.items():  # an End Site is a joint <leaf>_end at its offset
+        assert np.allclose(motion.skeleton.offsets_m[names.index(leaf + "_end")], end)
+    ours = motion.joint_positions() / motion.unit_m  # (F, J, 3), file units
+    frames = np.arange(motion.num_frames)
+    ref, _ = _bvhio_positions(path, frames)
+    assert set(ref) == set(names) and len(names) == sk.NUM_JOINTS + len(END_SITES_M)
+    for n in names:
+        assert np.abs(ours[:, names.index(n)] - ref[n]).max() < 1e-4, n
+    for leaf, end in END_SITES_M.items():  # posed, each still its length from its joint
+        gap = np.linalg.norm(ours[:, names.index(leaf + "_end")] - ours[:, names.index(leaf)], axis=-1)
+        assert np.allclose(gap, 100.0 * np.linalg.norm(end), atol=1e-6)
+
+
 # --------------------------------------------------------------------------- golden
 
 TINY_BVH = """\
