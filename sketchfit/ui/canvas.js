@@ -58,9 +58,14 @@
     hctx.fillRect(0, 0, SIZE, SIZE);
     hctx.lineCap = "round";
     hctx.lineJoin = "round";
-    hctx.strokeStyle = "rgba(120, 140, 170, 0.35)";
+    // before the first stroke: a few whole faint figures where and as large as one may be drawn,
+    // their trunks (the first stroke) a little stronger
+    hctx.strokeStyle = "rgba(120, 140, 170, 0.28)";
+    hctx.lineWidth = 3;
+    for (const f of h.figures || []) for (const line of f) polyline(hctx, line);
+    hctx.strokeStyle = "rgba(120, 140, 170, 0.45)";
     hctx.lineWidth = 4;
-    for (const t of h.torsos || []) polyline(hctx, t);  // before the first stroke: where and how large to draw
+    for (const t of h.torsos || []) polyline(hctx, t);
     const poses = h.poses || [];
     for (let i = poses.length - 1; i >= 0; i--) {  // the best last, on top
       const w = Math.max(0, Math.min(1, poses[i].w));

@@ -23,7 +23,7 @@ from ..errors import SketchfitError
 from ..formats.jsonio import parse_json
 from ..formats.sketch import MAX_FILE_BYTES, MAX_POINTS_PER_SKETCH, MAX_POINTS_PER_STROKE, Sketch, stroke_budget
 from ..formats.sketchfile import parse_sketch
-from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
+from ..render.frames import DEFAULT_CANVAS_PX
 from ..retrieval import placed_joints
 from .pages import Page
 from .presets import UIPresets, default_presets
@@ -140,28 +140,72 @@ def part_lines(joints: np.ndarray, decimals: int = 1) -> list[list[list[float]]]
     return out
 
 
-def torsos(db: PoseDatabase, category: str = "any", n: int = 12, seed: int = 0,
-           canvas_px: int | None = None) -> list[list[list[float]]]:
-    """Trunk polylines of random poses of a category, where a sketch of usual size would sit."""
-    mask = db.category_mask(None if category in (None, "", "any") else category)
+#: where the starting figures stand on an empty canvas: boxes ``(x0, y0, x1, y1)`` as fractions
+#: of the canvas, a large one in the middle and smaller ones beside it, so that the page says
+#: "a figure anywhere, at any reasonable size" (fitting does not depend on where it sits)
+START_BOXES: tuple[tuple[float, float, float, float], ...] = (
+    (0.32, 0.16, 0.68, 0.85), (0.03, 0.36, 0.27, 0.70), (0.74, 0.22, 0.97, 0.68))
+
+#: an upright figure: its pelvis-to-head line within about 37 degrees of the vertical
+_UPRIGHT = 0.8
+
+
+def starting_figures(db: PoseDatabase, category: str = "any", seed: int = 0, canvas_px: int | None = None,
+                     boxes: tuple[tuple[float, float, float, float], ...] = START_BOXES) -> list[tuple[int, np.ndarray]]:
+    """Whole stick figures of random poses of a category, one in each of ``boxes``: ``(entry,
+    (16, 2) canvas pixels)`` each, at the size at which a standing body fills its box's height,
+    centred in it. Each box takes the first of the random entries that fits it at that size (as
+    large as the box says), and in "any" category the first upright one (the head above the
+    pelvis: the figures a person would draw, not a cartwheel's; a chosen category shows its
+    own poses as they are); failing that any, shrunk to fit.
+    """
+    anything = category in (None, "", "any")
+    mask = db.category_mask(None if anything else category)
     pool = torch.arange(db.num_entries) if mask is None else mask.nonzero().squeeze(1)
     if pool.numel() == 0:
         return []
     g = torch.Generator().manual_seed(seed)
-    pick = pool[torch.randperm(pool.numel(), generator=g)[:n]]
+    tried = pool[torch.randperm(pool.numel(), generator=g)[:16 * len(boxes)]]
+    px = db.entry_pixels(tried).numpy()  # (E, 16, 2) the database's image pixels, y down
+    trunk = px[:, sk.JOINT_INDEX["pelvis"]] - px[:, sk.JOINT_INDEX["head"]]
+    upright = trunk[:, 1] > _UPRIGHT * np.linalg.norm(trunk, axis=1) if anything else np.ones(len(px), dtype=bool)
+    extent = np.ptp(px, axis=1)  # (E, 2) width and height
+    size = float(canvas_px or default_presets().canvas_px)
+    standing_px = sk.body_height_m() * db.frame.px_per_m  # a standing body's height, image pixels
+    out, used = [], set()
+    for x0, y0, x1, y1 in boxes:
+        w, h = size * (x1 - x0), size * (y1 - y0)
+        s = h / standing_px
+        fits = (extent[:, 0] * s <= w) & (extent[:, 1] * s <= h)
+        for want in (upright & fits, upright, np.ones_like(upright)):
+            free = [k for k in np.nonzero(want)[0] if k not in used]
+            if free:
+                break
+        if not free:
+            break
+        k = free[0]
+        used.add(k)
+        j = px[k]
+        s = min(s, w / max(float(extent[k, 0]), 1e-6), h / max(float(extent[k, 1]), 1e-6))
+        centre = np.array([size * (x0 + x1) / 2, size * (y0 + y1) / 2])
+        out.append((int(tried[k]), centre + s * (j - (j.min(0) + j.max(0)) / 2)))
+    return out
+
+
+def torsos(db: PoseDatabase, category: str = "any", seed: int = 0, canvas_px: int | None = None) -> list:
+    """The trunk polylines of the :func:`starting_figures` (what is drawn first), rounded."""
     trunk = [sk.JOINT_INDEX[c] for c in sk.PARTS[0][1]]
-    size = canvas_px or default_presets().canvas_px
-    # a usual sketch: the pelvis a little below the middle, the figure a little larger than the database's
-    frame = CanvasFrame(size, size, (size / 2, size * 0.56), 1.15 * (size / DEFAULT_CANVAS_PX), image=db.frame)
-    placed = frame.place(db.entry_pixels(pick)).numpy()
-    return [np.round(p[trunk], 1).tolist() for p in placed]
+    return [np.round(f[trunk], 1).tolist() for _, f in starting_figures(db, category, seed, canvas_px)]
 
 
 def hints(db: PoseDatabase, state: PageState | None, category: str = "any", fit: np.ndarray | None = None,
           presets: UIPresets | None = None) -> str:
-    """The hint layer as JSON: ``{"poses": [{"w", "lines"}], "torsos", "fit", "parts", "next", "message"}``
-    (``parts``: the part index of each stroke; ``next``: the part to draw next, -1 for none
-    or free hand; the shadows' lines in whole pixels)."""
+    """The hint layer as JSON: ``{"poses": [{"w", "lines"}], "torsos", "figures", "fit", "parts",
+    "next", "message"}`` (``parts``: the part index of each stroke; ``next``: the part to draw
+    next, -1 for none or free hand; the shadows' lines in whole pixels; on an empty canvas,
+    ``figures``: a few whole faint stick figures, seven polylines each, spread over the canvas
+    at several places and sizes (:func:`starting_figures`), and ``torsos``: their trunks, the
+    stroke drawn first)."""
     return json.dumps(hint_doc(db, state, category, fit, presets))
 
 
@@ -169,10 +213,12 @@ def hint_doc(db: PoseDatabase, state: PageState | None, category: str = "any", f
              presets: UIPresets | None = None) -> dict:
     """:func:`hints` as a dict (``category`` and ``presets``: those of the torsos shown on an
     empty canvas)."""
-    out: dict = {"poses": [], "torsos": [], "parts": [], "next": -1 if state is not None and state.free else 0,
-                 "message": ""}
+    out: dict = {"poses": [], "torsos": [], "figures": [], "parts": [],
+                 "next": -1 if state is not None and state.free else 0, "message": ""}
     if state is None or not state.strokes:
-        out["torsos"] = torsos(db, category, canvas_px=(presets or default_presets()).canvas_px)
+        figures = starting_figures(db, category, canvas_px=(presets or default_presets()).canvas_px)
+        out["figures"] = [part_lines(f) for _, f in figures]
+        out["torsos"] = [lines[0] for lines in out["figures"]]
         out["message"] = ("Draw the trunk first: head to pelvis (then shoulders, arms, legs)"
                           if not (state and state.free) else "Free hand: draw the body parts in any order")
         return out

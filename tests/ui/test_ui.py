@@ -57,9 +57,41 @@ def test_update_strokes_follows_the_page(db):
         H.parse_strokes([{"points": [[0, 0], [1, 1]]}] * 8)
 
 
+def test_an_empty_canvas_shows_whole_figures_spread_where_and_as_large_as_one_may_draw(db):
+    """Before: 12 trunks of random poses, every pelvis at one point at one size (a starburst).
+    Now a few whole faint figures, each in a box of its own (a large one in the middle, smaller
+    beside it), upright in "any", their trunks the torsos (the stroke drawn first)."""
+    for category, size in (("any", 720), (db.categories[0], 720), ("any", 1000)):
+        pre = H.default_presets().replace(canvas_px=size)
+        first = json.loads(H.hints(db, None, category, presets=pre))
+        figures, torsos = first["figures"], first["torsos"]
+        assert len(figures) == len(torsos) == len(H.START_BOXES) == 3 and first["poses"] == []
+        for lines, trunk, box in zip(figures, torsos, H.START_BOXES):
+            assert len(lines) == sk.NUM_PARTS and lines[0] == trunk  # a whole figure, the trunk its torso
+            pts = np.concatenate([np.asarray(line) for line in lines])
+            x0, y0, x1, y1 = np.asarray(box) * size
+            assert x0 - 0.1 <= pts[:, 0].min() and pts[:, 0].max() <= x1 + 0.1, (category, box)
+            assert y0 - 0.1 <= pts[:, 1].min() and pts[:, 1].max() <= y1 + 0.1, (category, box)
+            up = np.asarray(trunk[-1]) - np.asarray(trunk[0])  # head to pelvis, y down
+            assert category != "any" or up[1] > 0.8 * np.linalg.norm(up), trunk  # upright (a category: its own)
+        pelvis = np.array([t[-1] for t in torsos])
+        apart = np.linalg.norm(pelvis[:, None] - pelvis[None], axis=-1)[np.triu_indices(3, 1)]
+        assert apart.min() > 0.25 * size  # spread over the canvas, not from one point
+        # each its database entry scaled so that a standing body would fill its box's height
+        scales = []
+        for (entry, joints), box in zip(H.starting_figures(db, category, canvas_px=size), H.START_BOXES):
+            image = db.entry_pixels(entry)[0].numpy()
+            scale = np.ptp(joints, axis=0) / np.ptp(image, axis=0)
+            standing = sk.body_height_m() * db.frame.px_per_m * scale[1]
+            assert np.allclose(scale[0], scale[1]) and np.isclose(standing, (box[3] - box[1]) * size), box
+            scales.append(scale[1])
+        assert max(scales) > 1.8 * min(scales)  # at several sizes
+    assert H.torsos(db, "any") == json.loads(H.hints(db, None, "any"))["torsos"]
+
+
 def test_hints_widen_with_the_match_and_show_torsos_first(db):
     first = json.loads(H.hints(db, None, "any"))
-    assert first["poses"] == [] and len(first["torsos"]) == 12 and "trunk" in first["message"]
+    assert first["poses"] == [] and len(first["torsos"]) == 3 and "trunk" in first["message"]
     st = H.update_strokes(db, None, [densify(s) for s in figure(db, 7)][:4])
     h = json.loads(H.hints(db, st.state))
     assert len(h["poses"]) == 20
@@ -252,6 +284,10 @@ _LAYER = """(sel) => { const c = document.querySelector(sel); const d = c.getCon
   return [ink, sum]; }"""
 
 
+_INK_IN = """([x, y, w, h]) => { const d = document.querySelector('canvas.sf-hints').getContext('2d')
+  .getImageData(x, y, w, h).data; let n = 0; for (let i = 0; i < d.length; i += 4) { if (d[i] < 235) n++; } return n; }"""
+
+
 def _version(page) -> int:
     return int(page.evaluate(f"{S}.hintsVersion"))
 
@@ -304,6 +340,13 @@ def test_draw_seven_strokes_fit_and_download_in_a_real_browser(db, browser, app_
     shots = _shots(tmp_path)
     ctx, page = _open(browser, app_url)
     parts = figure(db, 60)
+    # before the first stroke: a whole faint figure in each box, every box inked (before: one starburst)
+    page.locator(".sf-root").screenshot(path=str(shots / "canvas_before_first_stroke.png"))
+    assert len(page.evaluate(f"{S}.hints.figures")) == len(H.START_BOXES)
+    for box in H.START_BOXES:
+        x0, y0, x1, y1 = (round(v * 720) for v in box)
+        ink = page.evaluate(_INK_IN, [x0, y0, x1 - x0, y1 - y0])
+        assert ink > 300, (box, ink)
     hints_before = page.evaluate(_LAYER, "canvas.sf-hints")
     ink_before = 0
     for k, pts in enumerate(parts):
