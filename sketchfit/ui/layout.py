@@ -245,7 +245,7 @@ def page_layout(db: PoseDatabase, pre: UIPresets, store: PageStore) -> Controls:
                         elem_id="sf-alts-title")
             with gr.Row():
                 gallery = gr.Gallery(label="Depth alternatives (click to pick)", show_label=False,
-                                     columns=GALLERY_COLUMNS, height=H.THUMBNAIL_PX + 40, object_fit="scale-down",
+                                     columns=GALLERY_COLUMNS, height=H.THUMBNAIL_PX + 26, object_fit="scale-down",
                                      fit_columns=False, elem_id="sf-alts", allow_preview=False, buttons=[],
                                      interactive=False, scale=0, min_width=GALLERY_COLUMNS * (H.THUMBNAIL_PX + 8) + 18)
         with gr.Column(scale=2):
