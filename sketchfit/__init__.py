@@ -18,9 +18,13 @@ The package follows the pipeline; a folder imports only from the folders before 
 * ``render``: frames (the database's image frame; ``CanvasFrame``, the one placement of
   figures on a canvas), views, hard and soft stick rasters, polylines, the part palette,
   contact sheets, the GLB mannequin;
+* ``rig``: the user's character (a BVH or glTF rig): the canonical joints placed on it by a
+  joint map or its names, a fitted pose put on it with its own rest pose, axes and units,
+  and written back in its own format;
 * ``descriptor``: the ARP descriptor, from rasters or raster-free; poses to descriptors;
 * ``database``: build config and stages (as tasks, here or on Dask), pose selection, the
-  table, storage, entries as poses, the LSH index and the compact first stage the session uses;
+  table, storage, entries as poses, the LSH index, the compact first stage and the graph index
+  of crowded parts the session uses;
 * ``retrieval``: stroke-by-stroke partial matching (scale grid, scoring kernel, pruning,
   free-order parts, the session);
 * ``refine``: the objective and the refinement stages (PSO, polish), depth alternatives,

@@ -18,7 +18,7 @@ import sketchfit
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "sketchfit"
 #: the folders (and top-level modules) in pipeline order; the base modules first
-LAYERS = ("errors", "config", "progress", "cluster", "threads", "plugins", "core", "formats", "mocap", "render", "descriptor", "database", "retrieval",
+LAYERS = ("errors", "config", "progress", "cluster", "threads", "plugins", "core", "formats", "mocap", "render", "rig", "descriptor", "database", "retrieval",
           "refine", "fitting", "ui", "cli", "lab")
 
 

@@ -1,6 +1,7 @@
 """The fitted pose on the user's own character: a BVH or glTF rig, posed in its own terms."""
 from .mapping import RigMapping, map_rig
-from .model import Rig, load_rig, rig_from_motion
+from .load import load_rig
+from .model import Rig, rig_from_motion
 from .output import posed_bytes, posed_suffix, write_posed
 from .transfer import RigPose, bone_errors_deg, pose_rig
 

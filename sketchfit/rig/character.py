@@ -15,7 +15,7 @@ import numpy as np
 
 from ..mocap.jointmap import load_joint_map
 from .mapping import RigMapping, map_rig
-from .model import load_rig
+from .load import load_rig
 from .output import posed_suffix, write_posed
 from .transfer import RigPose, pose_rig
 

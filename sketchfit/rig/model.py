@@ -24,12 +24,10 @@ from pathlib import Path
 import numpy as np
 
 from ..core.skeleton import Skeleton
-from ..errors import RigError, SketchfitError
 
 #: channels written for joints of a rig whose source file has none (an ASF skeleton)
 DEFAULT_ROOT_CHANNELS = ("Xposition", "Yposition", "Zposition", "Zrotation", "Xrotation", "Yrotation")
 DEFAULT_CHANNELS = ("Zrotation", "Xrotation", "Yrotation")
-RIG_SUFFIXES = (".bvh", ".glb", ".gltf")
 
 
 @dataclass(frozen=True, eq=False)
@@ -156,25 +154,3 @@ def rig_from_motion(motion, name: str | None = None) -> Rig:
         rest_rotations=np.broadcast_to(np.eye(3), (len(names), 3, 3)).copy(), source_format="bvh",
         path=motion.path, unit_m=motion.unit_m, channels=channels, end_sites=end_sites,
     )
-
-
-def load_rig(path: str | Path) -> Rig:
-    """Read a rig: a BVH, a glTF/GLB with a skin, or any mocap file a registered reader takes.
-
-    Raises:
-        RigError: the file cannot be read as a rig (the message says why).
-    """
-    p = Path(path)
-    if not p.is_file():
-        raise RigError(f"{p}: no such rig file (give a .bvh, or a .glb/.gltf with a skin)")
-    if p.suffix.lower() in (".glb", ".gltf"):
-        from .gltf_rig import read_gltf_rig
-
-        return read_gltf_rig(p)
-    from ..mocap.load import load_motion
-
-    try:
-        motion = load_motion(p)
-    except SketchfitError as e:
-        raise RigError(f"cannot read the rig: {e}") from None
-    return rig_from_motion(motion, p.stem)
