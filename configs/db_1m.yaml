@@ -1,6 +1,7 @@
 # A million-entry database: every frame of the default clips and of the real mocap in
 # ../shared/data (CMU BVH, CMU ASF/AMC, endorphin), mirrored, 60 views:
-# 16,746 poses x 60 = 1,004,760 entries (a 10 GB file), with LSH and a first stage.
+# 16,746 poses x 60 = 1,004,760 entries (a 10 GB file), with LSH, a first stage and a graph index
+# for the parts whose LSH buckets are crowded.
 # Build: sketchfit build-db --config configs/db_1m.yaml --out db_1m.npz [--scheduler local:2]
 sources:
   - {}
@@ -19,3 +20,6 @@ lsh:
 first_stage:
   enabled: true             # 128 principal components per part, float16 (1.8 GB at 1M entries)
   dims: 128
+graph:
+  enabled: true             # HNSW over the first stage of each part whose buckets admit > 5 % of the rows
+  max_share: 0.05

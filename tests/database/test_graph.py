@@ -54,9 +54,9 @@ def test_the_graph_is_the_same_bytes_however_often_it_is_built():
 
 
 def test_a_database_with_graphs_for_its_crowded_parts_saves_opens_and_retrieves(lsh_db, tmp_path):
-    from sketchfit.database.build import build_graphs
-
     from conftest import figure
+
+    from sketchfit.database.build import build_graphs
 
     db = dataclasses.replace(lsh_db, first_stage=build_first_stage(lsh_db.descriptors, FirstStageConfig(
         enabled=True, dims=48)), config=dataclasses.replace(lsh_db.config, first_stage=FirstStageConfig(
@@ -82,3 +82,13 @@ def test_a_database_with_graphs_for_its_crowded_parts_saves_opens_and_retrieves(
             b = {c.entry for c in exact.add_stroke(pts)}
             recalls.append(len(a & b) / len(b))
     assert np.mean(recalls) >= 0.9, recalls
+
+
+def test_a_graph_needs_lsh_and_a_first_stage_and_sane_settings():
+    from sketchfit.database.config import DatabaseConfig, LSHConfig
+
+    with pytest.raises(ValueError, match="needs lsh.enabled and first_stage.enabled"):
+        DatabaseConfig(graph=GraphConfig(enabled=True), lsh=LSHConfig(enabled=True))
+    for bad in ({"max_share": 1.5}, {"k": 0}, {"sample": True}):
+        with pytest.raises(ValueError, match="graph."):
+            GraphConfig(**bad)
