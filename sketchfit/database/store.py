@@ -195,6 +195,16 @@ def _read_arrays(path: Path) -> dict[str, np.ndarray]:
     return out
 
 
+def _open_arrays(path: Path) -> dict[str, np.ndarray]:
+    """A database file's arrays (large ones memory-mapped), or a DatabaseError saying why not."""
+    if not path.is_file():
+        raise DatabaseError(f"{path}: no such database file")
+    try:
+        return _read_arrays(path)
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as e:
+        raise DatabaseError(f"{path}: not a readable sketchfit database (truncated or corrupt: {e})") from None
+
+
 def load_database(path: str | Path) -> PoseDatabase:
     """Read a database file, checking its format, version and checksum.
 
@@ -203,12 +213,7 @@ def load_database(path: str | Path) -> PoseDatabase:
             version, or a checksum mismatch.
     """
     path = Path(path)
-    if not path.is_file():
-        raise DatabaseError(f"{path}: no such database file")
-    try:
-        arrays = _read_arrays(path)
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as e:
-        raise DatabaseError(f"{path}: not a readable sketchfit database (truncated or corrupt: {e})") from None
+    arrays = _open_arrays(path)
     deep = "integrity" not in arrays  # a version 4 file is read in full anyway
     meta = _checked_meta(path, arrays)
     try:
@@ -269,12 +274,7 @@ def verify_database(path: str | Path) -> list[str]:
         DatabaseError: the file cannot be opened as a database at all.
     """
     path = Path(path)
-    if not path.is_file():
-        raise DatabaseError(f"{path}: no such database file")
-    try:
-        arrays = _read_arrays(path)
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as e:
-        raise DatabaseError(f"{path}: not a readable sketchfit database (truncated or corrupt: {e})") from None
+    arrays = _open_arrays(path)
     if "integrity" not in arrays:
         if "checksum" not in arrays:
             raise DatabaseError(f"{path}: not a sketchfit database (no meta or checksum)")
