@@ -365,27 +365,34 @@ def build_database(cfg: DatabaseConfig = DatabaseConfig(), progress: Progress | 
     if cfg.first_stage.enabled:
         db = dataclasses.replace(db, first_stage=build_first_stage(db.descriptors, cfg.first_stage, progress))
     if cfg.graph.enabled:
-        db = build_graphs(db, progress)
+        db = build_graphs(db, progress, map_tasks)
     db.info["build_seconds"] = time.perf_counter() - t0
     return db
 
 
-def build_graphs(db: PoseDatabase, progress: Progress | None = None) -> PoseDatabase:
+def graph_task(coeffs: np.ndarray) -> np.ndarray:
+    """One part's graph (a build task: here on a thread, or on a Dask worker): the serialised
+    HNSW of its ``(P, d)`` float16 first-stage coefficients, built on one thread."""
+    from .graph import GraphIndex
+
+    return GraphIndex.build_blob(torch.from_numpy(coeffs), threads=1)
+
+
+def build_graphs(db: PoseDatabase, progress: Progress | None = None, map_tasks: TaskMap | None = None) -> PoseDatabase:
     """``db`` with a graph index for each crowded part (:func:`~sketchfit.database.graph.crowded_parts`
     over its LSH index); the shares measured go to ``info["graph_parts"]`` (``{part name: share}``).
-    The graph is built on one thread: the same database gives the same graph, byte for byte."""
+    One task per part (:func:`graph_task`), each on one thread: the same database gives the
+    same graphs, byte for byte, wherever they were built."""
     from .graph import GraphIndex, crowded_parts
 
     cfg = db.config.graph
-    crowded = crowded_parts(db.lsh, db.descriptors, cfg.max_share, cfg.sample)
+    crowded = sorted(crowded_parts(db.lsh, db.descriptors, cfg.max_share, cfg.sample).items())
     graphs: list = [None] * sk.NUM_PARTS
-    for n, k in enumerate(sorted(crowded)):
-        if progress:
-            progress("graph index", n, len(crowded))
-        blob = GraphIndex.build_blob(db.first_stage.rows[:, k, :-1], threads=1)
+    args = [(np.ascontiguousarray(db.first_stage.rows[:, k, :-1].numpy()),) for k, _ in crowded]
+    for i, blob in (map_tasks or local_map())(graph_task, args, "graph index", progress):
+        k = crowded[i][0]
         graphs[k] = GraphIndex.of_stage(db.first_stage, k, blob, cfg.k)
-    if progress:
-        progress("graph index", len(crowded), len(crowded))
+    crowded = dict(crowded)
     info = dict(db.info, graph_parts={sk.PART_NAMES[k]: round(v, 6) for k, v in sorted(crowded.items())})
     return dataclasses.replace(db, graph=tuple(graphs) if crowded else None, info=info)
 
