@@ -99,10 +99,18 @@ def role_session(args) -> dict:
         db = load_database(args.db)
     load_s = sw.seconds
     after_load = rss_mb()
-    if args.keep_pages:  # the pages read stay resident (to see what letting them go costs)
-        import dataclasses
+    import dataclasses
 
+    if args.keep_pages:  # the pages read stay resident (to see what letting them go costs)
         db = dataclasses.replace(db, release_pages=None)
+    if args.no_graph:  # the crowded parts back on their LSH buckets (the same file, side by side)
+        db = dataclasses.replace(db, graph=None)
+    with Stopwatch() as sw:  # the graphs are read into faiss on first use: here, as the app's warm-up does
+        for g in db.graph or ():
+            if g is not None:
+                g.index()
+    graph_s = sw.seconds
+    graph_parts = [sk.PART_NAMES[k] for k, g in enumerate(db.graph or ()) if g is not None]
     sketches = load_sketches(args.sketches)
     ms, tops, rss, scored, first = [], [], [], [], []
     for strokes in sketches:
@@ -117,7 +125,8 @@ def role_session(args) -> dict:
                 q = s.queries[-1].desc
                 first.append(q[q.shape[0] // 2].tolist())
         rss.append(rss_mb())
-    return {"role": args.role, "entries": db.num_entries, "load_s": load_s, "rss_base_mb": base,
+    return {"role": args.role, "entries": db.num_entries, "load_s": load_s, "graph_load_s": graph_s,
+            "graph_parts": graph_parts, "rss_base_mb": base,
             "rss_load_mb": after_load, "rss_mb": rss, "ms": ms, "tops": tops, "rows_scored": scored,
             "two_stage": bool(args.role == "lsh" and db.first_stage is not None and args.survivors > 0),
             "first_queries": first}
@@ -221,6 +230,8 @@ def main() -> None:
     ap.add_argument("--keep-pages", action="store_true", help="do not let the mapped pages go after each stroke")
     ap.add_argument("--skip-exact", help="a --json of an earlier run on the same database and sketches: "
                     "its exact reference instead of running it again")
+    ap.add_argument("--no-graph", action="store_true", help="also the LSH session without the file's graph indexes "
+                    "(crowded parts on their buckets), side by side")
     ap.add_argument("--role", help=argparse.SUPPRESS)
     ap.add_argument("--sketches", help=argparse.SUPPRESS)
     ap.add_argument("--reference", help=argparse.SUPPRESS)
@@ -246,6 +257,10 @@ def main() -> None:
         scan.append(raw_scan_ms())
         lsh = run_role("lsh", args, [])
         scan.append(raw_scan_ms())
+        plain = None
+        if args.no_graph:
+            plain = run_role("lsh", args, ["--no-graph"])
+            scan.append(raw_scan_ms())
         fa = None
         if args.faiss:
             ref_file = Path(tmp) / "ref.json"
@@ -262,7 +277,13 @@ def main() -> None:
     print("| per stroke | median ms | p95 ms | max ms | median / scan | max / scan | recall@20 vs exact "
           "| part rows scored | load s | RSS MB after load | RSS MB after all sketches |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
-    for name, r in (("exact (brute force)", exact), ("lsh" + (", two stages" if lsh["two_stage"] else ""), lsh)):
+    label = "lsh" + (", two stages" if lsh["two_stage"] else "")
+    if lsh.get("graph_parts"):
+        label += f", graph index for {', '.join(lsh['graph_parts'])} (read in {lsh['graph_load_s']:.2f} s)"
+    backends = [("exact (brute force)", exact), (label, lsh)]
+    if plain is not None:
+        backends.append(("lsh, two stages, no graph index (every part on its buckets)", plain))
+    for name, r in backends:
         rc = recall(r["tops"], exact["tops"])
         print(f"| {name} | {statistics.median(r['ms']):.1f} | {np.percentile(r['ms'], 95):.1f} | {max(r['ms']):.1f} "
               f"| {statistics.median(r['ms']) / ref_scan:.2f} | {max(r['ms']) / ref_scan:.2f} | {np.mean(rc):.3f} "
@@ -272,13 +293,15 @@ def main() -> None:
           f"{lsh['rss_base_mb']:.0f} MB); by stroke (1 = trunk ... 7 = leg_r), median ms and recall@20:\n")
     print("| backend | " + " | ".join(str(i + 1) for i in range(7)) + " |")
     print("|---|" + "---:|" * 7)
-    for name, r in (("exact", exact), ("lsh", lsh)):
+    for name, r in [("exact", exact), ("lsh", lsh)] + ([("lsh, no graph", plain)] if plain is not None else []):
         per = np.median(np.array(r["ms"]).reshape(-1, 7), axis=0)
         rc = np.array(recall(r["tops"], exact["tops"])).reshape(-1, 7).mean(0)
         print(f"| {name} | " + " | ".join(f"{m:.1f}, {x:.2f}" for m, x in zip(per, rc)) + " |")
     report = {"db": args.db, "entries": n, "file_gb": size_gb, "scan_ms": scan, "load_avg": load_avg,
               "survivors": args.survivors, "keep_pages": args.keep_pages, "exact": exact,
               "lsh": {k: v for k, v in lsh.items() if k != "first_queries"}, "recall": rec}
+    if plain is not None:
+        report["lsh_no_graph"] = {k: v for k, v in plain.items() if k != "first_queries"}
     if fa is not None:
         first = np.array(lsh["ms"]).reshape(-1, 7)[:, 0]
         first_rec = np.array(rec).reshape(-1, 7)[:, 0]

@@ -136,8 +136,11 @@ def cmd_inspect_db(args: argparse.Namespace) -> int:
     print(f"database: {args.database} ({Path(args.database).stat().st_size / 1e6:.1f} MB, opened in {opened:.2f} s)")
     print(f"poses:    {db.num_poses} from {len(db.clip_names)} clips; entries {db.num_entries}, "
           f"descriptors {tuple(db.descriptors.shape[1:])}")
+    graphs = [n for n, g in zip(("trunk", "shoulder_l", "shoulder_r", "arm_l", "arm_r", "leg_l", "leg_r"),
+                                db.graph or ()) if g is not None]
     print(f"indexes:  LSH {'per part' if db.lsh is not None else 'none'}; first stage "
-          f"{f'{fs.dims} components' if fs is not None else 'none'}")
+          f"{f'{fs.dims} components' if fs is not None else 'none'}; graph index "
+          f"{'for ' + ', '.join(graphs) if graphs else 'none'}")
     if not args.verify:
         return 0
     t0 = time.perf_counter()

@@ -11,7 +11,7 @@ import pytest
 
 from sketchfit.cli import main
 from sketchfit.database.build import build_database
-from sketchfit.database.config import FirstStageConfig, LSHConfig
+from sketchfit.database.config import FirstStageConfig, GraphConfig, LSHConfig
 from sketchfit.database.store import load_database, save_database
 from tests.conftest import SMALL
 
@@ -26,6 +26,7 @@ mirror: true
 views: {yaws: 4, pitches: [0.0, 20.0]}
 lsh: {enabled: true}
 first_stage: {enabled: true, dims: 12}
+graph: {enabled: true, max_share: 0.0, k: 32}
 """
 
 
@@ -40,7 +41,7 @@ def test_a_dask_build_equals_the_serial_build_array_for_array(shared_data, tmp_p
     assert main(["build-db", "--config", str(cfg_file), "--out", str(dask), "--quiet", "--scheduler", "local:2"]) == 0
     a, b = np.load(serial), np.load(dask)
     assert sorted(a.files) == sorted(b.files)
-    assert {"descriptors", "lsh6.packed", "first_stage.rows"} <= set(a.files)
+    assert {"descriptors", "lsh6.packed", "first_stage.rows", "graph0.index", "graph6.index"} <= set(a.files)
     for name in a.files:
         assert a[name].dtype == b[name].dtype and np.array_equal(a[name], b[name]), name
     assert serial.read_bytes() == dask.read_bytes()  # the same checksum, the same file
@@ -56,7 +57,8 @@ def test_the_task_map_does_not_change_the_build(tmp_path):
 
     from sketchfit.database.dask_build import dask_map
 
-    cfg = dataclasses.replace(SMALL, lsh=LSHConfig(enabled=True), first_stage=FirstStageConfig(enabled=True, dims=8))
+    cfg = dataclasses.replace(SMALL, lsh=LSHConfig(enabled=True), first_stage=FirstStageConfig(enabled=True, dims=8),
+                              graph=GraphConfig(enabled=True, max_share=0.0, sample=32, k=16))
     ref = build_database(cfg)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                                   host="127.0.0.1") as cluster, distributed.Client(cluster) as client:
@@ -68,6 +70,9 @@ def test_the_task_map_does_not_change_the_build(tmp_path):
     for x, y in zip(ref.lsh, db.lsh):
         assert np.array_equal(x.packed.numpy(), y.packed.numpy())
     assert np.array_equal(ref.first_stage.rows.numpy(), db.first_stage.rows.numpy())
+    for x, y in zip(ref.graph, db.graph):  # built on the workers, each on one thread
+        assert np.array_equal(np.asarray(x.blob), np.asarray(y.blob))
+    assert ("graph index", 7, 7) in seen
     assert ("describing poses", -(-ref.num_poses // 48), -(-ref.num_poses // 48)) in seen
     path = save_database(db, tmp_path / "db.npz")
     assert path.read_bytes() == save_database(ref, tmp_path / "ref.npz").read_bytes()
