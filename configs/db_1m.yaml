@@ -21,7 +21,7 @@ first_stage:
   dims: 128
 graph:
   # HNSW over the first stage of each part whose buckets admit > max_share of the rows. Off: at
-  # 1M it made strokes faster (median 84 against 103 ms) but cost recall (0.925 against 0.966),
+  # 1M a trunk graph made strokes faster (median 84 against 103 ms) but cost recall (0.918 against 0.966),
   # because a range-filtered HNSW search misses within a narrow run of rows (report/scale.md)
   enabled: false
   max_share: 0.05
