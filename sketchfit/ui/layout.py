@@ -1,13 +1,13 @@
 """The Gradio page of the sketching interface: :func:`build_app` lays it out (:func:`page_layout`)
-and wires it (:func:`wire_sketch`, :func:`wire_fit`, :func:`wire_pose`: thin adapters from
-Gradio's events to :mod:`sketchfit.ui.handlers` and :mod:`sketchfit.ui.live`).
+and wires it (:func:`wire_sketch`, :func:`wire_fit`, :func:`wire_pose`, :func:`wire_character`:
+thin adapters from Gradio's events to :mod:`sketchfit.ui.handlers` and :mod:`sketchfit.ui.live`).
 
 Layout: the stroke canvas (``canvas.js`` inside a ``gr.HTML``: the page keeps the strokes,
 the server sends the hint layer) with undo / redo / clear, and under it the depth
 alternatives of the pose shown (a row of thumbnails to pick from); beside it the category,
 free-hand mode, mirror, loading a sketch file, the fitting method and budget, "Fit pose",
-the 3D view of the result and the downloads (BVH, GLB, sketch JSON, result JSON, the
-character). Every page load has its own state. The canvas size, the methods offered and the
+the 3D view of the result (the user's character once one is uploaded: "Your character") and
+the downloads (BVH, GLB, sketch JSON, result JSON, the pose on the character in its own format). Every page load has its own state. The canvas size, the methods offered and the
 budget slider come from the presets (:mod:`sketchfit.ui.presets`); the strokes' colours
 from the one palette (:mod:`sketchfit.render.palette`).
 """
