@@ -119,14 +119,14 @@ def cmd_rig(args: argparse.Namespace) -> int:
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        write_character_pose(out, "rest", mapping, np.zeros((16, 3)))
-        print(f"wrote {out}/rest.rig{'.glb' if mapping.rig.source_format == 'gltf' else '.bvh'}")
+        print(f"wrote {write_character_pose(out, 'rest', mapping, np.zeros((16, 3)))}")
     return 0
 
 
 def cmd_inspect_db(args: argparse.Namespace) -> int:
     import time
 
+    from .core.skeleton import PART_NAMES
     from .database.store import load_database, verify_database
 
     t0 = time.perf_counter()
@@ -136,8 +136,7 @@ def cmd_inspect_db(args: argparse.Namespace) -> int:
     print(f"database: {args.database} ({Path(args.database).stat().st_size / 1e6:.1f} MB, opened in {opened:.2f} s)")
     print(f"poses:    {db.num_poses} from {len(db.clip_names)} clips; entries {db.num_entries}, "
           f"descriptors {tuple(db.descriptors.shape[1:])}")
-    graphs = [n for n, g in zip(("trunk", "shoulder_l", "shoulder_r", "arm_l", "arm_r", "leg_l", "leg_r"),
-                                db.graph or ()) if g is not None]
+    graphs = [n for n, g in zip(PART_NAMES, db.graph or ()) if g is not None]
     print(f"indexes:  LSH {'per part' if db.lsh is not None else 'none'}; first stage "
           f"{f'{fs.dims} components' if fs is not None else 'none'}; graph index "
           f"{'for ' + ', '.join(graphs) if graphs else 'none'}")

@@ -5,9 +5,9 @@ memory-mapped, not read. The default database is built into the user's cache on 
 What is checked when (version 5 files):
 
 * **build**: the file is written with a CRC-32 of every array (member ``integrity``), and,
-  for the arrays of :data:`LAZY_BYTES` or more, of their first and last MiB;
+  for the arrays of :data:`~sketchfit.database.integrity.LAZY_BYTES` or more, of their first and last MiB;
 * **every open** (:func:`load_database`): the zip directory and every member's header and
-  extent, the format and version, the CRC of every array under :data:`LAZY_BYTES` (the
+  extent, the format and version, the CRC of every array under :data:`~sketchfit.database.integrity.LAZY_BYTES` (the
   metadata, the pose and entry tables, the LSH functions, the first stage's basis), the
   edge CRCs of the large ones (descriptors, LSH bucket tables, first-stage rows: a file cut
   short or overwritten at either end), and every shape, dtype and index range. A 1M-entry
@@ -15,7 +15,7 @@ What is checked when (version 5 files):
 * **on demand** (:func:`verify_database`, ``sketchfit inspect-db --verify``): the CRC of
   every byte of every array, naming each damaged array, and the value checks of the large
   arrays (LSH tables ascending and in range, first-stage rows finite: on open only when they
-  are under :data:`LAZY_BYTES`).
+  are under :data:`~sketchfit.database.integrity.LAZY_BYTES`).
 
 Version 4 files (one checksum over everything) still read, checked in full on every open.
 """
@@ -27,7 +27,6 @@ import mmap
 import os
 import struct
 import zipfile
-import zlib
 from pathlib import Path
 from typing import Callable
 
@@ -42,6 +41,8 @@ from ..render.frames import ImageFrame
 from .build import build_database
 from .compact import FirstStage
 from .config import DatabaseConfig
+from . import integrity
+from .integrity import damaged, sign_arrays
 from .lsh import RangeLSHIndex
 from .table import DatabaseError, PoseDatabase
 
@@ -52,9 +53,6 @@ VERSION = 5  # 2: entries sorted by entry_trunk_px, descriptors part-major; 3: p
 #             4: the image frame stored (a version 3 file reads with the default frame it was built in);
 #             5: a CRC per array and of the large arrays' edges (member ``integrity``): fast opens
 READABLE_VERSIONS = (3, 4, 5)
-#: arrays of this many bytes or more are checked at their edges on open, in full on demand
-LAZY_BYTES = 64 << 20
-EDGE_BYTES = 1 << 20
 
 
 _TENSORS = ("rotations_aa", "joints", "pose_clip", "pose_frame", "pose_mirrored", "pose_category",
@@ -65,65 +63,6 @@ def _part_major(descriptors: torch.Tensor) -> torch.Tensor:
     """``(P, 8, D)`` -> its ``(8, P, D)`` contiguous storage (no copy when it is stored so already)."""
     pm = descriptors.permute(1, 0, 2)
     return pm if pm.is_contiguous() else pm.contiguous()
-
-
-def _crc_bytes(a: np.ndarray, crc: int, start: int = 0, stop: int | None = None) -> int:
-    """CRC-32 of bytes ``[start, stop)`` of an array, continuing ``crc``. A memory-mapped array
-    is read from its file in chunks: the pages stay in the page cache, not in this process (a
-    mapping is resident only where a session reads it)."""
-    stop = a.nbytes if stop is None else min(stop, a.nbytes)
-    if isinstance(a, np.memmap) and a.flags.c_contiguous and a.filename:
-        with open(a.filename, "rb") as fh:
-            fh.seek(a.offset + start)
-            left = stop - start
-            while left > 0:
-                chunk = fh.read(min(left, 1 << 24))
-                if not chunk:
-                    raise ValueError("an array is cut short")
-                crc = zlib.crc32(chunk, crc)
-                left -= len(chunk)
-        return crc
-    return zlib.crc32(np.ascontiguousarray(a).reshape(-1).view(np.uint8)[start:stop], crc)  # (zero-size too)
-
-
-def array_checksum(arrays: dict[str, np.ndarray]) -> str:
-    """CRC-32 over every array's name, dtype, shape and bytes (fast: about 1 GB/s, no copies):
-    the one checksum of a version 4 file."""
-    crc = 0
-    for k in sorted(arrays):
-        a = arrays[k]
-        crc = _crc_bytes(a, zlib.crc32(f"{k}|{a.dtype}|{a.shape}".encode(), crc))
-    return f"crc32:{crc:08x}"
-
-
-def _head(name: str, a: np.ndarray) -> int:
-    return zlib.crc32(f"{name}|{a.dtype}|{a.shape}".encode())
-
-
-def array_crc(name: str, a: np.ndarray) -> str:
-    """One array's CRC-32 over its name, dtype, shape and every byte."""
-    return f"{_crc_bytes(a, _head(name, a)):08x}"
-
-
-def edge_crc(name: str, a: np.ndarray) -> str:
-    """One array's CRC-32 over its name, dtype, shape and its first and last :data:`EDGE_BYTES`."""
-    crc = _crc_bytes(a, _head(name, a), 0, EDGE_BYTES)
-    return f"{_crc_bytes(a, crc, max(EDGE_BYTES, a.nbytes - EDGE_BYTES)):08x}"
-
-
-def integrity(arrays: dict[str, np.ndarray]) -> dict:
-    """The ``integrity`` member of a version 5 file: ``{"crc": {name: crc}, "edges": {name: crc}}``
-    (edges: the arrays of :data:`LAZY_BYTES` or more)."""
-    return {"crc": {k: array_crc(k, a) for k, a in sorted(arrays.items())},
-            "edges": {k: edge_crc(k, a) for k, a in sorted(arrays.items()) if a.nbytes >= LAZY_BYTES}}
-
-
-def sign_arrays(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """``arrays`` (a file's, without its ``integrity`` or ``checksum``) with their ``integrity``
-    member, as :func:`save_database` writes it (tests change an array and sign again)."""
-    out = {k: v for k, v in arrays.items() if k not in ("integrity", "checksum")}
-    out["integrity"] = np.frombuffer(json.dumps(integrity(out), sort_keys=True).encode("ascii"), dtype=np.uint8)
-    return out
 
 
 #: what a build or a load records about the run, not the database: not stored, so that a
@@ -235,34 +174,14 @@ def load_database(path: str | Path) -> PoseDatabase:
     return db
 
 
-def _integrity(path: Path, arrays: dict) -> dict:
-    """The ``integrity`` member (``arrays`` loses it), checked for shape: it names every array."""
-    try:
-        doc = json.loads(arrays.pop("integrity").tobytes().decode("ascii"))
-        crc, edges = doc["crc"], doc["edges"]
-        if not (isinstance(crc, dict) and isinstance(edges, dict)):
-            raise TypeError
-    except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError):
-        raise DatabaseError(f"{path}: corrupt integrity record; rebuild it") from None
-    if set(crc) != set(arrays):
-        raise DatabaseError(f"{path}: its arrays are not those it was written with "
-                            f"(missing {sorted(set(crc) - set(arrays))}, extra {sorted(set(arrays) - set(crc))})")
-    return doc
-
-
 def _check_on_open(path: Path, arrays: dict) -> None:
     """What every open checks: the small arrays' CRCs, the large ones' edges (``arrays`` loses
     ``integrity`` or, in a version 4 file, ``checksum``, checked in full)."""
-    if "integrity" not in arrays:
-        stored = arrays.pop("checksum").tobytes().decode("ascii", errors="replace")
-        if array_checksum(arrays) != stored:
-            raise DatabaseError(f"{path}: checksum mismatch: the file is damaged; rebuild it")
-        return
-    doc = _integrity(path, arrays)
-    bad = [k for k, a in sorted(arrays.items())
-           if (edge_crc(k, a) != doc["edges"].get(k) if a.nbytes >= LAZY_BYTES else array_crc(k, a) != doc["crc"][k])]
-    if bad:
+    bad, per_array = damaged(path, arrays, every_byte=False)
+    if bad and per_array:
         raise DatabaseError(f"{path}: checksum mismatch in {', '.join(bad)}: the file is damaged; rebuild it")
+    if bad:
+        raise DatabaseError(f"{path}: checksum mismatch: the file is damaged; rebuild it")
 
 
 def verify_database(path: str | Path) -> list[str]:
@@ -275,16 +194,15 @@ def verify_database(path: str | Path) -> list[str]:
     """
     path = Path(path)
     arrays = _open_arrays(path)
-    if "integrity" not in arrays:
-        if "checksum" not in arrays:
-            raise DatabaseError(f"{path}: not a sketchfit database (no meta or checksum)")
-        stored = arrays.pop("checksum").tobytes().decode("ascii", errors="replace")
-        problems = [] if array_checksum(arrays) == stored else ["checksum mismatch (a version 4 file has one "
-                                                                "checksum over every array: rebuild it to know which)"]
+    if "integrity" not in arrays and "checksum" not in arrays:
+        raise DatabaseError(f"{path}: not a sketchfit database (no meta or checksum)")
+    bad, per_array = damaged(path, arrays, every_byte=True)
+    if per_array:
+        problems = [f"array {k!r}: checksum mismatch ({arrays[k].size} values, {arrays[k].nbytes} bytes): damaged"
+                    for k in bad]
     else:
-        doc = _integrity(path, arrays)
-        problems = [f"array {k!r}: checksum mismatch ({len(a.reshape(-1))} values, {a.nbytes} bytes): damaged"
-                    for k, a in sorted(arrays.items()) if array_crc(k, a) != doc["crc"][k]]
+        problems = ["checksum mismatch (a version 4 file has one checksum over every array: rebuild it to know "
+                    "which)"] if bad else []
     if problems:
         return problems
     try:
@@ -355,12 +273,16 @@ def _check_tables(path: Path, t: dict, meta: dict) -> tuple[int, int]:
 def _stored_indexes(path: Path, arrays: dict, p: int, dim: int, deep: bool) -> tuple[tuple | None, FirstStage | None]:
     """The file's per-part LSH index and first stage, each None when the file has none; their
     tables' values are checked when small, or always with ``deep``."""
+
+    def small(name: str) -> bool:
+        return arrays[name].nbytes < integrity.LAZY_BYTES
+
     lsh = None
     if any(n.startswith("lsh") for n in arrays):
         try:
             lsh = tuple(RangeLSHIndex.from_arrays({n.split(".", 1)[1]: a for n, a in arrays.items()
                                                    if n.startswith(f"lsh{k}.")},
-                                                  deep=deep or arrays[f"lsh{k}.packed"].nbytes < LAZY_BYTES)
+                                                  deep=deep or small(f"lsh{k}.packed"))
                         for k in range(sk.NUM_PARTS))
             if any(len(x) != p or x.dim != dim for x in lsh):
                 raise ValueError("its size does not match the database")
@@ -371,7 +293,7 @@ def _stored_indexes(path: Path, arrays: dict, p: int, dim: int, deep: bool) -> t
         try:
             first_stage = FirstStage.from_arrays({n.split(".", 1)[1]: a for n, a in arrays.items()
                                                   if n.startswith("first_stage.")}, p, dim,
-                                                 deep=deep or arrays["first_stage.rows"].nbytes < LAZY_BYTES)
+                                                 deep=deep or small("first_stage.rows"))
         except ValueError as e:
             raise DatabaseError(f"{path}: its first stage is invalid: {e}") from None
     return lsh, first_stage

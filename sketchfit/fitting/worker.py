@@ -170,8 +170,6 @@ def write_outputs(sketch: Sketch, result: FitResult, out: Path, stem: str, rig: 
 
 def write_character(result: FitResult, out: Path, stem: str, rig: str, rig_map: str | None = None) -> Path:
     """The fitted pose on the user's character (the rig read once per process), written beside the result."""
-    from ..rig.character import character_file, character_for, write_character_pose
+    from ..rig.character import character_for, write_character_pose
 
-    mapping = character_for(rig, rig_map)
-    write_character_pose(out, stem, mapping, result.pose.joint_rotations)
-    return character_file(out, stem, mapping)
+    return write_character_pose(out, stem, character_for(rig, rig_map), result.pose.joint_rotations)

@@ -17,7 +17,7 @@ from ..mocap.jointmap import load_joint_map
 from .mapping import RigMapping, map_rig
 from .load import load_rig
 from .output import posed_suffix, write_posed
-from .transfer import RigPose, pose_rig
+from .transfer import pose_rig
 
 #: the infix of a posed rig's file: ``<stem>.rig.bvh`` beside ``<stem>.bvh`` (the canonical skeleton)
 RIG_INFIX = ".rig"
@@ -56,8 +56,7 @@ def character_file(out: Path, stem: str, mapping: RigMapping) -> Path:
     return out / f"{stem}{RIG_INFIX}{posed_suffix(mapping.rig)}"
 
 
-def write_character_pose(out: Path, stem: str, mapping: RigMapping, joint_rotations: np.ndarray) -> RigPose:
-    """Pose the character as a fitted pose (``(16, 3)`` axis-angle) and write it (see the module docstring)."""
-    pose = pose_rig(mapping, joint_rotations)
-    write_posed(character_file(out, stem, mapping), pose)
-    return pose
+def write_character_pose(out: Path, stem: str, mapping: RigMapping, joint_rotations: np.ndarray) -> Path:
+    """Pose the character as a fitted pose (``(16, 3)`` axis-angle) and write it (see the
+    module docstring); the file written."""
+    return write_posed(character_file(out, stem, mapping), pose_rig(mapping, joint_rotations))

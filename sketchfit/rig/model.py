@@ -19,7 +19,6 @@ Glossary: J joints of the rig.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 

@@ -47,8 +47,18 @@ from ..refine.watch import FitWatch
 from ..render.mannequin import alternative_clips, write_glb
 from ..retrieval import RetrievalSession
 from .presets import UIPresets, default_presets
-from .state import (CharacterChosen, Downloaded, FitDone, NewCanvas, PageState, Strokes, Verdict, apply, common_prefix,
-                    fit_verdict)
+from .state import (
+    CharacterChosen,
+    Downloaded,
+    FitDone,
+    NewCanvas,
+    PageState,
+    Strokes,
+    Verdict,
+    apply,
+    common_prefix,
+    fit_verdict,
+)
 
 _PAGE_ID = re.compile(r"^[A-Za-z0-9_-]{8,64}$")
 
@@ -63,13 +73,13 @@ def write_downloads(sketch: Sketch, result: FitResult, folder: Path, character: 
         "bvh": str(write_bvh(folder / "pose.bvh", result.pose.joint_rotations)),
         "glb": str(write_glb(folder / "pose.glb", result.pose.joint_rotations,
                              alternatives=alternative_clips(result.alternatives))),  # a clip each
-        # the 3D view plays a file's first clip over and over: its file holds the pose still
-        "view": str(write_glb(folder / "view.glb", result.pose.joint_rotations, floor=True, animation=False)),
         "result": str(write_json(folder / "pose.result.json", result.to_json())),
         "sketch": str(write_atomic(folder / "sketch.json", dumps_sketch(sketch))),
     }
     if character is not None:
         files.update(character_downloads(character, result.pose.joint_rotations, folder))
+    else:  # the 3D view plays a file's first clip over and over: its file holds the pose still
+        files["view"] = str(write_glb(folder / "view.glb", result.pose.joint_rotations, floor=True, animation=False))
     return files
 
 
@@ -220,10 +230,8 @@ class Page:
         """
         from ..rig.character import character_for
 
-        if path is None:
-            self.state = apply(self.state, CharacterChosen(None))
-            report = ""
-        else:
+        kept, report = None, ""
+        if path is not None:
             folder = Path(tempfile.mkdtemp(prefix="sketchfit-character-"))
             kept = folder / Path(name or path).name
             shutil.copyfile(path, kept)
@@ -232,11 +240,10 @@ class Page:
             except Exception:
                 shutil.rmtree(folder, ignore_errors=True)
                 raise
-            self.state = apply(self.state, CharacterChosen(str(kept)))
-        if self.character_dir is not None and self.character_dir != (str(Path(self.state.character).parent)
-                                                                     if self.state.character else None):
+        if self.character_dir is not None:  # the copy of the character it had
             shutil.rmtree(self.character_dir, ignore_errors=True)
-        self.character_dir = str(Path(self.state.character).parent) if self.state.character else None
+        self.character_dir = str(kept.parent) if kept is not None else None
+        self.state = apply(self.state, CharacterChosen(str(kept) if kept is not None else None))
         if self.state.result is not None:
             self.write_downloads()
         return report

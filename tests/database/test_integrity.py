@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from sketchfit.cli import main
-from sketchfit.database import store
+from sketchfit.database import integrity, store
 from sketchfit.database.store import load_database, save_database, verify_database
 from sketchfit.database.table import DatabaseError
 
@@ -34,8 +34,8 @@ def _flip(path: Path, at: int) -> None:
 @pytest.fixture
 def lazy_small(monkeypatch):
     """Arrays of 1 MiB and more count as large (the test databases have no 64 MiB array)."""
-    monkeypatch.setattr(store, "LAZY_BYTES", 1 << 20)
-    monkeypatch.setattr(store, "EDGE_BYTES", 1 << 12)
+    monkeypatch.setattr(integrity, "LAZY_BYTES", 1 << 20)
+    monkeypatch.setattr(integrity, "EDGE_BYTES", 1 << 12)
 
 
 def test_a_flipped_byte_in_a_large_array_opens_and_verify_names_it(db, tmp_path, lazy_small, capsys):
@@ -60,7 +60,7 @@ def test_a_flipped_byte_in_a_small_array_is_found_on_every_open(db, tmp_path):
     path = save_database(db, tmp_path / "db.npz")
     assert main(["inspect-db", str(path), "--verify"]) == 0
     arrays = store._read_arrays(path)
-    small = next(k for k, a in arrays.items() if isinstance(a, np.memmap) and a.nbytes < store.LAZY_BYTES)
+    small = next(k for k, a in arrays.items() if isinstance(a, np.memmap) and a.nbytes < integrity.LAZY_BYTES)
     offset, size = _member_offset(path, small)
     _flip(path, offset + size // 2)
     with pytest.raises(DatabaseError, match=f"checksum mismatch in .*{small}"):

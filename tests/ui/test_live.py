@@ -219,7 +219,9 @@ def test_drag_rows_follow_the_skeleton():
 
 
 def test_fits_wait_while_a_page_call_runs():
-    fg = L.Foreground(max_wait_s=0.3)
+    from sketchfit.ui.calls import Foreground
+
+    fg = Foreground(max_wait_s=0.3)
     t = time.perf_counter()
     fg.wait_idle()
     assert time.perf_counter() - t < 0.05  # nobody drawing: no wait
