@@ -107,6 +107,8 @@ class Rig:
         if self.root_position_m is not None:
             off = off.copy()
             off[0] = self.root_position_m
+        # a loop in numpy, not core.kinematics' batched torch FK: the pose solver calls this after
+        # every turn of one joint (some hundred times a pose), where torch's per-call cost tripled the time
         pos = np.empty((self.num_joints, 3))
         g = np.empty((self.num_joints, 3, 3))
         for j, p in enumerate(self.parents):

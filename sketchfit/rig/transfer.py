@@ -36,9 +36,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 from scipy.spatial.transform import Rotation
 
 from ..core import skeleton as sk
+from ..core.kinematics import forward_kinematics_matrices
 from ..core.rotations import kabsch, normalize, swing
 from .mapping import RigMapping, path_between
 
@@ -52,14 +54,9 @@ SPREADS = (1.0, 0.5, 0.0)
 def canonical_world(local_rotations_aa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Canonical FK: ``(16, 3)`` positions (pelvis at the origin) and ``(16, 3, 3)`` world rotations."""
     loc = Rotation.from_rotvec(np.array(local_rotations_aa, np.float64).reshape(sk.NUM_JOINTS, 3)).as_matrix()
-    off = np.asarray(sk.REST_OFFSETS_M)
-    pos = np.zeros((sk.NUM_JOINTS, 3))
-    g = np.empty((sk.NUM_JOINTS, 3, 3))
-    for j, p in enumerate(sk.PARENTS):
-        g[j] = loc[j] if p < 0 else g[p] @ loc[j]
-        if p >= 0:
-            pos[j] = pos[p] + g[p] @ off[j]
-    return pos, g
+    off = torch.tensor(sk.REST_OFFSETS_M, dtype=torch.float64)
+    pos, g = forward_kinematics_matrices(torch.from_numpy(loc)[None], off, sk.PARENTS)
+    return pos[0].numpy(), g[0].numpy()
 
 
 def _snap(axis: np.ndarray) -> np.ndarray:
