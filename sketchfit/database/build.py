@@ -14,6 +14,7 @@ Glossary: Q poses, P (pose, view) entries, D descriptor length.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import tempfile
@@ -42,6 +43,7 @@ from ..render.views import ViewSet, fixed_views, optimal_views
 from .compact import build_first_stage
 from .config import DatabaseConfig, LSHConfig, SourceConfig
 from .lsh import RangeLSHIndex
+from .rowtasks import RowFile, hash_parts
 from .selection import category_of, mirror_joints, mirror_rotations, propagate_labels, select_frames
 from .table import PoseDatabase
 
@@ -91,6 +93,8 @@ class EntrySet:
     Attributes:
         pose: ``(P,)`` int32; yaw, pitch: ``(P,)`` float32 degrees; trunk_px: ``(P,)`` float32.
         descriptors: ``(P, 8, D)`` float16, a view of part-major storage ``(8, P, D)``.
+        row_file: where that storage lies in a file workers can open (a scratch file kept
+            for the build's later tasks), or None.
     """
 
     pose: torch.Tensor
@@ -98,6 +102,7 @@ class EntrySet:
     pitch: torch.Tensor
     trunk_px: torch.Tensor
     descriptors: torch.Tensor
+    row_file: RowFile | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -203,6 +208,7 @@ def local_map(threads: int | None = None) -> TaskMap:
         finally:
             torch.set_num_threads(before)
 
+    map_tasks.in_process = True  # its tasks read this process's arrays (rowtasks: no copies)
     return map_tasks
 
 
@@ -269,7 +275,8 @@ def block_descriptors(jb: torch.Tensor, views, descriptor: Descriptor, frame: Im
 
 def describe_entries(joints: torch.Tensor, cfg: DatabaseConfig, frame: ImageFrame,
                      progress: Progress | None = None, batch: int = 512, *, map_tasks: TaskMap | None = None,
-                     scratch: str | Path | None = None, descriptor: Descriptor | None = None) -> EntrySet:
+                     scratch: str | Path | None = None, descriptor: Descriptor | None = None,
+                     cleanup: contextlib.ExitStack | None = None) -> EntrySet:
     """Stage 2: every pose ``(Q, 16, 3)`` seen from the configured views and described (7 parts
     and the whole body); entries sorted by projected trunk length (a sketch's scale bins are
     then contiguous runs of entries), descriptors part-major (each part's rows contiguous).
@@ -284,6 +291,8 @@ def describe_entries(joints: torch.Tensor, cfg: DatabaseConfig, frame: ImageFram
             million entries (8.6 GB) need not fit in memory; None keeps them in memory.
         descriptor: what describes the entries (default the ARP of ``cfg.descriptor``);
             its length is the D of the descriptors.
+        cleanup: the scratch file is unlinked when this closes (and is the result's
+            ``row_file`` till then, for tasks on other workers), not at once.
     """
     map_tasks = map_tasks or local_map()
     descriptor = descriptor or Descriptor(cfg.descriptor)
@@ -300,6 +309,7 @@ def describe_entries(joints: torch.Tensor, cfg: DatabaseConfig, frame: ImageFram
     row_of = torch.empty_like(order)
     row_of[order] = torch.arange(order.numel())
     p, dim = q * nv, descriptor.length
+    row_file = None
     if scratch is None or NUM_IMAGES * p * dim * 2 < SPILL_BYTES:
         part_major = np.empty((NUM_IMAGES, p, dim), dtype=np.float16)
     else:
@@ -307,8 +317,12 @@ def describe_entries(joints: torch.Tensor, cfg: DatabaseConfig, frame: ImageFram
         os.close(fd)
         try:
             part_major = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float16, shape=(NUM_IMAGES, p, dim))
-        finally:
-            os.unlink(tmp)  # the mapping keeps the space until the database goes
+        finally:  # the mapping keeps the space until the database goes
+            if cleanup is None:
+                os.unlink(tmp)
+            else:
+                cleanup.callback(os.unlink, tmp)
+                row_file = RowFile.of(part_major)
     args = [(joints[a:b], _block_views(views, a, b), descriptor, frame) for a, b in blocks]
     for i, d in map_tasks(block_descriptors, args, "describing poses", progress):
         rows = row_of[blocks[i][0] * nv:blocks[i][1] * nv].numpy()
@@ -321,8 +335,10 @@ def describe_entries(joints: torch.Tensor, cfg: DatabaseConfig, frame: ImageFram
         yaw = torch.tensor([y for v in views for y in v.yaw_deg], dtype=torch.float32)
         pitch = torch.tensor([y for v in views for y in v.pitch_deg], dtype=torch.float32)
     e_pose = torch.arange(q, dtype=torch.int32).repeat_interleave(nv)
+    if row_file is not None:
+        part_major.flush()  # the workers read the file
     return EntrySet(e_pose[order], yaw[order], pitch[order], trunk_px[order],
-                    torch.from_numpy(part_major).permute(1, 0, 2))
+                    torch.from_numpy(part_major).permute(1, 0, 2), row_file)
 
 
 def build_database(cfg: DatabaseConfig = DatabaseConfig(), progress: Progress | None = None,
@@ -348,8 +364,17 @@ def build_database(cfg: DatabaseConfig = DatabaseConfig(), progress: Progress | 
     desc = descriptor_for(descriptor, cfg.descriptor)
     frame = ImageFrame()
     poses = read_poses(cfg, progress, map_tasks)
-    entries = describe_entries(poses.joints, cfg, frame, progress, batch, map_tasks=map_tasks, scratch=scratch,
-                               descriptor=desc)
+    with contextlib.ExitStack() as cleanup:  # tasks elsewhere read a scratch file by its name: kept till the end
+        elsewhere = map_tasks is not None and not getattr(map_tasks, "in_process", False)
+        entries = describe_entries(poses.joints, cfg, frame, progress, batch, map_tasks=map_tasks, scratch=scratch,
+                                   descriptor=desc, cleanup=cleanup if elsewhere else None)
+        db = _indexed(_table(poses, entries, cfg, frame, descriptor), progress, map_tasks, entries.row_file)
+    db.info["build_seconds"] = time.perf_counter() - t0
+    return db
+
+
+def _table(poses: PoseSet, entries: EntrySet, cfg: DatabaseConfig, frame: ImageFrame, descriptor: str) -> PoseDatabase:
+    """The database of the entries, before its indexes."""
     info = {"source_files": [str(f) for f in poses.files]}
     if descriptor != DEFAULT_DESCRIPTOR:  # the default's files stay as they were
         info["descriptor"] = descriptor
@@ -360,13 +385,20 @@ def build_database(cfg: DatabaseConfig = DatabaseConfig(), progress: Progress | 
         entry_trunk_px=entries.trunk_px, descriptors=entries.descriptors, config=cfg,
         info=info, frame=frame,
     )
+    return db
+
+
+def _indexed(db: PoseDatabase, progress: Progress | None, map_tasks: TaskMap | None,
+             row_file: RowFile | None) -> PoseDatabase:
+    """``db`` with the indexes its config asks for: LSH, the first stage, graphs (tasks of ``map_tasks``)."""
+    cfg = db.config
     if cfg.lsh.enabled:
-        db = dataclasses.replace(db, lsh=build_lsh(db.descriptors, cfg.lsh, progress))
+        db = dataclasses.replace(db, lsh=build_lsh(db.descriptors, cfg.lsh, progress, map_tasks, row_file))
     if cfg.first_stage.enabled:
-        db = dataclasses.replace(db, first_stage=build_first_stage(db.descriptors, cfg.first_stage, progress))
+        db = dataclasses.replace(db, first_stage=build_first_stage(db.descriptors, cfg.first_stage, progress,
+                                                                   map_tasks, row_file))
     if cfg.graph.enabled:
         db = build_graphs(db, progress, map_tasks)
-    db.info["build_seconds"] = time.perf_counter() - t0
     return db
 
 
@@ -397,13 +429,10 @@ def build_graphs(db: PoseDatabase, progress: Progress | None = None, map_tasks: 
     return dataclasses.replace(db, graph=tuple(graphs) if crowded else None, info=info)
 
 
-def build_lsh(descriptors: torch.Tensor, cfg: LSHConfig, progress: Progress | None = None) -> tuple[RangeLSHIndex, ...]:
-    """One :class:`RangeLSHIndex` per part over ``descriptors`` ``(P, 8, D)`` (rows as stored)."""
-    out = []
-    for k in range(sk.NUM_PARTS):
-        if progress:
-            progress("hashing parts", k, sk.NUM_PARTS)
-        out.append(RangeLSHIndex(descriptors[:, k].float(), cfg.part(k), cfg.L, cfg.U, seed=cfg.seed + k))
-    if progress:
-        progress("hashing parts", sk.NUM_PARTS, sk.NUM_PARTS)
-    return tuple(out)
+def build_lsh(descriptors: torch.Tensor, cfg: LSHConfig, progress: Progress | None = None,
+              map_tasks: TaskMap | None = None, row_file: RowFile | None = None) -> tuple[RangeLSHIndex, ...]:
+    """One :class:`RangeLSHIndex` per part over ``descriptors`` ``(P, 8, D)`` (rows as stored),
+    the keys hashed by tasks of ``map_tasks`` (default threads here; ``row_file``: where the
+    descriptors lie in a file, for tasks elsewhere: :mod:`~sketchfit.database.rowtasks`)."""
+    params = [(cfg.part(k), cfg.L, cfg.U, cfg.seed + k) for k in range(sk.NUM_PARTS)]
+    return hash_parts(descriptors, params, map_tasks or local_map(), row_file, progress)

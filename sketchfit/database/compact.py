@@ -32,7 +32,6 @@ from ..core import skeleton as sk
 from .config import FirstStageConfig
 
 FORMAT_VERSION = 1
-_CHUNK_ROWS = 65536
 
 
 @dataclass(frozen=True, eq=False)
@@ -133,27 +132,26 @@ def principal_directions(x: torch.Tensor, dims: int) -> tuple[torch.Tensor, torc
 
 
 def build_first_stage(descriptors: torch.Tensor, cfg: FirstStageConfig,
-                      progress: Callable[[str, int, int], None] | None = None) -> FirstStage:
-    """The first stage of descriptors ``(P, 8, D)`` float16 (parts 0..6; rows as stored)."""
+                      progress: Callable[[str, int, int], None] | None = None, map_tasks=None,
+                      row_file=None) -> FirstStage:
+    """The first stage of descriptors ``(P, 8, D)`` float16 (parts 0..6; rows as stored): the
+    directions fitted here on a sample, the rows projected by tasks of ``map_tasks`` (default
+    threads here; ``row_file``: where the descriptors lie in a file, for tasks elsewhere:
+    :mod:`sketchfit.database.rowtasks`)."""
+    from .build import local_map
+    from .rowtasks import project_parts
+
     p, _, dim = descriptors.shape
     dims = min(cfg.dims, dim)
-    k = sk.NUM_PARTS
-    rows = torch.empty(k, p, dims + 1, dtype=torch.float16)
-    rows[:, :, dims] = 1.0
     means, bases, explained = [], [], []
     sample = _sample_rows(p, cfg.sample)
-    for part in range(k):
+    for part in range(sk.NUM_PARTS):
         if progress:
-            progress("compacting parts", part, k)
+            progress("fitting the first stage", part, sk.NUM_PARTS)
         mean, basis, share = principal_directions(descriptors[sample, part], dims)
         means.append(mean.float())
         bases.append(basis.float())
         explained.append(share)
-        m32, b32 = mean.float(), basis.float()
-        for s in range(0, p, _CHUNK_ROWS):
-            e = min(s + _CHUNK_ROWS, p)
-            rows[part, s:e, :dims] = ((descriptors[s:e, part].float() - m32) @ b32).half()
-    if progress:
-        progress("compacting parts", k, k)
+    rows = project_parts(descriptors, means, bases, map_tasks or local_map(), row_file, progress)
     return FirstStage(torch.stack(means), torch.stack(bases), rows.permute(1, 0, 2),
                       torch.tensor(explained, dtype=torch.float32))

@@ -270,11 +270,32 @@ class RangeLSHIndex:
         p = vectors.shape[0]
         if not 0 < p < (1 << _ROW_BITS):
             raise ValueError(f"a RangeLSHIndex holds 1 to {(1 << _ROW_BITS) - 1} rows, got {p}")
-        self.family = HashFamily.draw(vectors.shape[1], k, L, U, seed, vectors.dtype)
-        self.size = p
+        family = HashFamily.draw(vectors.shape[1], k, L, U, seed, vectors.dtype)
+        keys = torch.cat([self.truncate(family.keys(vectors[s:s + chunk])) for s in range(0, p, chunk)])
+        self._fill(family, keys)
+
+    @classmethod
+    def of_keys(cls, family: HashFamily, keys: torch.Tensor) -> RangeLSHIndex:
+        """The index of rows whose keys ``(P, L)`` int64 (:meth:`truncate`-d) were computed
+        elsewhere (the build's tasks: :mod:`sketchfit.database.rowtasks`)."""
+        self = cls.__new__(cls)
+        self._fill(family, keys)
+        return self
+
+    def _fill(self, family: HashFamily, keys: torch.Tensor) -> None:
+        p = int(keys.shape[0])
+        if not 0 < p < (1 << _ROW_BITS):
+            raise ValueError(f"a RangeLSHIndex holds 1 to {(1 << _ROW_BITS) - 1} rows, got {p}")
+        if tuple(keys.shape) != (p, family.L) or keys.dtype != torch.long:
+            raise ValueError(f"keys must be int64 ({p}, {family.L}), got {keys.dtype} {tuple(keys.shape)}")
+        self.family, self.size = family, p
         rows = torch.arange(p, dtype=torch.long)
-        packed = torch.cat([self.packed_keys(vectors[s:s + chunk]) for s in range(0, p, chunk)])  # (P, L)
-        self.packed = torch.sort(((packed << _ROW_BITS) | rows[:, None]).T.contiguous(), dim=1).values
+        self.packed = torch.sort(((keys << _ROW_BITS) | rows[:, None]).T.contiguous(), dim=1).values
+
+    @staticmethod
+    def truncate(keys: torch.Tensor) -> torch.Tensor:
+        """Bucket keys cut to the low bits this index packs above the row."""
+        return keys & ((1 << _KEY_BITS) - 1)
 
     def __len__(self) -> int:
         return self.size
@@ -285,7 +306,7 @@ class RangeLSHIndex:
 
     def packed_keys(self, x: torch.Tensor) -> torch.Tensor:
         """``(B, D)`` -> ``(B, L)`` bucket keys truncated to the low 39 bits this index packs."""
-        return self.family.keys(x) & ((1 << _KEY_BITS) - 1)
+        return self.truncate(self.family.keys(x))
 
     def bucket_rows(self, keys: torch.Tensor, lo, hi) -> torch.Tensor:
         """The rows of ``(L, B)`` packed keys' buckets that lie in rows ``[lo[b], hi[b])``:

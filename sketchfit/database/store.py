@@ -44,6 +44,7 @@ from .config import DatabaseConfig
 from . import integrity
 from .integrity import damaged, sign_arrays
 from .lsh import RangeLSHIndex
+from .rowtasks import RowFile
 from .table import DatabaseError, PoseDatabase
 
 FORMAT = "sketchfit-posedb"
@@ -132,6 +133,12 @@ def _read_arrays(path: Path) -> dict[str, np.ndarray]:
                 with zf.open(info) as member:
                     out[name] = np.lib.format.read_array(member, allow_pickle=False)
     return out
+
+
+def descriptor_file(path: str | Path) -> RowFile | None:
+    """Where a database file keeps its part-major descriptors (build tasks on other workers read
+    their blocks there: :mod:`~sketchfit.database.rowtasks`), or None (stored small or compressed)."""
+    return RowFile.of(_open_arrays(Path(path))["descriptors"])
 
 
 def _open_arrays(path: Path) -> dict[str, np.ndarray]:

@@ -11,6 +11,7 @@ import pytest
 
 from sketchfit.cli import main
 from sketchfit.database.build import build_database
+from sketchfit.database.build import local_map as build_local_map
 from sketchfit.database.config import FirstStageConfig, GraphConfig, LSHConfig
 from sketchfit.database.store import load_database, save_database
 from tests.conftest import SMALL
@@ -50,21 +51,32 @@ def test_a_dask_build_equals_the_serial_build_array_for_array(shared_data, tmp_p
 
 
 @pytest.mark.slow
-def test_the_task_map_does_not_change_the_build(tmp_path):
+def test_the_task_map_does_not_change_the_build(tmp_path, monkeypatch):
     """In process: a Dask build with small blocks (many tasks, finishing in any order) and a
-    serial build with other blocks give the same arrays."""
+    serial build with other blocks give the same arrays. The Dask build's descriptors go to
+    a scratch file, which its workers read for the hashing and projection tasks (blocks of
+    100 rows), and which is gone afterwards."""
     import distributed
 
+    from sketchfit.database import build as build_module
+    from sketchfit.database import rowtasks
     from sketchfit.database.dask_build import dask_map
 
     cfg = dataclasses.replace(SMALL, lsh=LSHConfig(enabled=True), first_stage=FirstStageConfig(enabled=True, dims=8),
                               graph=GraphConfig(enabled=True, max_share=0.0, sample=32, k=16))
+    monkeypatch.setattr(rowtasks, "BLOCK_ROWS", 100)
     ref = build_database(cfg)
+    monkeypatch.setattr(build_module, "SPILL_BYTES", 0)
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                                   host="127.0.0.1") as cluster, distributed.Client(cluster) as client:
         seen = []
-        db = build_database(cfg, batch=48, map_tasks=dask_map(client, window=3),
+        db = build_database(cfg, batch=48, map_tasks=dask_map(client, window=3), scratch=scratch,
                             progress=lambda stage, done, total: seen.append((stage, done, total)))
+    assert list(scratch.iterdir()) == []  # the scratch file is unlinked (its mapping holds the rows)
+    blocks = -(-ref.num_entries // 100)
+    assert ("hashing trunk", blocks, blocks) in seen and ("compacting leg_r", blocks, blocks) in seen
     for name in ("rotations_aa", "joints", "pose_category", "entry_pose", "entry_yaw", "entry_trunk_px", "descriptors"):
         assert np.array_equal(getattr(ref, name).numpy(), getattr(db, name).numpy()), name
     for x, y in zip(ref.lsh, db.lsh):
@@ -82,3 +94,28 @@ def test_a_build_needs_a_reachable_scheduler(tmp_path, capsys):
     assert main(["build-db", "--out", str(tmp_path / "x.npz"), "--quiet", "--scheduler", "local:0"]) == 2
     assert "local:N needs a whole number of workers" in capsys.readouterr().err
     assert not (tmp_path / "x.npz").exists()
+
+
+def test_tasks_elsewhere_read_their_rows_from_the_file(tmp_path, small_db):
+    """A task map that is not in this process gets each block as a place in the database file
+    (a few numbers, not the rows); its rows read back equal the database's."""
+    from sketchfit.database.rowtasks import RowBlock, RowFile, block_sources
+    from sketchfit.database.store import descriptor_file
+
+    path = save_database(small_db, tmp_path / "db.npz")
+    row_file = descriptor_file(path)
+    desc = small_db.descriptors
+    assert row_file is not None and row_file.path == str(path)
+    assert row_file.shape == (8, desc.shape[0], desc.shape[2])
+    mapped = np.memmap(path, dtype=np.float16, mode="r", offset=row_file.offset, shape=row_file.shape)
+    assert RowFile.of(mapped) == row_file and RowFile.of(mapped[1:]) is None  # a view is not the whole array
+
+    def elsewhere(fn, args, stage, progress=None):  # a TaskMap without in_process: a cluster's
+        yield from ((i, fn(*a)) for i, a in enumerate(args))
+
+    got = block_sources(desc, 3, elsewhere, row_file, block=50)
+    assert all(isinstance(src, RowBlock) for _, _, src in got) and got[-1][1] == desc.shape[0]
+    for s, e, src in got:
+        assert np.array_equal(src.read(), desc[s:e, 3].numpy())
+    local = block_sources(desc, 3, build_local_map(), row_file, block=50)
+    assert all(isinstance(src, np.ndarray) for _, _, src in local)  # threads here: views, no copies
