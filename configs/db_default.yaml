@@ -14,3 +14,11 @@ views:
 descriptor:
   radial: 18
   angular: 30
+lsh:
+  enabled: auto             # per-part LSH from 50,000 entries (this one has 30,816: exact scans)
+first_stage:
+  enabled: auto             # 128 principal components per part from 200,000 entries (AUTO_FIRST_STAGE_ENTRIES)
+graph:
+  # no graph index at any size measured: at 1M entries its range-filtered search lost recall
+  # (0.918 against 0.966 on the LSH buckets); set enabled: true to build one (report/scale.md)
+  enabled: false

@@ -368,6 +368,7 @@ def build_database(cfg: DatabaseConfig = DatabaseConfig(), progress: Progress | 
         elsewhere = map_tasks is not None and not getattr(map_tasks, "in_process", False)
         entries = describe_entries(poses.joints, cfg, frame, progress, batch, map_tasks=map_tasks, scratch=scratch,
                                    descriptor=desc, cleanup=cleanup if elsewhere else None)
+        cfg = cfg.resolved(int(entries.pose.numel()))  # "auto" indexes, by the entries' count
         db = _indexed(_table(poses, entries, cfg, frame, descriptor), progress, map_tasks, entries.row_file)
     db.info["build_seconds"] = time.perf_counter() - t0
     return db

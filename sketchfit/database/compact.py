@@ -21,9 +21,9 @@ Glossary: P entries, K parts (7), D descriptor length, d components.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass
-from typing import Callable
+import threading
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -50,6 +50,8 @@ class FirstStage:
     basis: torch.Tensor
     rows: torch.Tensor
     explained: torch.Tensor
+    _prefixes: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+    _lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False, compare=False)
 
     @property
     def dims(self) -> int:
@@ -62,6 +64,25 @@ class FirstStage:
         """A stroke's descriptors ``(n, D)`` as first-stage queries of part ``part``, ``(n, d + 1)`` float32."""
         d = desc.float()
         return torch.cat([d @ self.basis[part], (d @ self.mean[part])[:, None]], dim=1)
+
+    def prefix(self, part: int, m: int) -> torch.Tensor:
+        """Part ``part``'s rows cut to their first ``m`` coefficients (the top ``m`` principal
+        directions: a coarser first stage) and the constant 1, ``(P, m + 1)`` float16,
+        contiguous: made on first use (a pass over the part's rows) and kept."""
+        m = min(m, self.dims)
+        with self._lock:
+            if (part, m) not in self._prefixes:
+                rows = self.rows[:, part]
+                out = torch.empty(len(self), m + 1, dtype=torch.float16)
+                out[:, :m] = rows[:, :m]
+                out[:, m] = rows[:, -1]
+                self._prefixes[part, m] = out
+            return self._prefixes[part, m]
+
+    def prefix_query(self, part: int, desc: torch.Tensor, m: int) -> torch.Tensor:
+        """A stroke's descriptors ``(n, D)`` as queries of :meth:`prefix` rows, ``(n, m + 1)`` float32."""
+        q = self.query(part, desc)
+        return torch.cat([q[:, :min(m, self.dims)], q[:, -1:]], dim=1)
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         """``format_version``, ``mean (K, D)``, ``basis (K, D, d)``, ``rows (K, P, d + 1)``, ``explained (K,)``."""

@@ -54,9 +54,12 @@ class LSHConfig:
     of its part rows; k = 12 gives 0.99 at 11% (``scripts/tune_session_lsh.py`` prints
     the trade-off for a database). ``part_k``: one k per part instead (trunk first), for
     databases where the parts' descriptors spread differently: at a million entries the
-    trunk's k = 14 buckets hold 19% of the entries, the arms' 0.7%."""
+    trunk's k = 14 buckets hold 19% of the entries, the arms' 0.7%.
 
-    enabled: bool = False
+    ``enabled: auto`` builds the index when the database has :data:`AUTO_LSH_ENTRIES` entries
+    or more (:meth:`DatabaseConfig.resolved`)."""
+
+    enabled: bool | str = False
     k: int = 14
     L: int = 16
     U: float = 2.0
@@ -64,6 +67,7 @@ class LSHConfig:
     part_k: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
+        _check_enabled("lsh", self.enabled)
         for name in ("k", "L"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 64:
@@ -85,17 +89,34 @@ class FirstStageConfig:
     (:class:`sketchfit.database.compact.FirstStage`): each part's descriptors projected on
     their ``dims`` principal components (fitted on up to ``sample`` rows), float16. The
     retrieval session ranks with them first and re-scores its best ``survivors`` entries
-    exactly from the full descriptors, which it then reads only for those rows."""
+    exactly from the full descriptors, which it then reads only for those rows.
 
-    enabled: bool = False
+    ``enabled: auto`` builds it with the LSH index when the database has
+    :data:`AUTO_FIRST_STAGE_ENTRIES` entries or more (:meth:`DatabaseConfig.resolved`)."""
+
+    enabled: bool | str = False
     dims: int = 128
     sample: int = 65536
 
     def __post_init__(self) -> None:
+        _check_enabled("first_stage", self.enabled)
         for name, low in (("dims", 1), ("sample", 2)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise ValueError(f"first_stage.{name} must be an integer >= {low}, got {v!r}")
+
+
+#: ``enabled: auto``: an LSH index from this many entries (at 100k it scores 7 % of the part
+#: rows at recall@20 0.97; below, the exact scan of a part takes a few milliseconds)
+AUTO_LSH_ENTRIES = 50_000
+#: ``enabled: auto``: a first stage from this many entries (the full descriptors pass 1.7 GB: more
+#: than a stroke can read in milliseconds or a process should hold; at 1M they are 8.6 GB)
+AUTO_FIRST_STAGE_ENTRIES = 200_000
+
+
+def _check_enabled(section: str, v) -> None:
+    if not (isinstance(v, bool) or v == "auto"):
+        raise ValueError(f"{section}.enabled must be true, false or auto, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -151,6 +172,23 @@ class DatabaseConfig:
         if self.graph.enabled and not (self.lsh.enabled and self.first_stage.enabled):
             raise ValueError("graph.enabled needs lsh.enabled and first_stage.enabled (the graph indexes the first "
                              "stage of the parts whose LSH buckets are crowded)")
+
+    def resolved(self, entries: int) -> DatabaseConfig:
+        """This config with every ``enabled: auto`` decided for a database of ``entries``
+        entries (what a build stores: the file says what it holds).
+
+        Raises:
+            ValueError: a graph asked for where ``auto`` chose no LSH index or first stage.
+        """
+        lsh = self.lsh.enabled if self.lsh.enabled != "auto" else entries >= AUTO_LSH_ENTRIES
+        fs = self.first_stage.enabled
+        fs = lsh and entries >= AUTO_FIRST_STAGE_ENTRIES if fs == "auto" else fs
+        if self.graph.enabled and not (lsh and fs):
+            raise ValueError(f"graph.enabled needs an LSH index and a first stage, and 'auto' built "
+                             f"{'neither' if not (lsh or fs) else 'no LSH index' if not lsh else 'no first stage'} "
+                             f"for {entries} entries")
+        return dataclasses.replace(self, lsh=dataclasses.replace(self.lsh, enabled=lsh),
+                                   first_stage=dataclasses.replace(self.first_stage, enabled=fs))
 
 
 def load_database_config(path: str | Path) -> DatabaseConfig:

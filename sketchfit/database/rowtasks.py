@@ -25,6 +25,8 @@ Glossary: P entries, D descriptor length, L tables, k functions per table, d com
 from __future__ import annotations
 
 import mmap
+import os
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
@@ -61,6 +63,35 @@ class RowFile:
         _, p, d = self.shape
         return np.memmap(self.path, dtype=np.float16, mode="r", shape=(stop - start, d),
                          offset=self.offset + (part * p + start) * d * 2)
+
+
+class RowReader:
+    """Scattered rows of a :class:`RowFile`, read with ``pread`` from a descriptor opened once
+    (the file as it was opened, even if it is replaced on disk): a session's re-scoring reads a
+    few thousand rows a stroke, and reading them leaves no mapped pages behind (page faults
+    and their release cost more than the copies, measured at a million entries)."""
+
+    def __init__(self, file: RowFile):
+        self.file = file
+        self.fd = os.open(file.path, os.O_RDONLY)
+        weakref.finalize(self, os.close, self.fd)
+
+    def rows(self, part: int, rows: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+        """Rows ``rows`` (ascending) of part ``part`` into ``out[:n]`` ``(n, D)`` float16 (returned)."""
+        _, p, d = self.file.shape
+        n = int(rows.numel())
+        dest = out[:n].numpy().view(np.uint8).reshape(n, 2 * d)
+        r = rows.numpy()
+        # runs of consecutive rows are one read each
+        breaks = np.flatnonzero(np.diff(r) != 1) + 1
+        starts = np.concatenate([[0], breaks]).tolist()
+        ends = np.concatenate([breaks, [n]]).tolist()
+        base = self.file.offset + part * p * d * 2
+        for a, b in zip(starts, ends):
+            got = os.preadv(self.fd, [dest[a:b]], base + int(r[a]) * d * 2)
+            if got != (b - a) * d * 2:
+                raise OSError(f"{self.file.path}: rows cut short (read {got} bytes)")
+        return out[:n]
 
 
 @dataclass(frozen=True)

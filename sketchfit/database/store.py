@@ -44,7 +44,7 @@ from .config import DatabaseConfig
 from . import integrity
 from .integrity import damaged, sign_arrays
 from .lsh import RangeLSHIndex
-from .rowtasks import RowFile
+from .rowtasks import RowFile, RowReader
 from .table import DatabaseError, PoseDatabase
 
 FORMAT = "sketchfit-posedb"
@@ -135,6 +135,12 @@ def _read_arrays(path: Path) -> dict[str, np.ndarray]:
     return out
 
 
+def _row_reader(arrays: dict) -> RowReader | None:
+    """A pread reader of the file's descriptors (None when they are not stored as one mapped array)."""
+    rf = RowFile.of(arrays["descriptors"])
+    return RowReader(rf) if rf is not None else None
+
+
 def descriptor_file(path: str | Path) -> RowFile | None:
     """Where a database file keeps its part-major descriptors (build tasks on other workers read
     their blocks there: :mod:`~sketchfit.database.rowtasks`), or None (stored small or compressed)."""
@@ -176,7 +182,7 @@ def load_database(path: str | Path) -> PoseDatabase:
     release()  # the checks above read the LSH tables: they need not stay resident
     db = PoseDatabase(**t, clip_names=tuple(meta["clip_names"]), categories=tuple(meta["categories"]),
                       config=cfg, info=dict(meta.get("info", {}), path=str(path)), lsh=lsh, frame=frame,
-                      first_stage=first_stage, release_pages=release, graph=graph)
+                      first_stage=first_stage, release_pages=release, graph=graph, row_reader=_row_reader(arrays))
     _check_descriptor(db, path)
     return db
 
@@ -342,16 +348,29 @@ def _check_descriptor(db: PoseDatabase, path: Path) -> None:
                             f"{d.name!r} gives {d.length}")
 
 
+#: a session's reads of mapped pages are let go once they add up to this much (each stroke's
+#: madvise over a 9 GB mapping costs milliseconds; the pages stay in the page cache)
+RELEASE_BYTES = 32 << 20
+
+
 def _releaser(arrays: list[np.ndarray]):
-    """A function that drops this process's resident pages of the memory-mapped ``arrays``
-    (``madvise(MADV_DONTNEED)`` on their read-only copy-on-write mappings: the page cache
-    keeps the file's data, a later read maps it again); arrays read into memory are left alone."""
+    """``release(read_bytes=None)``: drops this process's resident pages of the memory-mapped
+    ``arrays`` (``madvise(MADV_DONTNEED)`` on their read-only copy-on-write mappings: the page
+    cache keeps the file's data, a later read maps it again); arrays read into memory are left
+    alone. Without ``read_bytes`` at once; with it (what a ranking just read), once the reads
+    since the last release add up to :data:`RELEASE_BYTES`."""
     maps = [m._mmap for m in arrays if isinstance(m, np.memmap) and getattr(m, "_mmap", None) is not None]
     advice = getattr(mmap, "MADV_DONTNEED", None)
+    unreleased = [0]  # bytes read since the last release (threads may race on it: a release early or late)
 
-    def release() -> None:
+    def release(read_bytes: int | None = None) -> None:
         if advice is None:
             return
+        if read_bytes is not None:
+            unreleased[0] += read_bytes
+            if unreleased[0] < RELEASE_BYTES:
+                return
+        unreleased[0] = 0
         for m in maps:
             try:
                 m.madvise(advice)

@@ -55,7 +55,13 @@ class PoseDatabase:
             candidates instead of its LSH index (a crowded part), or None; None: no graphs.
         release_pages: for a database read from a file: drops this process's resident
             copies of the file's memory-mapped descriptor and LSH table pages (the operating
-            system's page cache keeps them; a later read maps them again). None: nothing to release.
+            system's page cache keeps them; a later read maps them again): ``release_pages()`` at
+            once, ``release_pages(read_bytes)`` once a session's reads add up (the store's
+            ``RELEASE_BYTES``). None: nothing to release.
+        row_reader: for a database read from a file that stores its descriptors uncompressed:
+            reads scattered descriptor rows with ``pread``
+            (:class:`~sketchfit.database.rowtasks.RowReader`), which a session's exact
+            re-scoring uses instead of the mapping; None: rows are gathered from the tensor.
 
     Entries are sorted by ``entry_trunk_px`` (ascending), so that the entries a sketch
     compares at one scale are a contiguous run (:mod:`sketchfit.retrieval.session`).
@@ -79,8 +85,9 @@ class PoseDatabase:
     lsh: tuple[RangeLSHIndex, ...] | None = None
     frame: ImageFrame = ImageFrame()
     first_stage: FirstStage | None = None
-    release_pages: Callable[[], None] | None = None
+    release_pages: Callable[..., None] | None = None
     graph: tuple | None = None
+    row_reader: object | None = None
 
     @property
     def candidate_indexes(self) -> tuple | None:

@@ -25,7 +25,7 @@ from ..descriptor.arp import ARPConfig
 from ..descriptor.descriptor import Descriptor, as_descriptor
 from .scale import SCALE_GRID_STEP, ScaleGrid
 
-_BLOCK_ROWS = 2048  # database rows widened to float32 at a time (full scan)
+_BLOCK_VALUES = 2048 * 540  # float16 values widened to float32 at a time (full scan): 4.4 MB
 _GATHER_ROWS = 4096  # scattered rows widened at a time
 _LOCAL = threading.local()
 
@@ -89,18 +89,80 @@ def scan(part_db: torch.Tensor, query: StrokeQuery, grid: ScaleGrid) -> torch.Te
         ``(P,)`` float32.
     """
     q = query.desc
-    dots = torch.empty(2, part_db.shape[0])  # each entry against the two radii around it
-    # float16 rows are widened a block at a time into one reused buffer (cache-sized,
-    # and no fresh pages to fault in per call)
-    buf = torch.empty(_BLOCK_ROWS, part_db.shape[1])
+    p, dim = part_db.shape
+    out = torch.empty(p)
+    # float16 rows are widened a block at a time into one reused buffer (cache-sized, and no
+    # fresh pages to fault in per block), and each block's dist2 is formed while it is in
+    # cache: the rows of a block lie in one bin, so its radii pair and their dots are one
+    rows = max(256, _BLOCK_VALUES // max(1, dim))
+    buf = torch.empty(rows, dim)
+    dots = torch.empty(2, rows)
     for g, (a, b) in enumerate(grid.runs):
         q2 = q[g:g + 2]  # (2, D): the radii around bin g
-        for s in range(a, b, _BLOCK_ROWS):
-            e = min(s + _BLOCK_ROWS, b)
+        qq = query.qq[g]
+        for s in range(a, b, rows):
+            e = min(s + rows, b)
             block = buf[:e - s]
             block.copy_(part_db[s:e])
-            torch.mm(q2, block.T, out=dots[:, s:e])  # (2, D) @ (D, n): as fast as one mv
-    return combine(dots, grid.alpha, query.qq[grid.bin])
+            d = dots[:, :e - s]
+            torch.mm(q2, block.T, out=d)  # (2, D) @ (D, n): as fast as one mv
+            out[s:e] = combine(d, grid.alpha[s:e], qq)
+    return out
+
+
+def slice_runs(grid: ScaleGrid, slices: int = 4) -> tuple[list[tuple[int, int, int]], torch.Tensor]:
+    """Each bin's run of rows cut into ``slices`` by the entries' place between its two radii
+    (``alpha`` falls along a run): ``[(start, stop, bin)]`` and each slice's mean place ``(S,)``
+    float32 (what :func:`scan_sliced` compares it at; a grid's slices are cut once)."""
+    cuts = torch.arange(slices - 1, 0, -1, dtype=torch.float32) / slices  # alpha thresholds, falling
+    out, places = [], []
+    for g, (a, b) in enumerate(grid.runs):
+        if b <= a:
+            continue
+        ends = torch.searchsorted(-grid.alpha[a:b], -cuts, right=True).tolist() + [b - a]
+        start = 0
+        for end in ends:
+            if end > start:
+                out.append((a + start, a + end, g))
+                places.append(float(grid.alpha[a + start:a + end].mean()))
+                start = end
+    return out, torch.tensor(places, dtype=torch.float32)
+
+
+def scan_sliced(part_db: torch.Tensor, query: StrokeQuery, runs: tuple[list[tuple[int, int, int]], torch.Tensor]
+                ) -> torch.Tensor:
+    """A coarser :func:`scan`: the rows of each slice of :func:`slice_runs` compared with the
+    stroke interpolated at the slice's mean place, renormalised as :func:`combine` does: one
+    matrix-vector product per block instead of two and a per-entry interpolation, with each
+    entry's place off by at most half a slice. For ranking candidates that are then scored in
+    full (:mod:`~sketchfit.retrieval.cascade`).
+
+    Args:
+        part_db: ``(P, D)`` float16 rows; query: the stroke (its ``desc`` ``(G + 1, D)`` in
+            the rows' space, its ``qq`` the norms of the full descriptors); runs: the grid's slices.
+
+    Returns:
+        ``(P,)`` float32.
+    """
+    spans, t = runs
+    p, dim = part_db.shape
+    out = torch.empty(p)
+    if not spans:
+        return out
+    g = torch.tensor([s[2] for s in spans])
+    u = 1.0 - t
+    qq = query.qq[g]
+    norm = (u * u * qq[:, 0] + t * t * qq[:, 1] + 2.0 * t * u * qq[:, 2]).clamp_min(1e-12).sqrt()
+    qs = ((u[:, None] * query.desc[g] + t[:, None] * query.desc[g + 1]) / norm[:, None]).contiguous()  # (S, D)
+    rows = max(256, _BLOCK_VALUES // max(1, dim))
+    buf = torch.empty(rows, dim)
+    for (a, b, _), q in zip(spans, qs):
+        for s in range(a, b, rows):
+            e = min(s + rows, b)
+            block = buf[:e - s]
+            block.copy_(part_db[s:e])
+            torch.mv(block, q, out=out[s:e])
+    return out
 
 
 def _buffers(dim: int, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
@@ -113,13 +175,17 @@ def _buffers(dim: int, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
     return _LOCAL.bufs
 
 
-def score_rows(part_db: torch.Tensor, query: StrokeQuery, grid: ScaleGrid, rows: torch.Tensor) -> torch.Tensor:
+def score_rows(part_db: torch.Tensor, query: StrokeQuery, grid: ScaleGrid, rows: torch.Tensor,
+               read=None) -> torch.Tensor:
     """dist2 of a stroke against its part of entries ``rows`` (what :func:`scan` gives them).
 
     Args:
         part_db: ``(P, D)`` float16, the part's descriptors.
         rows: ``(n,)`` long, ascending (the rows of one bin are then consecutive: one
             matrix product per bin).
+        read: ``read(rows, out)`` puts those rows of ``part_db`` in ``out[:n]`` and returns it
+            (a file's reader: :class:`~sketchfit.database.rowtasks.RowReader`); default a
+            gather from ``part_db``.
 
     Returns:
         ``(n,)`` float32.
@@ -130,7 +196,10 @@ def score_rows(part_db: torch.Tensor, query: StrokeQuery, grid: ScaleGrid, rows:
     for s in range(0, rows.numel(), _GATHER_ROWS):  # through buffers this thread reuses
         chunk = rows[s:s + _GATHER_ROWS]
         n = chunk.numel()
-        torch.index_select(part_db, 0, chunk, out=half[:n])
+        if read is None:
+            torch.index_select(part_db, 0, chunk, out=half[:n])
+        else:
+            read(chunk, half)
         block = full[:n].copy_(half[:n])
         bins = grid.bin[chunk]
         g, counts = torch.unique_consecutive(bins, return_counts=True)

@@ -74,11 +74,15 @@ class Ranker:
         table: the scores so far.
         lsh_queries: each stroke's descriptors ``(G + 1, D)`` the LSH indexes hash, when the
             rows scored are not those descriptors (a first stage); default the queries'.
+        reader: reads scattered rows of ``descriptors`` from their file
+            (:class:`~sketchfit.database.rowtasks.RowReader`: no mapped pages), or None.
     """
 
     def __init__(self, descriptors: torch.Tensor, grid: ScaleGrid, strokes: Sequence[tuple[int, StrokeQuery]],
                  weights: Sequence[float], mask: torch.Tensor | None, lsh: Sequence[RangeLSHIndex] | None,
-                 prune: bool, top_k: int, table: ScoreTable, lsh_queries: Sequence[torch.Tensor] | None = None):
+                 prune: bool, top_k: int, table: ScoreTable, lsh_queries: Sequence[torch.Tensor] | None = None,
+                 reader=None):
+        self.reader = reader
         self.descriptors, self.grid, self.strokes = descriptors, grid, tuple(strokes)
         self.lsh_queries = tuple(lsh_queries) if lsh_queries is not None else tuple(q.desc for _, q in strokes)
         self.weights, self.mask, self.lsh, self.prune, self.top_k = weights, mask, lsh, prune, top_k
@@ -117,7 +121,8 @@ class Ranker:
             need = torch.nonzero((t.have & (1 << part)) == 0).squeeze(1)
             terms = term[need]
         else:
-            terms = score_rows(part_db, query, self.grid, need)
+            read = None if self.reader is None else lambda rows, out: self.reader.rows(part, rows, out)
+            terms = score_rows(part_db, query, self.grid, need, read)
         t.acc.index_add_(0, need, self.weights[part] * terms)
         t.have[need] |= 1 << part
         t.rows_scored += int(need.numel())
@@ -209,9 +214,9 @@ class Rescorer:
     just those from the full descriptors; the ranking is theirs, by exact D.
 
     The full descriptors are read only for the survivors' rows; with ``release`` (the
-    database's :attr:`~sketchfit.database.table.PoseDatabase.release_pages`), the process
-    lets go of the pages it read after each ranking, so resident memory stays that of the
-    compact rows however many strokes are drawn.
+    database's :attr:`~sketchfit.database.table.PoseDatabase.release_pages`, told after each
+    ranking how many bytes it read), the process lets go of the pages it read every few
+    strokes, so resident memory stays that of the compact rows however many strokes are drawn.
 
     Args:
         first: the ranker over the first stage (its ``top_k``: the survivors).
@@ -245,7 +250,8 @@ class Rescorer:
             self.exact.complete(keep)
         finally:
             if self.release is not None:
-                self.release()
+                d = self.exact.descriptors
+                self.release(self.exact.table.rows_scored * d.shape[-1] * d.element_size())
         self._ranked, self._ranked_k = (keep, self.exact.table.acc[keep]), k
         self.num_scored = int(keep.numel())
         return self._ranked

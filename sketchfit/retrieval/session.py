@@ -26,7 +26,11 @@ stroke; they compete by their exact D, with the same pruning. On a database with
 stage (:class:`sketchfit.database.compact.FirstStage`, for millions of entries) they compete
 by the compact rows' approximate D, and the best ``survivors`` are re-scored exactly from
 the full descriptors (:class:`~sketchfit.retrieval.prune.Rescorer`): the top lists hold
-exact scores, and the full descriptors are read only for those rows.
+exact scores, and the full descriptors are read only for those rows. ``scan`` (a database
+with a first stage) has no candidate generator: every entry's coarse first stage is scanned
+once per stroke, the best are scored on the whole first stage and the best of those exactly
+(:mod:`~sketchfit.retrieval.cascade`): at a million entries, where the LSH buckets of crowded
+parts let in a fifth of the database, it is faster and misses less.
 
 State. The session holds a few frozen values (:class:`Stroke` records, the frame, the
 :class:`~sketchfit.retrieval.scale.ScaleGrid`, each stroke's
@@ -42,18 +46,20 @@ Glossary: P entries, G grid bins (G + 1 radii), D descriptor length, K parts (7)
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
-import numpy as np
 import torch
 
 from ..core import skeleton as sk
 from ..database.table import PoseDatabase
 from ..errors import SketchfitError
 from ..formats.records import Candidate
-from ..formats.sketch import stroke_budget
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
+from .cascade import CANDIDATES, PREFIX_DIMS, PrefixCascade, PrefixTable
+from .checks import backend as _backend
+from .checks import check_points as _check_points
+from .checks import check_settings as _check_settings
+from .checks import stroke_part as _stroke_part
 from .kernel import StrokeQuery
 from .orient import in_chain_order
 from .parts import assign_parts, frame_for, infer_part, placed_joints
@@ -89,12 +95,14 @@ class _State:
     queries: tuple[StrokeQuery, ...] = ()
     table: ScoreTable | None = None
     exact: ScoreTable | None = None  # the exact re-scores of a two-stage ranking
+    prefix: PrefixTable | None = None  # every entry's prefix scores (index "scan")
 
 
 def _next_state(db: PoseDatabase, canvas_px: float, old: _State, strokes: tuple[Stroke, ...],
-                two_stage: bool = False) -> _State:
+                two_stage: bool = False, prefix: bool = False) -> _State:
     """The state after the stroke list changed to ``strokes`` (the session's one rule);
-    ``two_stage``: the state also keeps a table of exact re-scores.
+    ``two_stage``: the state also keeps a table of exact re-scores; ``prefix``: and one of
+    every entry's prefix scores (index ``"scan"``).
 
     Raises:
         ValueError: the frame stroke has no length, a stroke lies far outside the canvas.
@@ -118,81 +126,9 @@ def _next_state(db: PoseDatabase, canvas_px: float, old: _State, strokes: tuple[
     appended = (same and len(strokes) == len(old.strokes) + 1
                 and all(a is b for a, b in zip(old.oriented, oriented)))
     if appended:
-        return _State(strokes, oriented, frame, grid, queries, old.table, old.exact)
+        return _State(strokes, oriented, frame, grid, queries, old.table, old.exact, old.prefix)
     return _State(strokes, oriented, frame, grid, queries, ScoreTable(db.num_entries),
-                  ScoreTable(db.num_entries) if two_stage else None)
-
-
-def _check_points(points, k: int, canvas_px: float) -> torch.Tensor:
-    """Stroke ``k``'s points as a fresh ``(N, 2)`` float64 tensor (N >= 2, real numbers, finite,
-    within the input budget of :func:`~sketchfit.formats.sketch.stroke_budget`)."""
-    if torch.is_tensor(points):
-        if points.dtype == torch.bool or points.is_complex():
-            raise ValueError(f"stroke {k + 1}: points must be real numbers, got a {points.dtype} tensor")
-        pts = points.detach().to(torch.float64).clone()
-    else:
-        arr = np.asarray(points)
-        if arr.dtype.kind not in "iuf":
-            raise ValueError(f"stroke {k + 1}: points must be real numbers, got {arr.dtype}")
-        pts = torch.tensor(arr, dtype=torch.float64)
-    if pts.dim() != 2 or pts.shape[-1] != 2 or pts.shape[0] < 2:
-        raise ValueError(f"stroke {k + 1}: points must be (N >= 2, 2), got {tuple(pts.shape)}")
-    if not torch.isfinite(pts).all():
-        raise ValueError(f"stroke {k + 1}: points hold NaN or infinite coordinates")
-    why = stroke_budget(pts.numpy(), canvas_px)
-    if why is not None:
-        raise ValueError(f"stroke {k + 1}: {why}")
-    return pts
-
-
-def _check_settings(weights, top_k: int, order: str) -> None:
-    if len(weights) != sk.NUM_PARTS:
-        raise ValueError(f"need {sk.NUM_PARTS} part weights, got {len(weights)}")
-    if not all(math.isfinite(w) and w >= 0 for w in weights) or sum(weights) <= 0:
-        raise ValueError(f"part weights must be finite, >= 0 and not all 0, got {tuple(weights)}")
-    if top_k < 1:
-        raise ValueError(f"top_k must be at least 1, got {top_k}")
-    if order not in ("fixed", "free"):
-        raise ValueError(f"order must be 'fixed' or 'free', got {order!r}")
-
-
-def _backend(db: PoseDatabase, index: str, prune: bool | None) -> tuple[str, bool]:
-    """``(index, prune)`` with the defaults resolved: ``"auto"`` is LSH when the database has
-    it, pruning is on for LSH. The database's entries must be sorted by trunk length (as
-    built and loaded: each scale bin is then a run of rows)."""
-    t = db.entry_trunk_px
-    if t.numel() > 1 and not bool((t[1:] >= t[:-1]).all()):
-        raise SketchfitError("the database's entries are not sorted by entry_trunk_px; rebuild it")
-    if index == "auto":
-        index = "lsh" if db.lsh is not None else "exact"
-    if index not in ("exact", "lsh"):
-        raise ValueError(f"index must be 'exact', 'lsh' or 'auto', got {index!r}")
-    if index == "lsh" and db.lsh is None:
-        raise SketchfitError("this database has no LSH index; rebuild it with lsh enabled or use index='exact'")
-    return index, index == "lsh" if prune is None else prune
-
-
-def _stroke_part(order: str, k: int, part: str | None, remaining: list[str]) -> int | None:
-    """The part of stroke ``k`` (0-based) given as ``part``: its index, or None to infer it (free order).
-
-    Raises:
-        SketchfitError: more than 7 strokes, a part out of the fixed order, a part drawn
-            twice, an unknown part.
-    """
-    if k >= sk.NUM_PARTS:
-        raise SketchfitError(f"all {sk.NUM_PARTS} strokes are drawn already")
-    if part is not None and part not in sk.PART_NAMES:
-        raise SketchfitError(f"unknown part {part!r}; the parts are {', '.join(sk.PART_NAMES)}")
-    if order == "fixed":
-        if part is not None and part != sk.PART_NAMES[k]:
-            raise SketchfitError(f"stroke {k + 1} must be {sk.PART_NAMES[k]!r} (the fixed order is "
-                                 f"{', '.join(sk.PART_NAMES)}), got {part!r}")
-        return k
-    if part is None:
-        return None
-    if part not in remaining:
-        raise SketchfitError(f"stroke {k + 1}: part {part!r} is drawn already")
-    return sk.PART_NAMES.index(part)
+                  ScoreTable(db.num_entries) if two_stage else None, PrefixTable(db.num_entries) if prefix else None)
 
 
 def _candidate(db: PoseDatabase, entry: int, score: float, scale: float, centre: tuple[float, float]) -> Candidate:
@@ -214,8 +150,10 @@ class RetrievalSession:
         top_k: results per query.
         canvas_px: canvas size (strokes far outside it are errors).
         index: ``"exact"`` scores every entry; ``"lsh"`` only the entries that some stroke's
-            part index puts in a bucket with it (needs a database built with LSH); ``"auto"``:
-            LSH when the database has it.
+            part index puts in a bucket with it (needs a database built with LSH); ``"scan"``
+            scans every entry's coarse first stage and re-scores the best (needs a first stage:
+            :mod:`~sketchfit.retrieval.cascade`); ``"auto"``: the scan when the database has a
+            first stage, else LSH when it has that.
         order: ``"fixed"`` (stroke k is part k) or ``"free"`` (any order, parts inferred).
         prune: skip the entries whose score bound cannot reach the best ``top_k`` (the
             same results). Default (None): on for LSH, off for exact, where the bounds of
@@ -225,7 +163,10 @@ class RetrievalSession:
             (:class:`~sketchfit.database.compact.FirstStage`): the LSH candidates are ranked
             by the compact rows, and the best ``survivors`` re-scored exactly from the full
             descriptors (:class:`~sketchfit.retrieval.prune.Rescorer`); 0 ranks with the
-            full descriptors alone, as without a first stage.
+            full descriptors alone, as without a first stage. Index ``"scan"``: the exact tier.
+        candidates, prefix_dims: index ``"scan"`` (:mod:`~sketchfit.retrieval.cascade`): every
+            entry's first ``prefix_dims`` first-stage coefficients are scanned, and the best
+            ``candidates`` scored on the whole first stage before the ``survivors`` are re-scored.
     """
 
     db: PoseDatabase
@@ -237,14 +178,18 @@ class RetrievalSession:
     order: str = "fixed"
     prune: bool | None = None
     survivors: int = 512
+    candidates: int = CANDIDATES
+    prefix_dims: int = PREFIX_DIMS
     _state: _State = field(default_factory=_State, init=False, repr=False)
     _ranker: Ranker | Rescorer | None = field(default=None, init=False, repr=False)
     _mask: torch.Tensor | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         _check_settings(self.weights, self.top_k, self.order)
-        if isinstance(self.survivors, bool) or not isinstance(self.survivors, int) or self.survivors < 0:
-            raise ValueError(f"survivors must be a whole number >= 0, got {self.survivors!r}")
+        for name, low in (("survivors", 0), ("candidates", 1), ("prefix_dims", 1)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise ValueError(f"{name} must be a whole number >= {low}, got {v!r}")
         self._mask = self.db.category_mask(self.category)
         self.index, self.prune = _backend(self.db, self.index, self.prune)
 
@@ -316,29 +261,41 @@ class RetrievalSession:
 
     def _set_strokes(self, strokes: tuple[Stroke, ...]) -> None:
         """Move to a new stroke list (nothing changes should it raise); rankings are dropped."""
-        self._state = _next_state(self.db, self.canvas_px, self._state, strokes, self.two_stage)
+        self._state = _next_state(self.db, self.canvas_px, self._state, strokes, self.two_stage, self.index == "scan")
         st = self._state
         if not st.strokes:
             self._ranker = None
             return
         strokes = [(s.part, q) for s, q in zip(st.strokes, st.queries)]
-        if self.two_stage:
+        if self.index == "scan":
+            first = PrefixCascade(self.db.first_stage, st.grid, strokes, self.weights, self._mask, self.prefix_dims,
+                                  self.candidates, max(self.survivors, self.top_k), st.prefix, st.table)
+            self._ranker = self._rescorer(first, strokes)
+        elif self.two_stage:
             fs = self.db.first_stage
             compact = [(part, StrokeQuery(fs.query(part, q.desc), q.qq)) for part, q in strokes]
             first = Ranker(fs.rows, st.grid, compact, self.weights, self._mask, self.db.candidate_indexes, self.prune,
                            max(self.survivors, self.top_k), st.table, [q.desc for _, q in strokes])
-            exact = Ranker(self.db.descriptors, st.grid, strokes, self.weights, None, None, False, self.top_k, st.exact)
-            self._ranker = Rescorer(first, exact, self.db.release_pages)
+            self._ranker = self._rescorer(first, strokes)
         else:
             self._ranker = Ranker(self.db.descriptors, st.grid, strokes, self.weights, self._mask,
                                   self.db.candidate_indexes if self.index == "lsh" else None, self.prune, self.top_k,
                                   st.table)
 
+    def _rescorer(self, first, strokes) -> Rescorer:
+        """``first``'s ranking re-scored exactly from the full descriptors: read with the file's
+        row reader where the database has one (nothing mapped stays), else gathered from the
+        mapping, whose pages are let go as they add up."""
+        reader = self.db.row_reader
+        exact = Ranker(self.db.descriptors, self._state.grid, strokes, self.weights, None, None, False, self.top_k,
+                       self._state.exact, reader=reader)
+        return Rescorer(first, exact, None if reader is not None else self.db.release_pages)
+
     @property
     def two_stage(self) -> bool:
-        """The session ranks with the database's first stage and re-scores exactly (LSH, a
-        database with a first stage, ``survivors`` > 0)."""
-        return self.index == "lsh" and self.db.first_stage is not None and self.survivors > 0
+        """The session ranks with the database's first stage and re-scores exactly (index
+        ``"scan"``, or LSH on a database with a first stage and ``survivors`` > 0)."""
+        return self.index == "scan" or (self.index == "lsh" and self.db.first_stage is not None and self.survivors > 0)
 
     def _relabel(self) -> None:
         """Re-assign the inferred strokes' parts jointly (:func:`~sketchfit.retrieval.parts.assign_parts`

@@ -1,0 +1,146 @@
+"""Retrieval by a scan of every entry's coarse first stage, then finer and exact re-scoring (``index="scan"``).
+
+At a million entries the LSH buckets of the crowded parts let in a fifth of the database
+(the trunk's descriptors crowd together, so random projections split them poorly), and
+expanding and scoring those candidates is most of a stroke's time; a graph index searched
+within a narrow run of rows misses (``report/scale.md``). This backend has no candidate
+generator at all. Every entry competes on every stroke, in three tiers:
+
+1. **prefix**: each drawn part's first ``prefix_dims`` first-stage coefficients of every
+   entry (:meth:`~sketchfit.database.compact.FirstStage.prefix`: the top principal
+   directions, 66 bytes a row at 32) are scanned once, when the stroke is drawn, and summed
+   into a table of every entry's approximate D (:class:`PrefixTable`);
+2. **first stage**: its best ``candidates`` entries are scored on the full first stage
+   (every drawn part; what was scored is kept while strokes are appended);
+3. **exact**: the best ``survivors`` of those are re-scored from the full descriptors
+   (:class:`~sketchfit.retrieval.prune.Rescorer`), and the top list holds exact scores.
+
+A stroke then costs one short streaming scan of one part, two top-k selections and a few
+thousand gathered rows, however the entries crowd: the time hardly varies from stroke to
+stroke. Recall is set by the two cut-offs (``candidates``, ``survivors``) and how well the
+prefix ranks, measured in ``report/scale.md``.
+
+Glossary: P entries, m prefix dimensions, d first-stage dimensions.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import torch
+
+from ..database.compact import FirstStage
+from .kernel import StrokeQuery, scan_sliced, slice_runs
+from .prune import Ranker, ScoreTable
+from .scale import ScaleGrid
+
+#: the defaults, tuned on the development sketches (seed 1) of the 100k and 1M databases
+#: (``scripts/bench_scale.py --seed 1``): recall@20 0.978 / 0.955 against the exact session
+PREFIX_DIMS = 32
+CANDIDATES = 4096
+
+
+def warm_up(db, prefix_dims: int = PREFIX_DIMS) -> float:
+    """Cut the scan's prefix rows of every part now (a pass over the first stage: 0.6 s at a
+    million entries), so that no stroke pays it; returns the seconds taken (0 without a first stage)."""
+    import time
+
+    if db.first_stage is None:
+        return 0.0
+    t = time.perf_counter()
+    for part in range(len(db.first_stage.basis)):
+        db.first_stage.prefix(part, prefix_dims)
+    return time.perf_counter() - t
+
+
+@dataclass(eq=False)
+class PrefixTable:
+    """Every entry's approximate D over the parts scanned so far (kept while strokes are appended).
+
+    Attributes:
+        acc: ``(P,)`` float32, the sum of ``w_k`` times each scanned part's prefix dist2.
+        parts: the parts scanned.
+    """
+
+    size: int
+    acc: torch.Tensor = field(init=False)
+    parts: set = field(default_factory=set)
+    runs: tuple | None = None  # the frame's grid cut into slices (kernel.slice_runs), once
+
+    def __post_init__(self) -> None:
+        self.acc = torch.zeros(self.size)
+
+
+def top_rows(scores: torch.Tensor, n: int, stride: int = 64) -> torch.Tensor:
+    """The rows of the ``n`` largest ``scores`` ``(P,)``, ascending: ``topk``'s, found faster.
+
+    A partial sort of a million values costs milliseconds; a strided sample (every
+    ``stride``-th) gives a threshold that about twice ``n`` values pass, and only those are
+    sorted. Should fewer than ``n`` pass (an unlucky sample), it is ``topk`` over all; ties
+    at the threshold are kept, so the rows are ``topk``'s whenever the ``n``-th value is unique.
+    """
+    p = scores.numel()
+    m = (2 * n) // stride
+    if m < 8 or p < 4 * n:
+        return torch.topk(scores, n, sorted=False).indices.sort().values
+    sample = scores[::stride]
+    thresh = torch.topk(sample, min(m, sample.numel())).values[-1]
+    passed = torch.nonzero(scores >= thresh).squeeze(1)
+    if passed.numel() < n:
+        return torch.topk(scores, n, sorted=False).indices.sort().values
+    return passed[torch.topk(scores[passed], n, sorted=False).indices].sort().values
+
+
+class PrefixCascade:
+    """Tiers 1 and 2 of the module docstring, as the first ranker of a
+    :class:`~sketchfit.retrieval.prune.Rescorer`: :meth:`ranked` gives the ``candidates``
+    entries best by the prefix and their first-stage D.
+
+    Args:
+        stage: the database's first stage; grid: the frame's scale grid.
+        strokes: ``(part, query)`` of every stroke (full descriptors), in drawing order.
+        weights: the 7 part weights; mask: ``(P,)`` bool, the entries allowed, or None.
+        prefix_dims, candidates: see the module docstring; survivors: tier 3's count.
+        prefix: tier 1's table; table: tier 2's scores (:class:`~sketchfit.retrieval.prune.ScoreTable`).
+    """
+
+    def __init__(self, stage: FirstStage, grid: ScaleGrid, strokes: Sequence[tuple[int, StrokeQuery]],
+                 weights: Sequence[float], mask: torch.Tensor | None, prefix_dims: int, candidates: int,
+                 survivors: int, prefix: PrefixTable, table: ScoreTable):
+        self.stage, self.grid, self.weights, self.mask = stage, grid, weights, mask
+        self.prefix_dims, self.candidates, self.top_k = prefix_dims, candidates, survivors
+        self.prefix, self.table = prefix, table
+        self.prefix_queries = [(p, StrokeQuery(stage.prefix_query(p, q.desc, prefix_dims), q.qq)) for p, q in strokes]
+        compact = [(p, StrokeQuery(stage.query(p, q.desc), q.qq)) for p, q in strokes]
+        self.first = Ranker(stage.rows, grid, compact, weights, None, None, False, survivors, table)
+        self.size = len(stage)
+        self.num_scored = 0
+        self._scanned = 0  # prefix rows the last ranking scanned
+
+    @property
+    def rows_scored(self) -> int:
+        """(entry, part) values the last ranking computed: prefix rows scanned plus first-stage rows."""
+        return self._scanned + self.table.rows_scored
+
+    def ranked(self, k: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The best ``max(candidates, k)`` entries by the prefix (ascending) and their first-stage D."""
+        t = self.prefix
+        self._scanned = 0
+        for part, query in self.prefix_queries:
+            if part not in t.parts:
+                if t.runs is None:
+                    t.runs = slice_runs(self.grid)
+                rows = self.stage.prefix(part, self.prefix_dims)
+                t.acc.add_(scan_sliced(rows, query, t.runs), alpha=self.weights[part])
+                t.parts.add(part)
+                self._scanned += self.size
+        scores = t.acc if self.mask is None else torch.where(self.mask, t.acc, torch.full_like(t.acc, -math.inf))
+        allowed = self.size if self.mask is None else int(self.mask.sum())
+        n = min(max(self.candidates, k or 0, self.top_k), allowed)
+        cand = top_rows(scores, n)
+        self.table.rows_scored = 0
+        self.first.complete(cand)
+        self.num_scored = int(cand.numel())
+        return cand, self.table.acc[cand]
