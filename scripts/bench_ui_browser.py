@@ -20,7 +20,7 @@ through playwright-python (``executable_path``, headless) and uses real mouse ev
 Prints median / p95 / max per run, the strokes whose hints never came (within 10 s), and
 the machine's load.
 
-    python scripts/bench_ui_browser.py [--db FILE] [--sketches 3] [--users 4] [--budgets 1 3]
+    python scripts/bench_ui_browser.py [--db FILE] [--sketches 3] [--users 4] [--budgets 1 3] [--hints-only]
 """
 
 from __future__ import annotations
@@ -184,6 +184,27 @@ def row(label: str, ms: list[float]) -> str:
             f"{a.max():.0f} |")
 
 
+def print_hints(args, drawings, load, single, many, others, fits_done: int) -> None:
+    print(f"mouse-up -> hints redrawn, measured in the page; {len(drawings)} seven-stroke sketches per user, "
+          f"pointer moves at {args.hz:g} Hz; "
+          f"load average at the phases' ends {', '.join(f'{v:.2f}' for v in load)}\n")
+    print("| users | strokes | no hints within 10 s | median ms | p95 ms | max ms |\n|---|---:|---:|---:|---:|---:|")
+    print(row("1", single))
+    print(row(f"{args.users} at once (all strokes)", [v for m in many for v in m]))
+    if others:
+        print(row(f"{args.users - 1} drawing while 1 fits ({fits_done} fits of 3 s)", [v for m in others for v in m]))
+    print("\nWhere a stroke's time goes (the page's clock: the direct call's round trip, the server's own time in it, "
+          "the redraw), median / p95 ms\n")
+    print("| run | calls | round trip | server | redraw |\n|---|---:|---:|---:|---:|")
+    for label, name in (("1", "1 user"), ("many", f"{args.users} at once"), ("fit", "while 1 fits")):
+        t = CALLS.get(label, [])
+        if t:
+            cols = [np.array([x[k] for x in t if x.get(k) is not None], dtype=float) for k in ("call", "server", "draw")]
+            print(f"| {name} | {len(t)} | " + " | ".join(f"{np.median(c):.0f} / {np.percentile(c, 95):.0f}" for c in cols)
+                  + " |")
+    print(flush=True)
+
+
 async def run(args, url: str, drawings) -> None:
     from playwright.async_api import async_playwright
 
@@ -193,6 +214,11 @@ async def run(args, url: str, drawings) -> None:
         single, ctx, page = await user(browser, url, drawings, keep=True, label="1")
         many = await asyncio.gather(*(user(browser, url, drawings, label="many") for _ in range(args.users)))
         load.append(os.getloadavg()[0])
+        if args.hints_only:
+            print_hints(args, drawings, load, single, many, [], 0)
+            await ctx.close()
+            await browser.close()
+            return
         # one user fits over and over while the others draw
         await draw_all(page, drawings[:1], clear=False)
         stop = asyncio.Event()
@@ -202,6 +228,7 @@ async def run(args, url: str, drawings) -> None:
         stop.set()
         fits_done = await busy
         load.append(os.getloadavg()[0])
+        print_hints(args, drawings, load, single, many, others, fits_done)  # before the fits: they may time out
         fits = [await fit_once(page, b) for b in args.budgets]
         drags = []
         for _ in range(3):
@@ -212,22 +239,7 @@ async def run(args, url: str, drawings) -> None:
         load.append(os.getloadavg()[0])
         await ctx.close()
         await browser.close()
-    print(f"mouse-up -> hints redrawn, measured in the page; {len(drawings)} seven-stroke sketches per user, "
-          f"pointer moves at {args.hz:g} Hz; "
-          f"load average at the phases' ends {', '.join(f'{v:.2f}' for v in load)}\n")
-    print("| users | strokes | no hints within 10 s | median ms | p95 ms | max ms |\n|---|---:|---:|---:|---:|---:|")
-    print(row("1", single))
-    print(row(f"{args.users} at once (all strokes)", [v for m in many for v in m]))
-    print(row(f"{args.users - 1} drawing while 1 fits ({fits_done} fits of 3 s)", [v for m in others for v in m]))
-    print("\nWhere a stroke's time goes (the page's clock: the direct call's round trip, the server's own time in it, "
-          "the redraw), median / p95 ms\n")
-    print("| run | calls | round trip | server | redraw |\n|---|---:|---:|---:|---:|")
-    for label, name in (("1", "1 user"), ("many", f"{args.users} at once"), ("fit", "while 1 fits")):
-        t = CALLS.get(label, [])
-        if t:
-            cols = [np.array([x[k] for x in t if x.get(k) is not None], dtype=float) for k in ("call", "server", "draw")]
-            print(f"| {name} | {len(t)} | " + " | ".join(f"{np.median(c):.0f} / {np.percentile(c, 95):.0f}" for c in cols)
-                  + " |")
+    print(f"load average at the phases' ends {', '.join(f'{v:.2f}' for v in load)}")
     print("\nFit pose, click -> streamed poses on the canvas (page clock; default presets: the counts may end a fit"
           " before its budget)\n")
     print("| budget s | updates | first update ms | longest gap ms | last update ms | refinement ms (server) |\n"
@@ -249,6 +261,7 @@ def main() -> None:
     ap.add_argument("--users", type=int, default=4)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--budgets", type=float, nargs="+", default=[1.0, 3.0])
+    ap.add_argument("--hints-only", action="store_true", help="measure the hints (1 user, --users at once) only")
     ap.add_argument("--hz", type=float, default=60.0,
                     help="pointer moves a second while drawing and dragging (a mouse: 60-125; 0: as fast as playwright)")
     ap.add_argument("--chromium", default=shutil.which("chromium") or "/usr/bin/chromium")

@@ -273,6 +273,15 @@ def block_descriptors(jb: torch.Tensor, views, descriptor: Descriptor, frame: Im
     return d.reshape(-1, d.shape[-2], d.shape[-1]).half().numpy()
 
 
+def describe_to_file(jb: torch.Tensor, views, descriptor: Descriptor, frame: ImageFrame, row_file: RowFile,
+                     rows: np.ndarray) -> int:
+    """:func:`block_descriptors` written straight to their rows of the build's scratch file (a
+    task on a worker of this machine: nothing travels back but the count)."""
+    d = block_descriptors(jb, views, descriptor, frame)
+    row_file.write_entries(d, rows)
+    return int(d.shape[0])
+
+
 def describe_entries(joints: torch.Tensor, cfg: DatabaseConfig, frame: ImageFrame,
                      progress: Progress | None = None, batch: int = 512, *, map_tasks: TaskMap | None = None,
                      scratch: str | Path | None = None, descriptor: Descriptor | None = None,
@@ -324,10 +333,16 @@ def describe_entries(joints: torch.Tensor, cfg: DatabaseConfig, frame: ImageFram
                 cleanup.callback(os.unlink, tmp)
                 row_file = RowFile.of(part_major)
     args = [(joints[a:b], _block_views(views, a, b), descriptor, frame) for a, b in blocks]
-    for i, d in map_tasks(block_descriptors, args, "describing poses", progress):
-        rows = row_of[blocks[i][0] * nv:blocks[i][1] * nv].numpy()
-        for k in range(NUM_IMAGES):
-            part_major[k, rows] = d[:, k]
+    if row_file is not None and getattr(map_tasks, "same_host", False):  # workers write to the scratch file
+        part_major.flush()
+        args = [(*a, row_file, row_of[b0 * nv:b1 * nv].numpy()) for a, (b0, b1) in zip(args, blocks)]
+        for _ in map_tasks(describe_to_file, args, "describing poses", progress):
+            pass
+    else:
+        for i, d in map_tasks(block_descriptors, args, "describing poses", progress):
+            rows = row_of[blocks[i][0] * nv:blocks[i][1] * nv].numpy()
+            for k in range(NUM_IMAGES):
+                part_major[k, rows] = d[:, k]
     if isinstance(views, ViewSet):
         yaw = torch.tensor(views.yaw_deg, dtype=torch.float32).repeat(q)
         pitch = torch.tensor(views.pitch_deg, dtype=torch.float32).repeat(q)

@@ -221,7 +221,9 @@ class Fitter:
             pose_prior(db)  # fitted once per database, outside every fit's budget
 
     def session(self, sketch: Sketch) -> tuple[RetrievalSession, list[list[Candidate]]]:
-        """The exact session fed the sketch's strokes, and its top list after each stroke.
+        """The exact session fed the sketch's strokes, and its top list after each stroke (on a
+        database with a first stage the scan, whose top lists hold exact scores too: an exact
+        pass over a million entries takes 0.4 s a stroke; :mod:`~sketchfit.retrieval.cascade`).
 
         The whole sketch is known, so where its parts are, every stroke is turned into its
         chain's order from all of them first (:func:`~sketchfit.retrieval.orient.orient`): the
@@ -230,7 +232,8 @@ class Fitter:
         until a shoulder or a leg is drawn)."""
         session = RetrievalSession(self.db, category=sketch.category, top_k=self.settings.top_k,
                                    canvas_px=float(max(sketch.canvas_width, sketch.canvas_height)),
-                                   order="free" if sketch.free_order else "fixed", index="exact")
+                                   order="free" if sketch.free_order else "fixed",
+                                   index="scan" if self.db.first_stage is not None else "exact")
         points = [torch.from_numpy(np.array(s.points, dtype=np.float64)) for s in sketch.strokes]
         if not sketch.free_order and all(s.part is not None for s in sketch.strokes):
             ids = [sk.PART_NAMES.index(s.part) for s in sketch.strokes]

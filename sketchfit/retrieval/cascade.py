@@ -40,6 +40,8 @@ from .scale import ScaleGrid
 #: (``scripts/bench_scale.py --seed 1``): recall@20 0.978 / 0.955 against the exact session
 PREFIX_DIMS = 32
 CANDIDATES = 4096
+#: while fewer than this many parts are drawn, both cut-offs grow by ``BOOST_PARTS / parts``
+BOOST_PARTS = 4
 
 
 def warm_up(db, prefix_dims: int = PREFIX_DIMS) -> float:
@@ -110,7 +112,10 @@ class PrefixCascade:
                  weights: Sequence[float], mask: torch.Tensor | None, prefix_dims: int, candidates: int,
                  survivors: int, prefix: PrefixTable, table: ScoreTable):
         self.stage, self.grid, self.weights, self.mask = stage, grid, weights, mask
-        self.prefix_dims, self.candidates, self.top_k = prefix_dims, candidates, survivors
+        # the tiers' cost grows with the parts drawn (each candidate is scored on every one), so the
+        # first strokes, which tell fewer entries apart, keep more: 4x on the first, 2x on the second
+        boost = max(1.0, BOOST_PARTS / max(1, len({p for p, _ in strokes})))
+        self.prefix_dims, self.candidates, self.top_k = prefix_dims, int(candidates * boost), int(survivors * boost)
         self.prefix, self.table = prefix, table
         self.prefix_queries = [(p, StrokeQuery(stage.prefix_query(p, q.desc, prefix_dims), q.qq)) for p, q in strokes]
         compact = [(p, StrokeQuery(stage.query(p, q.desc), q.qq)) for p, q in strokes]
