@@ -19,11 +19,8 @@ import dataclasses
 import os
 import tempfile
 import time
-from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import torch
@@ -44,6 +41,7 @@ from .compact import build_first_stage
 from .config import DatabaseConfig, LSHConfig, SourceConfig
 from .lsh import RangeLSHIndex
 from .rowtasks import RowFile, hash_parts
+from .tasks import Progress, TaskMap, local_map, run_windowed  # noqa: F401 - run_windowed: dask_build's
 from .selection import category_of, mirror_joints, mirror_rotations, propagate_labels, select_frames
 from .table import PoseDatabase
 
@@ -152,66 +150,6 @@ def source_files(cfg: DatabaseConfig) -> list[tuple[SourceConfig, Path]]:
 
 #: descriptors this large go to a memory-mapped scratch file (when a folder is given)
 SPILL_BYTES = 1 << 30
-Progress = Callable[[str, int, int], None]
-#: ``map_tasks(fn, args_list, stage, progress)``: ``fn(*args)`` for each args tuple, yielded
-#: as ``(index, result)`` in any order (:func:`local_map`, or a Dask cluster's: :mod:`.dask_build`)
-TaskMap = Callable[[Callable, list, str, "Progress | None"], "Iterator[tuple[int, object]]"]
-
-
-def run_windowed(submit: Callable[[int], object], first_done: Callable[[list], object],
-                 cancel: Callable[[list], None], total: int, width: int, stage: str,
-                 progress: Progress | None = None) -> Iterator[tuple[int, object]]:
-    """Tasks ``0 .. total - 1`` with at most ``width`` in flight (results are not piled up),
-    yielded as ``(index, result)`` as they finish: the loop of every :data:`TaskMap`.
-
-    Args:
-        submit: ``submit(i)`` starts task i and returns its future (``.result()``);
-        first_done: one finished future of a list of them; cancel: cancels futures (on an
-            exception or Ctrl-C, those still in flight).
-    """
-    in_flight: dict = {}
-    nxt = done = 0
-    if progress:
-        progress(stage, 0, total)
-    try:
-        while done < total:
-            while nxt < total and len(in_flight) < width:
-                in_flight[submit(nxt)] = nxt
-                nxt += 1
-            fut = first_done(list(in_flight))
-            i = in_flight.pop(fut)
-            done += 1
-            if progress:
-                progress(stage, done, total)
-            yield i, fut.result()
-    except BaseException:
-        cancel(list(in_flight))
-        raise
-
-
-def local_map(threads: int | None = None) -> TaskMap:
-    """The default :data:`TaskMap`: the tasks on ``threads`` threads here (default one per
-    core, two in flight per thread), each torch operation on one thread, as a Dask worker
-    runs them. Torch's kernels split their sums differently with more threads (one float16
-    value in 8.6 billion differed at a million entries), so this keeps a build's bits
-    independent of where its tasks ran. While the tasks run, torch's thread count is 1 for
-    the whole process."""
-    n = threads or os.cpu_count() or 1
-
-    def map_tasks(fn: Callable, args_list: list, stage: str, progress: Progress | None = None):
-        before = torch.get_num_threads()
-        torch.set_num_threads(1)
-        try:
-            with ThreadPoolExecutor(max_workers=n) as pool:
-                yield from run_windowed(lambda i: pool.submit(fn, *args_list[i]), lambda fs: next(as_completed(fs)),
-                                        lambda fs: [f.cancel() for f in fs], len(args_list), 2 * n, stage, progress)
-        finally:
-            torch.set_num_threads(before)
-
-    map_tasks.in_process = True  # its tasks read this process's arrays (rowtasks: no copies)
-    return map_tasks
-
-
 def merge_clips(clips: list[ClipPoses], files: list[Path]) -> PoseSet:
     """Stage 1's merge, in clip order: the heading removed, categories propagated to unlabelled clips."""
     counts = [c.rotations_aa.shape[0] for c in clips]
@@ -273,15 +211,6 @@ def block_descriptors(jb: torch.Tensor, views, descriptor: Descriptor, frame: Im
     return d.reshape(-1, d.shape[-2], d.shape[-1]).half().numpy()
 
 
-def describe_to_file(jb: torch.Tensor, views, descriptor: Descriptor, frame: ImageFrame, row_file: RowFile,
-                     rows: np.ndarray) -> int:
-    """:func:`block_descriptors` written straight to their rows of the build's scratch file (a
-    task on a worker of this machine: nothing travels back but the count)."""
-    d = block_descriptors(jb, views, descriptor, frame)
-    row_file.write_entries(d, rows)
-    return int(d.shape[0])
-
-
 def describe_entries(joints: torch.Tensor, cfg: DatabaseConfig, frame: ImageFrame,
                      progress: Progress | None = None, batch: int = 512, *, map_tasks: TaskMap | None = None,
                      scratch: str | Path | None = None, descriptor: Descriptor | None = None,
@@ -333,16 +262,12 @@ def describe_entries(joints: torch.Tensor, cfg: DatabaseConfig, frame: ImageFram
                 cleanup.callback(os.unlink, tmp)
                 row_file = RowFile.of(part_major)
     args = [(joints[a:b], _block_views(views, a, b), descriptor, frame) for a, b in blocks]
-    if row_file is not None and getattr(map_tasks, "same_host", False):  # workers write to the scratch file
-        part_major.flush()
-        args = [(*a, row_file, row_of[b0 * nv:b1 * nv].numpy()) for a, (b0, b1) in zip(args, blocks)]
-        for _ in map_tasks(describe_to_file, args, "describing poses", progress):
-            pass
-    else:
-        for i, d in map_tasks(block_descriptors, args, "describing poses", progress):
-            rows = row_of[blocks[i][0] * nv:blocks[i][1] * nv].numpy()
-            for k in range(NUM_IMAGES):
-                part_major[k, rows] = d[:, k]
+    # (workers writing their rows into a shared scratch file themselves were measured slower
+    # at 1M on 2 cores: 607 s describing against 498 s shipping the blocks back)
+    for i, d in map_tasks(block_descriptors, args, "describing poses", progress):
+        rows = row_of[blocks[i][0] * nv:blocks[i][1] * nv].numpy()
+        for k in range(NUM_IMAGES):
+            part_major[k, rows] = d[:, k]
     if isinstance(views, ViewSet):
         yaw = torch.tensor(views.yaw_deg, dtype=torch.float32).repeat(q)
         pitch = torch.tensor(views.pitch_deg, dtype=torch.float32).repeat(q)

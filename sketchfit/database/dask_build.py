@@ -7,8 +7,7 @@ describing them). :func:`dask_map` runs those tasks on a cluster's workers; the 
 merges the results in a fixed order (clips in config order, every entry at the row its
 trunk length gives it). The LSH keys and the first stage's projection are tasks too
 (:mod:`~sketchfit.database.rowtasks`), which read their rows from the descriptors' scratch
-file; when every worker runs on this machine, the describing tasks write their descriptors
-to that file themselves (nothing large travels back). The client sorts the LSH tables,
+file. The client sorts the LSH tables,
 fits the first stage's directions and writes the file atomically. So the file has the
 same arrays, and the same checksum, as a build without Dask.
 
@@ -22,8 +21,6 @@ elsewhere; on Ctrl-C the client cancels what is left and writes nothing.
 
 from __future__ import annotations
 
-import contextlib
-import urllib.parse
 import uuid
 from collections.abc import Callable, Iterator
 
@@ -61,18 +58,4 @@ def dask_map(client, window: int | None = None):
         yield from run_windowed(submit, first_done, lambda fs: client.cancel(fs, force=True), len(args_list), width,
                                 stage, progress)
 
-    map_tasks.same_host = workers_here(client)  # they can write the build's scratch file themselves
     return map_tasks
-
-
-def workers_here(client) -> bool:
-    """Every worker of ``client``'s cluster runs on this machine (a ``LocalCluster``, or workers
-    started here): they share its files and page cache, so a task can write a shared mapping."""
-    import socket
-
-    here = {"127.0.0.1", "localhost", "::1", socket.gethostname()}
-    with contextlib.suppress(OSError):
-        here.update(socket.gethostbyname_ex(socket.gethostname())[2])
-    workers = client.scheduler_info().get("workers", {})
-    hosts = {urllib.parse.urlsplit(addr).hostname for addr in workers}
-    return bool(hosts) and hosts <= here

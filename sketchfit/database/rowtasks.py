@@ -58,15 +58,6 @@ class RowFile:
             return cls(str(a.filename), int(a.offset), tuple(int(n) for n in a.shape))
         return None
 
-    def write_entries(self, d: np.ndarray, rows: np.ndarray) -> None:
-        """Write entries' descriptors ``d`` ``(n, 8, D)`` to their rows ``rows`` ``(n,)`` of every
-        part (a build task on this machine: the file is the build's scratch file, mapped shared)."""
-        mm = np.memmap(self.path, dtype=np.float16, mode="r+", offset=self.offset, shape=self.shape)
-        for k in range(self.shape[0]):
-            mm[k, rows] = d[:, k]
-        mm.flush()
-        del mm
-
     def block(self, part: int, start: int, stop: int) -> np.ndarray:
         """Rows ``[start, stop)`` of part ``part``, ``(n, D)``, a read-only memory map."""
         _, p, d = self.shape

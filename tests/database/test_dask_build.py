@@ -54,8 +54,8 @@ def test_a_dask_build_equals_the_serial_build_array_for_array(shared_data, tmp_p
 def test_the_task_map_does_not_change_the_build(tmp_path, monkeypatch):
     """In process: a Dask build with small blocks (many tasks, finishing in any order) and a
     serial build with other blocks give the same arrays. The Dask build's descriptors go to
-    a scratch file, which its workers write (describing) and read (hashing and projection
-    tasks, blocks of 100 rows), and which is gone afterwards."""
+    a scratch file, which its workers read for the hashing and projection tasks (blocks of
+    100 rows), and which is gone afterwards."""
     import distributed
 
     from sketchfit.database import build as build_module
@@ -72,7 +72,6 @@ def test_the_task_map_does_not_change_the_build(tmp_path, monkeypatch):
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                                   host="127.0.0.1") as cluster, distributed.Client(cluster) as client:
         seen = []
-        assert dask_map(client).same_host  # a LocalCluster's workers write the scratch file themselves
         db = build_database(cfg, batch=48, map_tasks=dask_map(client, window=3), scratch=scratch,
                             progress=lambda stage, done, total: seen.append((stage, done, total)))
     assert list(scratch.iterdir()) == []  # the scratch file is unlinked (its mapping holds the rows)

@@ -100,3 +100,16 @@ def test_the_scan_needs_a_first_stage_and_sane_settings(small_db, fs_db):
         RetrievalSession(fs_db, index="scan", prefix_dims=2.5)
     with pytest.raises(ValueError, match="'scan'"):
         RetrievalSession(fs_db, index="graph")
+
+
+def test_top_rows_are_topks_rows():
+    from sketchfit.retrieval.cascade import top_rows
+
+    g = torch.Generator().manual_seed(3)
+    for p, n in ((100_000, 4096), (100_000, 16_384), (5_000, 600), (300, 20)):
+        s = torch.randn(p, generator=g)
+        assert torch.equal(top_rows(s, n), torch.topk(s, n).indices.sort().values)
+    masked = torch.full((50_000,), -float("inf"))
+    masked[::1000] = torch.arange(50.0)  # 50 entries allowed: every one of them comes back first
+    got = top_rows(masked, 4096)
+    assert got.numel() == 4096 and set(range(0, 50_000, 1000)) <= set(got.tolist())
