@@ -1,8 +1,8 @@
 """Screenshots of the app as a new user finds it, for a person to look at.
 
-    python scripts/screenshot_ui.py [--out /tmp/ui_shots] [--entry 60] [--budget 3] [--category walk ...]
+    python scripts/screenshot_ui.py [--out /tmp/ui_shots] [--entry 60] [--budget 3] [--category walk ...] [--db FILE]
 
-Starts the app on the default database (headless Chromium, Debian's ``chromium`` through
+Starts the app on the default database or ``--db`` (headless Chromium, Debian's ``chromium`` through
 playwright), and writes under ``--out``: ``canvas_empty.png`` (the starting figures before
 the first stroke; ``canvas_empty_<category>.png`` for each ``--category``), then draws the
 database entry ``--entry`` (counted from the middle, as the tests' ``figure``) stroke by
@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from sketchfit.core import skeleton as sk
-from sketchfit.database.store import default_database
+from sketchfit.database.store import default_database, load_database
 from sketchfit.render.frames import CanvasFrame
 from sketchfit.ui.app import launch
 
@@ -63,11 +63,12 @@ def main() -> None:
     ap.add_argument("--entry", type=int, default=60)
     ap.add_argument("--budget", type=float, default=3.0)
     ap.add_argument("--category", action="append", default=[])
+    ap.add_argument("--db", help="a database file (default: the default database)")
     args = ap.parse_args()
     from playwright.sync_api import sync_playwright
 
     args.out.mkdir(parents=True, exist_ok=True)
-    db = default_database()
+    db = load_database(args.db) if args.db else default_database()
     e = db.num_entries // 2 + args.entry
     px = CanvasFrame(scale=1.2, image=db.frame).place(db.entry_pixels(e)[0].numpy())
     parts = [px[[sk.JOINT_INDEX[c] for c in chain]] for _, chain in sk.PARTS]

@@ -8,8 +8,9 @@ generator at all. Every entry competes on every stroke, in three tiers:
 
 1. **prefix**: each drawn part's first ``prefix_dims`` first-stage coefficients of every
    entry (:meth:`~sketchfit.database.compact.FirstStage.prefix`: the top principal
-   directions, 66 bytes a row at 32) are scanned once, when the stroke is drawn, and summed
-   into a table of every entry's approximate D (:class:`PrefixTable`);
+   directions, 66 bytes a row at 32; twice as many for the first part of a table, which
+   alone decides the first candidates) are scanned once, when the stroke is drawn, and
+   summed into a table of every entry's approximate D (:class:`PrefixTable`);
 2. **first stage**: its best ``candidates`` entries are scored on the full first stage
    (every drawn part; what was scored is kept while strokes are appended);
 3. **exact**: the best ``survivors`` of those are re-scored from the full descriptors
@@ -42,11 +43,16 @@ PREFIX_DIMS = 32
 CANDIDATES = 4096
 #: while fewer than this many parts are drawn, both cut-offs grow by ``BOOST_PARTS / parts``
 BOOST_PARTS = 4
+#: the first part scanned into a table (alone, it decides the first candidates) is scanned on
+#: this many times ``prefix_dims`` directions
+FIRST_PART_DIMS_FACTOR = 2
 
 
 def warm_up(db, prefix_dims: int = PREFIX_DIMS) -> float:
-    """Cut the scan's prefix rows of every part now (a pass over the first stage: 0.6 s at a
-    million entries), so that no stroke pays it; returns the seconds taken (0 without a first stage)."""
+    """Cut the scan's prefix rows of every part now, and the trunk's wider ones (it is drawn first
+    in fixed order: :data:`FIRST_PART_DIMS_FACTOR`): a pass over the first stage, 0.6-2 s at a
+    million entries, so that no stroke pays it (a free-order sketch begun with another part cuts
+    that part's wider rows on its first stroke). Returns the seconds taken (0 without a first stage)."""
     import time
 
     if db.first_stage is None:
@@ -54,6 +60,7 @@ def warm_up(db, prefix_dims: int = PREFIX_DIMS) -> float:
     t = time.perf_counter()
     for part in range(len(db.first_stage.basis)):
         db.first_stage.prefix(part, prefix_dims)
+    db.first_stage.prefix(0, prefix_dims * FIRST_PART_DIMS_FACTOR)  # the trunk: drawn first in fixed order
     return time.perf_counter() - t
 
 
@@ -117,7 +124,7 @@ class PrefixCascade:
         boost = max(1.0, BOOST_PARTS / max(1, len({p for p, _ in strokes})))
         self.prefix_dims, self.candidates, self.top_k = prefix_dims, int(candidates * boost), int(survivors * boost)
         self.prefix, self.table = prefix, table
-        self.prefix_queries = [(p, StrokeQuery(stage.prefix_query(p, q.desc, prefix_dims), q.qq)) for p, q in strokes]
+        self.strokes = list(strokes)
         compact = [(p, StrokeQuery(stage.query(p, q.desc), q.qq)) for p, q in strokes]
         self.first = Ranker(stage.rows, grid, compact, weights, None, None, False, survivors, table)
         self.size = len(stage)
@@ -133,11 +140,14 @@ class PrefixCascade:
         """The best ``max(candidates, k)`` entries by the prefix (ascending) and their first-stage D."""
         t = self.prefix
         self._scanned = 0
-        for part, query in self.prefix_queries:
+        for part, q in self.strokes:
             if part not in t.parts:
                 if t.runs is None:
                     t.runs = slice_runs(self.grid)
-                rows = self.stage.prefix(part, self.prefix_dims)
+                # the first part scanned decides alone which entries go on: it gets more directions
+                dims = self.prefix_dims * (FIRST_PART_DIMS_FACTOR if not t.parts else 1)
+                query = StrokeQuery(self.stage.prefix_query(part, q.desc, dims), q.qq)
+                rows = self.stage.prefix(part, dims)
                 t.acc.add_(scan_sliced(rows, query, t.runs), alpha=self.weights[part])
                 t.parts.add(part)
                 self._scanned += self.size

@@ -54,7 +54,7 @@ def backend(db: PoseDatabase, index: str, prune: bool | None) -> tuple[str, bool
     t = db.entry_trunk_px
     if t.numel() > 1 and not bool((t[1:] >= t[:-1]).all()):
         raise SketchfitError("the database's entries are not sorted by entry_trunk_px; rebuild it")
-    if index == "auto":  # measured at 100k and 1M: the scan is faster than LSH there, and misses less
+    if index == "auto":  # measured at 100k and 1M: the scan is faster than LSH, at higher (100k) or about the same (1M) recall
         index = "scan" if db.first_stage is not None else "lsh" if db.lsh is not None else "exact"
     if index not in ("exact", "lsh", "scan"):
         raise ValueError(f"index must be 'exact', 'lsh', 'scan' or 'auto', got {index!r}")

@@ -30,7 +30,8 @@ exact scores, and the full descriptors are read only for those rows. ``scan`` (a
 with a first stage) has no candidate generator: every entry's coarse first stage is scanned
 once per stroke, the best are scored on the whole first stage and the best of those exactly
 (:mod:`~sketchfit.retrieval.cascade`): at a million entries, where the LSH buckets of crowded
-parts let in a fifth of the database, it is faster and misses less.
+parts let in a fifth of the database, it is twice as fast at about the same recall
+(``report/scale.md``).
 
 State. The session holds a few frozen values (:class:`Stroke` records, the frame, the
 :class:`~sketchfit.retrieval.scale.ScaleGrid`, each stroke's
