@@ -38,7 +38,7 @@ from .prune import Ranker, ScoreTable
 from .scale import ScaleGrid
 
 #: the defaults, tuned on the development sketches (seed 1) of the 100k and 1M databases
-#: (``scripts/bench_scale.py --seed 1``): recall@20 0.978 / 0.955 against the exact session
+#: (``scripts/bench_scale.py --seed 1``); at 1M there: recall@20 0.984 against the exact session
 PREFIX_DIMS = 32
 CANDIDATES = 4096
 #: while fewer than this many parts are drawn, both cut-offs grow by ``BOOST_PARTS / parts``
