@@ -41,7 +41,7 @@ from .compact import build_first_stage
 from .config import DatabaseConfig, LSHConfig, SourceConfig
 from .lsh import RangeLSHIndex
 from .rowtasks import RowFile, hash_parts
-from .tasks import Progress, TaskMap, local_map, run_windowed  # noqa: F401 - run_windowed: dask_build's
+from .tasks import Progress, TaskMap, local_map
 from .selection import category_of, mirror_joints, mirror_rotations, propagate_labels, select_frames
 from .table import PoseDatabase
 

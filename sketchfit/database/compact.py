@@ -159,7 +159,7 @@ def build_first_stage(descriptors: torch.Tensor, cfg: FirstStageConfig,
     directions fitted here on a sample, the rows projected by tasks of ``map_tasks`` (default
     threads here; ``row_file``: where the descriptors lie in a file, for tasks elsewhere:
     :mod:`sketchfit.database.rowtasks`)."""
-    from .build import local_map
+    from .tasks import local_map
     from .rowtasks import project_parts
 
     p, _, dim = descriptors.shape

@@ -25,7 +25,7 @@ import uuid
 from collections.abc import Callable, Iterator
 
 from ..cluster import distributed_module
-from .build import run_windowed
+from .tasks import run_windowed
 
 
 def _run(fn: Callable, args: tuple):
