@@ -98,7 +98,7 @@ def role_session(args) -> dict:
     from sketchfit.core import skeleton as sk
     from sketchfit.database.store import load_database
     from sketchfit.retrieval import RetrievalSession
-    from sketchfit.retrieval.cascade import warm_up as warm_retrieval
+    from sketchfit.retrieval.session import warm_up as warm_retrieval
 
     base = rss_mb()
     with Stopwatch() as sw:
@@ -117,7 +117,7 @@ def role_session(args) -> dict:
                 g.index()
     graph_s = sw.seconds
     graph_parts = [sk.PART_NAMES[k] for k, g in enumerate(db.graph or ()) if g is not None]
-    # the scan's prefix rows are cut from the first stage on first use: here, as the app's warm-up does
+    # the scan's prefix rows cut and one made-up stroke ranked before the timed ones, as the app's warm-up does
     prefix_s = warm_retrieval(db, args.prefix_dims) if args.role == "scan" else 0.0
     sketches = load_sketches(args.sketches)
     ms, tops, scores, rss, scored, first = [], [], [], [], [], []
@@ -255,7 +255,7 @@ def tie_recall(scores: list[list[float]], ref_scores: list[list[float]]) -> list
 def backend_label(r: dict) -> str:
     if r["role"] == "scan":
         return (f"scan (prefix {r['prefix_dims']} dims, {r['candidates']} candidates, {r['survivors']} survivors; "
-                f"prefix rows cut in {r['prefix_s']:.2f} s)")
+                f"warm-up {r['prefix_s']:.2f} s)")
     label = "lsh" + (", two stages" if r["two_stage"] else "")
     if r.get("graph_parts"):
         label += f", graph index for {', '.join(r['graph_parts'])} (read in {r['graph_load_s']:.2f} s)"

@@ -48,20 +48,16 @@ BOOST_PARTS = 4
 FIRST_PART_DIMS_FACTOR = 2
 
 
-def warm_up(db, prefix_dims: int = PREFIX_DIMS) -> float:
-    """Cut the scan's prefix rows of every part now, and the trunk's wider ones (it is drawn first
+def cut_prefixes(db, prefix_dims: int = PREFIX_DIMS) -> None:
+    """Cut the scan's prefix rows of every part, and the trunk's wider ones (it is drawn first
     in fixed order: :data:`FIRST_PART_DIMS_FACTOR`): a pass over the first stage, 0.6-2 s at a
-    million entries, so that no stroke pays it (a free-order sketch begun with another part cuts
-    that part's wider rows on its first stroke). Returns the seconds taken (0 without a first stage)."""
-    import time
-
+    million entries (a free-order sketch begun with another part cuts that part's wider rows
+    on its first stroke). Nothing without a first stage."""
     if db.first_stage is None:
-        return 0.0
-    t = time.perf_counter()
+        return
     for part in range(len(db.first_stage.basis)):
         db.first_stage.prefix(part, prefix_dims)
-    db.first_stage.prefix(0, prefix_dims * FIRST_PART_DIMS_FACTOR)  # the trunk: drawn first in fixed order
-    return time.perf_counter() - t
+    db.first_stage.prefix(0, prefix_dims * FIRST_PART_DIMS_FACTOR)
 
 
 @dataclass(eq=False)

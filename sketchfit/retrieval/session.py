@@ -56,7 +56,7 @@ from ..database.table import PoseDatabase
 from ..errors import SketchfitError
 from ..formats.records import Candidate
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
-from .cascade import CANDIDATES, PREFIX_DIMS, PrefixCascade, PrefixTable
+from .cascade import CANDIDATES, PREFIX_DIMS, PrefixCascade, PrefixTable, cut_prefixes
 from .checks import backend as _backend
 from .checks import check_points as _check_points
 from .checks import check_settings as _check_settings
@@ -406,3 +406,18 @@ class RetrievalSession:
         self._ranked()
         return self._ranker.rows_scored
 
+
+
+def warm_up(db: PoseDatabase, prefix_dims: int = PREFIX_DIMS) -> float:
+    """Before serving strokes on ``db``: cut the scan's prefix rows
+    (:func:`~sketchfit.retrieval.cascade.cut_prefixes`) and rank one made-up trunk stroke, so
+    that the first user's first stroke does not pay the one-time costs (at 1M entries the first
+    stroke of a process took 155-209 ms, the next at most 78). Returns the seconds taken."""
+    import time
+
+    t = time.perf_counter()
+    cut_prefixes(db, prefix_dims)
+    c = DEFAULT_CANVAS_PX / 2
+    trunk = torch.tensor([[c, 0.3 * c], [c, 0.8 * c], [c, 1.2 * c]], dtype=torch.float64)
+    RetrievalSession(db, prefix_dims=prefix_dims).add_stroke(trunk, sk.PART_NAMES[0])
+    return time.perf_counter() - t

@@ -106,7 +106,7 @@ def build_app(db: PoseDatabase, presets: UIPresets | None = None, fit_procs: int
             another user's hints); 0, or a database without a file: fits run in threads.
     """
     from ..refine import warm_up
-    from ..retrieval.cascade import warm_up as warm_retrieval
+    from ..retrieval.session import warm_up as warm_retrieval
 
     warm_up()  # the first fit's gradient step would pay torch's one-time import inside its budget
     warm_retrieval(db)  # a large database's scan rows are cut now, not inside the first stroke's hints

@@ -113,3 +113,12 @@ def test_top_rows_are_topks_rows():
     masked[::1000] = torch.arange(50.0)  # 50 entries allowed: every one of them comes back first
     got = top_rows(masked, 4096)
     assert got.numel() == 4096 and set(range(0, 50_000, 1000)) <= set(got.tolist())
+
+
+def test_the_warm_up_cuts_every_prefix_and_ranks_a_stroke(fs_db, small_db):
+    from sketchfit.retrieval.session import warm_up
+
+    assert warm_up(fs_db) >= 0
+    dims = fs_db.first_stage.dims  # 24 < 32: every prefix is the whole stage
+    assert {(k, dims) for k in range(7)} <= set(fs_db.first_stage._prefixes)
+    assert warm_up(small_db) >= 0  # no first stage: one exact stroke, nothing to cut
