@@ -262,8 +262,6 @@ def describe_entries(joints: torch.Tensor, cfg: DatabaseConfig, frame: ImageFram
                 cleanup.callback(os.unlink, tmp)
                 row_file = RowFile.of(part_major)
     args = [(joints[a:b], _block_views(views, a, b), descriptor, frame) for a, b in blocks]
-    # (workers writing their rows into a shared scratch file themselves were measured slower
-    # at 1M on 2 cores: 607 s describing against 498 s shipping the blocks back)
     for i, d in map_tasks(block_descriptors, args, "describing poses", progress):
         rows = row_of[blocks[i][0] * nv:blocks[i][1] * nv].numpy()
         for k in range(NUM_IMAGES):

@@ -267,12 +267,9 @@ class RangeLSHIndex:
     def __init__(self, vectors: torch.Tensor, k: int = 12, L: int = 16, U: float = 2.0, seed: int = 0,
                  *, chunk: int = CHUNK_ROWS):
         vectors = check_vectors(vectors)
-        p = vectors.shape[0]
-        if not 0 < p < (1 << _ROW_BITS):
-            raise ValueError(f"a RangeLSHIndex holds 1 to {(1 << _ROW_BITS) - 1} rows, got {p}")
         family = HashFamily.draw(vectors.shape[1], k, L, U, seed, vectors.dtype)
-        keys = torch.cat([self.truncate(family.keys(vectors[s:s + chunk])) for s in range(0, p, chunk)])
-        self._fill(family, keys)
+        keys = [self.truncate(family.keys(vectors[s:s + chunk])) for s in range(0, vectors.shape[0], chunk)]
+        self._fill(family, torch.cat(keys) if keys else torch.empty(0, family.L, dtype=torch.long))
 
     @classmethod
     def of_keys(cls, family: HashFamily, keys: torch.Tensor) -> RangeLSHIndex:

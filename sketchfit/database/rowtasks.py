@@ -58,11 +58,15 @@ class RowFile:
             return cls(str(a.filename), int(a.offset), tuple(int(n) for n in a.shape))
         return None
 
+    def at(self, part: int, row: int) -> int:
+        """The file offset of row ``row`` of part ``part``."""
+        _, p, d = self.shape
+        return self.offset + (part * p + row) * d * 2
+
     def block(self, part: int, start: int, stop: int) -> np.ndarray:
         """Rows ``[start, stop)`` of part ``part``, ``(n, D)``, a read-only memory map."""
-        _, p, d = self.shape
-        return np.memmap(self.path, dtype=np.float16, mode="r", shape=(stop - start, d),
-                         offset=self.offset + (part * p + start) * d * 2)
+        return np.memmap(self.path, dtype=np.float16, mode="r", shape=(stop - start, self.shape[2]),
+                         offset=self.at(part, start))
 
 
 class RowReader:
@@ -78,7 +82,7 @@ class RowReader:
 
     def rows(self, part: int, rows: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
         """Rows ``rows`` (ascending) of part ``part`` into ``out[:n]`` ``(n, D)`` float16 (returned)."""
-        _, p, d = self.file.shape
+        d = self.file.shape[2]
         n = int(rows.numel())
         dest = out[:n].numpy().view(np.uint8).reshape(n, 2 * d)
         r = rows.numpy()
@@ -86,9 +90,8 @@ class RowReader:
         breaks = np.flatnonzero(np.diff(r) != 1) + 1
         starts = np.concatenate([[0], breaks]).tolist()
         ends = np.concatenate([breaks, [n]]).tolist()
-        base = self.file.offset + part * p * d * 2
         for a, b in zip(starts, ends):
-            got = os.preadv(self.fd, [dest[a:b]], base + int(r[a]) * d * 2)
+            got = os.preadv(self.fd, [dest[a:b]], self.file.at(part, int(r[a])))
             if got != (b - a) * d * 2:
                 raise OSError(f"{self.file.path}: rows cut short (read {got} bytes)")
         return out[:n]

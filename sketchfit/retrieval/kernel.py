@@ -89,25 +89,37 @@ def scan(part_db: torch.Tensor, query: StrokeQuery, grid: ScaleGrid) -> torch.Te
         ``(P,)`` float32.
     """
     q = query.desc
-    p, dim = part_db.shape
-    out = torch.empty(p)
-    # float16 rows are widened a block at a time into one reused buffer (cache-sized, and no
-    # fresh pages to fault in per block), and each block's dist2 is formed while it is in
-    # cache: the rows of a block lie in one bin, so its radii pair and their dots are one
-    rows = max(256, _BLOCK_VALUES // max(1, dim))
-    buf = torch.empty(rows, dim)
-    dots = torch.empty(2, rows)
+    out = torch.empty(part_db.shape[0])
+    widen = _Widener(part_db)
+    dots = torch.empty(2, widen.rows)
+    # each block's dist2 is formed while it is in cache: the rows of a block lie in one bin, so
+    # its radii pair and their dots are one
     for g, (a, b) in enumerate(grid.runs):
         q2 = q[g:g + 2]  # (2, D): the radii around bin g
         qq = query.qq[g]
-        for s in range(a, b, rows):
-            e = min(s + rows, b)
-            block = buf[:e - s]
-            block.copy_(part_db[s:e])
+        for s, e, block in widen.blocks(a, b):
             d = dots[:, :e - s]
             torch.mm(q2, block.T, out=d)  # (2, D) @ (D, n): as fast as one mv
             out[s:e] = combine(d, grid.alpha[s:e], qq)
     return out
+
+
+class _Widener:
+    """Rows ``[a, b)`` of float16 ``part_db`` as float32 blocks in one reused buffer (cache-sized,
+    and no fresh pages to fault in per block): :func:`scan`'s and :func:`scan_sliced`'s loop."""
+
+    def __init__(self, part_db: torch.Tensor):
+        self.part_db = part_db
+        self.rows = max(256, _BLOCK_VALUES // max(1, part_db.shape[1]))
+        self.buf = torch.empty(self.rows, part_db.shape[1])
+
+    def blocks(self, a: int, b: int):
+        """``(start, stop, block)`` for each block of rows ``[a, b)`` (the block is valid until the next)."""
+        for s in range(a, b, self.rows):
+            e = min(s + self.rows, b)
+            block = self.buf[:e - s]
+            block.copy_(self.part_db[s:e])
+            yield s, e, block
 
 
 def slice_runs(grid: ScaleGrid, slices: int = 4) -> tuple[list[tuple[int, int, int]], torch.Tensor]:
@@ -145,8 +157,7 @@ def scan_sliced(part_db: torch.Tensor, query: StrokeQuery, runs: tuple[list[tupl
         ``(P,)`` float32.
     """
     spans, t = runs
-    p, dim = part_db.shape
-    out = torch.empty(p)
+    out = torch.empty(part_db.shape[0])
     if not spans:
         return out
     g = torch.tensor([s[2] for s in spans])
@@ -154,13 +165,9 @@ def scan_sliced(part_db: torch.Tensor, query: StrokeQuery, runs: tuple[list[tupl
     qq = query.qq[g]
     norm = (u * u * qq[:, 0] + t * t * qq[:, 1] + 2.0 * t * u * qq[:, 2]).clamp_min(1e-12).sqrt()
     qs = ((u[:, None] * query.desc[g] + t[:, None] * query.desc[g + 1]) / norm[:, None]).contiguous()  # (S, D)
-    rows = max(256, _BLOCK_VALUES // max(1, dim))
-    buf = torch.empty(rows, dim)
+    widen = _Widener(part_db)
     for (a, b, _), q in zip(spans, qs):
-        for s in range(a, b, rows):
-            e = min(s + rows, b)
-            block = buf[:e - s]
-            block.copy_(part_db[s:e])
+        for s, e, block in widen.blocks(a, b):
             torch.mv(block, q, out=out[s:e])
     return out
 

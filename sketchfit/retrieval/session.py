@@ -132,6 +132,31 @@ def _next_state(db: PoseDatabase, canvas_px: float, old: _State, strokes: tuple[
                   ScoreTable(db.num_entries) if two_stage else None, PrefixTable(db.num_entries) if prefix else None)
 
 
+def _ranker(session: RetrievalSession, st: _State) -> Ranker | Rescorer:
+    """What ranks ``session``'s state ``st`` (strokes drawn), by its backend: the scan's tiers,
+    LSH over the first stage, or one ranker over the full descriptors (exact, or LSH without a
+    first stage). A two-stage ranking is re-scored exactly from the full descriptors, read with
+    the file's row reader where the database has one (nothing mapped stays), else gathered from
+    the mapping, whose pages are let go as they add up."""
+    db, w = session.db, session.weights
+    strokes = [(s.part, q) for s, q in zip(st.strokes, st.queries)]
+    survivors = max(session.survivors, session.top_k)
+    if session.index == "scan":
+        first = PrefixCascade(db.first_stage, st.grid, strokes, w, session._mask, session.prefix_dims,
+                              session.candidates, survivors, st.prefix, st.table)
+    elif session.two_stage:
+        fs = db.first_stage
+        compact = [(part, StrokeQuery(fs.query(part, q.desc), q.qq)) for part, q in strokes]
+        first = Ranker(fs.rows, st.grid, compact, w, session._mask, db.candidate_indexes, session.prune, survivors,
+                       st.table, [q.desc for _, q in strokes])
+    else:
+        return Ranker(db.descriptors, st.grid, strokes, w, session._mask,
+                      db.candidate_indexes if session.index == "lsh" else None, session.prune, session.top_k, st.table)
+    exact = Ranker(db.descriptors, st.grid, strokes, w, None, None, False, session.top_k, st.exact,
+                   reader=db.row_reader)
+    return Rescorer(first, exact, None if db.row_reader is not None else db.release_pages)
+
+
 def _candidate(db: PoseDatabase, entry: int, score: float, scale: float, centre: tuple[float, float]) -> Candidate:
     """Database entry ``entry`` as a retrieved :class:`~sketchfit.formats.records.Candidate`."""
     p = int(db.entry_pose[entry])
@@ -263,34 +288,7 @@ class RetrievalSession:
     def _set_strokes(self, strokes: tuple[Stroke, ...]) -> None:
         """Move to a new stroke list (nothing changes should it raise); rankings are dropped."""
         self._state = _next_state(self.db, self.canvas_px, self._state, strokes, self.two_stage, self.index == "scan")
-        st = self._state
-        if not st.strokes:
-            self._ranker = None
-            return
-        strokes = [(s.part, q) for s, q in zip(st.strokes, st.queries)]
-        if self.index == "scan":
-            first = PrefixCascade(self.db.first_stage, st.grid, strokes, self.weights, self._mask, self.prefix_dims,
-                                  self.candidates, max(self.survivors, self.top_k), st.prefix, st.table)
-            self._ranker = self._rescorer(first, strokes)
-        elif self.two_stage:
-            fs = self.db.first_stage
-            compact = [(part, StrokeQuery(fs.query(part, q.desc), q.qq)) for part, q in strokes]
-            first = Ranker(fs.rows, st.grid, compact, self.weights, self._mask, self.db.candidate_indexes, self.prune,
-                           max(self.survivors, self.top_k), st.table, [q.desc for _, q in strokes])
-            self._ranker = self._rescorer(first, strokes)
-        else:
-            self._ranker = Ranker(self.db.descriptors, st.grid, strokes, self.weights, self._mask,
-                                  self.db.candidate_indexes if self.index == "lsh" else None, self.prune, self.top_k,
-                                  st.table)
-
-    def _rescorer(self, first, strokes) -> Rescorer:
-        """``first``'s ranking re-scored exactly from the full descriptors: read with the file's
-        row reader where the database has one (nothing mapped stays), else gathered from the
-        mapping, whose pages are let go as they add up."""
-        reader = self.db.row_reader
-        exact = Ranker(self.db.descriptors, self._state.grid, strokes, self.weights, None, None, False, self.top_k,
-                       self._state.exact, reader=reader)
-        return Rescorer(first, exact, None if reader is not None else self.db.release_pages)
+        self._ranker = _ranker(self, self._state) if self._state.strokes else None
 
     @property
     def two_stage(self) -> bool:
