@@ -135,10 +135,18 @@ def _read_arrays(path: Path) -> dict[str, np.ndarray]:
     return out
 
 
+#: a file whose descriptors take at most this many bytes keeps the pages its sessions read
+#: mapped: they are gathered from the mapping, not read with ``pread`` nor let go (at 100k
+#: entries, 0.9 GB, a stroke's exact re-scoring took 3.3-3.8 ms against 8.2-9.8 read with
+#: ``pread``); a larger file's pages are read with ``pread`` (:data:`RELEASE_BYTES`)
+RESIDENT_BYTES = 1 << 30
+
+
 def _row_reader(arrays: dict) -> RowReader | None:
-    """A pread reader of the file's descriptors (None when they are not stored as one mapped array)."""
+    """A pread reader of the file's descriptors (None when they are not stored as one mapped
+    array, or stay mapped: :data:`RESIDENT_BYTES`)."""
     rf = RowFile.of(arrays["descriptors"])
-    return RowReader(rf) if rf is not None else None
+    return RowReader(rf) if rf is not None and arrays["descriptors"].nbytes > RESIDENT_BYTES else None
 
 
 def descriptor_file(path: str | Path) -> RowFile | None:
@@ -178,7 +186,8 @@ def load_database(path: str | Path) -> PoseDatabase:
     p, dim = _check_tables(path, t, meta)
     lsh, first_stage = _stored_indexes(path, arrays, p, dim, deep)
     graph = _stored_graphs(path, arrays, first_stage, cfg)
-    release = _releaser([arrays["descriptors"]] + [a for n, a in arrays.items() if n.endswith(".packed")])
+    release = _releaser([arrays["descriptors"]] + [a for n, a in arrays.items() if n.endswith(".packed")],
+                        arrays["descriptors"].nbytes <= RESIDENT_BYTES)
     release()  # the checks above read the LSH tables: they need not stay resident
     db = PoseDatabase(**t, clip_names=tuple(meta["clip_names"]), categories=tuple(meta["categories"]),
                       config=cfg, info=dict(meta.get("info", {}), path=str(path)), lsh=lsh, frame=frame,
@@ -353,12 +362,13 @@ def _check_descriptor(db: PoseDatabase, path: Path) -> None:
 RELEASE_BYTES = 32 << 20
 
 
-def _releaser(arrays: list[np.ndarray]):
+def _releaser(arrays: list[np.ndarray], resident: bool = False):
     """``release(read_bytes=None)``: drops this process's resident pages of the memory-mapped
     ``arrays`` (``madvise(MADV_DONTNEED)`` on their read-only copy-on-write mappings: the page
     cache keeps the file's data, a later read maps it again); arrays read into memory are left
     alone. Without ``read_bytes`` at once; with it (what a ranking just read), once the reads
-    since the last release add up to :data:`RELEASE_BYTES`."""
+    since the last release add up to :data:`RELEASE_BYTES`, or never when ``resident`` (a
+    small file's pages stay: :data:`RESIDENT_BYTES`)."""
     maps = [m._mmap for m in arrays if isinstance(m, np.memmap) and getattr(m, "_mmap", None) is not None]
     advice = getattr(mmap, "MADV_DONTNEED", None)
     unreleased = [0]  # bytes read since the last release (threads may race on it: a release early or late)
@@ -367,6 +377,8 @@ def _releaser(arrays: list[np.ndarray]):
         if advice is None:
             return
         if read_bytes is not None:
+            if resident:
+                return
             unreleased[0] += read_bytes
             if unreleased[0] < RELEASE_BYTES:
                 return

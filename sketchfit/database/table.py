@@ -57,9 +57,11 @@ class PoseDatabase:
             copies of the file's memory-mapped descriptor and LSH table pages (the operating
             system's page cache keeps them; a later read maps them again): ``release_pages()`` at
             once, ``release_pages(read_bytes)`` once a session's reads add up (the store's
-            ``RELEASE_BYTES``). None: nothing to release.
-        row_reader: for a database read from a file that stores its descriptors uncompressed:
-            reads scattered descriptor rows with ``pread``
+            ``RELEASE_BYTES``; never for a file small enough to stay mapped, its
+            ``RESIDENT_BYTES``). None: nothing to release.
+        row_reader: for a database read from a file that stores its descriptors uncompressed
+            and too large to stay mapped (over the store's ``RESIDENT_BYTES``): reads scattered
+            descriptor rows with ``pread``
             (:class:`~sketchfit.database.rowtasks.RowReader`), which a session's exact
             re-scoring uses instead of the mapping; None: rows are gathered from the tensor.
 

@@ -159,6 +159,42 @@ def test_released_pages_read_back_the_same(db_file):
     assert [[c.entry for c in again.add_stroke(st, part)] for part, st in zip(sk.PART_NAMES, strokes)] == tops
 
 
+@pytest.mark.parametrize("index", ["scan", "lsh"])
+def test_a_small_file_stays_mapped_and_a_large_one_is_read_with_pread_giving_the_same_results(
+        db_file, monkeypatch, index):
+    """Descriptors of at most ``RESIDENT_BYTES`` are gathered from the mapping, and the pages a
+    session read stay resident; larger ones are read with pread (nothing mapped stays): the
+    two give the same top lists, scores and all."""
+    import os
+
+    import sketchfit.database.store as store
+
+    small = load_database(db_file)
+    assert small.row_reader is None
+    monkeypatch.setattr(store, "RESIDENT_BYTES", 0)
+    large = load_database(db_file)
+    assert large.row_reader is not None
+    strokes = draw_entry(small, small.num_entries // 3, scale=1.2)
+
+    def tops(loaded):
+        s = RetrievalSession(loaded, index=index, survivors=32, **({"candidates": 64} if index == "scan" else {}))
+        return [[(c.entry, c.score) for c in s.add_stroke(st, part)] for part, st in zip(sk.PART_NAMES, strokes)]
+
+    large.release_pages()
+    assert tops(small) == tops(large)
+    if os.path.exists("/proc/self/smaps"):
+        large.release_pages()
+        small.release_pages()
+        base = mapped_rss_kb(db_file)
+        tops(large)  # pread: no descriptor page is mapped
+        assert mapped_rss_kb(db_file) <= base + 64
+        tops(small)  # gathered from the mapping
+        grown = mapped_rss_kb(db_file)
+        assert grown > base + 64
+        small.release_pages(1 << 40)  # what a session tells it after a ranking: a small file keeps its pages
+        assert mapped_rss_kb(db_file) == grown
+
+
 def test_first_stage_settings_are_checked():
     with pytest.raises(ValueError, match="first_stage.dims"):
         FirstStageConfig(enabled=True, dims=0)
