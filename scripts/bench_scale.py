@@ -2,7 +2,7 @@
 side (issues 15 and 26).
 
     python scripts/bench_scale.py --db DB.npz [--queries 20] [--seed 0] [--index scan,lsh]
-                                  [--survivors 512] [--candidates 4096] [--prefix-dims 32]
+                                  [--survivors N] [--candidates N] [--prefix-dims 32]
                                   [--faiss] [--json OUT.json]
 
 Every measurement runs in its own fresh process, one torch thread each, one after another:
@@ -138,8 +138,7 @@ def role_session(args) -> dict:
     return {"role": args.role, "entries": db.num_entries, "load_s": load_s, "graph_load_s": graph_s,
             "graph_parts": graph_parts, "rss_base_mb": base, "prefix_s": prefix_s,
             "rss_load_mb": after_load, "rss_mb": rss, "ms": ms, "tops": tops, "scores": scores, "rows_scored": scored,
-            "two_stage": bool(args.role == "scan" or (args.role == "lsh" and db.first_stage is not None
-                                                      and args.survivors > 0)),
+            "two_stage": bool(s.two_stage), "survivors": s.survivors, "candidates": s.candidates,
             "first_queries": first}
 
 
@@ -217,8 +216,10 @@ def run_role(role: str, args, extra: list[str]) -> dict:
     with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as fh:
         out = fh.name
     cmd = [sys.executable, __file__, "--role", role, "--db", args.db, "--sketches", args.sketches,
-           "--survivors", str(args.survivors), "--candidates", str(args.candidates),
            "--prefix-dims", str(args.prefix_dims), "--role-out", out, *extra]
+    for flag, v in (("--survivors", args.survivors), ("--candidates", args.candidates)):
+        if v is not None:
+            cmd += [flag, str(v)]
     if args.keep_pages:
         cmd.append("--keep-pages")
     subprocess.run(cmd, check=True, env=dict(os.environ, OMP_NUM_THREADS="1"))
@@ -309,8 +310,10 @@ def main() -> None:
     ap.add_argument("--queries", type=int, default=20, help="sketches (7 strokes each)")
     ap.add_argument("--seed", type=int, default=0, help="the sketches' seed: 0 reports, 1 is the development set")
     ap.add_argument("--index", default="scan,lsh", help="the backends measured, side by side (scan, lsh)")
-    ap.add_argument("--survivors", type=int, default=512)
-    ap.add_argument("--candidates", type=int, default=4096, help="scan: entries scored on the whole first stage")
+    ap.add_argument("--survivors", type=int, default=None,
+                    help="entries re-scored exactly (default: the session's, by backend and size)")
+    ap.add_argument("--candidates", type=int, default=None,
+                    help="scan: entries scored on the whole first stage (default: the session's, by size)")
     ap.add_argument("--prefix-dims", type=int, default=32, help="scan: first-stage coefficients scanned")
     ap.add_argument("--faiss", action="store_true", help="also the faiss table (item 4)")
     ap.add_argument("--json", help="write every number measured here")
@@ -326,7 +329,9 @@ def main() -> None:
     args = ap.parse_args()
     if args.role:
         result = role_faiss(args) if args.role == "faiss" else role_session(args)
-        result.update(survivors=args.survivors, candidates=args.candidates, prefix_dims=args.prefix_dims)
+        result.setdefault("survivors", args.survivors)
+        result.setdefault("candidates", args.candidates)
+        result["prefix_dims"] = args.prefix_dims
         Path(args.role_out).write_text(json.dumps(result))
         return
     import torch

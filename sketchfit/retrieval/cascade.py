@@ -38,14 +38,28 @@ from .prune import Ranker, ScoreTable
 from .scale import ScaleGrid
 
 #: the defaults, tuned on the development sketches (seed 1) of the 100k and 1M databases
-#: (``scripts/bench_scale.py --seed 1``); at 1M there: recall@20 0.984 against the exact session
+#: (``scripts/bench_scale.py --seed 1``); at 1M there: recall@20 0.979 against the exact session
 PREFIX_DIMS = 32
-CANDIDATES = 4096
+#: the cut-offs at :data:`REFERENCE_ENTRIES` entries; a database of P entries keeps
+#: ``(P / REFERENCE_ENTRIES) ** CUTOFF_EXPONENT`` times as many (:func:`cutoffs`): fewer entries,
+#: fewer near-ties to keep. Halved at a tenth of the size: at 100k, 2,048 and 256 gave recall
+#: 0.988 against 0.996 for 4,096 and 512, in 17.5 ms a stroke against 22.2 (interleaved)
+CANDIDATES, SURVIVORS = 4096, 512
+REFERENCE_ENTRIES = 1_000_000
+CUTOFF_EXPONENT = 0.3
 #: while fewer than this many parts are drawn, both cut-offs grow by ``BOOST_PARTS / parts``
-BOOST_PARTS = 4
+#: (4 at first: 1M, 66.2 ms median, recall 0.984, first stroke 0.89; 2: 53.6 ms, 0.979, 0.86)
+BOOST_PARTS = 2
 #: the first part scanned into a table (alone, it decides the first candidates) is scanned on
 #: this many times ``prefix_dims`` directions
 FIRST_PART_DIMS_FACTOR = 2
+
+
+def cutoffs(entries: int) -> tuple[int, int]:
+    """The scan's ``(candidates, survivors)`` for a database of ``entries`` entries (see
+    :data:`CANDIDATES`); at least 64 and 32."""
+    f = (max(1, entries) / REFERENCE_ENTRIES) ** CUTOFF_EXPONENT
+    return max(64, round(CANDIDATES * f)), max(32, round(SURVIVORS * f))
 
 
 def cut_prefixes(db, prefix_dims: int = PREFIX_DIMS) -> None:
@@ -116,7 +130,7 @@ class PrefixCascade:
                  survivors: int, prefix: PrefixTable, table: ScoreTable):
         self.stage, self.grid, self.weights, self.mask = stage, grid, weights, mask
         # the tiers' cost grows with the parts drawn (each candidate is scored on every one), so the
-        # first strokes, which tell fewer entries apart, keep more: 4x on the first, 2x on the second
+        # first strokes, which tell fewer entries apart, keep more (2x on the first: BOOST_PARTS)
         boost = max(1.0, BOOST_PARTS / max(1, len({p for p, _ in strokes})))
         self.prefix_dims, self.candidates, self.top_k = prefix_dims, int(candidates * boost), int(survivors * boost)
         self.prefix, self.table = prefix, table

@@ -56,7 +56,7 @@ from ..database.table import PoseDatabase
 from ..errors import SketchfitError
 from ..formats.records import Candidate
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
-from .cascade import CANDIDATES, PREFIX_DIMS, PrefixCascade, PrefixTable, cut_prefixes
+from .cascade import PREFIX_DIMS, PrefixCascade, PrefixTable, cut_prefixes, cutoffs
 from .checks import backend as _backend
 from .checks import check_points as _check_points
 from .checks import check_settings as _check_settings
@@ -97,6 +97,10 @@ class _State:
     table: ScoreTable | None = None
     exact: ScoreTable | None = None  # the exact re-scores of a two-stage ranking
     prefix: PrefixTable | None = None  # every entry's prefix scores (index "scan")
+
+
+#: LSH on a database with a first stage: the candidates re-scored exactly (tuned at 100k, issue 15)
+LSH_SURVIVORS = 512
 
 
 def _next_state(db: PoseDatabase, canvas_px: float, old: _State, strokes: tuple[Stroke, ...],
@@ -188,11 +192,14 @@ class RetrievalSession:
         survivors: LSH on a database with a first stage
             (:class:`~sketchfit.database.compact.FirstStage`): the LSH candidates are ranked
             by the compact rows, and the best ``survivors`` re-scored exactly from the full
-            descriptors (:class:`~sketchfit.retrieval.prune.Rescorer`); 0 ranks with the
-            full descriptors alone, as without a first stage. Index ``"scan"``: the exact tier.
+            descriptors (:class:`~sketchfit.retrieval.prune.Rescorer`; default
+            :data:`LSH_SURVIVORS`); 0 ranks with the full descriptors alone, as without a first
+            stage. Index ``"scan"``: the exact tier (default by the database's size:
+            :func:`~sketchfit.retrieval.cascade.cutoffs`).
         candidates, prefix_dims: index ``"scan"`` (:mod:`~sketchfit.retrieval.cascade`): every
             entry's first ``prefix_dims`` first-stage coefficients are scanned, and the best
-            ``candidates`` scored on the whole first stage before the ``survivors`` are re-scored.
+            ``candidates`` (default by size, as ``survivors``) scored on the whole first stage
+            before the ``survivors`` are re-scored.
     """
 
     db: PoseDatabase
@@ -203,8 +210,8 @@ class RetrievalSession:
     index: str = "auto"
     order: str = "fixed"
     prune: bool | None = None
-    survivors: int = 512
-    candidates: int = CANDIDATES
+    survivors: int | None = None
+    candidates: int | None = None
     prefix_dims: int = PREFIX_DIMS
     _state: _State = field(default_factory=_State, init=False, repr=False)
     _ranker: Ranker | Rescorer | None = field(default=None, init=False, repr=False)
@@ -214,10 +221,15 @@ class RetrievalSession:
         _check_settings(self.weights, self.top_k, self.order)
         for name, low in (("survivors", 0), ("candidates", 1), ("prefix_dims", 1)):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < low):
                 raise ValueError(f"{name} must be a whole number >= {low}, got {v!r}")
         self._mask = self.db.category_mask(self.category)
         self.index, self.prune = _backend(self.db, self.index, self.prune)
+        scaled = cutoffs(self.db.num_entries)
+        if self.candidates is None:
+            self.candidates = scaled[0]
+        if self.survivors is None:
+            self.survivors = scaled[1] if self.index == "scan" else LSH_SURVIVORS
 
     # -------------------------------------------------------------- read-only views
 
