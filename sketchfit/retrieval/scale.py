@@ -37,23 +37,24 @@ class ScaleGrid:
         bin: ``(P,)`` long, the grid bin of each entry (0 to G - 1).
         radii: ``(G + 1,)`` float64, the grid radii in canvas pixels (the ARP radius of
             the database's image frame times each grid scale).
-        near: ``(P,)`` long, each entry's nearer grid radius (``bin`` or ``bin + 1``: the
-            LSH queries).
         runs: G ``(start, stop)``: the rows of bin g.
-        near_runs: ``(start, stop, g)``: consecutive rows whose nearer grid radius is g.
+        near_runs: ``(start, stop, g)``: consecutive rows whose nearer grid radius is g
+            (``bin`` or ``bin + 1``: the LSH queries; :attr:`near` per entry).
     """
 
     implied: torch.Tensor
     alpha: torch.Tensor
     bin: torch.Tensor
     radii: torch.Tensor
-    near: torch.Tensor
     runs: tuple[tuple[int, int], ...]
     near_runs: tuple[tuple[int, int, int], ...]
 
     @classmethod
     def build(cls, trunk_px: float, entry_trunk_px: torch.Tensor, radius_px: float) -> ScaleGrid:
         """The grid of a sketch whose trunk is ``trunk_px`` canvas pixels long.
+
+        Every ``(P,)`` array is made with as few fresh tensors as can be (at a million
+        entries each costs its page faults: 19 ms a grid before, measured here).
 
         Args:
             trunk_px: the sketch's trunk length, canvas pixels.
@@ -62,27 +63,52 @@ class ScaleGrid:
             radius_px: the ARP radius of the database's image frame, image pixels.
         """
         lo, hi = SCALE_RANGE
-        implied = (trunk_px / entry_trunk_px.clamp_min(1e-3)).clamp(lo, hi)  # (P,)
+        implied = entry_trunk_px.clamp_min(1e-3).reciprocal_().mul_(trunk_px).clamp_(lo, hi)  # (P,)
         step = math.log(SCALE_GRID_STEP)
-        t = torch.log(implied / lo) / step
+        t = implied.div(lo).log_().div_(step)
         base = torch.floor(t)
         g_lo = int(base.min())
-        alpha = (t - base).float()
-        bins = (base - g_lo).long()
+        alpha = t.sub_(base).float()
+        bins = base.sub_(g_lo).long()
         g_count = int(bins.max()) + 1 if bins.numel() else 1
         radii = lo * torch.exp(torch.arange(g_lo, g_lo + g_count + 1, dtype=torch.float64) * step) * radius_px
-        near = bins + (alpha >= 0.5).long()
         # the scale falls along the rows: each bin is one run of rows, the last bin first
         counts = torch.bincount(bins, minlength=g_count)
         ends = torch.cumsum(counts.flip(0), 0).tolist()
         starts = [0] + ends[:-1]
         runs = tuple((starts[g_count - 1 - g], ends[g_count - 1 - g]) for g in range(g_count))
-        vals, n_counts = torch.unique_consecutive(near, return_counts=True)
-        ends = torch.cumsum(n_counts, 0).tolist()
-        near_runs = tuple((a, b, int(v)) for a, b, v in zip([0] + ends[:-1], ends, vals.tolist()))
-        return cls(implied, alpha, bins, radii, near, runs, near_runs)
+        return cls(implied, alpha, bins, radii, runs, _near_runs(runs, alpha))
+
+    @property
+    def near(self) -> torch.Tensor:
+        """``(P,)`` long, each entry's nearer grid radius (``bin`` or ``bin + 1``), as
+        :attr:`near_runs` says."""
+        a, b, g = (torch.tensor(c, dtype=torch.long) for c in zip(*self.near_runs)) if self.near_runs else \
+            (torch.zeros(0, dtype=torch.long),) * 3
+        return torch.repeat_interleave(g, b - a)
 
     @property
     def num_bins(self) -> int:
         """G: the bins in use (the grid has G + 1 radii)."""
         return len(self.runs)
+
+
+def _near_runs(runs: tuple[tuple[int, int], ...], alpha: torch.Tensor) -> tuple[tuple[int, int, int], ...]:
+    """``(start, stop, g)`` of the rows whose nearer grid radius is g: in bin g's run, the rows
+    with ``alpha >= 0.5`` (they come first: ``alpha`` falls along a run) are nearer radius
+    g + 1, the rest radius g; neighbouring pieces of one radius are one run."""
+    out: list[list[int]] = []
+    half = torch.tensor([-0.5])
+    for g in range(len(runs) - 1, -1, -1):  # the rows' order: the last bin first
+        a, b = runs[g]
+        if b <= a:
+            continue
+        k = a + int(torch.searchsorted(-alpha[a:b], half, right=True))
+        for s, e, v in ((a, k, g + 1), (k, b, g)):
+            if e <= s:
+                continue
+            if out and out[-1][2] == v and out[-1][1] == s:
+                out[-1][1] = e
+            else:
+                out.append([s, e, v])
+    return tuple((s, e, v) for s, e, v in out)
