@@ -15,8 +15,10 @@ Every measurement runs in its own fresh process, one torch thread each, one afte
   stage): time per stroke (descriptor, search, top 20), resident memory after every sketch,
   recall@20 against ``exact``, plain and with ties counted (:func:`tie_recall`: entries within
   float16's resolution of the exact 20th are interchangeable);
-* the yardstick, in this process before and after: one raw float32 scan of
-  100,000 x 540 values (``X @ q``, X resident), the median of 20;
+* the yardstick, in this process before, between and after: one raw float32 scan of
+  100,000 x 540 values (``X @ q``, X resident), the median of 20; and beside the strokes, in
+  each backend's process, 5 times after every sketch (this machine's memory bandwidth moves
+  by 2x within minutes: the ratios beside the strokes compare like with like);
 * ``faiss`` (``--faiss``): IndexFlatIP, IndexHNSWFlat and IndexIVFPQ (each at the settings
   that reach recall@20 >= 0.95 against IndexFlatIP, where one does) on the trunk's
   descriptors of every entry (float32), queried with each sketch's trunk stroke described
@@ -56,7 +58,7 @@ def raw_scan_ms(repeats: int = 20) -> float:
     """The yardstick: one float32 scan of 100,000 x 540 values (a matrix-vector product), ms."""
     import torch
 
-    x = torch.randn(100_000, 540)
+    x = torch.full((100_000, 540), 0.5)
     q = torch.randn(540)
     out = torch.empty(100_000)
     torch.mv(x, q, out=out)
@@ -120,7 +122,7 @@ def role_session(args) -> dict:
     # the scan's prefix rows cut and one made-up stroke ranked before the timed ones, as the app's warm-up does
     prefix_s = warm_retrieval(db, args.prefix_dims) if args.role == "scan" else 0.0
     sketches = load_sketches(args.sketches)
-    ms, tops, scores, rss, scored, first = [], [], [], [], [], []
+    ms, tops, scores, rss, scored, first, beside = [], [], [], [], [], [], []
     for strokes in sketches:
         s = RetrievalSession(db, index=args.role, prune=args.role != "exact", survivors=args.survivors,
                              candidates=args.candidates, prefix_dims=args.prefix_dims)
@@ -135,7 +137,10 @@ def role_session(args) -> dict:
                 q = s.queries[-1].desc
                 first.append(q[q.shape[0] // 2].tolist())
         rss.append(rss_mb())
-    return {"role": args.role, "entries": db.num_entries, "load_s": load_s, "graph_load_s": graph_s,
+        if args.role != "exact":  # the yardstick beside the strokes: this process, after every sketch
+            beside.append(raw_scan_ms(5))
+    return {"role": args.role, "scan_beside_ms": beside, "entries": db.num_entries, "load_s": load_s,
+            "graph_load_s": graph_s,
             "graph_parts": graph_parts, "rss_base_mb": base, "prefix_s": prefix_s,
             "rss_load_mb": after_load, "rss_mb": rss, "ms": ms, "tops": tops, "scores": scores, "rows_scored": scored,
             "two_stage": bool(s.two_stage), "survivors": s.survivors, "candidates": s.candidates,
@@ -276,6 +281,16 @@ def print_tables(n: int, exact: dict, backends: list[tuple[str, dict]], ref_scan
               f"| {tc.mean():.3f} | {rc[0::7].mean():.3f}, {tc[0::7].mean():.3f} "
               f"| {np.mean(r['rows_scored']) / n:.2%} | {r['load_s']:.2f} | {r['rss_load_mb']:.0f} "
               f"| {max(r['rss_mb']):.0f} |")
+    print("\nThe yardstick beside the strokes (the same scan, 5 times after every sketch in the backend's own "
+          "process: the machine as the strokes had it):\n")
+    print("| per stroke | yardstick median ms (min-max) | median / scan beside | max / scan beside |")
+    print("|---|---:|---:|---:|")
+    for name, r in backends:
+        if r.get("scan_beside_ms"):
+            b = r["scan_beside_ms"]
+            ref = statistics.median(b)
+            print(f"| {name.split(' (')[0]} | {ref:.1f} ({min(b):.1f}-{max(b):.1f}) | "
+                  f"{statistics.median(r['ms']) / ref:.2f} | {max(r['ms']) / ref:.2f} |")
     print(f"\nRSS is the whole process (its imports alone: {backends[-1][1]['rss_base_mb']:.0f} MB); by stroke "
           "(1 = trunk ... 7 = leg_r), median ms, recall@20 and recall@20 with ties counted:\n")
     print("| backend | " + " | ".join(str(i + 1) for i in range(7)) + " |")
