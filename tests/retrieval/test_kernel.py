@@ -20,8 +20,13 @@ def test_the_grid_runs_are_the_rows_of_each_bin(db):
         for g, (a, b) in enumerate(grid.runs):
             assert bool((grid.bin[a:b] == g).all())
         assert [r[1] for r in grid.near_runs][-1] == db.num_entries
+        near = grid.bin + (grid.alpha >= 0.5).long()  # the nearer radius, entry by entry
+        starts = [a for a, _, _ in grid.near_runs]
+        assert starts == [0] + [b for _, b, _ in grid.near_runs][:-1]  # the runs cover the rows in order
+        assert all(x[2] != y[2] for x, y in zip(grid.near_runs, grid.near_runs[1:]))  # neighbours differ
         for a, b, g in grid.near_runs:
-            assert bool((grid.near[a:b] == g).all())
+            assert bool((near[a:b] == g).all())
+        assert torch.equal(grid.near, near)
         assert bool(((grid.alpha >= 0) & (grid.alpha < 1)).all())
 
 
