@@ -7,9 +7,8 @@ describing them). :func:`dask_map` runs those tasks on a cluster's workers; the 
 merges the results in a fixed order (clips in config order, every entry at the row its
 trunk length gives it). The LSH keys and the first stage's projection are tasks too
 (:mod:`~sketchfit.database.rowtasks`), which read their rows from the descriptors' scratch
-file. The client sorts the LSH tables,
-fits the first stage's directions and writes the file atomically. So the file has the
-same arrays, and the same checksum, as a build without Dask.
+file. The client sorts the LSH tables, fits the first stage's directions and writes the file
+atomically. So the file has the same arrays, and the same checksum, as a build without Dask.
 
 Every worker needs the source files at the paths the config names, and the output's
 folder (where the scratch file lies), both at the same paths: folders all of them can read.

@@ -143,10 +143,9 @@ RESIDENT_BYTES = 1 << 30
 
 
 def _row_reader(arrays: dict) -> RowReader | None:
-    """A pread reader of the file's descriptors (None when they are not stored as one mapped
-    array, or stay mapped: :data:`RESIDENT_BYTES`)."""
+    """A pread reader of the file's descriptors (None when they are not stored as one mapped array)."""
     rf = RowFile.of(arrays["descriptors"])
-    return RowReader(rf) if rf is not None and arrays["descriptors"].nbytes > RESIDENT_BYTES else None
+    return RowReader(rf) if rf is not None else None
 
 
 def descriptor_file(path: str | Path) -> RowFile | None:
@@ -186,12 +185,13 @@ def load_database(path: str | Path) -> PoseDatabase:
     p, dim = _check_tables(path, t, meta)
     lsh, first_stage = _stored_indexes(path, arrays, p, dim, deep)
     graph = _stored_graphs(path, arrays, first_stage, cfg)
-    release = _releaser([arrays["descriptors"]] + [a for n, a in arrays.items() if n.endswith(".packed")],
-                        arrays["descriptors"].nbytes <= RESIDENT_BYTES)
+    resident = arrays["descriptors"].nbytes <= RESIDENT_BYTES  # read from the mapping, pages kept
+    release = _releaser([arrays["descriptors"]] + [a for n, a in arrays.items() if n.endswith(".packed")], resident)
     release()  # the checks above read the LSH tables: they need not stay resident
     db = PoseDatabase(**t, clip_names=tuple(meta["clip_names"]), categories=tuple(meta["categories"]),
                       config=cfg, info=dict(meta.get("info", {}), path=str(path)), lsh=lsh, frame=frame,
-                      first_stage=first_stage, release_pages=release, graph=graph, row_reader=_row_reader(arrays))
+                      first_stage=first_stage, release_pages=release, graph=graph,
+                      row_reader=None if resident else _row_reader(arrays))
     _check_descriptor(db, path)
     return db
 

@@ -119,15 +119,16 @@ class PrefixCascade:
 
     Args:
         stage: the database's first stage; grid: the frame's scale grid.
-        strokes: ``(part, query)`` of every stroke (full descriptors), in drawing order.
+        strokes: ``(part, query)`` of every stroke (full descriptors), in drawing order;
+            compact: the same queries in the first stage's space (:meth:`FirstStage.query`).
         weights: the 7 part weights; mask: ``(P,)`` bool, the entries allowed, or None.
         prefix_dims, candidates: see the module docstring; survivors: tier 3's count.
         prefix: tier 1's table; table: tier 2's scores (:class:`~sketchfit.retrieval.prune.ScoreTable`).
     """
 
     def __init__(self, stage: FirstStage, grid: ScaleGrid, strokes: Sequence[tuple[int, StrokeQuery]],
-                 weights: Sequence[float], mask: torch.Tensor | None, prefix_dims: int, candidates: int,
-                 survivors: int, prefix: PrefixTable, table: ScoreTable):
+                 compact: Sequence[tuple[int, StrokeQuery]], weights: Sequence[float], mask: torch.Tensor | None,
+                 prefix_dims: int, candidates: int, survivors: int, prefix: PrefixTable, table: ScoreTable):
         self.stage, self.grid, self.weights, self.mask = stage, grid, weights, mask
         # the tiers' cost grows with the parts drawn (each candidate is scored on every one), so the
         # first strokes, which tell fewer entries apart, keep more (2x on the first: BOOST_PARTS)
@@ -135,7 +136,6 @@ class PrefixCascade:
         self.prefix_dims, self.candidates, self.top_k = prefix_dims, int(candidates * boost), int(survivors * boost)
         self.prefix, self.table = prefix, table
         self.strokes = list(strokes)
-        compact = [(p, StrokeQuery(stage.query(p, q.desc), q.qq)) for p, q in strokes]
         self.first = Ranker(stage.rows, grid, compact, weights, None, None, False, survivors, table)
         self.size = len(stage)
         self.num_scored = 0
@@ -161,7 +161,7 @@ class PrefixCascade:
                 t.acc.add_(scan_sliced(rows, query, t.runs), alpha=self.weights[part])
                 t.parts.add(part)
                 self._scanned += self.size
-        scores = t.acc if self.mask is None else torch.where(self.mask, t.acc, torch.full_like(t.acc, -math.inf))
+        scores = t.acc if self.mask is None else torch.where(self.mask, t.acc, -math.inf)
         allowed = self.size if self.mask is None else int(self.mask.sum())
         n = min(max(self.candidates, k or 0, self.top_k), allowed)
         cand = top_rows(scores, n)

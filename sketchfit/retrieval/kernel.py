@@ -23,7 +23,7 @@ import torch
 
 from ..descriptor.arp import ARPConfig
 from ..descriptor.descriptor import Descriptor, as_descriptor
-from .scale import SCALE_GRID_STEP, ScaleGrid
+from .scale import SCALE_GRID_STEP, ScaleGrid, falls_below
 
 _BLOCK_VALUES = 2048 * 540  # float16 values widened to float32 at a time (full scan): 4.4 MB
 _GATHER_ROWS = 4096  # scattered rows widened at a time
@@ -73,9 +73,13 @@ def combine(dots: torch.Tensor, alpha: torch.Tensor, qq: torch.Tensor) -> torch.
         ``(n,)`` float32.
     """
     b = 1.0 - alpha
-    qq = qq.reshape(-1, 3)
-    norm2 = b * b * qq[:, 0] + alpha * alpha * qq[:, 1] + 2.0 * alpha * b * qq[:, 2]
-    return (b * dots[0] + alpha * dots[1]) / norm2.clamp_min(1e-12).sqrt()
+    return (b * dots[0] + alpha * dots[1]) / _interp_norm(alpha, qq.reshape(-1, 3))
+
+
+def _interp_norm(alpha: torch.Tensor, qq: torch.Tensor) -> torch.Tensor:
+    """``|(1 - a) q_c + a q_(c+1)|`` from the pair dots ``qq`` ``(n, 3)`` (:attr:`StrokeQuery.qq`), ``(n,)``."""
+    b = 1.0 - alpha
+    return (b * b * qq[:, 0] + alpha * alpha * qq[:, 1] + 2.0 * alpha * b * qq[:, 2]).clamp_min(1e-12).sqrt()
 
 
 def scan(part_db: torch.Tensor, query: StrokeQuery, grid: ScaleGrid) -> torch.Tensor:
@@ -131,7 +135,7 @@ def slice_runs(grid: ScaleGrid, slices: int = 4) -> tuple[list[tuple[int, int, i
     for g, (a, b) in enumerate(grid.runs):
         if b <= a:
             continue
-        ends = torch.searchsorted(-grid.alpha[a:b], -cuts, right=True).tolist() + [b - a]
+        ends = falls_below(grid.alpha[a:b], cuts) + [b - a]
         start = 0
         for end in ends:
             if end > start:
@@ -161,10 +165,8 @@ def scan_sliced(part_db: torch.Tensor, query: StrokeQuery, runs: tuple[list[tupl
     if not spans:
         return out
     g = torch.tensor([s[2] for s in spans])
-    u = 1.0 - t
-    qq = query.qq[g]
-    norm = (u * u * qq[:, 0] + t * t * qq[:, 1] + 2.0 * t * u * qq[:, 2]).clamp_min(1e-12).sqrt()
-    qs = ((u[:, None] * query.desc[g] + t[:, None] * query.desc[g + 1]) / norm[:, None]).contiguous()  # (S, D)
+    norm = _interp_norm(t, query.qq[g])
+    qs = (((1.0 - t)[:, None] * query.desc[g] + t[:, None] * query.desc[g + 1]) / norm[:, None]).contiguous()  # (S, D)
     widen = _Widener(part_db)
     for (a, b, _), q in zip(spans, qs):
         for s, e, block in widen.blocks(a, b):

@@ -83,8 +83,9 @@ class ScaleGrid:
     def near(self) -> torch.Tensor:
         """``(P,)`` long, each entry's nearer grid radius (``bin`` or ``bin + 1``), as
         :attr:`near_runs` says."""
-        a, b, g = (torch.tensor(c, dtype=torch.long) for c in zip(*self.near_runs)) if self.near_runs else \
-            (torch.zeros(0, dtype=torch.long),) * 3
+        if not self.near_runs:
+            return torch.zeros(0, dtype=torch.long)
+        a, b, g = (torch.tensor(c, dtype=torch.long) for c in zip(*self.near_runs))
         return torch.repeat_interleave(g, b - a)
 
     @property
@@ -93,17 +94,23 @@ class ScaleGrid:
         return len(self.runs)
 
 
+def falls_below(alpha: torch.Tensor, cuts: torch.Tensor) -> list[int]:
+    """Where a bin's run of ``alpha`` (falling along it) first drops below each of ``cuts``
+    ``(n,)`` (falling): the count of its leading values ``>= cut``, per cut."""
+    return torch.searchsorted(-alpha, -cuts, right=True).tolist()
+
+
 def _near_runs(runs: tuple[tuple[int, int], ...], alpha: torch.Tensor) -> tuple[tuple[int, int, int], ...]:
     """``(start, stop, g)`` of the rows whose nearer grid radius is g: in bin g's run, the rows
     with ``alpha >= 0.5`` (they come first: ``alpha`` falls along a run) are nearer radius
     g + 1, the rest radius g; neighbouring pieces of one radius are one run."""
     out: list[list[int]] = []
-    half = torch.tensor([-0.5])
+    half = torch.tensor([0.5])
     for g in range(len(runs) - 1, -1, -1):  # the rows' order: the last bin first
         a, b = runs[g]
         if b <= a:
             continue
-        k = a + int(torch.searchsorted(-alpha[a:b], half, right=True))
+        k = a + falls_below(alpha[a:b], half)[0]
         for s, e, v in ((a, k, g + 1), (k, b, g)):
             if e <= s:
                 continue

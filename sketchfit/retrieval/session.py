@@ -47,6 +47,7 @@ Glossary: P entries, G grid bins (G + 1 radii), D descriptor length, K parts (7)
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import torch
@@ -97,6 +98,7 @@ class _State:
     table: ScoreTable | None = None
     exact: ScoreTable | None = None  # the exact re-scores of a two-stage ranking
     prefix: PrefixTable | None = None  # every entry's prefix scores (index "scan")
+    compact: tuple[StrokeQuery, ...] = ()  # two stages: each query in the first stage's space
 
 
 #: LSH on a database with a first stage: the candidates re-scored exactly (tuned at 100k, issue 15)
@@ -128,12 +130,18 @@ def _next_state(db: PoseDatabase, canvas_px: float, old: _State, strokes: tuple[
         old.queries[i] if same and i < len(old.strokes) and old.oriented[i] is o
         else StrokeQuery.describe(o, db.descriptor, frame[0], grid.radii, canvas_px)
         for i, o in enumerate(oriented))
+    # each query projected on its part's first stage once (kept while the query and its part are)
+    compact = tuple(
+        old.compact[i] if i < len(old.compact) and old.queries[i] is q and old.strokes[i].part == s.part
+        else StrokeQuery(db.first_stage.query(s.part, q.desc), q.qq)
+        for i, (s, q) in enumerate(zip(strokes, queries))) if two_stage else ()
     appended = (same and len(strokes) == len(old.strokes) + 1
                 and all(a is b for a, b in zip(old.oriented, oriented)))
     if appended:
-        return _State(strokes, oriented, frame, grid, queries, old.table, old.exact, old.prefix)
+        return _State(strokes, oriented, frame, grid, queries, old.table, old.exact, old.prefix, compact)
     return _State(strokes, oriented, frame, grid, queries, ScoreTable(db.num_entries),
-                  ScoreTable(db.num_entries) if two_stage else None, PrefixTable(db.num_entries) if prefix else None)
+                  ScoreTable(db.num_entries) if two_stage else None, PrefixTable(db.num_entries) if prefix else None,
+                  compact)
 
 
 def _ranker(session: RetrievalSession, st: _State) -> Ranker | Rescorer:
@@ -145,14 +153,13 @@ def _ranker(session: RetrievalSession, st: _State) -> Ranker | Rescorer:
     db, w = session.db, session.weights
     strokes = [(s.part, q) for s, q in zip(st.strokes, st.queries)]
     survivors = max(session.survivors, session.top_k)
+    compact = [(s.part, q) for s, q in zip(st.strokes, st.compact)]
     if session.index == "scan":
-        first = PrefixCascade(db.first_stage, st.grid, strokes, w, session._mask, session.prefix_dims,
+        first = PrefixCascade(db.first_stage, st.grid, strokes, compact, w, session._mask, session.prefix_dims,
                               session.candidates, survivors, st.prefix, st.table)
     elif session.two_stage:
-        fs = db.first_stage
-        compact = [(part, StrokeQuery(fs.query(part, q.desc), q.qq)) for part, q in strokes]
-        first = Ranker(fs.rows, st.grid, compact, w, session._mask, db.candidate_indexes, session.prune, survivors,
-                       st.table, [q.desc for _, q in strokes])
+        first = Ranker(db.first_stage.rows, st.grid, compact, w, session._mask, db.candidate_indexes, session.prune,
+                       survivors, st.table, [q.desc for _, q in strokes])
     else:
         return Ranker(db.descriptors, st.grid, strokes, w, session._mask,
                       db.candidate_indexes if session.index == "lsh" else None, session.prune, session.top_k, st.table)
@@ -417,14 +424,11 @@ class RetrievalSession:
         return self._ranker.rows_scored
 
 
-
 def warm_up(db: PoseDatabase, prefix_dims: int = PREFIX_DIMS) -> float:
     """Before serving strokes on ``db``: cut the scan's prefix rows
     (:func:`~sketchfit.retrieval.cascade.cut_prefixes`) and rank one made-up trunk stroke, so
     that the first user's first stroke does not pay the one-time costs (at 1M entries the first
     stroke of a process took 155-209 ms, the next at most 78). Returns the seconds taken."""
-    import time
-
     t = time.perf_counter()
     cut_prefixes(db, prefix_dims)
     c = DEFAULT_CANVAS_PX / 2
