@@ -26,6 +26,7 @@ import json
 import mmap
 import os
 import struct
+import sys
 import zipfile
 from pathlib import Path
 from typing import Callable
@@ -186,7 +187,9 @@ def load_database(path: str | Path) -> PoseDatabase:
     lsh, first_stage = _stored_indexes(path, arrays, p, dim, deep)
     graph = _stored_graphs(path, arrays, first_stage, cfg)
     resident = arrays["descriptors"].nbytes <= RESIDENT_BYTES  # read from the mapping, pages kept
-    release = _releaser([arrays["descriptors"]] + [a for n, a in arrays.items() if n.endswith(".packed")], resident)
+    rows = [arrays[n] for n in ("descriptors", "first_stage.rows") if n in arrays]
+    release = MappedPages([arrays["descriptors"]] + [a for n, a in arrays.items() if n.endswith(".packed")], resident,
+                          rows)
     release()  # the checks above read the LSH tables: they need not stay resident
     db = PoseDatabase(**t, clip_names=tuple(meta["clip_names"]), categories=tuple(meta["categories"]),
                       config=cfg, info=dict(meta.get("info", {}), path=str(path)), lsh=lsh, frame=frame,
@@ -362,34 +365,69 @@ def _check_descriptor(db: PoseDatabase, path: Path) -> None:
 RELEASE_BYTES = 32 << 20
 
 
-def _releaser(arrays: list[np.ndarray], resident: bool = False):
-    """``release(read_bytes=None)``: drops this process's resident pages of the memory-mapped
-    ``arrays`` (``madvise(MADV_DONTNEED)`` on their read-only copy-on-write mappings: the page
-    cache keeps the file's data, a later read maps it again); arrays read into memory are left
-    alone. Without ``read_bytes`` at once; with it (what a ranking just read), once the reads
-    since the last release add up to :data:`RELEASE_BYTES`, or never when ``resident`` (a
-    small file's pages stay: :data:`RESIDENT_BYTES`)."""
-    maps = [m._mmap for m in arrays if isinstance(m, np.memmap) and getattr(m, "_mmap", None) is not None]
-    advice = getattr(mmap, "MADV_DONTNEED", None)
-    unreleased = [0]  # bytes read since the last release (threads may race on it: a release early or late)
+#: ``madvise`` advice that maps a range's pages in at once (Linux 5.14; Python 3.11 lacks the name)
+MADV_POPULATE_READ = getattr(mmap, "MADV_POPULATE_READ", 22 if sys.platform.startswith("linux") else None)
 
-    def release(read_bytes: int | None = None) -> None:
+
+def _maps(arrays: list[np.ndarray]) -> list[mmap.mmap]:
+    return [m._mmap for m in arrays if isinstance(m, np.memmap) and getattr(m, "_mmap", None) is not None]
+
+
+class MappedPages:
+    """A database file's memory-mapped pages, as a session sees them.
+
+    Calling it drops this process's resident pages of the mapped ``arrays``
+    (``madvise(MADV_DONTNEED)`` on their read-only copy-on-write mappings: the page cache keeps
+    the file's data, a later read maps it again); arrays read into memory are left alone.
+    Without ``read_bytes`` at once; with it (what a ranking just read), once the reads since
+    the last release add up to :data:`RELEASE_BYTES`, or never when ``resident`` (a small
+    file's pages stay: :data:`RESIDENT_BYTES`).
+
+    :meth:`populate` maps a resident file's ``rows`` in (its descriptors and first-stage
+    rows, which sessions gather from) before its first session: a page first touched in a ranking costs a page
+    fault, about 5 us here, so a 100k stroke's exact re-scoring (259 scattered rows) took
+    1.1-1.5 ms mapped cold against 0.2-0.4 ms mapped in; one ``MADV_POPULATE_READ`` maps the
+    100k file's 0.9 GB in 0.23 s.
+    """
+
+    def __init__(self, arrays: list[np.ndarray], resident: bool = False, rows: list[np.ndarray] = ()):
+        self.maps, self.rows, self.resident = _maps(arrays), _maps(rows), resident
+        self.unreleased = 0  # bytes read since the last release (threads may race on it: a release early or late)
+
+    def __call__(self, read_bytes: int | None = None) -> None:
+        advice = getattr(mmap, "MADV_DONTNEED", None)
         if advice is None:
             return
         if read_bytes is not None:
-            if resident:
+            if self.resident:
                 return
-            unreleased[0] += read_bytes
-            if unreleased[0] < RELEASE_BYTES:
+            self.unreleased += read_bytes
+            if self.unreleased < RELEASE_BYTES:
                 return
-        unreleased[0] = 0
-        for m in maps:
+        self.unreleased = 0
+        for m in self.maps:
             try:
                 m.madvise(advice)
             except (OSError, ValueError):  # closed, or the platform refuses: the pages simply stay
                 pass
 
-    return release
+    def populate(self) -> int:
+        """Map every page of a resident file's ``rows`` in now (a large file's: nothing); the
+        bytes mapped. Where the kernel refuses the advice, one byte of each page is read."""
+        if not self.resident:
+            return 0
+        total = 0
+        for m in self.rows:
+            try:
+                if MADV_POPULATE_READ is None:
+                    raise OSError("no MADV_POPULATE_READ")
+                m.madvise(MADV_POPULATE_READ)
+            except OSError:
+                bytes(memoryview(m)[::mmap.PAGESIZE])  # touch each page
+            except ValueError:  # closed
+                continue
+            total += len(m)
+        return total
 
 
 def _stored_frame(doc, path: Path) -> ImageFrame:

@@ -425,11 +425,16 @@ class RetrievalSession:
 
 
 def warm_up(db: PoseDatabase, prefix_dims: int = PREFIX_DIMS) -> float:
-    """Before serving strokes on ``db``: cut the scan's prefix rows
-    (:func:`~sketchfit.retrieval.cascade.cut_prefixes`) and rank one made-up trunk stroke, so
-    that the first user's first stroke does not pay the one-time costs (at 1M entries the first
-    stroke of a process took 155-209 ms, the next at most 78). Returns the seconds taken."""
+    """Before serving strokes on ``db``: map a small file's rows in (its
+    :attr:`~sketchfit.database.table.PoseDatabase.release_pages`' ``populate``), cut the scan's
+    prefix rows (:func:`~sketchfit.retrieval.cascade.cut_prefixes`) and rank one made-up trunk
+    stroke, so that the first user's strokes do not pay the one-time costs (at 1M entries the
+    first stroke of a process took 155-209 ms, the next at most 78; at 100k a page first read
+    in a stroke costs a fault). Returns the seconds taken."""
     t = time.perf_counter()
+    populate = getattr(db.release_pages, "populate", None)
+    if populate is not None:
+        populate()
     cut_prefixes(db, prefix_dims)
     c = DEFAULT_CANVAS_PX / 2
     trunk = torch.tensor([[c, 0.3 * c], [c, 0.8 * c], [c, 1.2 * c]], dtype=torch.float64)

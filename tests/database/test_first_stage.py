@@ -4,6 +4,7 @@ first, the survivors re-scored exactly from the memory-mapped full descriptors."
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import numpy as np
 import pytest
@@ -259,3 +260,31 @@ def test_a_first_stage_with_bad_values_and_a_valid_checksum_is_refused_on_load(d
 def test_the_tampering_itself_keeps_a_loadable_file(db_file, tmp_path):
     same = load_database(_tampered(db_file, tmp_path / "same.npz", "mean", lambda a: a))
     assert same.first_stage is not None
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/smaps"), reason="reads resident memory from /proc/self/smaps")
+@pytest.mark.parametrize("advice", ["populate", "touch"])
+def test_warm_up_maps_a_small_files_rows_in_and_a_large_ones_not(db_file, monkeypatch, advice):
+    """A file small enough to stay mapped has its descriptors and first-stage rows mapped in
+    by the warm-up (a page first read in a stroke costs a fault); a larger one maps nothing.
+    Where the kernel refuses MADV_POPULATE_READ, one byte of every page is read instead."""
+    import sketchfit.database.store as store
+    from sketchfit.retrieval.session import warm_up
+
+    if advice == "touch":
+        monkeypatch.setattr(store, "MADV_POPULATE_READ", None)
+    small = load_database(db_file)
+    small.release_pages()
+    base = mapped_rss_kb(db_file)
+    rows_kb = (small.descriptors.numel() + small.first_stage.rows.numel()) * 2 // 1024
+    assert base < 0.5 * rows_kb
+    warm_up(small)
+    assert mapped_rss_kb(db_file) >= 0.95 * rows_kb
+    assert small.release_pages.populate() >= rows_kb * 1024
+    monkeypatch.setattr(store, "RESIDENT_BYTES", 0)
+    large = load_database(db_file)
+    small.release_pages()
+    large.release_pages()
+    base = mapped_rss_kb(db_file)  # what both keep: first-stage rows they read (the large one's open)
+    assert large.release_pages.populate() == 0
+    assert mapped_rss_kb(db_file) <= base + 64
