@@ -82,18 +82,19 @@ class RowReader:
 
     def rows(self, part: int, rows: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
         """Rows ``rows`` (ascending) of part ``part`` into ``out[:n]`` ``(n, D)`` float16 (returned)."""
-        d = self.file.shape[2]
+        row_bytes = self.file.shape[2] * 2
         n = int(rows.numel())
-        dest = out[:n].numpy().view(np.uint8).reshape(n, 2 * d)
+        dest = memoryview(out[:n].numpy().view(np.uint8).reshape(-1))
         r = rows.numpy()
-        # runs of consecutive rows are one read each
-        breaks = np.flatnonzero(np.diff(r) != 1) + 1
-        starts = np.concatenate([[0], breaks]).tolist()
-        ends = np.concatenate([breaks, [n]]).tolist()
-        for a, b in zip(starts, ends):
-            got = os.preadv(self.fd, [dest[a:b]], self.file.at(part, int(r[a])))
-            if got != (b - a) * d * 2:
-                raise OSError(f"{self.file.path}: rows cut short (read {got} bytes)")
+        # runs of consecutive rows are one read each; offsets and lengths worked out at once
+        starts = np.flatnonzero(np.diff(r, prepend=r[0] - 2) != 1) if n else np.zeros(0, np.int64)
+        lengths = np.diff(starts, append=n) * row_bytes
+        offsets = self.file.at(part, 0) + r[starts].astype(np.int64) * row_bytes
+        pread, fd, at = os.preadv, self.fd, 0
+        for off, length in zip(offsets.tolist(), lengths.tolist()):
+            if pread(fd, [dest[at:at + length]], off) != length:
+                raise OSError(f"{self.file.path}: rows cut short")
+            at += length
         return out[:n]
 
 

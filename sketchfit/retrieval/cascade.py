@@ -41,15 +41,19 @@ from .scale import ScaleGrid
 #: (``scripts/bench_scale.py --seed 1``); at 1M there: recall@20 0.979 against the exact session
 PREFIX_DIMS = 32
 #: the cut-offs at :data:`REFERENCE_ENTRIES` entries; a database of P entries keeps
-#: ``(P / REFERENCE_ENTRIES) ** CUTOFF_EXPONENT`` times as many (:func:`cutoffs`): fewer entries,
-#: fewer near-ties to keep. Halved at a tenth of the size: at 100k, 2,048 and 256 gave recall
-#: 0.988 against 0.996 for 4,096 and 512, in 17.5 ms a stroke against 22.2 (interleaved)
-CANDIDATES, SURVIVORS = 4096, 512
+#: ``f = (P / REFERENCE_ENTRIES) ** CUTOFF_EXPONENT`` times as many candidates, and
+#: ``2 f`` times as many survivors, up to :data:`SURVIVORS` (:func:`cutoffs`): fewer entries,
+#: fewer near-ties to keep. At 100k, 2,048 and 256 gave recall 0.988 against 0.996 for 4,096
+#: and 512, in 17.5 ms a stroke against 22.2 (interleaved); at 1M, 256 survivors gave 0.981
+#: against 0.983 for 512, 2 ms a later stroke less (the first stage ranks a million entries
+#: about as well as a tenth of them: more survivors mostly re-read rows that stay out)
+CANDIDATES, SURVIVORS = 4096, 256
 REFERENCE_ENTRIES = 1_000_000
 CUTOFF_EXPONENT = 0.3
-#: while fewer than this many parts are drawn, both cut-offs grow by ``BOOST_PARTS / parts``
-#: (4 at first: 1M, 66.2 ms median, recall 0.984, first stroke 0.89; 2: 53.6 ms, 0.979, 0.86)
-BOOST_PARTS = 2
+#: while one part is drawn, both cut-offs grow by this factor: the first stroke tells fewer
+#: entries apart, and each candidate is scored on one part only (1M development sketches,
+#: the first stroke's recall@20 by boost 2, 4, 8: 0.86, 0.89, 0.92, its median 40, 48, 63 ms)
+FIRST_STROKE_BOOST = 4.0
 #: the first part scanned into a table (alone, it decides the first candidates) is scanned on
 #: this many times ``prefix_dims`` directions
 FIRST_PART_DIMS_FACTOR = 2
@@ -59,7 +63,7 @@ def cutoffs(entries: int) -> tuple[int, int]:
     """The scan's ``(candidates, survivors)`` for a database of ``entries`` entries (see
     :data:`CANDIDATES`); at least 64 and 32."""
     f = (max(1, entries) / REFERENCE_ENTRIES) ** CUTOFF_EXPONENT
-    return max(64, round(CANDIDATES * f)), max(32, round(SURVIVORS * f))
+    return max(64, round(CANDIDATES * f)), max(32, min(SURVIVORS, round(2 * SURVIVORS * f)))
 
 
 def cut_prefixes(db, prefix_dims: int = PREFIX_DIMS) -> None:
@@ -131,8 +135,8 @@ class PrefixCascade:
                  prefix_dims: int, candidates: int, survivors: int, prefix: PrefixTable, table: ScoreTable):
         self.stage, self.grid, self.weights, self.mask = stage, grid, weights, mask
         # the tiers' cost grows with the parts drawn (each candidate is scored on every one), so the
-        # first strokes, which tell fewer entries apart, keep more (2x on the first: BOOST_PARTS)
-        boost = max(1.0, BOOST_PARTS / max(1, len({p for p, _ in strokes})))
+        # the first stroke, which tells fewer entries apart, keeps more (FIRST_STROKE_BOOST)
+        boost = FIRST_STROKE_BOOST if len({p for p, _ in strokes}) == 1 else 1.0
         self.prefix_dims, self.candidates, self.top_k = prefix_dims, int(candidates * boost), int(survivors * boost)
         self.prefix, self.table = prefix, table
         self.strokes = list(strokes)

@@ -103,17 +103,20 @@ def test_the_scan_needs_a_first_stage_and_sane_settings(small_db, fs_db):
 
 
 def test_the_cut_offs_follow_the_database_size_unless_given(fs_db):
-    """The defaults at a million entries, about half at a tenth of that, never fewer than the
-    floors; a session takes them by its database's size unless told, and LSH keeps its 512."""
+    """The defaults at a million entries; at a tenth of that about half the candidates and as
+    many survivors (their cap), fewer below; never fewer than the floors. A session takes them
+    by its database's size unless told, and LSH keeps its 512."""
     from sketchfit.retrieval.cascade import CANDIDATES, SURVIVORS, cutoffs
     from sketchfit.retrieval.session import LSH_SURVIVORS
 
     assert cutoffs(1_000_000) == (CANDIDATES, SURVIVORS)
     c, s = cutoffs(100_000)
-    assert 0.45 * CANDIDATES < c < 0.55 * CANDIDATES and 0.45 * SURVIVORS < s < 0.55 * SURVIVORS
+    assert 0.45 * CANDIDATES < c < 0.55 * CANDIDATES and s == SURVIVORS
+    assert cutoffs(30_000)[1] < SURVIVORS
     sizes = (1, 10, 1000, 30_000, 100_000, 1_000_000, 10_000_000)
     got = [cutoffs(n) for n in sizes]
-    assert got == sorted(got) and got[0][0] >= 64 and got[0][1] == 32 and got[-1] > (CANDIDATES, SURVIVORS)
+    assert got == sorted(got) and got[0][0] >= 64 and got[0][1] == 32
+    assert got[-1][0] > CANDIDATES and max(s for _, s in got) == SURVIVORS
     s = RetrievalSession(fs_db, index="scan")
     assert (s.candidates, s.survivors) == cutoffs(fs_db.num_entries)
     s = RetrievalSession(fs_db, index="scan", candidates=100, survivors=40)
