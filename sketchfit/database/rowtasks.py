@@ -84,10 +84,12 @@ class RowReader:
         """Rows ``rows`` (ascending) of part ``part`` into ``out[:n]`` ``(n, D)`` float16 (returned)."""
         row_bytes = self.file.shape[2] * 2
         n = int(rows.numel())
+        if n == 0:
+            return out[:0]
         dest = memoryview(out[:n].numpy().view(np.uint8).reshape(-1))
         r = rows.numpy()
         # runs of consecutive rows are one read each; offsets and lengths worked out at once
-        starts = np.flatnonzero(np.diff(r, prepend=r[0] - 2) != 1) if n else np.zeros(0, np.int64)
+        starts = np.flatnonzero(np.r_[True, np.diff(r) != 1])
         lengths = np.diff(starts, append=n) * row_bytes
         offsets = self.file.at(part, 0) + r[starts].astype(np.int64) * row_bytes
         pread, fd, at = os.preadv, self.fd, 0

@@ -370,7 +370,19 @@ MADV_POPULATE_READ = getattr(mmap, "MADV_POPULATE_READ", 22 if sys.platform.star
 
 
 def _maps(arrays: list[np.ndarray]) -> list[mmap.mmap]:
+    """The mappings under the memory-mapped ones of ``arrays``."""
     return [m._mmap for m in arrays if isinstance(m, np.memmap) and getattr(m, "_mmap", None) is not None]
+
+
+def _advise(m: mmap.mmap, advice: int | None) -> bool:
+    """``madvise`` over all of ``m``; False where there is no such advice or the platform refuses it."""
+    if advice is None or m.closed:
+        return False
+    try:
+        m.madvise(advice)
+    except OSError:
+        return False
+    return True
 
 
 class MappedPages:
@@ -383,10 +395,10 @@ class MappedPages:
     the last release add up to :data:`RELEASE_BYTES`, or never when ``resident`` (a small
     file's pages stay: :data:`RESIDENT_BYTES`).
 
-    :meth:`populate` maps a resident file's ``rows`` in (its descriptors and first-stage
-    rows, which sessions gather from) before its first session: a page first touched in a ranking costs a page
-    fault, about 5 us here, so a 100k stroke's exact re-scoring (259 scattered rows) took
-    1.1-1.5 ms mapped cold against 0.2-0.4 ms mapped in; one ``MADV_POPULATE_READ`` maps the
+    :meth:`populate` maps a resident file's ``rows`` in (its descriptors and first-stage rows,
+    which sessions gather from) before its first session. A page first touched in a ranking
+    costs a page fault, about 5 us here: a 100k stroke's exact re-scoring (259 scattered rows)
+    took 1.1-1.5 ms cold against 0.2-0.4 ms mapped in, and one ``MADV_POPULATE_READ`` maps the
     100k file's 0.9 GB in 0.23 s.
     """
 
@@ -395,9 +407,6 @@ class MappedPages:
         self.unreleased = 0  # bytes read since the last release (threads may race on it: a release early or late)
 
     def __call__(self, read_bytes: int | None = None) -> None:
-        advice = getattr(mmap, "MADV_DONTNEED", None)
-        if advice is None:
-            return
         if read_bytes is not None:
             if self.resident:
                 return
@@ -405,11 +414,8 @@ class MappedPages:
             if self.unreleased < RELEASE_BYTES:
                 return
         self.unreleased = 0
-        for m in self.maps:
-            try:
-                m.madvise(advice)
-            except (OSError, ValueError):  # closed, or the platform refuses: the pages simply stay
-                pass
+        for m in self.maps:  # where the platform refuses, the pages simply stay
+            _advise(m, getattr(mmap, "MADV_DONTNEED", None))
 
     def populate(self) -> int:
         """Map every page of a resident file's ``rows`` in now (a large file's: nothing); the
@@ -418,14 +424,10 @@ class MappedPages:
             return 0
         total = 0
         for m in self.rows:
-            try:
-                if MADV_POPULATE_READ is None:
-                    raise OSError("no MADV_POPULATE_READ")
-                m.madvise(MADV_POPULATE_READ)
-            except OSError:
-                bytes(memoryview(m)[::mmap.PAGESIZE])  # touch each page
-            except ValueError:  # closed
+            if m.closed:
                 continue
+            if not _advise(m, MADV_POPULATE_READ):
+                bytes(memoryview(m)[::mmap.PAGESIZE])  # touch each page
             total += len(m)
         return total
 

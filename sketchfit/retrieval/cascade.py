@@ -134,8 +134,8 @@ class PrefixCascade:
                  compact: Sequence[tuple[int, StrokeQuery]], weights: Sequence[float], mask: torch.Tensor | None,
                  prefix_dims: int, candidates: int, survivors: int, prefix: PrefixTable, table: ScoreTable):
         self.stage, self.grid, self.weights, self.mask = stage, grid, weights, mask
-        # the tiers' cost grows with the parts drawn (each candidate is scored on every one), so the
-        # the first stroke, which tells fewer entries apart, keeps more (FIRST_STROKE_BOOST)
+        # the first stroke tells fewer entries apart, and its candidates are scored on one part
+        # only: it keeps more (FIRST_STROKE_BOOST)
         boost = FIRST_STROKE_BOOST if len({p for p, _ in strokes}) == 1 else 1.0
         self.prefix_dims, self.candidates, self.top_k = prefix_dims, int(candidates * boost), int(survivors * boost)
         self.prefix, self.table = prefix, table

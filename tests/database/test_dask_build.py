@@ -119,3 +119,26 @@ def test_tasks_elsewhere_read_their_rows_from_the_file(tmp_path, small_db):
         assert np.array_equal(src.read(), desc[s:e, 3].numpy())
     local = block_sources(desc, 3, build_local_map(), row_file, block=50)
     assert all(isinstance(src, np.ndarray) for _, _, src in local)  # threads here: views, no copies
+
+
+def test_the_row_reader_reads_runs_and_single_rows_as_stored(tmp_path):
+    """RowReader's preads (one per run of consecutive rows) give exactly the stored rows of
+    the part asked for: single rows, runs, the first and last rows, none; a file cut short
+    is an error, not zeros."""
+    import torch
+
+    from sketchfit.database.rowtasks import RowFile, RowReader
+
+    a = np.random.default_rng(0).standard_normal((8, 300, 12)).astype(np.float16)
+    path = tmp_path / "rows.bin"
+    path.write_bytes(b"h" * 100 + a.tobytes())
+    reader = RowReader(RowFile(str(path), 100, a.shape))
+    out = torch.empty(300, 12, dtype=torch.float16)
+    for part, rows in ((3, [0]), (3, [299]), (5, [0, 1, 2, 7, 8, 100, 299]), (0, list(range(300))), (7, [4, 6, 8]),
+                       (2, [])):
+        got = reader.rows(part, torch.tensor(rows, dtype=torch.long), out)
+        assert got.shape == (len(rows), 12) and np.array_equal(got.numpy(), a[part, rows]), (part, rows)
+    short = tmp_path / "short.bin"
+    short.write_bytes(path.read_bytes()[:-24])  # the last row of part 7 cut
+    with pytest.raises(OSError, match="cut short"):
+        RowReader(RowFile(str(short), 100, a.shape)).rows(7, torch.tensor([298, 299]), out)
