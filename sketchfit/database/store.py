@@ -23,10 +23,8 @@ Version 4 files (one checksum over everything) still read, checked in full on ev
 from __future__ import annotations
 
 import json
-import mmap
 import os
 import struct
-import sys
 import zipfile
 from pathlib import Path
 from typing import Callable
@@ -44,6 +42,7 @@ from .compact import FirstStage
 from .config import DatabaseConfig
 from . import integrity
 from .integrity import damaged, sign_arrays
+from .pages import MappedPages
 from .lsh import RangeLSHIndex
 from .rowtasks import RowFile, RowReader
 from .table import DatabaseError, PoseDatabase
@@ -139,7 +138,7 @@ def _read_arrays(path: Path) -> dict[str, np.ndarray]:
 #: a file whose descriptors take at most this many bytes keeps the pages its sessions read
 #: mapped: they are gathered from the mapping, not read with ``pread`` nor let go (at 100k
 #: entries, 0.9 GB, a stroke's exact re-scoring took 3.3-3.8 ms against 8.2-9.8 read with
-#: ``pread``); a larger file's pages are read with ``pread`` (:data:`RELEASE_BYTES`)
+#: ``pread``); a larger file's pages are read with ``pread`` (:data:`~.pages.RELEASE_BYTES`)
 RESIDENT_BYTES = 1 << 30
 
 
@@ -358,78 +357,6 @@ def _check_descriptor(db: PoseDatabase, path: Path) -> None:
     if d.length != db.descriptors.shape[-1]:
         raise DatabaseError(f"{path}: descriptors of length {db.descriptors.shape[-1]}, but its descriptor "
                             f"{d.name!r} gives {d.length}")
-
-
-#: a session's reads of mapped pages are let go once they add up to this much (each stroke's
-#: madvise over a 9 GB mapping costs milliseconds; the pages stay in the page cache)
-RELEASE_BYTES = 32 << 20
-
-
-#: ``madvise`` advice that maps a range's pages in at once (Linux 5.14; Python 3.11 lacks the name)
-MADV_POPULATE_READ = getattr(mmap, "MADV_POPULATE_READ", 22 if sys.platform.startswith("linux") else None)
-
-
-def _maps(arrays: list[np.ndarray]) -> list[mmap.mmap]:
-    """The mappings under the memory-mapped ones of ``arrays``."""
-    return [m._mmap for m in arrays if isinstance(m, np.memmap) and getattr(m, "_mmap", None) is not None]
-
-
-def _advise(m: mmap.mmap, advice: int | None) -> bool:
-    """``madvise`` over all of ``m``; False where there is no such advice or the platform refuses it."""
-    if advice is None or m.closed:
-        return False
-    try:
-        m.madvise(advice)
-    except OSError:
-        return False
-    return True
-
-
-class MappedPages:
-    """A database file's memory-mapped pages, as a session sees them.
-
-    Calling it drops this process's resident pages of the mapped ``arrays``
-    (``madvise(MADV_DONTNEED)`` on their read-only copy-on-write mappings: the page cache keeps
-    the file's data, a later read maps it again); arrays read into memory are left alone.
-    Without ``read_bytes`` at once; with it (what a ranking just read), once the reads since
-    the last release add up to :data:`RELEASE_BYTES`, or never when ``resident`` (a small
-    file's pages stay: :data:`RESIDENT_BYTES`).
-
-    :meth:`populate` maps a resident file's ``rows`` in (its descriptors and first-stage rows,
-    which sessions gather from) before its first session. A page first touched in a ranking
-    costs a page fault, about 5 us here: a 100k stroke's exact re-scoring (259 scattered rows)
-    took 1.1-1.5 ms cold against 0.2-0.4 ms mapped in, and one ``MADV_POPULATE_READ`` maps the
-    100k file's 0.9 GB in 0.23 s.
-    """
-
-    def __init__(self, arrays: list[np.ndarray], resident: bool = False, rows: list[np.ndarray] = ()):
-        self.maps, self.rows, self.resident = _maps(arrays), _maps(rows), resident
-        self.unreleased = 0  # bytes read since the last release (threads may race on it: a release early or late)
-
-    def __call__(self, read_bytes: int | None = None) -> None:
-        if read_bytes is not None:
-            if self.resident:
-                return
-            self.unreleased += read_bytes
-            if self.unreleased < RELEASE_BYTES:
-                return
-        self.unreleased = 0
-        for m in self.maps:  # where the platform refuses, the pages simply stay
-            _advise(m, getattr(mmap, "MADV_DONTNEED", None))
-
-    def populate(self) -> int:
-        """Map every page of a resident file's ``rows`` in now (a large file's: nothing); the
-        bytes mapped. Where the kernel refuses the advice, one byte of each page is read."""
-        if not self.resident:
-            return 0
-        total = 0
-        for m in self.rows:
-            if m.closed:
-                continue
-            if not _advise(m, MADV_POPULATE_READ):
-                bytes(memoryview(m)[::mmap.PAGESIZE])  # touch each page
-            total += len(m)
-        return total
 
 
 def _stored_frame(doc, path: Path) -> ImageFrame:

@@ -59,7 +59,7 @@ class PoseDatabase:
             once, ``release_pages(read_bytes)`` once a session's reads add up (the store's
             ``RELEASE_BYTES``; never for a file small enough to stay mapped, its
             ``RESIDENT_BYTES``), and ``release_pages.populate()`` maps such a small file's
-            rows in at once (the store's ``MappedPages``). None: nothing to release.
+            rows in at once (:class:`~sketchfit.database.pages.MappedPages`). None: nothing to release.
         row_reader: for a database read from a file that stores its descriptors uncompressed
             and too large to stay mapped (over the store's ``RESIDENT_BYTES``): reads scattered
             descriptor rows with ``pread``

@@ -268,11 +268,12 @@ def test_warm_up_maps_a_small_files_rows_in_and_a_large_ones_not(db_file, monkey
     """A file small enough to stay mapped has its descriptors and first-stage rows mapped in
     by the warm-up (a page first read in a stroke costs a fault); a larger one maps nothing.
     Where the kernel refuses MADV_POPULATE_READ, one byte of every page is read instead."""
+    import sketchfit.database.pages as pages
     import sketchfit.database.store as store
     from sketchfit.retrieval.session import warm_up
 
     if advice == "touch":
-        monkeypatch.setattr(store, "MADV_POPULATE_READ", None)
+        monkeypatch.setattr(pages, "MADV_POPULATE_READ", None)
     small = load_database(db_file)
     small.release_pages()
     base = mapped_rss_kb(db_file)
