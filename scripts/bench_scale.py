@@ -144,7 +144,6 @@ def role_session(args) -> dict:
             "graph_parts": graph_parts, "rss_base_mb": base, "prefix_s": prefix_s,
             "rss_load_mb": after_load, "rss_mb": rss, "ms": ms, "tops": tops, "scores": scores, "rows_scored": scored,
             "two_stage": bool(s.two_stage), "survivors": s.survivors, "candidates": s.candidates,
-            "prefix_dims": s.prefix_dims,
             "first_queries": first}
 
 
@@ -222,9 +221,8 @@ def run_role(role: str, args, extra: list[str]) -> dict:
     with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as fh:
         out = fh.name
     cmd = [sys.executable, __file__, "--role", role, "--db", args.db, "--sketches", args.sketches,
-           "--role-out", out, *extra]
-    for flag, v in (("--survivors", args.survivors), ("--candidates", args.candidates),
-                    ("--prefix-dims", args.prefix_dims)):
+           "--prefix-dims", str(args.prefix_dims), "--role-out", out, *extra]
+    for flag, v in (("--survivors", args.survivors), ("--candidates", args.candidates)):
         if v is not None:
             cmd += [flag, str(v)]
     if args.keep_pages:
@@ -331,8 +329,7 @@ def main() -> None:
                     help="entries re-scored exactly (default: the session's, by backend and size)")
     ap.add_argument("--candidates", type=int, default=None,
                     help="scan: entries scored on the whole first stage (default: the session's, by size)")
-    ap.add_argument("--prefix-dims", type=int, default=None,
-                    help="scan: first-stage coefficients scanned (default: the session's, by size)")
+    ap.add_argument("--prefix-dims", type=int, default=32, help="scan: first-stage coefficients scanned")
     ap.add_argument("--faiss", action="store_true", help="also the faiss table (item 4)")
     ap.add_argument("--json", help="write every number measured here")
     ap.add_argument("--keep-pages", action="store_true", help="do not let the mapped pages go after each stroke")
@@ -349,7 +346,7 @@ def main() -> None:
         result = role_faiss(args) if args.role == "faiss" else role_session(args)
         result.setdefault("survivors", args.survivors)
         result.setdefault("candidates", args.candidates)
-        result.setdefault("prefix_dims", args.prefix_dims)
+        result["prefix_dims"] = args.prefix_dims
         Path(args.role_out).write_text(json.dumps(result))
         return
     import torch

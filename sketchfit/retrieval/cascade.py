@@ -38,13 +38,8 @@ from .prune import Ranker, ScoreTable
 from .scale import ScaleGrid
 
 #: the defaults, tuned on the development sketches (seed 1) of the 100k and 1M databases
-#: (``scripts/bench_scale.py --seed 1``). The prefix is :data:`PREFIX_DIMS` wide up to 100k
-#: entries and narrower above, down to :data:`MIN_PREFIX_DIMS` at 1M (:func:`default_prefix_dims`): the
-#: scan's cost grows with P times its width, the tiers' with the candidates only. At 1M, 16
-#: dimensions against 32: 14.8 against 17.5 ms a stroke (1.03x against 1.21x the scan beside
-#: them), recall@20 0.973 against 0.981 (12: 0.97x, 0.955); at 100k 16 lost more (0.962 against
-#: 0.992) for 0.7 ms
-PREFIX_DIMS, MIN_PREFIX_DIMS = 32, 16
+#: (``scripts/bench_scale.py --seed 1``); at 1M there: recall@20 0.979 against the exact session
+PREFIX_DIMS = 32
 #: the cut-offs at :data:`REFERENCE_ENTRIES` entries; a database of P entries keeps
 #: ``f = (P / REFERENCE_ENTRIES) ** CUTOFF_EXPONENT`` times as many candidates, and
 #: ``2 f`` times as many survivors, up to :data:`SURVIVORS` (:func:`cutoffs`): fewer entries,
@@ -60,13 +55,8 @@ CUTOFF_EXPONENT = 0.3
 #: the first stroke's recall@20 by boost 2, 4, 8: 0.86, 0.89, 0.92, its median 40, 48, 63 ms)
 FIRST_STROKE_BOOST = 4.0
 #: the first part scanned into a table (alone, it decides the first candidates) is scanned on
-#: at least this many directions
-FIRST_PART_DIMS = 64
-
-
-def first_part_dims(prefix_dims: int) -> int:
-    """The directions the first part scanned into a table is scanned on."""
-    return max(prefix_dims, FIRST_PART_DIMS)
+#: this many times ``prefix_dims`` directions
+FIRST_PART_DIMS_FACTOR = 2
 
 
 def cutoffs(entries: int) -> tuple[int, int]:
@@ -76,25 +66,16 @@ def cutoffs(entries: int) -> tuple[int, int]:
     return max(64, round(CANDIDATES * f)), max(32, min(SURVIVORS, round(2 * SURVIVORS * f)))
 
 
-def default_prefix_dims(entries: int) -> int:
-    """The scan's default prefix width for a database of ``entries`` entries (see :data:`PREFIX_DIMS`):
-    ``PREFIX_DIMS (100k / P) ** CUTOFF_EXPONENT`` between the two bounds."""
-    width = PREFIX_DIMS * (100_000 / max(1, entries)) ** CUTOFF_EXPONENT
-    return max(MIN_PREFIX_DIMS, min(PREFIX_DIMS, round(width)))
-
-
-def cut_prefixes(db, prefix_dims: int | None = None) -> None:
+def cut_prefixes(db, prefix_dims: int = PREFIX_DIMS) -> None:
     """Cut the scan's prefix rows of every part, and the trunk's wider ones (it is drawn first
-    in fixed order: :data:`FIRST_PART_DIMS`): a pass over the first stage, 0.6-2 s at a
+    in fixed order: :data:`FIRST_PART_DIMS_FACTOR`): a pass over the first stage, 0.6-2 s at a
     million entries (a free-order sketch begun with another part cuts that part's wider rows
     on its first stroke). Nothing without a first stage."""
     if db.first_stage is None:
         return
-    if prefix_dims is None:
-        prefix_dims = default_prefix_dims(db.num_entries)
     for part in range(len(db.first_stage.basis)):
         db.first_stage.prefix(part, prefix_dims)
-    db.first_stage.prefix(0, first_part_dims(prefix_dims))
+    db.first_stage.prefix(0, prefix_dims * FIRST_PART_DIMS_FACTOR)
 
 
 @dataclass(eq=False)
@@ -178,7 +159,7 @@ class PrefixCascade:
                 if t.runs is None:
                     t.runs = slice_runs(self.grid)
                 # the first part scanned decides alone which entries go on: it gets more directions
-                dims = self.prefix_dims if t.parts else first_part_dims(self.prefix_dims)
+                dims = self.prefix_dims * (FIRST_PART_DIMS_FACTOR if not t.parts else 1)
                 query = StrokeQuery(self.stage.prefix_query(part, q.desc, dims), q.qq)
                 rows = self.stage.prefix(part, dims)
                 t.acc.add_(scan_sliced(rows, query, t.runs), alpha=self.weights[part])

@@ -57,7 +57,7 @@ from ..database.table import PoseDatabase
 from ..errors import SketchfitError
 from ..formats.records import Candidate
 from ..render.frames import DEFAULT_CANVAS_PX, CanvasFrame
-from .cascade import PrefixCascade, PrefixTable, cut_prefixes, cutoffs, default_prefix_dims
+from .cascade import PREFIX_DIMS, PrefixCascade, PrefixTable, cut_prefixes, cutoffs
 from .checks import backend as _backend
 from .checks import check_points as _check_points
 from .checks import check_settings as _check_settings
@@ -205,9 +205,8 @@ class RetrievalSession:
             :func:`~sketchfit.retrieval.cascade.cutoffs`).
         candidates, prefix_dims: index ``"scan"`` (:mod:`~sketchfit.retrieval.cascade`): every
             entry's first ``prefix_dims`` first-stage coefficients are scanned, and the best
-            ``candidates`` scored on the whole first stage before the ``survivors`` are
-            re-scored (both by default by the database's size, as ``survivors``:
-            :func:`~sketchfit.retrieval.cascade.default_prefix_dims`).
+            ``candidates`` (default by size, as ``survivors``) scored on the whole first stage
+            before the ``survivors`` are re-scored.
     """
 
     db: PoseDatabase
@@ -220,7 +219,7 @@ class RetrievalSession:
     prune: bool | None = None
     survivors: int | None = None
     candidates: int | None = None
-    prefix_dims: int | None = None
+    prefix_dims: int = PREFIX_DIMS
     _state: _State = field(default_factory=_State, init=False, repr=False)
     _ranker: Ranker | Rescorer | None = field(default=None, init=False, repr=False)
     _mask: torch.Tensor | None = field(default=None, init=False, repr=False)
@@ -236,8 +235,6 @@ class RetrievalSession:
         scaled = cutoffs(self.db.num_entries)
         if self.candidates is None:
             self.candidates = scaled[0]
-        if self.prefix_dims is None:
-            self.prefix_dims = default_prefix_dims(self.db.num_entries)
         if self.survivors is None:
             self.survivors = scaled[1] if self.index == "scan" else LSH_SURVIVORS
 
@@ -427,7 +424,7 @@ class RetrievalSession:
         return self._ranker.rows_scored
 
 
-def warm_up(db: PoseDatabase, prefix_dims: int | None = None) -> float:
+def warm_up(db: PoseDatabase, prefix_dims: int = PREFIX_DIMS) -> float:
     """Before serving strokes on ``db``: map a small file's rows in (its
     :attr:`~sketchfit.database.table.PoseDatabase.release_pages`' ``populate``), cut the scan's
     prefix rows (:func:`~sketchfit.retrieval.cascade.cut_prefixes`) and rank one made-up trunk

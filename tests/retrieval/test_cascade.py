@@ -124,24 +124,6 @@ def test_the_cut_offs_follow_the_database_size_unless_given(fs_db):
     assert RetrievalSession(fs_db, index="exact").survivors == LSH_SURVIVORS
 
 
-def test_the_prefix_narrows_with_the_database_size_unless_given(fs_db):
-    """32 dimensions up to 100k entries, 16 at a million, never narrower, falling in between;
-    a session takes its database's unless told, and the warm-up cuts the same width."""
-    from sketchfit.retrieval.cascade import MIN_PREFIX_DIMS, PREFIX_DIMS, default_prefix_dims
-    from sketchfit.retrieval.session import warm_up
-
-    assert default_prefix_dims(1) == default_prefix_dims(100_000) == PREFIX_DIMS
-    assert default_prefix_dims(1_004_760) == MIN_PREFIX_DIMS == default_prefix_dims(10**9)
-    sizes = (1000, 100_000, 200_000, 400_000, 1_000_000)
-    widths = [default_prefix_dims(n) for n in sizes]
-    assert widths == sorted(widths, reverse=True) and PREFIX_DIMS > widths[2] > widths[3] > MIN_PREFIX_DIMS
-    assert RetrievalSession(fs_db, index="scan").prefix_dims == default_prefix_dims(fs_db.num_entries)
-    assert RetrievalSession(fs_db, index="scan", prefix_dims=8).prefix_dims == 8
-    warm_up(fs_db)
-    width = min(default_prefix_dims(fs_db.num_entries), fs_db.first_stage.dims)
-    assert (1, width) in fs_db.first_stage._prefixes  # cut by the warm-up, not on a first stroke
-
-
 def test_top_rows_are_topks_rows():
     from sketchfit.retrieval.cascade import top_rows
 
