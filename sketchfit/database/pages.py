@@ -20,6 +20,8 @@ RELEASE_BYTES = 32 << 20
 
 #: ``madvise`` advice that maps a range's pages in at once (Linux 5.14; Python 3.11 lacks the name)
 MADV_POPULATE_READ = getattr(mmap, "MADV_POPULATE_READ", 22 if sys.platform.startswith("linux") else None)
+#: ``madvise`` advice that drops a mapping's resident pages (None where the platform has none)
+MADV_DONTNEED = getattr(mmap, "MADV_DONTNEED", None)
 
 
 def _maps(arrays: list[np.ndarray]) -> list[mmap.mmap]:
@@ -68,7 +70,7 @@ class MappedPages:
                 return
         self.unreleased = 0
         for m in self.maps:  # where the platform refuses, the pages simply stay
-            _advise(m, getattr(mmap, "MADV_DONTNEED", None))
+            _advise(m, MADV_DONTNEED)
 
     def populate(self) -> int:
         """Map every page of a resident file's ``rows`` in now (a large file's: nothing); the

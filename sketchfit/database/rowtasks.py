@@ -58,8 +58,8 @@ class RowFile:
             return cls(str(a.filename), int(a.offset), tuple(int(n) for n in a.shape))
         return None
 
-    def at(self, part: int, row: int) -> int:
-        """The file offset of row ``row`` of part ``part``."""
+    def at(self, part: int, row: int | np.ndarray) -> int | np.ndarray:
+        """The file offset of row ``row`` of part ``part`` (rows as an int64 array: their offsets)."""
         _, p, d = self.shape
         return self.offset + (part * p + row) * d * 2
 
@@ -91,7 +91,7 @@ class RowReader:
         # runs of consecutive rows are one read each; offsets and lengths worked out at once
         starts = np.flatnonzero(np.r_[True, np.diff(r) != 1])
         lengths = np.diff(starts, append=n) * row_bytes
-        offsets = self.file.at(part, 0) + r[starts].astype(np.int64) * row_bytes
+        offsets = self.file.at(part, r[starts].astype(np.int64))
         pread, fd, at = os.preadv, self.fd, 0
         for off, length in zip(offsets.tolist(), lengths.tolist()):
             if pread(fd, [dest[at:at + length]], off) != length:
